@@ -1,0 +1,41 @@
+// Benchmark phantoms: label images of multi-material patterns like sections
+// of turbines, heat exchangers and honeycombs, and 3D volumes made by
+// rotating a 2D pattern about z. Labels are material indices 0..m-1 with 0
+// the background (air).
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace dxct::acquisition {
+
+enum class PatternKind { rings, spokes, holes, lattice, turbine, mixed };
+
+// "rings" -> PatternKind; throws std::invalid_argument listing allowed names.
+PatternKind parse_pattern_kind(const std::string& name);
+std::vector<std::string> pattern_kind_names();
+
+struct PhantomOptions {
+  PatternKind kind = PatternKind::mixed;
+  int64_t size = 256;      // ny = nx = size (and nz = size in 3D)
+  int materials = 6;       // labels 0..materials-1, all present
+  uint64_t seed = 0;       // the same seed gives the same phantom
+  int supersample = 1;     // render at size*supersample (for "twice as fine")
+};
+
+// [size][size] labels, row-major, row 0 at the top (y up).
+std::vector<uint8_t> make_phantom_2d(const PhantomOptions& options);
+
+// [size][size][size] labels: the 2D pattern of the same options rotated
+// about the z axis (the pattern's horizontal axis is the radius, its vertical
+// axis is z), inside a cylinder.
+std::vector<uint8_t> make_phantom_3d(const PhantomOptions& options);
+
+// Block-wise majority downsampling of a label image/volume by an integer
+// factor (the "phantom twice as fine as the grid" case).
+std::vector<uint8_t> downsample_labels(const std::vector<uint8_t>& labels,
+                                       int64_t nz, int64_t ny, int64_t nx,
+                                       int factor);
+
+}  // namespace dxct::acquisition

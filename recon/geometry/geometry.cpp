@@ -1,0 +1,188 @@
+#include "recon/geometry/geometry.h"
+
+#include <cmath>
+#include <sstream>
+#include <stdexcept>
+
+#include "recon/geometry/materials.h"
+
+namespace dxct::recon {
+
+namespace {
+
+bool finite_vector(const ProjectionVector& v) {
+  for (double x : v) {
+    if (!std::isfinite(x)) return false;
+  }
+  return true;
+}
+
+double norm3(const ProjectionVector& v, int offset) {
+  return std::sqrt(v[offset] * v[offset] + v[offset + 1] * v[offset + 1] +
+                   v[offset + 2] * v[offset + 2]);
+}
+
+}  // namespace
+
+GeometryType parse_geometry_type(const std::string& name) {
+  if (name == "parallel2d") return GeometryType::parallel2d;
+  if (name == "fan2d") return GeometryType::fan2d;
+  if (name == "parallel3d") return GeometryType::parallel3d;
+  if (name == "cone3d") return GeometryType::cone3d;
+  throw std::invalid_argument("unknown geometry type '" + name +
+                              "'; use one of: parallel2d, fan2d, parallel3d, "
+                              "cone3d");
+}
+
+std::string to_string(GeometryType type) {
+  switch (type) {
+    case GeometryType::parallel2d: return "parallel2d";
+    case GeometryType::fan2d: return "fan2d";
+    case GeometryType::parallel3d: return "parallel3d";
+    case GeometryType::cone3d: return "cone3d";
+  }
+  return "unknown";
+}
+
+bool is_2d(GeometryType type) {
+  return type == GeometryType::parallel2d || type == GeometryType::fan2d;
+}
+
+bool is_parallel(GeometryType type) {
+  return type == GeometryType::parallel2d || type == GeometryType::parallel3d;
+}
+
+void VolumeGeometry::validate() const {
+  if (nz < 1 || ny < 1 || nx < 1) {
+    std::ostringstream msg;
+    msg << "volume shape [" << nz << ", " << ny << ", " << nx
+        << "] has a non-positive size; give volume.shape as [ny, nx] or "
+           "[nz, ny, nx] with positive sizes";
+    throw std::invalid_argument(msg.str());
+  }
+  if (!(vz_mm > 0) || !(vy_mm > 0) || !(vx_mm > 0) || !std::isfinite(vz_mm) ||
+      !std::isfinite(vy_mm) || !std::isfinite(vx_mm)) {
+    std::ostringstream msg;
+    msg << "voxel size (" << vz_mm << ", " << vy_mm << ", " << vx_mm
+        << ") mm is not positive; set volume.voxel_mm to a positive number";
+    throw std::invalid_argument(msg.str());
+  }
+}
+
+void ProjectionGeometry::validate() const {
+  if (vectors.empty()) {
+    throw std::invalid_argument(
+        "geometry has no projections; give geometry.angles_rad or "
+        "geometry.vectors with one entry per projection");
+  }
+  if (cols < 1 || rows < 1) {
+    std::ostringstream msg;
+    msg << "detector size " << rows << " x " << cols
+        << " is not positive; set geometry.detector.cols (and rows in 3D)";
+    throw std::invalid_argument(msg.str());
+  }
+  if (is_2d(type) && rows != 1) {
+    throw std::invalid_argument("a 2D geometry has one detector row; drop "
+                                "geometry.detector.rows or use a 3D type");
+  }
+  for (size_t p = 0; p < vectors.size(); ++p) {
+    const auto& v = vectors[p];
+    if (!finite_vector(v)) {
+      throw std::invalid_argument("geometry vector of projection " +
+                                  std::to_string(p) +
+                                  " has a non-finite entry");
+    }
+    if (norm3(v, 0) <= 0 && is_parallel(type)) {
+      throw std::invalid_argument("ray direction of projection " +
+                                  std::to_string(p) + " is zero");
+    }
+    if (norm3(v, 6) <= 0 || (!is_2d(type) && norm3(v, 9) <= 0)) {
+      throw std::invalid_argument("detector u/v vector of projection " +
+                                  std::to_string(p) + " is zero");
+    }
+    if (!is_parallel(type)) {
+      double dx = v[3] - v[0], dy = v[4] - v[1], dz = v[5] - v[2];
+      if (dx * dx + dy * dy + dz * dz <= 0) {
+        throw std::invalid_argument("source and detector centre coincide in "
+                                    "projection " + std::to_string(p));
+      }
+    }
+  }
+}
+
+ProjectionGeometry ProjectionGeometry::subset(
+    const std::vector<int64_t>& indices) const {
+  ProjectionGeometry out = *this;
+  out.vectors.clear();
+  for (int64_t i : indices) {
+    if (i < 0 || i >= projection_count()) {
+      throw std::out_of_range("projection index " + std::to_string(i) +
+                              " out of range");
+    }
+    out.vectors.push_back(vectors[static_cast<size_t>(i)]);
+  }
+  return out;
+}
+
+ProjectionVector from_2d_vector(const std::array<double, 6>& r) {
+  return {r[0], r[1], 0.0, r[2], r[3], 0.0, r[4], r[5], 0.0, 0.0, 0.0, 1.0};
+}
+
+ProjectionGeometry expand(const CircularGeometry& c) {
+  ProjectionGeometry g;
+  g.type = c.type;
+  g.cols = c.cols;
+  g.rows = is_2d(c.type) ? 1 : c.rows;
+  const bool parallel = is_parallel(c.type);
+  if (!parallel && !(c.source_origin_mm > 0)) {
+    throw std::invalid_argument(
+        "fan and cone geometries need geometry.source_origin_mm > 0");
+  }
+  if (!parallel && !(c.source_origin_mm + c.origin_detector_mm > 0)) {
+    throw std::invalid_argument(
+        "geometry.origin_detector_mm must keep the detector away from the "
+        "source (source_origin_mm + origin_detector_mm > 0)");
+  }
+  const double dv = is_2d(c.type) ? 1.0 : c.spacing_v_mm;
+  for (double a : c.angles_rad) {
+    const double s = std::sin(a), co = std::cos(a);
+    ProjectionVector v{};
+    if (parallel) {
+      v = {s, -co, 0, 0, 0, 0, co * c.spacing_u_mm, s * c.spacing_u_mm, 0,
+           0, 0, dv};
+    } else {
+      v = {s * c.source_origin_mm, -co * c.source_origin_mm, 0,
+           -s * c.origin_detector_mm, co * c.origin_detector_mm, 0,
+           co * c.spacing_u_mm, s * c.spacing_u_mm, 0, 0, 0, dv};
+    }
+    g.vectors.push_back(v);
+  }
+  return g;
+}
+
+void validate_materials(const std::vector<Material>& materials) {
+  if (materials.size() < 2) {
+    throw std::invalid_argument(
+        "a scene needs at least two materials (for example air and one "
+        "solid); list them in materials as {name, mu_per_mm}");
+  }
+  if (materials.size() > 255) {
+    throw std::invalid_argument("at most 255 materials fit a uint8 label");
+  }
+  for (size_t a = 0; a < materials.size(); ++a) {
+    if (!std::isfinite(materials[a].mu_per_mm)) {
+      throw std::invalid_argument("material '" + materials[a].name +
+                                  "' has a non-finite mu_per_mm");
+    }
+    for (size_t b = 0; b < a; ++b) {
+      if (materials[a].mu_per_mm == materials[b].mu_per_mm) {
+        throw std::invalid_argument(
+            "materials '" + materials[b].name + "' and '" + materials[a].name +
+            "' share mu_per_mm " + std::to_string(materials[a].mu_per_mm) +
+            "; every material needs a distinct coefficient");
+      }
+    }
+  }
+}
+
+}  // namespace dxct::recon

@@ -1,0 +1,118 @@
+#include "recon/projector/cpu_ray_projector.h"
+
+#include <algorithm>
+
+#include <ATen/ATen.h>
+#include <tbb/blocked_range.h>
+#include <tbb/enumerable_thread_specific.h>
+#include <tbb/parallel_for.h>
+#include <tbb/task_arena.h>
+
+#include "recon/projector/kernel_geometry.h"
+
+namespace dxct::recon {
+
+namespace {
+constexpr size_t kRayGrain = 32;
+// Per-thread back-projection buffers may use at most this many bytes.
+constexpr double kBufferBudgetBytes = 4.0e9;
+}  // namespace
+
+CpuRayProjector::CpuRayProjector(const ProjectionGeometry& geometry,
+                                 const VolumeGeometry& volume)
+    : Projector(geometry, volume),
+      grid_(grid_desc(volume)),
+      projections_(projection_descs(geometry)),
+      parallel_(is_parallel(geometry.type)) {}
+
+at::Tensor CpuRayProjector::forward(const at::Tensor& volume_in) const {
+  const at::Tensor x = check_volume(volume_in);
+  const auto& g = geometry();
+  at::Tensor out = at::empty({g.projection_count(), g.rows, g.cols}, x.options());
+  const int64_t rays = g.ray_count();
+  const int64_t per_proj = g.rows * g.cols;
+  AT_DISPATCH_FLOATING_TYPES(x.scalar_type(), "cpu_ray_forward", [&] {
+    const scalar_t* xp = x.data_ptr<scalar_t>();
+    scalar_t* yp = out.data_ptr<scalar_t>();
+    tbb::parallel_for(
+        tbb::blocked_range<int64_t>(0, rays, kRayGrain),
+        [&](const tbb::blocked_range<int64_t>& range) {
+          for (int64_t r = range.begin(); r != range.end(); ++r) {
+            const int64_t p = r / per_proj, rc = r % per_proj;
+            const kernel::Ray ray = kernel::make_ray(
+                projections_[p], parallel_, rc / g.cols, rc % g.cols, g.rows,
+                g.cols);
+            double sum = 0.0;
+            kernel::trace(grid_, ray, [&](int64_t i, double len) {
+              sum += len * static_cast<double>(xp[i]);
+            });
+            yp[r] = static_cast<scalar_t>(sum);
+          }
+        });
+  });
+  return out;
+}
+
+template <class T, bool Squared>
+at::Tensor CpuRayProjector::back_impl(const at::Tensor& y) const {
+  const auto& g = geometry();
+  const auto& vol = volume();
+  const int64_t n = vol.voxel_count();
+  const int64_t rays = g.ray_count();
+  const int64_t per_proj = g.rows * g.cols;
+  const T* yp = y.data_ptr<T>();
+
+  const int threads = tbb::this_task_arena::max_concurrency();
+  const int fit = static_cast<int>(std::max(
+      1.0, kBufferBudgetBytes / (static_cast<double>(n) * sizeof(double))));
+  tbb::task_arena arena(std::min(threads, fit));
+
+  tbb::enumerable_thread_specific<std::vector<double>> buffers(
+      [n] { return std::vector<double>(static_cast<size_t>(n), 0.0); });
+  arena.execute([&] {
+    tbb::parallel_for(
+        tbb::blocked_range<int64_t>(0, rays, kRayGrain),
+        [&](const tbb::blocked_range<int64_t>& range) {
+          std::vector<double>& acc = buffers.local();
+          for (int64_t r = range.begin(); r != range.end(); ++r) {
+            const double w = static_cast<double>(yp[r]);
+            if (w == 0.0) continue;
+            const int64_t p = r / per_proj, rc = r % per_proj;
+            const kernel::Ray ray = kernel::make_ray(
+                projections_[p], parallel_, rc / g.cols, rc % g.cols, g.rows,
+                g.cols);
+            kernel::trace(grid_, ray, [&](int64_t i, double len) {
+              acc[i] += Squared ? w * len * len : w * len;
+            });
+          }
+        });
+  });
+
+  at::Tensor out = at::zeros({vol.nz, vol.ny, vol.nx}, y.options());
+  T* op = out.data_ptr<T>();
+  std::vector<const std::vector<double>*> parts;
+  for (const auto& b : buffers) parts.push_back(&b);
+  tbb::parallel_for(tbb::blocked_range<int64_t>(0, n, 4096),
+                    [&](const tbb::blocked_range<int64_t>& range) {
+                      for (int64_t i = range.begin(); i != range.end(); ++i) {
+                        double s = 0.0;
+                        for (const auto* b : parts) s += (*b)[i];
+                        op[i] = static_cast<T>(s);
+                      }
+                    });
+  return out;
+}
+
+at::Tensor CpuRayProjector::back(const at::Tensor& sinogram) const {
+  const at::Tensor y = check_sinogram(sinogram);
+  if (y.scalar_type() == at::kDouble) return back_impl<double, false>(y);
+  return back_impl<float, false>(y);
+}
+
+at::Tensor CpuRayProjector::back_squared(const at::Tensor& weights) const {
+  const at::Tensor y = check_sinogram(weights);
+  if (y.scalar_type() == at::kDouble) return back_impl<double, true>(y);
+  return back_impl<float, true>(y);
+}
+
+}  // namespace dxct::recon

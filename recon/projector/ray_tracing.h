@@ -1,0 +1,154 @@
+// Exact ray-voxel intersection lengths by regular tracking (3D DDA,
+// Amanatides & Woo), shared by the CPU and CUDA projectors: this header
+// compiles for both (DXCT_HD is __host__ __device__ under nvcc) and uses
+// only plain structs and pointers.
+//
+// A 2D scan is the z = 0 plane of a one-slice volume: its rays have no z
+// component and lie inside the slab, so the 3D traversal gives exactly the
+// 2D intersection lengths.
+#pragma once
+
+#include <math.h>
+#include <stdint.h>
+
+#if defined(__CUDACC__)
+#define DXCT_HD __host__ __device__
+#else
+#define DXCT_HD
+#endif
+
+namespace dxct::recon::kernel {
+
+// The voxel grid as the kernels see it: sizes, voxel sizes in mm and the box
+// [lo, lo + n v] along each axis. Axis 0 = x (columns), 1 = y (up, rows
+// counted from the top), 2 = z (slices).
+struct GridDesc {
+  int64_t n[3];
+  double v[3];
+  double lo[3];
+};
+
+// One detector's worth of rays: vector geometry of a projection.
+struct ProjectionDesc {
+  double ray_or_src[3];
+  double det[3];
+  double u[3];
+  double v[3];
+};
+
+struct Ray {
+  double o[3];  // origin: pixel centre (parallel) or source (cone/fan)
+  double d[3];  // unit direction
+  double t_min, t_max;  // the segment of the line that is traced
+};
+
+DXCT_HD inline double dot3(const double* a, const double* b) {
+  return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+}
+
+// The ray through detector pixel (row, col). Parallel rays are whole lines;
+// divergent rays run from the source to the pixel centre.
+DXCT_HD inline Ray make_ray(const ProjectionDesc& p, bool parallel,
+                            int64_t row, int64_t col, int64_t rows,
+                            int64_t cols) {
+  const double a = static_cast<double>(col) - 0.5 * static_cast<double>(cols - 1);
+  const double b = static_cast<double>(row) - 0.5 * static_cast<double>(rows - 1);
+  double pixel[3];
+  for (int k = 0; k < 3; ++k) pixel[k] = p.det[k] + a * p.u[k] + b * p.v[k];
+  Ray r;
+  if (parallel) {
+    const double len = sqrt(dot3(p.ray_or_src, p.ray_or_src));
+    for (int k = 0; k < 3; ++k) {
+      r.o[k] = pixel[k];
+      r.d[k] = p.ray_or_src[k] / len;
+    }
+    r.t_min = -1e300;
+    r.t_max = 1e300;
+  } else {
+    double dir[3];
+    for (int k = 0; k < 3; ++k) dir[k] = pixel[k] - p.ray_or_src[k];
+    const double len = sqrt(dot3(dir, dir));
+    for (int k = 0; k < 3; ++k) {
+      r.o[k] = p.ray_or_src[k];
+      r.d[k] = dir[k] / len;
+    }
+    r.t_min = 0.0;
+    r.t_max = len;
+  }
+  return r;
+}
+
+// Calls visit(voxel_index, length_mm) for every voxel the ray crosses with a
+// positive length, in order along the ray. voxel_index is the row-major index
+// (slice, row, col) with row 0 at the top. Rays that miss the box, or lie on
+// its upper faces (the box is half-open, like the voxels), visit nothing.
+template <class Visit>
+DXCT_HD inline void trace(const GridDesc& g, const Ray& r, Visit&& visit) {
+  double t0 = r.t_min, t1 = r.t_max;
+  for (int a = 0; a < 3; ++a) {
+    const double hi = g.lo[a] + static_cast<double>(g.n[a]) * g.v[a];
+    if (r.d[a] == 0.0) {
+      if (r.o[a] < g.lo[a] || r.o[a] >= hi) return;
+    } else {
+      double ta = (g.lo[a] - r.o[a]) / r.d[a];
+      double tb = (hi - r.o[a]) / r.d[a];
+      if (ta > tb) {
+        const double s = ta;
+        ta = tb;
+        tb = s;
+      }
+      if (ta > t0) t0 = ta;
+      if (tb < t1) t1 = tb;
+    }
+  }
+  if (!(t0 < t1)) return;
+
+  // Start cell: the cell that holds the middle of the first tiny step, which
+  // is robust for rays entering exactly through an edge or a corner.
+  int64_t cell[3];
+  int64_t step[3];
+  double t_next[3], t_delta[3];
+  for (int a = 0; a < 3; ++a) {
+    const double x = r.o[a] + t0 * r.d[a];
+    double f = (x - g.lo[a]) / g.v[a];
+    int64_t c = static_cast<int64_t>(floor(f));
+    if (c < 0) c = 0;
+    if (c > g.n[a] - 1) c = g.n[a] - 1;
+    cell[a] = c;
+    if (r.d[a] > 0.0) {
+      step[a] = 1;
+      t_delta[a] = g.v[a] / r.d[a];
+      t_next[a] = (g.lo[a] + static_cast<double>(c + 1) * g.v[a] - r.o[a]) / r.d[a];
+    } else if (r.d[a] < 0.0) {
+      step[a] = -1;
+      t_delta[a] = -g.v[a] / r.d[a];
+      t_next[a] = (g.lo[a] + static_cast<double>(c) * g.v[a] - r.o[a]) / r.d[a];
+    } else {
+      step[a] = 0;
+      t_delta[a] = 1e300;
+      t_next[a] = 1e300;
+    }
+  }
+
+  const int64_t nx = g.n[0], ny = g.n[1], nz = g.n[2];
+  double t = t0;
+  const int64_t max_steps = nx + ny + nz + 3;
+  for (int64_t s = 0; s < max_steps; ++s) {
+    int a = 0;
+    if (t_next[1] < t_next[a]) a = 1;
+    if (t_next[2] < t_next[a]) a = 2;
+    const double t_end = t_next[a] < t1 ? t_next[a] : t1;
+    if (t_end > t) {
+      const int64_t row = ny - 1 - cell[1];
+      visit((cell[2] * ny + row) * nx + cell[0], t_end - t);
+      t = t_end;
+    }
+    if (t_end >= t1) return;
+    cell[a] += step[a];
+    if (cell[a] < 0 || cell[a] >= g.n[a]) return;
+    t_next[a] += t_delta[a];
+  }
+  (void)nz;
+}
+
+}  // namespace dxct::recon::kernel

@@ -1,0 +1,284 @@
+#include "recon/solvers/categorical_solver.h"
+
+#include <algorithm>
+#include <cmath>
+#include <stdexcept>
+
+#include <ATen/ATen.h>
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+#include <torch/optim/adam.h>
+#include <torch/optim/sgd.h>
+
+#include "recon/solvers/simplex.h"
+#include "recon/solvers/sirt_solver.h"
+#include "recon/solvers/total_variation.h"
+
+namespace dxct::recon {
+
+namespace {
+
+template <class E>
+E parse_enum(const std::string& name, const char* what,
+             const std::vector<std::pair<const char*, E>>& table) {
+  std::string allowed;
+  for (const auto& [key, value] : table) {
+    if (name == key) return value;
+    allowed += (allowed.empty() ? "" : ", ") + std::string(key);
+  }
+  throw std::invalid_argument("unknown " + std::string(what) + " '" + name +
+                              "'; use one of: " + allowed);
+}
+
+template <class E>
+std::string enum_name(E value, const std::vector<std::pair<const char*, E>>& table) {
+  for (const auto& [key, v] : table) {
+    if (v == value) return key;
+  }
+  return "unknown";
+}
+
+const std::vector<std::pair<const char*, Surrogate>> kSurrogates = {
+    {"expectation", Surrogate::expectation}, {"mode", Surrogate::mode},
+    {"sample", Surrogate::sample}};
+const std::vector<std::pair<const char*, SimplexMethod>> kSimplex = {
+    {"modified-natural", SimplexMethod::modified_natural},
+    {"natural", SimplexMethod::natural}};
+const std::vector<std::pair<const char*, OptimizerKind>> kOptimizers = {
+    {"adam", OptimizerKind::adam}, {"sgd", OptimizerKind::sgd},
+    {"momentum", OptimizerKind::momentum}};
+const std::vector<std::pair<const char*, InitKind>> kInits = {
+    {"sirt", InitKind::sirt}, {"uniform", InitKind::uniform}};
+
+}  // namespace
+
+Surrogate parse_surrogate(const std::string& n) { return parse_enum(n, "surrogate", kSurrogates); }
+SimplexMethod parse_simplex_method(const std::string& n) {
+  return parse_enum(n, "simplex method", kSimplex);
+}
+OptimizerKind parse_optimizer(const std::string& n) { return parse_enum(n, "optimizer", kOptimizers); }
+InitKind parse_init(const std::string& n) { return parse_enum(n, "init", kInits); }
+std::string to_string(Surrogate v) { return enum_name(v, kSurrogates); }
+std::string to_string(SimplexMethod v) { return enum_name(v, kSimplex); }
+std::string to_string(OptimizerKind v) { return enum_name(v, kOptimizers); }
+std::string to_string(InitKind v) { return enum_name(v, kInits); }
+
+void CategoricalOptions::validate() const {
+  auto positive = [](double v, const char* name) {
+    if (!(v > 0) || !std::isfinite(v)) {
+      throw std::invalid_argument(std::string(name) + " must be a positive number, got " +
+                                  std::to_string(v));
+    }
+  };
+  positive(learning_rate, "learning_rate");
+  positive(tv_epsilon, "tv_epsilon");
+  if (!(tv_weight >= 0) || !std::isfinite(tv_weight)) {
+    throw std::invalid_argument("tv_weight must be >= 0, got " + std::to_string(tv_weight));
+  }
+  if (iterations < 0) throw std::invalid_argument("iterations must be >= 0");
+  if (init_sirt_iterations < 0) throw std::invalid_argument("init_sirt_iterations must be >= 0");
+  if (!(momentum >= 0 && momentum < 1)) throw std::invalid_argument("momentum must be in [0, 1)");
+}
+
+at::Tensor modified_ideal_gradient(const at::Tensor& theta_in, const at::Tensor& mu_hat_in,
+                                   const at::Tensor& b_in, const at::Tensor& c_in,
+                                   const std::vector<double>& mu, double scale) {
+  const at::Tensor theta = theta_in.contiguous();
+  const at::Tensor mu_hat = mu_hat_in.reshape({-1}).to(theta.scalar_type()).contiguous();
+  const at::Tensor b = b_in.reshape({-1}).to(theta.scalar_type()).contiguous();
+  const at::Tensor c = c_in.reshape({-1}).to(theta.scalar_type()).contiguous();
+  const int64_t n = theta.size(0), m = theta.size(1);
+  at::Tensor g = at::empty_like(theta);
+  AT_DISPATCH_FLOATING_TYPES(theta.scalar_type(), "modified_ideal_gradient", [&] {
+    const scalar_t* th = theta.data_ptr<scalar_t>();
+    const scalar_t* mh = mu_hat.data_ptr<scalar_t>();
+    const scalar_t* bp = b.data_ptr<scalar_t>();
+    const scalar_t* cp = c.data_ptr<scalar_t>();
+    scalar_t* gp = g.data_ptr<scalar_t>();
+    tbb::parallel_for(tbb::blocked_range<int64_t>(0, n, 2048),
+                      [&](const tbb::blocked_range<int64_t>& r) {
+                        double d[64];
+                        for (int64_t i = r.begin(); i != r.end(); ++i) {
+                          const double bi = bp[i], ci = cp[i];
+                          double dbar = 0.0, v = 0.0;
+                          for (int64_t k = 0; k < m; ++k) {
+                            d[k] = mu[k] - static_cast<double>(mh[i]);
+                            const double t = th[i * m + k];
+                            dbar += t * d[k];
+                            v += t * d[k] * d[k];
+                          }
+                          for (int64_t k = 0; k < m; ++k) {
+                            gp[i * m + k] = static_cast<scalar_t>(
+                                scale * (2.0 * bi * (d[k] - dbar) + ci * (d[k] * d[k] - v)));
+                          }
+                        }
+                      });
+  });
+  return g;
+}
+
+struct CategoricalSolver::OptimizerState {
+  std::unique_ptr<torch::optim::Optimizer> optimizer;
+};
+
+CategoricalSolver::CategoricalSolver(const Problem& problem, CategoricalOptions options)
+    : problem_(problem), options_(options) {
+  options_.validate();
+  validate_problem(problem_);
+  if (problem_.mu_per_mm.size() > 64) throw std::invalid_argument("at most 64 materials");
+  problem_.tau = problem_.tau.reshape({-1}).to(at::kFloat).contiguous();
+  problem_.weights = problem_.weights.reshape({-1}).to(at::kFloat).contiguous();
+  problem_.tau = at::where(problem_.weights > 0, problem_.tau, at::zeros_like(problem_.tau));
+  std::vector<float> mu_f(problem_.mu_per_mm.begin(), problem_.mu_per_mm.end());
+  mu_ = at::tensor(mu_f, at::kFloat);
+  c_ = problem_.projector->back_squared(problem_.weights).reshape({-1}).contiguous();
+  const double lo = *std::min_element(problem_.mu_per_mm.begin(), problem_.mu_per_mm.end());
+  const double hi = *std::max_element(problem_.mu_per_mm.begin(), problem_.mu_per_mm.end());
+  const double c_mean = c_.mean().item<double>();
+  if (!(c_mean > 0)) {
+    throw std::invalid_argument(
+        "no ray with a non-zero weight crosses the volume; check the geometry "
+        "and the data (every pixel may be masked as invalid)");
+  }
+  scale_ = 1.0 / (c_mean * (hi - lo) * (hi - lo));
+  initialize();
+}
+
+CategoricalSolver::~CategoricalSolver() = default;
+
+void CategoricalSolver::initialize() {
+  const auto& vol = problem_.projector->volume();
+  const int64_t n = vol.voxel_count();
+  const int64_t m = static_cast<int64_t>(problem_.mu_per_mm.size());
+  if (options_.init == InitKind::sirt && options_.init_sirt_iterations > 0) {
+    SirtOptions so;
+    so.iterations = options_.init_sirt_iterations;
+    SirtSolver sirt(problem_, so);
+    const at::Tensor x = sirt.run().mu.reshape({n, 1});
+    std::vector<double> sorted = problem_.mu_per_mm;
+    std::sort(sorted.begin(), sorted.end());
+    double gap = sorted.back() - sorted.front();
+    for (size_t k = 1; k < sorted.size(); ++k) gap = std::min(gap, sorted[k] - sorted[k - 1]);
+    const at::Tensor z = (x - mu_.reshape({1, m})) / gap;
+    set_theta(at::softmax(-(z * z), 1));
+  } else {
+    set_theta(at::full({n, m}, 1.0 / static_cast<double>(m), at::kFloat));
+  }
+}
+
+void CategoricalSolver::set_theta(const at::Tensor& theta) {
+  const int64_t n = problem_.projector->volume().voxel_count();
+  const int64_t m = static_cast<int64_t>(problem_.mu_per_mm.size());
+  if (theta.dim() != 2 || theta.size(0) != n || theta.size(1) != m) {
+    throw std::invalid_argument("theta must be [" + std::to_string(n) + ", " +
+                                std::to_string(m) + "]");
+  }
+  theta_ = theta.to(at::kFloat).contiguous().clone();
+  project_rows_to_simplex_(theta_);
+  make_optimizer();
+}
+
+void CategoricalSolver::make_optimizer() {
+  theta_.set_requires_grad(true);
+  optimizer_ = std::make_unique<OptimizerState>();
+  std::vector<at::Tensor> params{theta_};
+  switch (options_.optimizer) {
+    case OptimizerKind::adam:
+      optimizer_->optimizer = std::make_unique<torch::optim::Adam>(
+          params, torch::optim::AdamOptions(options_.learning_rate));
+      break;
+    case OptimizerKind::sgd:
+      optimizer_->optimizer = std::make_unique<torch::optim::SGD>(
+          params, torch::optim::SGDOptions(options_.learning_rate));
+      break;
+    case OptimizerKind::momentum:
+      optimizer_->optimizer = std::make_unique<torch::optim::SGD>(
+          params, torch::optim::SGDOptions(options_.learning_rate).momentum(options_.momentum));
+      break;
+  }
+}
+
+at::Tensor CategoricalSolver::surrogate_values() {
+  const int64_t m = mu_.size(0);
+  switch (options_.surrogate) {
+    case Surrogate::expectation:
+      return at::matmul(theta_, mu_);
+    case Surrogate::mode:
+      return mu_.index_select(0, theta_.argmax(1));
+    case Surrogate::sample: {
+      auto gen = at::make_generator<at::CPUGeneratorImpl>(options_.seed + step_count_);
+      const at::Tensor idx =
+          at::multinomial(theta_.clamp_min(0) + 1e-12, 1, false, gen).reshape({-1});
+      (void)m;
+      return mu_.index_select(0, idx);
+    }
+  }
+  throw std::logic_error("unhandled surrogate");
+}
+
+CategoricalStep CategoricalSolver::step() {
+  at::NoGradGuard no_grad;
+  const Projector& a = *problem_.projector;
+  const at::Tensor mu_hat = surrogate_values();
+  const at::Tensor e = a.forward(mu_hat).reshape({-1}) - problem_.tau;
+  const at::Tensor we = problem_.weights * e;
+  const at::Tensor b = a.back(we).reshape({-1});
+
+  CategoricalStep out;
+  out.residual = (we * e).sum().item<double>();
+  out.data_loss = scale_ * out.residual;
+  at::Tensor g = modified_ideal_gradient(theta_, mu_hat, b, c_, problem_.mu_per_mm, scale_);
+  out.tv = total_variation_add_gradient(theta_, a.volume(), options_.tv_epsilon,
+                                        options_.tv_weight, g);
+  // Remove the component shared by all materials (Eq. 12); the data part is
+  // already centred, the TV part is not.
+  const at::Tensor mean = (g * theta_).sum(1, true);
+  if (options_.simplex == SimplexMethod::natural) {
+    g = theta_ * (g - mean);
+  } else {
+    g.sub_(mean);
+  }
+  theta_.mutable_grad() = g;
+  optimizer_->optimizer->step();
+  project_rows_to_simplex_(theta_);
+  ++step_count_;
+  return out;
+}
+
+at::Tensor CategoricalSolver::labels() const {
+  const auto& vol = problem_.projector->volume();
+  return theta_.detach().argmax(1).to(at::kByte).reshape({vol.nz, vol.ny, vol.nx});
+}
+
+double CategoricalSolver::label_residual() const {
+  at::NoGradGuard no_grad;
+  const at::Tensor x = mu_.index_select(0, theta_.detach().argmax(1));
+  const at::Tensor e = problem_.projector->forward(x).reshape({-1}) - problem_.tau;
+  return (problem_.weights * e * e).sum().item<double>();
+}
+
+CategoricalResult CategoricalSolver::run(const ProgressCallback& progress) {
+  CategoricalResult out;
+  for (int it = 0; it < options_.iterations; ++it) {
+    const CategoricalStep s = step();
+    const double loss = s.data_loss + options_.tv_weight * s.tv;
+    out.loss_history.push_back(loss);
+    ++out.iterations;
+    if (!std::isfinite(loss)) {
+      out.finite = false;
+      break;
+    }
+    if (progress && !progress(it + 1, options_.iterations)) break;
+  }
+  at::NoGradGuard no_grad;
+  out.theta = theta_.detach().clone();
+  out.finite = out.finite && at::isfinite(out.theta).all().item<bool>();
+  out.labels = labels();
+  out.residual = label_residual();
+  const at::Tensor conf = std::get<0>(out.theta.max(1));
+  out.mean_confidence = conf.mean().item<double>();
+  out.confident_fraction = (conf > 0.99).to(at::kFloat).mean().item<double>();
+  return out;
+}
+
+}  // namespace dxct::recon

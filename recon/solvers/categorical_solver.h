@@ -1,0 +1,121 @@
+// The categorical method (paper sections 3.1-3.8, DESIGN.md section 3).
+//
+// Objective: per voxel i a distribution theta_i on the simplex over the m
+// known materials mu_k (1/mm). With e = A mu_hat - tau (optical depth) and
+// the surrogate values mu_hat (expectation sum_k theta_ik mu_k by default),
+// the ideal gradient (Eq. 9) g_ik = sum_r w_r (e_r + d_ik A_ri)^2,
+// d_ik = mu_k - mu_hat_i, is, after the modified natural gradient (Eq. 12)
+// removes the part that does not depend on k:
+//   g^_ik = s [ 2 b_i (d_ik - dbar_i) + c_i (d_ik^2 - v_i) ]
+//   b = A^T (w o e), c = (A o A)^T w, dbar_i = sum_l theta_il d_il,
+//   v_i = sum_l theta_il d_il^2,
+// one forward and one back projection per step (c is computed once).
+//
+// Normalization (so one TV weight serves every scene size): the data term is
+// divided by s^-1 = mean_i(c_i) * (mu_max - mu_min)^2, i.e. by the cost of
+// changing one average voxel across the whole attenuation range. The total
+// objective is s sum_r w_r e_r^2 + tv_weight TV(Theta) (total_variation.h).
+//
+// Inputs: Problem (projector, tau, weights, mu). Output: Theta [N, m] and
+// uint8 labels argmax_k theta_ik. Tests: test_categorical_solver.cpp (the
+// fast gradient against a literal Listing-1 implementation).
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <ATen/Tensor.h>
+
+#include "recon/solvers/problem.h"
+
+namespace dxct::recon {
+
+enum class Surrogate { expectation, mode, sample };
+enum class SimplexMethod { modified_natural, natural };
+enum class OptimizerKind { adam, sgd, momentum };
+enum class InitKind { sirt, uniform };
+
+// Parsers name the allowed values in their error messages.
+Surrogate parse_surrogate(const std::string& name);
+SimplexMethod parse_simplex_method(const std::string& name);
+OptimizerKind parse_optimizer(const std::string& name);
+InitKind parse_init(const std::string& name);
+std::string to_string(Surrogate value);
+std::string to_string(SimplexMethod value);
+std::string to_string(OptimizerKind value);
+std::string to_string(InitKind value);
+
+struct CategoricalOptions {
+  Surrogate surrogate = Surrogate::expectation;
+  SimplexMethod simplex = SimplexMethod::modified_natural;
+  OptimizerKind optimizer = OptimizerKind::adam;
+  double learning_rate = 2e-2;
+  double momentum = 0.9;   // sgd with momentum
+  int iterations = 2000;
+  double tv_weight = 0.02;  // relative to the normalized data term
+  double tv_epsilon = 1e-3;
+  InitKind init = InitKind::sirt;
+  int init_sirt_iterations = 50;
+  uint64_t seed = 0;  // sample surrogate
+  void validate() const;  // throws std::invalid_argument
+};
+
+struct CategoricalStep {
+  double data_loss = 0.0;  // s sum w e^2 (normalized)
+  double tv = 0.0;         // TV(Theta)
+  double residual = 0.0;   // sum_r w_r e_r^2 (optical depth^2)
+};
+
+struct CategoricalResult {
+  at::Tensor theta;   // [N, m] float32
+  at::Tensor labels;  // [nz, ny, nx] uint8
+  int iterations = 0;
+  std::vector<double> loss_history;  // data_loss + tv_weight * tv per step
+  double residual = 0.0;             // of the final labels' one-hot state
+  double mean_confidence = 0.0;      // mean_i max_k theta_ik
+  double confident_fraction = 0.0;   // fraction with max_k theta_ik > 0.99
+  bool finite = true;                // false: the run diverged (NaN/inf)
+};
+
+// s [2 b (d - dbar) + c (d^2 - v)] for the given surrogate values mu_hat;
+// exposed for the Listing-1 reference test.
+at::Tensor modified_ideal_gradient(const at::Tensor& theta,
+                                   const at::Tensor& mu_hat,
+                                   const at::Tensor& b, const at::Tensor& c,
+                                   const std::vector<double>& mu, double scale);
+
+class CategoricalSolver {
+ public:
+  CategoricalSolver(const Problem& problem, CategoricalOptions options);
+  ~CategoricalSolver();
+
+  // Warm start from a given Theta ([N, m]); otherwise init per options.
+  void set_theta(const at::Tensor& theta);
+  CategoricalStep step();
+  CategoricalResult run(const ProgressCallback& progress = {});
+
+  const at::Tensor& theta() const { return theta_; }
+  at::Tensor labels() const;
+  double data_scale() const { return scale_; }
+  // Residual sum_r w_r e_r^2 of the hard labels.
+  double label_residual() const;
+
+ private:
+  void initialize();
+  void make_optimizer();
+  at::Tensor surrogate_values();
+
+  Problem problem_;
+  CategoricalOptions options_;
+  at::Tensor mu_;     // [m] float32
+  at::Tensor c_;      // [N] squared-length back projection
+  at::Tensor theta_;  // [N, m], owned by the optimizer
+  double scale_ = 1.0;
+  struct OptimizerState;
+  std::unique_ptr<OptimizerState> optimizer_;
+  uint64_t step_count_ = 0;
+};
+
+}  // namespace dxct::recon

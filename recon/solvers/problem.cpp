@@ -1,0 +1,50 @@
+#include "recon/solvers/problem.h"
+
+#include <algorithm>
+#include <numeric>
+#include <stdexcept>
+
+#include <ATen/ATen.h>
+
+namespace dxct::recon {
+
+void validate_problem(const Problem& p) {
+  if (p.projector == nullptr) throw std::invalid_argument("problem has no projector");
+  const int64_t rays = p.projector->geometry().ray_count();
+  if (!p.tau.defined() || p.tau.numel() != rays) {
+    throw std::invalid_argument("data has " +
+                                std::to_string(p.tau.defined() ? p.tau.numel() : 0) +
+                                " values but the geometry has " +
+                                std::to_string(rays) + " rays");
+  }
+  if (!p.weights.defined() || p.weights.numel() != rays) {
+    throw std::invalid_argument("weights must have one value per ray");
+  }
+  if (p.mu_per_mm.size() < 2) {
+    throw std::invalid_argument("a discrete reconstruction needs at least two materials");
+  }
+  const at::Tensor used = p.weights.reshape({-1}) > 0;
+  if (!at::isfinite(p.tau.reshape({-1}).masked_select(used)).all().item<bool>()) {
+    throw std::invalid_argument("data has non-finite values with non-zero weight");
+  }
+  if ((p.weights < 0).any().item<bool>() || !at::isfinite(p.weights).all().item<bool>()) {
+    throw std::invalid_argument("weights must be finite and non-negative");
+  }
+}
+
+at::Tensor threshold_labels(const at::Tensor& mu_volume,
+                            const std::vector<double>& mu) {
+  std::vector<size_t> order(mu.size());
+  std::iota(order.begin(), order.end(), 0);
+  std::sort(order.begin(), order.end(), [&](size_t a, size_t b) { return mu[a] < mu[b]; });
+  const at::Tensor x = mu_volume.to(at::kDouble).contiguous();
+  at::Tensor labels = at::full(x.sizes(), static_cast<int64_t>(order[0]),
+                               at::TensorOptions().dtype(at::kByte));
+  for (size_t s = 1; s < order.size(); ++s) {
+    const double mid = 0.5 * (mu[order[s - 1]] + mu[order[s]]);
+    labels.masked_fill_(x >= mid, static_cast<int64_t>(order[s]));
+  }
+  return labels;
+}
+
+}  // namespace dxct::recon

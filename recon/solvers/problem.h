@@ -1,0 +1,33 @@
+// What every solver reconstructs from: a projector, measured optical depths
+// and per-ray weights (0 = left out), and the scene's known attenuations.
+#pragma once
+
+#include <functional>
+#include <vector>
+
+#include <ATen/Tensor.h>
+
+#include "recon/projector/projector.h"
+
+namespace dxct::recon {
+
+struct Problem {
+  const Projector* projector = nullptr;
+  at::Tensor tau;              // [rays] float32, optical depths
+  at::Tensor weights;          // [rays] float32, w_r >= 0
+  std::vector<double> mu_per_mm;  // known materials, label order
+};
+
+// Checks shapes, dtypes, finiteness of the weighted data and the material
+// list; throws std::invalid_argument naming the problem.
+void validate_problem(const Problem& problem);
+
+// Called after each iteration (1-based); return false to stop early.
+using ProgressCallback = std::function<bool(int iteration, int total)>;
+
+// Threshold a continuous attenuation volume at the midpoints between the
+// sorted coefficients; returns uint8 labels in the materials' order.
+at::Tensor threshold_labels(const at::Tensor& mu_volume,
+                            const std::vector<double>& mu_per_mm);
+
+}  // namespace dxct::recon

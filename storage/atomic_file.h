@@ -1,0 +1,21 @@
+// Atomic file output: write to a temporary file beside the target, flush and
+// fsync it, then rename over the target. A reader sees the old file or the
+// whole new one, never a half-written one.
+#pragma once
+
+#include <filesystem>
+#include <functional>
+#include <string>
+
+namespace dxct::storage {
+
+// Calls write(tmp_path) to produce the file, then syncs and renames it to
+// path. On any failure the temporary file is removed and std::runtime_error
+// names the path and the reason (e.g. "No space left on device").
+void write_atomic(const std::filesystem::path& path,
+                  const std::function<void(const std::filesystem::path&)>& write);
+
+void write_text_atomic(const std::filesystem::path& path,
+                       const std::string& text);
+
+}  // namespace dxct::storage

@@ -1,0 +1,24 @@
+// Multi-page TIFF I/O (OpenCV), atomic writes.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+namespace dxct::storage {
+
+// All pages of a TIFF, as stored (CV_8U, CV_16U or CV_32F single channel).
+// Throws ScanError naming the file when it is missing or unreadable.
+std::vector<cv::Mat> read_tiff_pages(const std::filesystem::path& path);
+
+// Pages of a folder of single-page TIFFs (*.tif, *.tiff), in file-name order.
+std::vector<cv::Mat> read_tiff_folder(const std::filesystem::path& folder);
+
+// Writes pages to path.tmp-XXXX then renames over path: a reader never sees
+// a half-written file. Throws std::runtime_error when the write fails.
+void write_tiff_pages(const std::filesystem::path& path,
+                      const std::vector<cv::Mat>& pages);
+
+}  // namespace dxct::storage

@@ -1,0 +1,223 @@
+// The fast closed-form gradient against a literal Listing-1 implementation,
+// and end-to-end behaviour of the categorical solver on small scenes.
+#include "recon/solvers/categorical_solver.h"
+
+#include <cmath>
+
+#include <ATen/ATen.h>
+#include <gtest/gtest.h>
+
+#include "recon/projector/cpu_ray_projector.h"
+#include "recon/projector/kernel_geometry.h"
+#include "recon/projector/ray_tracing.h"
+#include "recon/solvers/sirt_solver.h"
+
+namespace dxct::recon {
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+
+ProjectionGeometry circular(GeometryType type, int n, int64_t cols, int64_t rows = 1) {
+  CircularGeometry c;
+  c.type = type;
+  c.cols = cols;
+  c.rows = rows;
+  c.source_origin_mm = 50;
+  c.origin_detector_mm = 30;
+  for (int k = 0; k < n; ++k) c.angles_rad.push_back(0.1 + 2 * kPi * k / n);
+  return expand(c);
+}
+
+VolumeGeometry vol(int64_t nz, int64_t ny, int64_t nx) {
+  VolumeGeometry v;
+  v.nz = nz;
+  v.ny = ny;
+  v.nx = nx;
+  return v;
+}
+
+// Listing 1 of the paper, literally: per ray, pass 1 accumulates tau with the
+// surrogate values, pass 2 evaluates every voxel's m clamped residuals.
+// Returns g[i, k] = sum over rays through i of w_r (tau_i(k) - tau_ref)^2.
+std::vector<double> listing1_gradient(const ProjectionGeometry& g, const VolumeGeometry& v,
+                                      const std::vector<double>& mu_hat,
+                                      const std::vector<double>& tau_ref,
+                                      const std::vector<double>& w,
+                                      const std::vector<double>& mu) {
+  const auto grid = grid_desc(v);
+  const auto projs = projection_descs(g);
+  const size_t m = mu.size();
+  std::vector<double> grad(static_cast<size_t>(v.voxel_count()) * m, 0.0);
+  int64_t r = 0;
+  for (size_t p = 0; p < projs.size(); ++p)
+    for (int64_t row = 0; row < g.rows; ++row)
+      for (int64_t col = 0; col < g.cols; ++col, ++r) {
+        const auto ray = kernel::make_ray(projs[p], is_parallel(g.type), row, col, g.rows, g.cols);
+        double tau = 0.0;
+        kernel::trace(grid, ray, [&](int64_t i, double len) { tau += mu_hat[i] * len; });
+        kernel::trace(grid, ray, [&](int64_t i, double len) {
+          const double tau_base = tau - mu_hat[i] * len;
+          for (size_t k = 0; k < m; ++k) {
+            const double tau_k = tau_base + mu[k] * len;
+            grad[i * m + k] += w[r] * (tau_k - tau_ref[r]) * (tau_k - tau_ref[r]);
+          }
+        });
+      }
+  return grad;
+}
+
+void expect_fast_gradient_matches_listing1(const ProjectionGeometry& g, const VolumeGeometry& v,
+                                           bool mode_surrogate) {
+  const std::vector<double> mu = {0.0, 0.013, 0.021, 0.05};
+  const int64_t n = v.voxel_count(), m = 4;
+  CpuRayProjector a(g, v);
+  at::manual_seed(3);
+  at::Tensor theta = at::rand({n, m}, at::kFloat);
+  theta = theta / theta.sum(1, true);
+  const at::Tensor mu_t = at::tensor(std::vector<float>(mu.begin(), mu.end()));
+  const at::Tensor mu_hat = mode_surrogate ? mu_t.index_select(0, theta.argmax(1))
+                                           : at::matmul(theta, mu_t);
+  const at::Tensor tau_ref = a.forward(at::rand({n}, at::kFloat) * 0.05).reshape({-1});
+  at::Tensor w = at::rand({g.ray_count()}, at::kFloat);
+  w.index_put_({0}, 0.0f);  // a left-out ray
+  const at::Tensor e = a.forward(mu_hat).reshape({-1}) - tau_ref;
+  const at::Tensor b = a.back(w * e);
+  const at::Tensor c = a.back_squared(w);
+  const double scale = 0.37;
+  const at::Tensor fast = modified_ideal_gradient(theta, mu_hat, b, c, mu, scale);
+
+  auto to_vec = [](const at::Tensor& t) {
+    const at::Tensor d = t.to(at::kDouble).contiguous().reshape({-1});
+    return std::vector<double>(d.data_ptr<double>(), d.data_ptr<double>() + d.numel());
+  };
+  const auto th = to_vec(theta);
+  const auto ref = listing1_gradient(g, v, to_vec(mu_hat), to_vec(tau_ref), to_vec(w), mu);
+  double max_abs = 0.0, max_err = 0.0;
+  const auto fast_v = to_vec(fast);
+  for (int64_t i = 0; i < n; ++i) {
+    double mean = 0.0;
+    for (int64_t k = 0; k < m; ++k) mean += th[i * m + k] * ref[i * m + k];
+    for (int64_t k = 0; k < m; ++k) {
+      const double expected = scale * (ref[i * m + k] - mean);
+      max_abs = std::max(max_abs, std::abs(expected));
+      max_err = std::max(max_err, std::abs(expected - fast_v[i * m + k]));
+    }
+  }
+  ASSERT_GT(max_abs, 0.0);
+  EXPECT_LT(max_err / max_abs, 1e-5) << to_string(g.type) << " max err " << max_err
+                                     << " of " << max_abs;
+}
+
+TEST(CategoricalGradient, MatchesListing1Parallel2d) {
+  expect_fast_gradient_matches_listing1(circular(GeometryType::parallel2d, 9, 21), vol(1, 14, 16), false);
+}
+TEST(CategoricalGradient, MatchesListing1Fan2dModeSurrogate) {
+  expect_fast_gradient_matches_listing1(circular(GeometryType::fan2d, 7, 25), vol(1, 15, 13), true);
+}
+TEST(CategoricalGradient, MatchesListing1Cone3d) {
+  expect_fast_gradient_matches_listing1(circular(GeometryType::cone3d, 5, 13, 11), vol(6, 7, 8), false);
+}
+
+// A small 2D scene: a disc of material 2 with an inner square of material 1.
+struct Scene {
+  ProjectionGeometry geometry;
+  VolumeGeometry volume;
+  std::vector<double> mu{0.0, 0.02, 0.04};
+  at::Tensor truth;  // [N] int64
+};
+
+Scene small_scene(int views, int64_t n = 32) {
+  Scene s;
+  s.geometry = circular(GeometryType::parallel2d, views, 48);
+  s.volume = vol(1, n, n);
+  s.truth = at::zeros({n * n}, at::kLong);
+  auto t = s.truth.accessor<int64_t, 1>();
+  for (int64_t i = 0; i < n; ++i)
+    for (int64_t j = 0; j < n; ++j) {
+      const double x = j - (n - 1) / 2.0, y = (n - 1) / 2.0 - i;
+      if (x * x + y * y < 0.16 * n * n) t[i * n + j] = 2;
+      if (std::abs(x - 2) < 0.12 * n && std::abs(y + 1) < 0.1 * n) t[i * n + j] = 1;
+    }
+  return s;
+}
+
+TEST(CategoricalSolver, ReconstructsASmallSceneAndStaysOnTheSimplex) {
+  Scene s = small_scene(12);
+  CpuRayProjector a(s.geometry, s.volume);
+  const at::Tensor mu = at::tensor(std::vector<float>{0.0f, 0.02f, 0.04f});
+  Problem p{&a, a.forward(mu.index_select(0, s.truth)).reshape({-1}), {}, s.mu};
+  p.weights = at::ones_like(p.tau);
+  CategoricalOptions o;
+  o.iterations = 400;
+  CategoricalSolver solver(p, o);
+  const auto r = solver.run();
+  const double acc = (r.labels.reshape({-1}).to(at::kLong) == s.truth).to(at::kDouble).mean().item<double>();
+  EXPECT_GT(acc, 0.98);
+  EXPECT_TRUE(r.finite);
+  EXPECT_LT((r.theta.sum(1) - 1).abs().max().item<double>(), 1e-5);
+  EXPECT_GE(r.theta.min().item<double>(), 0.0);
+  EXPECT_GT(r.mean_confidence, 0.95);
+  EXPECT_LT(r.loss_history.back(), r.loss_history.front());
+}
+
+TEST(CategoricalSolver, SurvivesMaskedRaysAndEmptyRays) {
+  Scene s = small_scene(5);
+  CpuRayProjector a(s.geometry, s.volume);
+  Problem p{&a, at::zeros({s.geometry.ray_count()}), at::ones({s.geometry.ray_count()}), s.mu};
+  // Half the rays left out with NaN data: they must not matter.
+  p.weights.slice(0, 0, s.geometry.ray_count() / 2).fill_(0.0);
+  p.tau.slice(0, 0, s.geometry.ray_count() / 2).fill_(NAN);
+  CategoricalOptions o;
+  o.iterations = 50;
+  const auto r = CategoricalSolver(p, o).run();
+  EXPECT_TRUE(r.finite);
+  // All-air data gives an all-air segmentation.
+  EXPECT_EQ(r.labels.to(at::kLong).sum().item<int64_t>(), 0);
+}
+
+TEST(CategoricalSolver, RefusesDataWithoutAnyUsableRay) {
+  Scene s = small_scene(3);
+  CpuRayProjector a(s.geometry, s.volume);
+  Problem p{&a, at::zeros({s.geometry.ray_count()}), at::zeros({s.geometry.ray_count()}), s.mu};
+  EXPECT_THROW(CategoricalSolver(p, {}), std::invalid_argument);
+}
+
+TEST(CategoricalSolver, OptionsAreCheckedWithAllowedValues) {
+  try {
+    parse_surrogate("medain");
+    FAIL();
+  } catch (const std::invalid_argument& e) {
+    EXPECT_STREQ(e.what(), "unknown surrogate 'medain'; use one of: expectation, mode, sample");
+  }
+  CategoricalOptions o;
+  o.learning_rate = -1;
+  EXPECT_THROW(o.validate(), std::invalid_argument);
+}
+
+TEST(SirtSolver, ConvergesOnConsistentDataAndClamps) {
+  Scene s = small_scene(40);
+  CpuRayProjector a(s.geometry, s.volume);
+  const at::Tensor mu = at::tensor(std::vector<float>{0.0f, 0.02f, 0.04f});
+  Problem p{&a, a.forward(mu.index_select(0, s.truth)).reshape({-1}), {}, s.mu};
+  p.weights = at::ones_like(p.tau);
+  SirtOptions o;
+  o.iterations = 300;
+  SirtSolver sirt(p, o);
+  const double r0 = sirt.residual();
+  const auto r = sirt.run();
+  EXPECT_LT(r.residual, 0.05 * r0);
+  EXPECT_GE(r.mu.min().item<double>(), 0.0);
+  EXPECT_LE(r.mu.max().item<double>(), 0.04 + 1e-7);
+  const double acc = (r.labels.reshape({-1}).to(at::kLong) == s.truth).to(at::kDouble).mean().item<double>();
+  EXPECT_GT(acc, 0.9);
+}
+
+TEST(Thresholding, UsesMidpointsOfUnsortedMaterials) {
+  const at::Tensor x = at::tensor(std::vector<float>{0.0f, 0.009f, 0.011f, 0.031f, 0.05f});
+  const at::Tensor l = threshold_labels(x, {0.02, 0.0, 0.04});
+  const std::vector<int64_t> expected = {1, 1, 0, 2, 2};
+  for (int i = 0; i < 5; ++i) EXPECT_EQ(l[i].item<int64_t>(), expected[i]) << i;
+}
+
+}  // namespace
+}  // namespace dxct::recon
