@@ -15,6 +15,7 @@
 
 #include <cstdint>
 #include <filesystem>
+#include <limits>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -41,6 +42,9 @@ struct ScanHeader {
   std::string projections;  // path relative to the scan folder
   std::string flat, dark;   // intensity only
   std::string truth;        // empty when absent
+  // data.saturation_counts (intensity only): raw counts at or above it are
+  // invalid; infinity (the default) when absent.
+  double saturation_counts = std::numeric_limits<double>::infinity();
 };
 
 // A scan ready for reconstruction: optical depths and per-pixel weights.

@@ -3,6 +3,7 @@
 
 #include <cstdint>
 #include <filesystem>
+#include <string>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -20,5 +21,9 @@ std::vector<cv::Mat> read_tiff_folder(const std::filesystem::path& folder);
 // a half-written file. Throws std::runtime_error when the write fails.
 void write_tiff_pages(const std::filesystem::path& path,
                       const std::vector<cv::Mat>& pages);
+
+// "float32", "uint16", "uint8 x 3 channels": a page's pixel type for
+// error messages.
+std::string pixel_type_name(const cv::Mat& page);
 
 }  // namespace dxct::storage

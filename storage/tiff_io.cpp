@@ -1,0 +1,167 @@
+#include "storage/tiff_io.h"
+
+#include <algorithm>
+#include <cctype>
+#include <stdexcept>
+#include <string>
+#include <system_error>
+
+#include <opencv2/imgcodecs.hpp>
+
+#include "storage/atomic_file.h"
+#include "storage/scan_folder.h"
+
+namespace dxct::storage {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+std::string lower(std::string s) {
+  std::transform(s.begin(), s.end(), s.begin(),
+                 [](unsigned char c) { return std::tolower(c); });
+  return s;
+}
+
+bool is_tiff_name(const fs::path& path) {
+  const std::string ext = lower(path.extension().string());
+  return ext == ".tif" || ext == ".tiff";
+}
+
+bool supported_page(const cv::Mat& page) {
+  const int depth = page.depth();
+  return page.channels() == 1 &&
+         (depth == CV_8U || depth == CV_16U || depth == CV_32F);
+}
+
+}  // namespace
+
+std::string pixel_type_name(const cv::Mat& page) {
+  std::string depth;
+  switch (page.depth()) {
+    case CV_8U: depth = "uint8"; break;
+    case CV_8S: depth = "int8"; break;
+    case CV_16U: depth = "uint16"; break;
+    case CV_16S: depth = "int16"; break;
+    case CV_32S: depth = "int32"; break;
+    case CV_32F: depth = "float32"; break;
+    case CV_64F: depth = "float64"; break;
+    default: depth = "unknown"; break;
+  }
+  if (page.channels() != 1) {
+    depth += " x " + std::to_string(page.channels()) + " channels";
+  }
+  return depth;
+}
+
+std::vector<cv::Mat> read_tiff_pages(const fs::path& path) {
+  std::error_code ec;
+  if (!fs::exists(path, ec)) {
+    throw ScanError("TIFF file '" + path.string() +
+                    "' not found; check the path (scan.json paths are "
+                    "relative to the scan folder)");
+  }
+  if (!fs::is_regular_file(path, ec)) {
+    throw ScanError("'" + path.string() +
+                    "' is not a regular file; give the path of a TIFF file");
+  }
+  std::vector<cv::Mat> pages;
+  bool ok = false;
+  try {
+    ok = cv::imreadmulti(path.string(), pages, cv::IMREAD_UNCHANGED);
+  } catch (const cv::Exception& e) {
+    throw ScanError("cannot read TIFF '" + path.string() + "': " + e.what() +
+                    "; the file is damaged or not a TIFF");
+  }
+  if (!ok || pages.empty()) {
+    throw ScanError("cannot read TIFF '" + path.string() +
+                    "': the file is truncated, damaged or not a TIFF; "
+                    "rewrite it as a float32, uint16 or uint8 TIFF");
+  }
+  for (size_t p = 0; p < pages.size(); ++p) {
+    if (!supported_page(pages[p])) {
+      throw ScanError("TIFF '" + path.string() + "' page " +
+                      std::to_string(p) + " holds " +
+                      pixel_type_name(pages[p]) +
+                      " pixels; store one channel of float32, uint16 or "
+                      "uint8");
+    }
+  }
+  return pages;
+}
+
+std::vector<cv::Mat> read_tiff_folder(const fs::path& folder) {
+  std::error_code ec;
+  if (!fs::is_directory(folder, ec)) {
+    throw ScanError("TIFF folder '" + folder.string() +
+                    "' not found; check the path (scan.json paths are "
+                    "relative to the scan folder)");
+  }
+  std::vector<fs::path> files;
+  for (const auto& entry : fs::directory_iterator(folder, ec)) {
+    if (entry.is_regular_file() && is_tiff_name(entry.path())) {
+      files.push_back(entry.path());
+    }
+  }
+  if (ec) {
+    throw ScanError("cannot list TIFF folder '" + folder.string() +
+                    "': " + ec.message());
+  }
+  if (files.empty()) {
+    throw ScanError("TIFF folder '" + folder.string() +
+                    "' holds no .tif or .tiff files; put one single-page "
+                    "TIFF per projection there");
+  }
+  std::sort(files.begin(), files.end(),
+            [](const fs::path& a, const fs::path& b) {
+              return a.filename().string() < b.filename().string();
+            });
+  std::vector<cv::Mat> pages;
+  pages.reserve(files.size());
+  for (const auto& file : files) {
+    std::vector<cv::Mat> file_pages = read_tiff_pages(file);
+    if (file_pages.size() != 1) {
+      throw ScanError("TIFF '" + file.string() + "' in a projection folder "
+                      "holds " + std::to_string(file_pages.size()) +
+                      " pages; each file of a folder must hold one page");
+    }
+    pages.push_back(file_pages.front());
+  }
+  return pages;
+}
+
+void write_tiff_pages(const fs::path& path, const std::vector<cv::Mat>& pages) {
+  if (!is_tiff_name(path)) {
+    throw std::runtime_error("cannot write '" + path.string() +
+                             "': the name must end in .tif or .tiff");
+  }
+  if (pages.empty()) {
+    throw std::runtime_error("cannot write '" + path.string() +
+                             "': no pages given");
+  }
+  for (size_t p = 0; p < pages.size(); ++p) {
+    if (pages[p].empty() || !supported_page(pages[p])) {
+      throw std::runtime_error(
+          "cannot write '" + path.string() + "': page " + std::to_string(p) +
+          " is " + (pages[p].empty() ? "empty" : pixel_type_name(pages[p])) +
+          "; pages must be non-empty single-channel float32, uint16 or "
+          "uint8");
+    }
+  }
+  write_atomic(path, [&pages](const fs::path& tmp) {
+    bool ok = false;
+    try {
+      ok = cv::imwritemulti(tmp.string(), pages);
+    } catch (const cv::Exception& e) {
+      throw std::runtime_error(std::string("OpenCV TIFF writer failed: ") +
+                               e.what());
+    }
+    if (!ok) {
+      throw std::runtime_error("OpenCV could not write TIFF '" +
+                               tmp.string() +
+                               "' (disk full or folder not writable?)");
+    }
+  });
+}
+
+}  // namespace dxct::storage
