@@ -1,6 +1,7 @@
 # Geometry, materials and metrics: plain C++, shared by every module.
 add_library(dxct_geometry
-  geometry/geometry.cpp)
+  geometry/geometry.cpp
+  metrics/metrics.cpp)
 target_include_directories(dxct_geometry PUBLIC ${PROJECT_SOURCE_DIR})
 
 # The recon core: projectors and solvers. Depends on libtorch and TBB only.

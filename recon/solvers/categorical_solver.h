@@ -54,7 +54,7 @@ struct CategoricalOptions {
   double learning_rate = 2e-2;
   double momentum = 0.9;   // sgd with momentum
   int iterations = 2000;
-  double tv_weight = 0.02;  // relative to the normalized data term
+  double tv_weight = 0.08;  // relative to the normalized data term
   double tv_epsilon = 1e-3;
   InitKind init = InitKind::sirt;
   int init_sirt_iterations = 50;

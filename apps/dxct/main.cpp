@@ -1,0 +1,70 @@
+// dxct: discrete X-ray CT reconstruction. Subcommands: phantom, simulate,
+// reconstruct. Errors print one line naming the problem and exit with 2.
+#include <exception>
+#include <iostream>
+
+#include <CLI/CLI.hpp>
+#include <spdlog/spdlog.h>
+
+#include "apps/dxct/commands.h"
+
+int main(int argc, char** argv) {
+  using namespace dxct::apps;
+  CLI::App app{"dxct: discrete X-ray CT reconstruction with categorical material distributions"};
+  app.require_subcommand(1);
+  bool verbose = false;
+  app.add_flag("-v,--verbose", verbose, "debug logging");
+
+  PhantomCommand ph;
+  auto* phantom = app.add_subcommand("phantom", "write a benchmark phantom and a template scan");
+  phantom->add_option("--out", ph.out, "output folder (labels.tif, scan.json template)")->required();
+  phantom->add_option("--kind", ph.kind, "pattern: rings, spokes, holes, lattice, turbine, mixed");
+  phantom->add_option("--size", ph.size, "grid size in voxels per side");
+  phantom->add_option("--materials", ph.materials, "number of materials (evenly spaced mu)");
+  phantom->add_option("--dims", ph.dims, "2 or 3 (3D: the 2D pattern rotated about z)");
+  phantom->add_option("--seed", ph.seed, "random seed of the pattern");
+  phantom->add_option("--supersample", ph.supersample, "phantom this many times finer than the grid");
+  phantom->add_option("--geometry", ph.geometry, "parallel2d, fan2d, parallel3d, cone3d");
+  phantom->add_option("--views", ph.views, "number of projections");
+  phantom->add_option("--angles", ph.angles, "golden (golden ratio over 360 deg) or arc (uniform)");
+  phantom->add_option("--arc-deg", ph.arc_deg, "arc of --angles arc, degrees");
+  phantom->add_option("--detector-cols", ph.detector_cols, "detector columns (default 1.5 x size)");
+  phantom->add_option("--detector-rows", ph.detector_rows, "detector rows, 3D (default 1.5 x size)");
+  phantom->add_option("--mu-max", ph.mu_max_per_mm, "largest attenuation, 1/mm");
+  phantom->add_option("--voxel-mm", ph.voxel_mm, "voxel size, mm");
+
+  SimulateCommand sim;
+  auto* simulate = app.add_subcommand("simulate", "render a phantom through the forward model");
+  simulate->add_option("--like", sim.like, "template scan folder or scan.json")->required();
+  simulate->add_option("--phantom", sim.phantom, "uint8 label TIFF")->required();
+  simulate->add_option("--out", sim.out, "scan folder to write")->required();
+  simulate->add_option("--photons", sim.photons, "photons per detector pixel (Poisson noise)");
+  simulate->add_option("--seed", sim.seed, "noise seed");
+
+  ReconstructCommand rc;
+  bool no_progress = false;
+  auto* reconstruct = app.add_subcommand("reconstruct", "reconstruct a scan folder");
+  reconstruct->add_option("scan", rc.scan, "scan folder")->required();
+  reconstruct->add_option("--out", rc.out, "output folder")->required();
+  reconstruct->add_option("--method", rc.method, "categorical (default), sirt, fbp");
+  reconstruct->add_option("--iterations", rc.iterations, "iterations (overrides the config)");
+  reconstruct->add_option("--config", rc.config, "JSON config (see configs/default.json)");
+  reconstruct->add_option("--projector", rc.projector, "auto, ray, matrix, cuda");
+  reconstruct->add_flag("--no-progress", no_progress, "no progress bar");
+
+  CLI11_PARSE(app, argc, argv);
+  spdlog::set_level(verbose ? spdlog::level::debug : spdlog::level::info);
+  spdlog::set_pattern("%^[%l]%$ %v");
+  try {
+    if (*phantom) run_phantom(ph);
+    if (*simulate) run_simulate(sim);
+    if (*reconstruct) {
+      rc.progress = !no_progress;
+      run_reconstruct(rc);
+    }
+  } catch (const std::exception& e) {
+    std::cerr << "error: " << e.what() << "\n";
+    return 2;
+  }
+  return 0;
+}

@@ -1,0 +1,34 @@
+// Reconstruction settings from a JSON config file (--config F). Every key is
+// optional; unknown keys are refused with the list of allowed ones. The
+// built-in defaults equal configs/default.json.
+//
+// {
+//   "projector": "auto" | "ray" | "matrix" | "cuda",
+//   "categorical": { "iterations", "learning_rate", "tv_weight",
+//                    "tv_epsilon", "surrogate", "simplex", "optimizer",
+//                    "momentum", "init", "init_sirt_iterations", "seed" },
+//   "sirt": { "iterations" }
+// }
+#pragma once
+
+#include <filesystem>
+#include <string>
+
+#include <nlohmann/json_fwd.hpp>
+
+#include "recon/solvers/categorical_solver.h"
+#include "recon/solvers/sirt_solver.h"
+
+namespace dxct::apps {
+
+struct ReconConfig {
+  std::string projector = "auto";
+  recon::CategoricalOptions categorical;
+  recon::SirtOptions sirt;
+};
+
+ReconConfig parse_recon_config(const nlohmann::json& json);
+ReconConfig load_recon_config(const std::filesystem::path& path);
+nlohmann::json to_json(const ReconConfig& config);
+
+}  // namespace dxct::apps

@@ -1,0 +1,157 @@
+#include <chrono>
+#include <cmath>
+#include <stdexcept>
+
+#include <ATen/ATen.h>
+#include <nlohmann/json.hpp>
+#include <spdlog/spdlog.h>
+
+#include "apps/dxct/commands.h"
+#include "apps/dxct/outputs.h"
+#include "apps/dxct/progress_bar.h"
+#include "apps/dxct/recon_config.h"
+#include "recon/metrics/metrics.h"
+#include "recon/projector/projector.h"
+#include "recon/solvers/categorical_solver.h"
+#include "recon/solvers/fbp_solver.h"
+#include "recon/solvers/sirt_solver.h"
+#include "storage/atomic_file.h"
+#include "storage/scan_folder.h"
+
+namespace dxct::apps {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+at::Tensor to_tensor(const std::vector<float>& values) {
+  return at::from_blob(const_cast<float*>(values.data()), {static_cast<int64_t>(values.size())},
+                       at::kFloat)
+      .clone();
+}
+
+std::vector<uint8_t> to_vector(const at::Tensor& labels) {
+  const at::Tensor l = labels.to(at::kByte).contiguous().reshape({-1});
+  return std::vector<uint8_t>(l.data_ptr<uint8_t>(), l.data_ptr<uint8_t>() + l.numel());
+}
+
+double residual_of(const recon::Problem& p, const at::Tensor& labels) {
+  std::vector<float> mu(p.mu_per_mm.begin(), p.mu_per_mm.end());
+  const at::Tensor x = at::tensor(mu).index_select(0, labels.reshape({-1}).to(at::kLong));
+  const at::Tensor tau = at::where(p.weights > 0, p.tau, at::zeros_like(p.tau));
+  const at::Tensor e = p.projector->forward(x).reshape({-1}) - tau;
+  return (p.weights * e * e).sum().item<double>();
+}
+
+}  // namespace
+
+void run_reconstruct(const ReconstructCommand& c) {
+  ReconConfig config = c.config ? load_recon_config(*c.config) : ReconConfig{};
+  if (c.projector) config.projector = *c.projector;
+  const recon::ProjectorKind projector_kind = recon::parse_projector_kind(config.projector);
+  if (c.method != "categorical" && c.method != "sirt" && c.method != "fbp") {
+    throw std::invalid_argument("unknown method '" + c.method + "'; use one of: categorical, sirt, fbp");
+  }
+  if (c.iterations) {
+    if (*c.iterations < 0) throw std::invalid_argument("--iterations must be >= 0");
+    config.categorical.iterations = *c.iterations;
+    config.sirt.iterations = *c.iterations;
+  }
+
+  const storage::Scan scan = storage::read_scan_folder(c.scan);
+  const auto& h = scan.header;
+  if (scan.invalid.total() > 0) {
+    spdlog::warn("{} of {} detector pixels are invalid and left out of the loss ({} NaN/inf, {} "
+                 "zero or negative counts, {} saturated)",
+                 scan.invalid.total(), scan.tau.size(), scan.invalid.non_finite,
+                 scan.invalid.non_positive, scan.invalid.saturated);
+  }
+  recon::ProjectorOptions po;
+  po.kind = projector_kind;
+  const auto t_setup = Clock::now();
+  const auto projector = recon::make_projector(h.geometry, h.volume, po);
+  recon::Problem problem;
+  problem.projector = projector.get();
+  problem.tau = to_tensor(scan.tau);
+  problem.weights = to_tensor(scan.weights);
+  for (const auto& m : h.materials) problem.mu_per_mm.push_back(m.mu_per_mm);
+  spdlog::info("{}: {} {} projections of {} x {}, volume {} x {} x {}, {} materials, projector {}",
+               c.scan.string(), h.geometry.projection_count(), recon::to_string(h.geometry.type),
+               h.geometry.rows, h.geometry.cols, h.volume.nz, h.volume.ny, h.volume.nx,
+               h.materials.size(), projector->name());
+
+  nlohmann::json summary;
+  summary["method"] = c.method;
+  summary["projector"] = projector->name();
+  summary["projections"] = h.geometry.projection_count();
+  summary["invalid_pixels"] = scan.invalid.total();
+  at::Tensor labels;
+  int iterations = 0;
+  const auto t0 = Clock::now();
+  {
+    ProgressBar bar(c.method, c.progress);
+    auto progress = [&](int done, int total) {
+      bar.update(done, total);
+      return true;
+    };
+    if (c.method == "categorical") {
+      recon::CategoricalSolver solver(problem, config.categorical);
+      const auto r = solver.run(progress);
+      labels = r.labels;
+      iterations = r.iterations;
+      summary["loss"] = r.loss_history.empty() ? 0.0 : r.loss_history.back();
+      summary["mean_confidence"] = r.mean_confidence;
+      summary["confident_fraction"] = r.confident_fraction;
+      summary["data_scale"] = solver.data_scale();
+      // Converged: finite, and the distribution has concentrated.
+      summary["converged"] = r.finite && r.confident_fraction > 0.99;
+      summary["config"] = to_json(config);
+      if (!r.finite) {
+        throw std::runtime_error("the categorical solver diverged (NaN/inf) after " +
+                                 std::to_string(r.iterations) +
+                                 " iterations; lower categorical.learning_rate in the config");
+      }
+      if (r.confident_fraction <= 0.99) {
+        spdlog::warn("not converged: only {:.1f}% of voxels have max theta > 0.99 (mean {:.3f}); "
+                     "run more --iterations, or the data may fit several segmentations equally",
+                     100 * r.confident_fraction, r.mean_confidence);
+      }
+    } else if (c.method == "sirt") {
+      recon::SirtSolver sirt(problem, config.sirt);
+      const auto r = sirt.run(progress);
+      labels = r.labels;
+      iterations = r.iterations;
+      summary["config"] = {{"sirt", {{"iterations", config.sirt.iterations}}}};
+    } else {
+      labels = recon::reconstruct_fbp(problem).labels;
+      iterations = 1;
+    }
+  }
+  const double seconds = std::chrono::duration<double>(Clock::now() - t0).count();
+  summary["iterations"] = iterations;
+  summary["seconds"] = seconds;
+  summary["setup_seconds"] = std::chrono::duration<double>(t0 - t_setup).count();
+  summary["seconds_per_iteration"] = iterations > 0 ? seconds / iterations : 0.0;
+  const double residual = residual_of(problem, labels);
+  const at::Tensor tau_used = at::where(problem.weights > 0, problem.tau, at::zeros_like(problem.tau));
+  const double data_norm = (problem.weights * tau_used * tau_used).sum().item<double>();
+  summary["residual"] = residual;
+  summary["relative_residual"] = data_norm > 0 ? std::sqrt(residual / data_norm) : 0.0;
+
+  const std::vector<uint8_t> out_labels = to_vector(labels);
+  if (!scan.truth.empty()) {
+    const auto s = recon::score_segmentation(out_labels, scan.truth, static_cast<int>(h.materials.size()));
+    summary["accuracy"] = s.accuracy;
+    summary["mean_iou"] = s.mean_iou;
+    summary["rnmp"] = s.rnmp;
+    spdlog::info("accuracy {:.2f}%, mean IoU {:.4f}, rNMP {:.4f}", 100 * s.accuracy, s.mean_iou, s.rnmp);
+  }
+  std::filesystem::create_directories(c.out);
+  write_labels_tiff(c.out / "labels.tif", out_labels, h.volume);
+  summary["images"] = write_label_previews(c.out, out_labels, h.volume, static_cast<int>(h.materials.size()));
+  storage::write_text_atomic(c.out / "summary.json", summary.dump(2) + "\n");
+  spdlog::info("{} finished: {} iterations in {:.2f} s; wrote {}", c.method, iterations, seconds,
+               (c.out / "labels.tif").string());
+}
+
+}  // namespace dxct::apps

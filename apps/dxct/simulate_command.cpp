@@ -1,0 +1,137 @@
+#include <cmath>
+#include <fstream>
+#include <random>
+#include <stdexcept>
+
+#include <ATen/ATen.h>
+#include <nlohmann/json.hpp>
+#include <spdlog/spdlog.h>
+
+#include "acquisition/simulation/phantom.h"
+#include "apps/dxct/commands.h"
+#include "recon/projector/projector.h"
+#include "storage/scan_folder.h"
+#include "storage/tiff_io.h"
+
+namespace dxct::apps {
+
+namespace {
+
+// Geometry, volume and materials of a template (a scan folder or a JSON
+// file); its data section, if any, is not read.
+storage::ScanHeader read_template(const std::filesystem::path& like) {
+  const std::filesystem::path file =
+      std::filesystem::is_directory(like) ? like / "scan.json" : like;
+  std::ifstream in(file);
+  if (!in) {
+    throw std::invalid_argument("cannot open template '" + file.string() +
+                                "'; --like takes a scan folder or its scan.json");
+  }
+  nlohmann::json j;
+  try {
+    in >> j;
+  } catch (const nlohmann::json::exception& e) {
+    throw std::invalid_argument("template '" + file.string() + "' is not valid JSON: " + e.what());
+  }
+  j["data"] = {{"kind", "log"}, {"projections", "projections.tif"}};
+  j.erase("truth");
+  return storage::parse_scan_header(j);
+}
+
+std::vector<uint8_t> read_labels(const std::filesystem::path& path, int64_t& nz, int64_t& ny,
+                                 int64_t& nx) {
+  const auto pages = storage::read_tiff_pages(path);
+  if (pages.empty() || pages[0].type() != CV_8U) {
+    throw std::invalid_argument("phantom '" + path.string() + "' must be a uint8 label TIFF");
+  }
+  nz = static_cast<int64_t>(pages.size());
+  ny = pages[0].rows;
+  nx = pages[0].cols;
+  std::vector<uint8_t> labels;
+  labels.reserve(static_cast<size_t>(nz * ny * nx));
+  for (const auto& p : pages) {
+    if (p.rows != ny || p.cols != nx || p.type() != CV_8U) {
+      throw std::invalid_argument("phantom '" + path.string() + "' pages differ in size or type");
+    }
+    for (int i = 0; i < p.rows; ++i) labels.insert(labels.end(), p.ptr<uint8_t>(i), p.ptr<uint8_t>(i) + p.cols);
+  }
+  return labels;
+}
+
+}  // namespace
+
+void run_simulate(const SimulateCommand& c) {
+  storage::ScanHeader h = read_template(c.like);
+  int64_t pz = 0, py = 0, px = 0;
+  const std::vector<uint8_t> labels = read_labels(c.phantom, pz, py, px);
+  const auto& v = h.volume;
+  // The phantom may be an integer factor finer than the template's grid.
+  if (px % v.nx != 0 || py % v.ny != 0 || pz % v.nz != 0 || px / v.nx != py / v.ny ||
+      (v.nz > 1 && pz / v.nz != px / v.nx)) {
+    throw std::invalid_argument("phantom is " + std::to_string(pz) + " x " + std::to_string(py) +
+                                " x " + std::to_string(px) + " but the template volume is " +
+                                std::to_string(v.nz) + " x " + std::to_string(v.ny) + " x " +
+                                std::to_string(v.nx) +
+                                "; the phantom must match it or be an integer multiple of it");
+  }
+  const int factor = static_cast<int>(px / v.nx);
+  for (uint8_t l : labels) {
+    if (l >= h.materials.size()) {
+      throw std::invalid_argument("phantom has label " + std::to_string(l) + " but the template has " +
+                                  std::to_string(h.materials.size()) + " materials");
+    }
+  }
+  if (c.photons && !(*c.photons >= 1 && *c.photons <= 65000)) {
+    throw std::invalid_argument("--photons must be in [1, 65000] (uint16 counts)");
+  }
+
+  recon::VolumeGeometry fine = v;
+  fine.nx = px;
+  fine.ny = py;
+  fine.nz = pz;
+  fine.vx_mm = v.vx_mm / factor;
+  fine.vy_mm = v.vy_mm / factor;
+  fine.vz_mm = v.nz > 1 ? v.vz_mm / factor : v.vz_mm;
+  recon::ProjectorOptions po;
+  const auto projector = recon::make_projector(h.geometry, fine, po);
+  std::vector<float> mu(labels.size());
+  for (size_t i = 0; i < labels.size(); ++i) mu[i] = static_cast<float>(h.materials[labels[i]].mu_per_mm);
+  const at::Tensor x = at::from_blob(mu.data(), {static_cast<int64_t>(mu.size())}, at::kFloat);
+  const at::Tensor tau = projector->forward(x).reshape({-1}).contiguous();
+  const float* tp = tau.data_ptr<float>();
+
+  const std::vector<uint8_t> truth =
+      factor == 1 ? labels : acquisition::downsample_labels(labels, pz, py, px, factor);
+  h.truth = "truth.tif";
+  if (!c.photons) {
+    storage::LogProjections data;
+    data.tau.assign(tp, tp + tau.numel());
+    h.data_kind = "log";
+    h.projections = "projections.tif";
+    storage::write_scan_folder(c.out, h, data, truth);
+  } else {
+    // Counts ~ Poisson(N exp(-tau)) on top of a dark level; flat and dark are
+    // their expected values (as after averaging many calibration frames).
+    const double dark_level = 100.0;
+    std::mt19937_64 rng(c.seed);
+    storage::IntensityProjections data;
+    data.counts.resize(static_cast<size_t>(tau.numel()));
+    for (int64_t r = 0; r < tau.numel(); ++r) {
+      std::poisson_distribution<int64_t> poisson(*c.photons * std::exp(-static_cast<double>(tp[r])));
+      data.counts[r] = static_cast<uint16_t>(std::min<int64_t>(65535, poisson(rng) + static_cast<int64_t>(dark_level)));
+    }
+    const size_t frame = static_cast<size_t>(h.geometry.rows * h.geometry.cols);
+    data.flat.assign(frame, static_cast<uint16_t>(std::lround(*c.photons + dark_level)));
+    data.dark.assign(frame, static_cast<uint16_t>(dark_level));
+    h.data_kind = "intensity";
+    h.projections = "projections.tif";
+    h.flat = "flat.tif";
+    h.dark = "dark.tif";
+    storage::write_scan_folder(c.out, h, data, truth);
+  }
+  spdlog::info("simulated {} projections ({} data{}) into {}", h.geometry.projection_count(),
+               h.data_kind, factor > 1 ? ", phantom " + std::to_string(factor) + "x finer" : "",
+               c.out.string());
+}
+
+}  // namespace dxct::apps

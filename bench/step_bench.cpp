@@ -1,0 +1,109 @@
+// Cost of one solver step on the reference scan of the foundation issue:
+// 2D parallel beam, 256 x 256 voxels, 45 views over 180 degrees, 384
+// detector pixels (ASTRA 2.2's single-threaded CPU SIRT with its line
+// projector takes 31-35 ms per step on the 2-core dev machine). Also a 3D
+// cone-beam step with the matrix-free projector.
+//
+//   build/bench/dxct_step_bench
+#include <cmath>
+
+#include <ATen/ATen.h>
+#include <ATen/Parallel.h>
+#include <benchmark/benchmark.h>
+
+#include "recon/projector/projector.h"
+#include "recon/solvers/categorical_solver.h"
+#include "recon/solvers/sirt_solver.h"
+
+namespace {
+
+using namespace dxct::recon;
+
+struct Scene {
+  std::unique_ptr<Projector> projector;
+  Problem problem;
+};
+
+Scene make_scene(bool three_d, ProjectorKind kind) {
+  CircularGeometry c;
+  VolumeGeometry v;
+  if (!three_d) {
+    c.type = GeometryType::parallel2d;
+    c.cols = 384;
+    for (int k = 0; k < 45; ++k) c.angles_rad.push_back(M_PI * k / 45);
+    v.ny = v.nx = 256;
+  } else {
+    c.type = GeometryType::cone3d;
+    c.cols = c.rows = 96;
+    c.source_origin_mm = 256;
+    c.origin_detector_mm = 128;
+    c.spacing_u_mm = c.spacing_v_mm = 1.5;
+    for (int k = 0; k < 40; ++k) c.angles_rad.push_back(2 * M_PI * k / 40);
+    v.nz = v.ny = v.nx = 64;
+  }
+  Scene s;
+  ProjectorOptions o;
+  o.kind = kind;
+  s.projector = make_projector(expand(c), v, o);
+  // A disc / cylinder of two materials in air.
+  at::Tensor x = at::zeros({v.nz, v.ny, v.nx});
+  const at::Tensor yy = at::linspace(-1, 1, v.ny).reshape({1, v.ny, 1});
+  const at::Tensor xx = at::linspace(-1, 1, v.nx).reshape({1, 1, v.nx});
+  const at::Tensor r2 = yy * yy + xx * xx;
+  x = at::where(r2 < 0.64, at::full_like(x, 0.02), x);
+  x = at::where(r2 < 0.16, at::full_like(x, 0.04), x);
+  s.problem.projector = s.projector.get();
+  s.problem.tau = s.projector->forward(x).reshape({-1});
+  s.problem.weights = at::ones_like(s.problem.tau);
+  s.problem.mu_per_mm = {0.0, 0.01, 0.02, 0.03, 0.04, 0.05};
+  return s;
+}
+
+void BM_SirtStep2d(benchmark::State& state) {
+  Scene s = make_scene(false, ProjectorKind::matrix);
+  SirtSolver sirt(s.problem, {});
+  for (auto _ : state) sirt.step();
+  state.SetLabel(s.projector->name());
+}
+
+void BM_CategoricalStep2d(benchmark::State& state) {
+  Scene s = make_scene(false, ProjectorKind::matrix);
+  CategoricalOptions o;
+  o.init = InitKind::uniform;
+  CategoricalSolver solver(s.problem, o);
+  for (auto _ : state) solver.step();
+  state.SetLabel(s.projector->name());
+}
+
+void BM_ForwardBack2dRay(benchmark::State& state) {
+  Scene s = make_scene(false, ProjectorKind::ray);
+  const at::Tensor x = at::rand({256 * 256});
+  for (auto _ : state) benchmark::DoNotOptimize(s.projector->back(s.projector->forward(x)));
+  state.SetLabel(s.projector->name());
+}
+
+void BM_SirtStep3dCone(benchmark::State& state) {
+  Scene s = make_scene(true, ProjectorKind::ray);
+  SirtSolver sirt(s.problem, {});
+  for (auto _ : state) sirt.step();
+  state.SetLabel(s.projector->name());
+}
+
+void BM_CategoricalStep3dCone(benchmark::State& state) {
+  Scene s = make_scene(true, ProjectorKind::ray);
+  CategoricalOptions o;
+  o.init = InitKind::uniform;
+  CategoricalSolver solver(s.problem, o);
+  for (auto _ : state) solver.step();
+  state.SetLabel(s.projector->name());
+}
+
+BENCHMARK(BM_SirtStep2d)->Unit(benchmark::kMillisecond)->MinTime(2.0);
+BENCHMARK(BM_CategoricalStep2d)->Unit(benchmark::kMillisecond)->MinTime(2.0);
+BENCHMARK(BM_ForwardBack2dRay)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_SirtStep3dCone)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_CategoricalStep3dCone)->Unit(benchmark::kMillisecond);
+
+}  // namespace
+
+BENCHMARK_MAIN();

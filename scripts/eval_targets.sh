@@ -1,0 +1,42 @@
+#!/usr/bin/env bash
+# Measures the foundation targets on freshly generated phantoms (seeds given
+# on the command line, default 101 102 — not the seeds used for tuning) and
+# prints a markdown table: case, seed, categorical and SIRT accuracy, seconds.
+#   scripts/eval_targets.sh [DXCT_BINARY] [SEEDS...]
+set -euo pipefail
+DXCT=${1:-build/apps/dxct/dxct}
+shift || true
+SEEDS=${*:-101 102}
+WORK=$(mktemp -d)
+trap 'rm -rf "$WORK"' EXIT
+
+run_case() {  # name, seed, phantom flags..., -- simulate flags...
+  local name=$1 seed=$2; shift 2
+  local pflags=() sflags=()
+  while [ $# -gt 0 ] && [ "$1" != "--" ]; do pflags+=("$1"); shift; done
+  [ $# -gt 0 ] && shift
+  sflags=("$@")
+  local d="$WORK/$name-$seed"
+  "$DXCT" phantom --out "$d/ph" --seed "$seed" "${pflags[@]}" >/dev/null
+  "$DXCT" simulate --like "$d/ph" --phantom "$d/ph/labels.tif" --out "$d/scan" "${sflags[@]}" >/dev/null
+  "$DXCT" reconstruct "$d/scan" --out "$d/cat" --no-progress >/dev/null 2>&1
+  "$DXCT" reconstruct "$d/scan" --out "$d/sirt" --method sirt --no-progress >/dev/null 2>&1
+  python3 - "$name" "$seed" "$d" <<'PY'
+import json, sys
+name, seed, d = sys.argv[1:4]
+c = json.load(open(f"{d}/cat/summary.json")); s = json.load(open(f"{d}/sirt/summary.json"))
+print(f"| {name} | {seed} | {100*c['accuracy']:.2f} | {100*s['accuracy']:.2f} | "
+      f"{100*(c['accuracy']-s['accuracy']):+.2f} | {c['seconds']:.1f} |")
+PY
+}
+
+echo "| case | seed | categorical % | SIRT % | gain | categorical s |"
+echo "|---|---|---|---|---|---|"
+for seed in $SEEDS; do
+  run_case par20 "$seed" --size 128 --materials 5 --views 20 --angles golden
+  run_case arc120 "$seed" --size 128 --materials 5 --views 45 --angles arc --arc-deg 120
+  run_case arc90 "$seed" --size 128 --materials 5 --views 45 --angles arc --arc-deg 90
+  run_case poisson30 "$seed" --size 128 --materials 5 --views 30 --angles golden -- --photons 50000 --seed "$seed"
+  run_case fan30fine "$seed" --size 128 --materials 5 --views 30 --angles golden --geometry fan2d --supersample 2
+  run_case cone48 "$seed" --size 48 --materials 6 --dims 3 --views 12 --angles golden --geometry cone3d
+done

@@ -1,0 +1,129 @@
+// End to end in-process: phantom -> simulate -> reconstruct, and bad input.
+#include "apps/dxct/commands.h"
+
+#include <filesystem>
+#include <fstream>
+#include <random>
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+namespace dxct::apps {
+namespace {
+
+namespace fs = std::filesystem;
+
+class Commands : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() /
+           ("dxct_commands_" + std::to_string(std::random_device{}()));
+    fs::create_directories(dir_);
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+
+  fs::path make_scan(int dims, const std::string& geometry, std::optional<double> photons = {}) {
+    PhantomCommand p;
+    p.out = dir_ / "phantom";
+    p.size = dims == 2 ? 48 : 16;
+    p.dims = dims;
+    p.materials = 3;
+    p.geometry = geometry;
+    p.views = dims == 2 ? 24 : 16;
+    run_phantom(p);
+    SimulateCommand s;
+    s.like = p.out;
+    s.phantom = p.out / "labels.tif";
+    s.out = dir_ / "scan";
+    s.photons = photons;
+    run_simulate(s);
+    return s.out;
+  }
+
+  nlohmann::json read_json(const fs::path& path) {
+    std::ifstream in(path);
+    return nlohmann::json::parse(in);
+  }
+
+  fs::path dir_;
+};
+
+TEST_F(Commands, PhantomSimulateReconstruct2d) {
+  const fs::path scan = make_scan(2, "parallel2d");
+  ASSERT_TRUE(fs::exists(scan / "scan.json"));
+  ASSERT_TRUE(fs::exists(scan / "truth.tif"));
+  for (const std::string method : {"categorical", "sirt", "fbp"}) {
+    ReconstructCommand r;
+    r.scan = scan;
+    r.out = dir_ / ("out_" + method);
+    r.method = method;
+    r.iterations = method == "categorical" ? 400 : 50;
+    r.progress = false;
+    run_reconstruct(r);
+    ASSERT_TRUE(fs::exists(r.out / "labels.tif")) << method;
+    ASSERT_TRUE(fs::exists(r.out / "labels.png")) << method;
+    const auto summary = read_json(r.out / "summary.json");
+    for (const char* key : {"method", "iterations", "seconds", "seconds_per_iteration", "residual",
+                            "accuracy", "mean_iou", "rnmp"}) {
+      EXPECT_TRUE(summary.contains(key)) << method << " " << key;
+    }
+    EXPECT_EQ(summary["method"], method);
+    if (method == "categorical") EXPECT_GT(summary["accuracy"].get<double>(), 0.97);
+    if (method == "sirt") EXPECT_GT(summary["accuracy"].get<double>(), 0.7);
+  }
+}
+
+TEST_F(Commands, NoisyIntensityFanBeam) {
+  const fs::path scan = make_scan(2, "fan2d", 5e4);
+  ASSERT_TRUE(fs::exists(scan / "flat.tif"));
+  ReconstructCommand r;
+  r.scan = scan;
+  r.out = dir_ / "out";
+  r.iterations = 400;
+  r.progress = false;
+  run_reconstruct(r);
+  EXPECT_GT(read_json(r.out / "summary.json")["accuracy"].get<double>(), 0.97);
+}
+
+TEST_F(Commands, ConeBeam3dWritesThreeSlices) {
+  const fs::path scan = make_scan(3, "cone3d");
+  ReconstructCommand r;
+  r.scan = scan;
+  r.out = dir_ / "out";
+  r.iterations = 100;
+  r.progress = false;
+  run_reconstruct(r);
+  for (const char* f : {"labels.tif", "labels_axial.png", "labels_coronal.png", "labels_sagittal.png"})
+    EXPECT_TRUE(fs::exists(r.out / f)) << f;
+}
+
+TEST_F(Commands, BadInputWritesNothing) {
+  ReconstructCommand r;
+  r.scan = dir_ / "missing";
+  r.out = dir_ / "out";
+  r.progress = false;
+  EXPECT_ANY_THROW(run_reconstruct(r));
+  EXPECT_FALSE(fs::exists(r.out / "labels.tif"));
+
+  const fs::path scan = make_scan(2, "parallel2d");
+  r.scan = scan;
+  r.method = "medain";
+  EXPECT_THROW(run_reconstruct(r), std::invalid_argument);
+  EXPECT_FALSE(fs::exists(r.out / "labels.tif"));
+
+  // A truncated projections file.
+  fs::resize_file(scan / "projections.tif", fs::file_size(scan / "projections.tif") / 2);
+  r.method = "categorical";
+  EXPECT_ANY_THROW(run_reconstruct(r));
+  EXPECT_FALSE(fs::exists(r.out / "labels.tif"));
+
+  SimulateCommand s;
+  s.like = dir_ / "phantom";
+  s.phantom = dir_ / "phantom" / "labels.tif";
+  s.out = dir_ / "scan2";
+  s.photons = 1e6;
+  EXPECT_THROW(run_simulate(s), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace dxct::apps
