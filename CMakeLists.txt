@@ -29,7 +29,19 @@ if(TORCH_CUDA_LIBRARIES OR CAFFE2_USE_CUDA)
     set(DXCT_WITH_CUDA ON)
   endif()
 endif()
-message(STATUS "dxct: CUDA projector ${DXCT_WITH_CUDA}")
+# Without a CUDA libtorch the kernels are still compiled when nvcc exists
+# (DXCT_CUDA_COMPILE_CHECK), so CUDA code cannot rot on CPU-only machines.
+option(DXCT_CUDA_COMPILE_CHECK "Compile the CUDA kernels when nvcc is found" ON)
+if(NOT DXCT_WITH_CUDA AND DXCT_CUDA_COMPILE_CHECK)
+  include(CheckLanguage)
+  check_language(CUDA)
+  if(CMAKE_CUDA_COMPILER)
+    enable_language(CUDA)
+  else()
+    set(DXCT_CUDA_COMPILE_CHECK OFF)
+  endif()
+endif()
+message(STATUS "dxct: CUDA projector ${DXCT_WITH_CUDA}, kernel compile check ${DXCT_CUDA_COMPILE_CHECK}")
 
 add_compile_options($<$<COMPILE_LANGUAGE:CXX>:-Wall> $<$<COMPILE_LANGUAGE:CXX>:-Wextra>)
 

@@ -13,12 +13,23 @@ add_library(dxct_recon
   solvers/simplex.cpp
   solvers/total_variation.cpp
   solvers/sirt_solver.cpp
+  solvers/categorical_update.cpp
   solvers/categorical_solver.cpp
   solvers/fbp_solver.cpp)
 target_include_directories(dxct_recon PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(dxct_recon PUBLIC dxct_geometry ${TORCH_LIBRARIES} TBB::tbb)
 
 if(DXCT_WITH_CUDA)
-  target_sources(dxct_recon PRIVATE projector/cuda/cuda_ray_projector.cu)
+  target_sources(dxct_recon PRIVATE projector/cuda/ray_kernels.cu
+                                    projector/cuda/cuda_ray_projector.cpp)
   target_compile_definitions(dxct_recon PUBLIC DXCT_WITH_CUDA=1)
+  set_target_properties(dxct_recon PROPERTIES CUDA_ARCHITECTURES "70;80;90")
+  target_compile_options(dxct_recon PRIVATE $<$<COMPILE_LANGUAGE:CUDA>:--extended-lambda>)
+elseif(DXCT_CUDA_COMPILE_CHECK)
+  # No CUDA libtorch, but nvcc is here: compile the kernels anyway so that
+  # they keep building (they are not linked into anything).
+  add_library(dxct_cuda_kernels_check OBJECT projector/cuda/ray_kernels.cu)
+  target_include_directories(dxct_cuda_kernels_check PRIVATE ${PROJECT_SOURCE_DIR})
+  set_target_properties(dxct_cuda_kernels_check PROPERTIES CUDA_ARCHITECTURES "80")
+  target_compile_options(dxct_cuda_kernels_check PRIVATE --extended-lambda)
 endif()

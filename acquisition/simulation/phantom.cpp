@@ -5,7 +5,7 @@
 //     coordinates [-1, 1]^2 (x right, y up) inside the object disc of radius
 //     0.9, painter's style: a later shape covers an earlier one. Each shape
 //     paints an abstract "slot" (0 = air); thicknesses are multiples of the
-//     minimum feature width f (feature_width: 3.2 pixels at size 128).
+//     minimum feature width f = kFeatureWidth (3.2 pixels at size 128).
 //  2. The slots are measured on a fixed raster, both as 2D area and as the
 //     volume of the body of revolution that make_phantom_3d builds, and are
 //     given labels 1..m-1 largest first, each to the least filled label that
@@ -42,6 +42,10 @@ constexpr int64_t kMinSize = 16;
 constexpr int64_t kMaxSide2d = 8192;
 constexpr int64_t kMaxSide3d = 1024;
 constexpr int kBalanceRaster = 256;
+// Minimum feature width in normalized units (the image spans 2): 3.2 pixels
+// at size 128, 2 at 80, 1.6 at 64. The geometry does not depend on the size,
+// so a seed gives the same object at every size and supersampling.
+constexpr double kFeatureWidth = 0.05;
 // Least share of the object each solid label should get, by 2D area and by
 // volume of the body of revolution (smaller: central parts hold little).
 constexpr double kTargetArea = 0.03;
@@ -270,9 +274,8 @@ Shape hole_grid(const HoleGridParams& g) {
     }
     const double d2 = (lx - cx) * (lx - cx) + (ly - cy) * (ly - cy);
     if (d2 > g.hole_radius * g.hole_radius) return -1;
-    if (!g.keep_out.empty() &&
-        !clear_of(g.keep_out, c * cx - s * cy, s * cx + c * cy,
-                  g.hole_radius)) {
+    if (!g.keep_out.empty() && !clear_of(g.keep_out, c * cx - s * cy,
+                                         s * cx + c * cy, g.hole_radius)) {
       return -1;
     }
     if (g.bore_radius > 0.0 && d2 >= g.bore_radius * g.bore_radius) {
@@ -320,19 +323,17 @@ Shape cell_grid(const CellGridParams& g) {
         p.r < g.wall_split_radius ? g.wall_slot_inner : g.wall_slot_outer;
     const double cr = std::sqrt(cx * cx + cy * cy);
     // A band starting at the centre has no inner edge to clip against.
-    const double lo = g.band_min > 0.0
-                          ? g.band_min + g.margin_in + 2.0 * g.wall_half
-                          : -1.0;
+    const double lo =
+        g.band_min > 0.0 ? g.band_min + g.margin_in + 2.0 * g.wall_half : -1.0;
     const double hi = g.band_max - g.margin_out - 2.0 * g.wall_half;
     const bool open = cr >= lo && cr <= hi && p.r >= lo && p.r <= hi &&
                       norm < g.apothem - g.wall_half;
     if (!open) return wall;
     // Keep-out discs clip cells like the band edges do, and cells centred
     // close to one (which would leave a sliver) are solid.
-    if (!g.keep_out.empty() &&
-        (!clear_of(g.keep_out, p.x, p.y, 0.0) ||
-         !clear_of(g.keep_out, c * cx - s * cy, s * cx + c * cy,
-                   0.5 * g.apothem))) {
+    if (!g.keep_out.empty() && (!clear_of(g.keep_out, p.x, p.y, 0.0) ||
+                                !clear_of(g.keep_out, c * cx - s * cy,
+                                          s * cx + c * cy, 0.25 * g.apothem))) {
       return wall;
     }
     return g.fill(cr, cell_hash(g.salt, ci, cj));
@@ -379,8 +380,8 @@ void build_rings(Pattern& pat, Rng& rng, double f, int materials) {
   if (rng.chance(0.5) && bore_max >= 0.6 * f) {
     pat.add(annulus(0.0, rng.uniform(0.6 * f, bore_max), 0));
   }
-  const int count = rng.integer(std::max(7, materials + 1),
-                                std::max(10, materials + 1));
+  const int count =
+      rng.integer(std::max(7, materials + 1), std::max(10, materials + 1));
   std::vector<double> widths(static_cast<size_t>(count));
   for (double& w : widths) w = rng.uniform(1.0, 2.0);
   const double scale = (kObjectRadius - core_r) /
@@ -397,8 +398,7 @@ void build_rings(Pattern& pat, Rng& rng, double f, int materials) {
   }
   double r = core_r;
   for (int k = 0; k < count; ++k) {
-    const double next =
-        k + 1 == count ? kObjectRadius : r + widths[k] * scale;
+    const double next = k + 1 == count ? kObjectRadius : r + widths[k] * scale;
     pat.add(annulus(r, next, air[k] ? 0 : pat.new_slot()));
     r = next;
   }
@@ -457,7 +457,8 @@ void build_spokes(Pattern& pat, Rng& rng, double f, int) {
 
 // A heat exchanger: a body with dense flow channels (hex or square round
 // holes, or square cells) in the core, a baffle ring, rings of tubes outside
-// it, a shell-side gap and a casing. Some channels and tubes hold a fluid (another material).
+// it, a shell-side gap and a casing. Some channels and tubes hold a fluid
+// (another material).
 void build_holes(Pattern& pat, Rng& rng, double f, int) {
   const double casing_r = kObjectRadius - rng.uniform(1.2, 1.8) * f;
   const double inner_r = rng.uniform(0.34, 0.48);
@@ -633,8 +634,8 @@ void build_lattice(Pattern& pat, Rng& rng, double f, int) {
 
 // Several motifs in one part: a channel or honeycomb core, a ring, square or
 // hex cells, a second ring, blades or tubes, a casing, and pins set across the
-// first ring so that materials of non-neighbouring zones touch. Fluids and fillers
-// recur in several zones.
+// first ring so that materials of non-neighbouring zones touch. Fluids and
+// fillers recur in several zones.
 void build_mixed(Pattern& pat, Rng& rng, double f, int) {
   const double casing_r = kObjectRadius - rng.uniform(1.0, 1.6) * f;
   const double ring1_r = rng.uniform(0.22, 0.27);
@@ -643,8 +644,8 @@ void build_mixed(Pattern& pat, Rng& rng, double f, int) {
   const double ring2_w = rng.uniform(1.0, 1.3) * f;
   const double edge = 0.5 * f;  // solid margin between holes and a ring
   // Blades need room between the second ring and a shroud under the casing.
-  const bool blades = rng.chance(0.5) &&
-                      casing_r - 1.4 * f - (ring2_r + ring2_w) >= 3.0 * f;
+  const bool blades =
+      rng.chance(0.5) && casing_r - 1.4 * f - (ring2_r + ring2_w) >= 3.0 * f;
 
   const int core_body = pat.new_slot();
   const int fluid_a = pat.new_fluid_slot();
@@ -656,7 +657,8 @@ void build_mixed(Pattern& pat, Rng& rng, double f, int) {
   pat.add(annulus(ring2_r, ring2_r + ring2_w, pat.new_slot()));
   pat.add(annulus(casing_r, kObjectRadius, pat.new_slot()));
 
-  // Pins across the rings, alternating two materials; lattices keep clear.
+  // Pins across the first ring, alternating two materials; lattices keep
+  // clear of them.
   std::vector<KeepOut> pins;
   std::vector<int> pin_slots;
   const auto place_pins = [&](double ring_r, double ring_w, int count) {
@@ -742,9 +744,11 @@ void build_mixed(Pattern& pat, Rng& rng, double f, int) {
            kTwoPi * band_lo / blade.count < 2.0 * blade.hw0 * lean + 1.2 * f) {
       --blade.count;
     }
-    // Every third blade is of the second fluid's material.
+    // Every third blade is of the second pins' material.
     blade.slots = {pat.new_slot()};
-    if (blade.count % 3 == 0) blade.slots = {blade.slots[0], blade.slots[0], fluid_b};
+    if (blade.count % 3 == 0) {
+      blade.slots = {blade.slots[0], blade.slots[0], pin_b};
+    }
     pat.add(bars(blade));
   } else {
     // Tubes, mostly empty, in a body.
@@ -753,8 +757,8 @@ void build_mixed(Pattern& pat, Rng& rng, double f, int) {
     pat.add(annulus(band_lo, casing_r, body));
     PolarHolesParams h;
     h.ring_radius = (band_lo + casing_r) / 2.0;
-    h.hole_radius = std::min(rng.uniform(1.5, 1.9) * f,
-                             (casing_r - band_lo) / 2.0 - edge);
+    h.hole_radius =
+        std::min(rng.uniform(1.5, 1.9) * f, (casing_r - band_lo) / 2.0 - edge);
     h.bore_radius = h.hole_radius - rng.uniform(0.9, 1.1) * f;
     if (h.bore_radius >= 0.4 * f) {
       h.count = std::max(3, static_cast<int>(kTwoPi * h.ring_radius /
@@ -804,18 +808,10 @@ class LabelledPattern {
   }
   void assign_labels(int materials, Rng& rng);
 
-  double feature_ = 0.05;
   Pattern pattern_;
   std::vector<Cut> cuts_;
   std::vector<uint8_t> label_of_slot_;
 };
-
-// Minimum feature width in normalized units (the image spans 2): 0.05, i.e.
-// 3.2 pixels at size 128 and 2 pixels at 80, so a seed gives the same object
-// at every size >= 80; below that 2 pixels, up to 0.0625 (size 64).
-double feature_width(int64_t size) {
-  return std::clamp(4.0 / static_cast<double>(size), 0.05, 0.0625);
-}
 
 int kind_index(PatternKind kind) { return static_cast<int>(kind); }
 
@@ -826,8 +822,7 @@ LabelledPattern::LabelledPattern(const PhantomOptions& options) {
              static_cast<uint64_t>(kind_index(options.kind) + 1))) ^
       mix64(static_cast<uint64_t>(options.materials));
   Rng rng(stream);
-  const double f = feature_width(options.size);
-  feature_ = f;
+  const double f = kFeatureWidth * options.feature_scale;
   switch (options.kind) {
     case PatternKind::rings:
       build_rings(pattern_, rng, f, options.materials);
@@ -944,8 +939,8 @@ void LabelledPattern::assign_labels(int materials, Rng& rng) {
             }
           }
           if (taken) continue;
-          if (best < 0 ||
-              label_area[l] + label_vol[l] < label_area[best] + label_vol[best]) {
+          if (best < 0 || label_area[l] + label_vol[l] <
+                              label_area[best] + label_vol[best]) {
             best = l;
           }
         }
@@ -1019,7 +1014,8 @@ void LabelledPattern::assign_labels(int materials, Rng& rng) {
     for (int s : candidates) {
       largest = s;
       median(rs, lo, mid, hi);
-      radial = mid - lo >= 1.5 * feature_ && hi - mid >= 1.5 * feature_;
+      radial =
+          mid - lo >= 1.5 * kFeatureWidth && hi - mid >= 1.5 * kFeatureWidth;
       if (radial) break;
     }
     if (!radial) {
@@ -1050,6 +1046,12 @@ void validate(const PhantomOptions& options, const char* what,
         << kMaxMaterials << " (labels 0..materials-1, 0 = air)";
     throw std::invalid_argument(msg.str());
   }
+  if (!(options.feature_scale >= 1.0 && options.feature_scale <= 4.0)) {
+    std::ostringstream msg;
+    msg << what << ": feature_scale " << options.feature_scale
+        << " is outside the supported range [1, 4]";
+    throw std::invalid_argument(msg.str());
+  }
   if (options.supersample < 1) {
     std::ostringstream msg;
     msg << what << ": supersample " << options.supersample
@@ -1058,13 +1060,14 @@ void validate(const PhantomOptions& options, const char* what,
   }
   if (options.size * options.supersample > max_side) {
     std::ostringstream msg;
-    msg << what << ": size * supersample = "
-        << options.size * options.supersample << " exceeds " << max_side
-        << "; use a smaller size or supersample";
+    msg << what
+        << ": size * supersample = " << options.size * options.supersample
+        << " exceeds " << max_side << "; use a smaller size or supersample";
     throw std::invalid_argument(msg.str());
   }
   if (kind_index(options.kind) < 0 ||
-      kind_index(options.kind) >= static_cast<int>(pattern_kind_names().size())) {
+      kind_index(options.kind) >=
+          static_cast<int>(pattern_kind_names().size())) {
     throw std::invalid_argument(std::string(what) +
                                 ": invalid pattern kind value");
   }
@@ -1094,8 +1097,8 @@ std::vector<std::string> pattern_kind_names() {
   return {"rings", "spokes", "holes", "lattice", "turbine", "mixed"};
 }
 
-// The image has (size * supersample)^2 pixels; the geometry (feature widths)
-// is fixed by size, so downsample_labels(image, 1, n, n, supersample) gives a
+// The image has (size * supersample)^2 pixels. The geometry does not depend
+// on the size, so downsample_labels(image, 1, n, n, supersample) gives a
 // size x size phantom of the same object.
 std::vector<uint8_t> make_phantom_2d(const PhantomOptions& options) {
   validate(options, "make_phantom_2d", kMaxSide2d);
@@ -1105,7 +1108,8 @@ std::vector<uint8_t> make_phantom_2d(const PhantomOptions& options) {
   for (int64_t i = 0; i < n; ++i) {
     const double y = -centre(i, n);  // row 0 at the top
     for (int64_t j = 0; j < n; ++j) {
-      labels[static_cast<size_t>(i * n + j)] = pattern.label_at(centre(j, n), y);
+      labels[static_cast<size_t>(i * n + j)] =
+          pattern.label_at(centre(j, n), y);
     }
   }
   return labels;
@@ -1137,7 +1141,8 @@ std::vector<uint8_t> make_phantom_3d(const PhantomOptions& options) {
         const double x = centre(j, n);
         const double r = std::sqrt(x * x + y * y);
         if (r * r + z * z > kObjectRadius * kObjectRadius) continue;
-        const auto b = std::min<int64_t>(bins - 1, static_cast<int64_t>(r / dr));
+        const auto b =
+            std::min<int64_t>(bins - 1, static_cast<int64_t>(r / dr));
         slice[i * n + j] = profile[static_cast<size_t>(b)];
       }
     }

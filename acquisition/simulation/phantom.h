@@ -16,12 +16,19 @@ enum class PatternKind { rings, spokes, holes, lattice, turbine, mixed };
 PatternKind parse_pattern_kind(const std::string& name);
 std::vector<std::string> pattern_kind_names();
 
+// The geometry lives in normalized coordinates [-1, 1] (object disc of radius
+// 0.9) and depends on kind, materials and seed only; its thinnest features
+// are 0.05 wide: 3.2 pixels at size 128, 1.6 at 64. The returned image or
+// volume has size * supersample pixels per side.
 struct PhantomOptions {
   PatternKind kind = PatternKind::mixed;
   int64_t size = 256;      // ny = nx = size (and nz = size in 3D)
   int materials = 6;       // labels 0..materials-1, all present
   uint64_t seed = 0;       // the same seed gives the same phantom
   int supersample = 1;     // render at size*supersample (for "twice as fine")
+  // In [1, 4]: every thickness of the design (multiples of the minimum
+  // feature width) grows by this factor, for small grids (e.g. 48^3).
+  double feature_scale = 1.0;
 };
 
 // [size][size] labels, row-major, row 0 at the top (y up).

@@ -21,6 +21,7 @@ struct PhantomCommand {
   int dims = 2;
   uint64_t seed = 0;
   int supersample = 1;           // phantom finer than the template grid
+  double feature_scale = 1.0;    // > 1: coarser features
   std::string geometry = "parallel2d";
   int views = 20;
   std::string angles = "golden";  // golden (over 360) or arc

@@ -42,6 +42,7 @@ void run_phantom(const PhantomCommand& c) {
   po.materials = c.materials;
   po.seed = c.seed;
   po.supersample = c.supersample;
+  po.feature_scale = c.feature_scale;
   const std::vector<uint8_t> labels =
       c.dims == 2 ? acquisition::make_phantom_2d(po) : acquisition::make_phantom_3d(po);
 

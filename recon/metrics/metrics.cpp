@@ -29,8 +29,7 @@ void check_labels(const std::vector<uint8_t>& labels, const char* which,
 SegmentationScores score_segmentation(const std::vector<uint8_t>& predicted,
                                       const std::vector<uint8_t>& truth,
                                       int material_count) {
-  if (predicted.empty() || truth.empty() ||
-      predicted.size() != truth.size()) {
+  if (predicted.empty() || truth.empty() || predicted.size() != truth.size()) {
     std::ostringstream msg;
     msg << "score_segmentation: predicted has " << predicted.size()
         << " labels and truth " << truth.size()
@@ -62,8 +61,8 @@ SegmentationScores score_segmentation(const std::vector<uint8_t>& predicted,
 
   SegmentationScores scores;
   const auto total = static_cast<double>(truth.size());
-  const auto wrong = static_cast<double>(static_cast<int64_t>(truth.size()) -
-                                         correct);
+  const auto wrong =
+      static_cast<double>(static_cast<int64_t>(truth.size()) - correct);
   scores.accuracy = static_cast<double>(correct) / total;
   scores.rnmp = wrong / (object > 0 ? static_cast<double>(object) : total);
   scores.iou_per_class.assign(m, std::numeric_limits<double>::quiet_NaN());

@@ -130,25 +130,30 @@ DXCT_HD inline void trace(const GridDesc& g, const Ray& r, Visit&& visit) {
     }
   }
 
-  const int64_t nx = g.n[0], ny = g.n[1], nz = g.n[2];
+  // The voxel index moves by a fixed stride per step along each axis (rows
+  // are counted from the top, so a step up in y is a step back in rows).
+  const int64_t nx = g.n[0], ny = g.n[1];
+  const int64_t stride[3] = {step[0], -step[1] * nx, step[2] * nx * ny};
+  int64_t index = (cell[2] * ny + (ny - 1 - cell[1])) * nx + cell[0];
+  int64_t remaining[3];
+  for (int a = 0; a < 3; ++a) {
+    remaining[a] = step[a] > 0 ? g.n[a] - 1 - cell[a] : (step[a] < 0 ? cell[a] : 0);
+  }
   double t = t0;
-  const int64_t max_steps = nx + ny + nz + 3;
+  const int64_t max_steps = g.n[0] + g.n[1] + g.n[2] + 3;
   for (int64_t s = 0; s < max_steps; ++s) {
-    int a = 0;
-    if (t_next[1] < t_next[a]) a = 1;
+    int a = t_next[1] < t_next[0] ? 1 : 0;
     if (t_next[2] < t_next[a]) a = 2;
     const double t_end = t_next[a] < t1 ? t_next[a] : t1;
     if (t_end > t) {
-      const int64_t row = ny - 1 - cell[1];
-      visit((cell[2] * ny + row) * nx + cell[0], t_end - t);
+      visit(index, t_end - t);
       t = t_end;
     }
-    if (t_end >= t1) return;
-    cell[a] += step[a];
-    if (cell[a] < 0 || cell[a] >= g.n[a]) return;
+    if (t_end >= t1 || remaining[a] == 0) return;
+    --remaining[a];
+    index += stride[a];
     t_next[a] += t_delta[a];
   }
-  (void)nz;
 }
 
 }  // namespace dxct::recon::kernel

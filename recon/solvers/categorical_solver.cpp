@@ -7,9 +7,8 @@
 #include <ATen/ATen.h>
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
-#include <torch/optim/adam.h>
-#include <torch/optim/sgd.h>
 
+#include "recon/solvers/categorical_update.h"
 #include "recon/solvers/simplex.h"
 #include "recon/solvers/sirt_solver.h"
 #include "recon/solvers/total_variation.h"
@@ -117,10 +116,6 @@ at::Tensor modified_ideal_gradient(const at::Tensor& theta_in, const at::Tensor&
   return g;
 }
 
-struct CategoricalSolver::OptimizerState {
-  std::unique_ptr<torch::optim::Optimizer> optimizer;
-};
-
 CategoricalSolver::CategoricalSolver(const Problem& problem, CategoricalOptions options)
     : problem_(problem), options_(options) {
   options_.validate();
@@ -173,29 +168,16 @@ void CategoricalSolver::set_theta(const at::Tensor& theta) {
     throw std::invalid_argument("theta must be [" + std::to_string(n) + ", " +
                                 std::to_string(m) + "]");
   }
-  theta_ = theta.to(at::kFloat).contiguous().clone();
+  theta_ = theta.detach().to(at::kFloat).contiguous().clone();
   project_rows_to_simplex_(theta_);
-  make_optimizer();
+  reset_optimizer();
 }
 
-void CategoricalSolver::make_optimizer() {
-  theta_.set_requires_grad(true);
-  optimizer_ = std::make_unique<OptimizerState>();
-  std::vector<at::Tensor> params{theta_};
-  switch (options_.optimizer) {
-    case OptimizerKind::adam:
-      optimizer_->optimizer = std::make_unique<torch::optim::Adam>(
-          params, torch::optim::AdamOptions(options_.learning_rate));
-      break;
-    case OptimizerKind::sgd:
-      optimizer_->optimizer = std::make_unique<torch::optim::SGD>(
-          params, torch::optim::SGDOptions(options_.learning_rate));
-      break;
-    case OptimizerKind::momentum:
-      optimizer_->optimizer = std::make_unique<torch::optim::SGD>(
-          params, torch::optim::SGDOptions(options_.learning_rate).momentum(options_.momentum));
-      break;
-  }
+void CategoricalSolver::reset_optimizer() {
+  moment1_ = at::zeros_like(theta_);
+  moment2_ = options_.optimizer == OptimizerKind::adam ? at::zeros_like(theta_) : at::Tensor();
+  theta_next_ = at::empty_like(theta_);
+  optimizer_steps_ = 0;
 }
 
 at::Tensor CategoricalSolver::surrogate_values() {
@@ -217,42 +199,53 @@ at::Tensor CategoricalSolver::surrogate_values() {
 }
 
 CategoricalStep CategoricalSolver::step() {
-  at::NoGradGuard no_grad;
   const Projector& a = *problem_.projector;
-  const at::Tensor mu_hat = surrogate_values();
+  const VolumeGeometry& vol = a.volume();
+  const at::Tensor mu_hat = surrogate_values().contiguous();
   const at::Tensor e = a.forward(mu_hat).reshape({-1}) - problem_.tau;
   const at::Tensor we = problem_.weights * e;
-  const at::Tensor b = a.back(we).reshape({-1});
+  const at::Tensor b = a.back(we).reshape({-1}).contiguous();
 
   CategoricalStep out;
   out.residual = (we * e).sum().item<double>();
   out.data_loss = scale_ * out.residual;
-  at::Tensor g = modified_ideal_gradient(theta_, mu_hat, b, c_, problem_.mu_per_mm, scale_);
-  out.tv = total_variation_add_gradient(theta_, a.volume(), options_.tv_epsilon,
-                                        options_.tv_weight, g);
-  // Remove the component shared by all materials (Eq. 12); the data part is
-  // already centred, the TV part is not.
-  const at::Tensor mean = (g * theta_).sum(1, true);
-  if (options_.simplex == SimplexMethod::natural) {
-    g = theta_ * (g - mean);
-  } else {
-    g.sub_(mean);
-  }
-  theta_.mutable_grad() = g;
-  optimizer_->optimizer->step();
-  project_rows_to_simplex_(theta_);
+  const int64_t m = theta_.size(1);
+  const bool with_tv = options_.tv_weight > 0;
+  inv_norm_.resize(static_cast<size_t>(vol.voxel_count()));
+  out.tv = total_variation_inverse_norms(theta_.data_ptr<float>(), vol, m, options_.tv_epsilon,
+                                         inv_norm_.data());
+
+  FusedUpdate u;
+  u.theta = theta_.data_ptr<float>();
+  u.theta_next = theta_next_.data_ptr<float>();
+  u.b = b.data_ptr<float>();
+  u.c = c_.data_ptr<float>();
+  u.mu_hat = mu_hat.data_ptr<float>();
+  u.inv_norm = with_tv ? inv_norm_.data() : nullptr;
+  u.grid = {vol.nz, vol.ny, vol.nx, m};
+  u.mu = problem_.mu_per_mm.data();
+  u.scale = scale_;
+  u.tv_weight = options_.tv_weight;
+  u.natural = options_.simplex == SimplexMethod::natural;
+  u.optimizer.kind = options_.optimizer;
+  u.optimizer.learning_rate = options_.learning_rate;
+  u.optimizer.momentum = options_.momentum;
+  u.moment1 = moment1_.data_ptr<float>();
+  u.moment2 = moment2_.defined() ? moment2_.data_ptr<float>() : nullptr;
+  u.step = ++optimizer_steps_;
+  fused_categorical_update(u);
+  std::swap(theta_, theta_next_);
   ++step_count_;
   return out;
 }
 
 at::Tensor CategoricalSolver::labels() const {
   const auto& vol = problem_.projector->volume();
-  return theta_.detach().argmax(1).to(at::kByte).reshape({vol.nz, vol.ny, vol.nx});
+  return theta_.argmax(1).to(at::kByte).reshape({vol.nz, vol.ny, vol.nx});
 }
 
 double CategoricalSolver::label_residual() const {
-  at::NoGradGuard no_grad;
-  const at::Tensor x = mu_.index_select(0, theta_.detach().argmax(1));
+  const at::Tensor x = mu_.index_select(0, theta_.argmax(1));
   const at::Tensor e = problem_.projector->forward(x).reshape({-1}) - problem_.tau;
   return (problem_.weights * e * e).sum().item<double>();
 }
@@ -270,8 +263,7 @@ CategoricalResult CategoricalSolver::run(const ProgressCallback& progress) {
     }
     if (progress && !progress(it + 1, options_.iterations)) break;
   }
-  at::NoGradGuard no_grad;
-  out.theta = theta_.detach().clone();
+  out.theta = theta_.clone();
   out.finite = out.finite && at::isfinite(out.theta).all().item<bool>();
   out.labels = labels();
   out.residual = label_residual();

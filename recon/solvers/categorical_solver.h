@@ -104,17 +104,19 @@ class CategoricalSolver {
 
  private:
   void initialize();
-  void make_optimizer();
+  void reset_optimizer();
   at::Tensor surrogate_values();
 
   Problem problem_;
   CategoricalOptions options_;
   at::Tensor mu_;     // [m] float32
   at::Tensor c_;      // [N] squared-length back projection
-  at::Tensor theta_;  // [N, m], owned by the optimizer
+  // Optimizable state: Theta and the optimizer's moments (Adam: both; SGD
+  // with momentum: moment1). theta_next_ is the double buffer of the update.
+  at::Tensor theta_, theta_next_, moment1_, moment2_;
+  int64_t optimizer_steps_ = 0;
+  std::vector<double> inv_norm_;  // TV cache, rebuilt every step
   double scale_ = 1.0;
-  struct OptimizerState;
-  std::unique_ptr<OptimizerState> optimizer_;
   uint64_t step_count_ = 0;
 };
 

@@ -13,40 +13,39 @@
 namespace dxct::recon {
 
 // One row of m <= 64 values, in place.
+// Michelot's algorithm: the shift tau = (sum of the kept entries - 1) /
+// (their count) is recomputed after dropping the entries at or below it,
+// until none drops (at most m rounds, usually two). Same result as the sort.
 template <class T>
 inline void project_row_to_simplex(T* row, int64_t m) {
-  constexpr int64_t kMaxStack = 64;
-  T sorted[kMaxStack];
   bool finite = true;
+  double sum = 0.0;
   for (int64_t k = 0; k < m; ++k) {
     finite = finite && std::isfinite(row[k]);
-    sorted[k] = row[k];
+    sum += row[k];
   }
   if (!finite) {
     for (int64_t k = 0; k < m; ++k) row[k] = T(1) / static_cast<T>(m);
     return;
   }
-  // Insertion sort, descending: m is small (the number of materials).
-  for (int64_t k = 1; k < m; ++k) {
-    const T x = sorted[k];
-    int64_t j = k - 1;
-    while (j >= 0 && sorted[j] < x) {
-      sorted[j + 1] = sorted[j];
-      --j;
+  double tau = (sum - 1.0) / static_cast<double>(m);
+  for (int64_t round = 0; round < m; ++round) {
+    double kept_sum = 0.0;
+    int64_t kept = 0;
+    for (int64_t k = 0; k < m; ++k) {
+      if (row[k] > tau) {
+        kept_sum += row[k];
+        ++kept;
+      }
     }
-    sorted[j + 1] = x;
-  }
-  double cumulative = 0.0, shift = 0.0;
-  for (int64_t k = 0; k < m; ++k) {
-    cumulative += sorted[k];
-    const double candidate = (cumulative - 1.0) / static_cast<double>(k + 1);
-    if (sorted[k] - candidate > 0) shift = candidate;
+    const double next = (kept_sum - 1.0) / static_cast<double>(kept);
+    if (next == tau) break;
+    tau = next;
   }
   for (int64_t k = 0; k < m; ++k) {
-    row[k] = static_cast<T>(std::max(0.0, static_cast<double>(row[k]) - shift));
+    row[k] = static_cast<T>(std::max(0.0, static_cast<double>(row[k]) - tau));
   }
 }
-
 
 void project_rows_to_simplex_(at::Tensor& theta);  // in place, float32/64 CPU
 

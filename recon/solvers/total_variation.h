@@ -13,6 +13,12 @@
 namespace dxct::recon {
 
 // Returns TV(Theta) and adds weight * dTV/dTheta into gradient ([N, m]).
+// TV(Theta) of a raw [N, m] array; writes 1 / norm per voxel (for
+// tv::gradient_at in total_variation_kernel.h).
+template <class T>
+double total_variation_inverse_norms(const T* theta, const VolumeGeometry& volume, int64_t m,
+                                     double eps, double* inv_norm);
+
 double total_variation_add_gradient(const at::Tensor& theta,
                                     const VolumeGeometry& volume, double eps,
                                     double weight, at::Tensor& gradient);

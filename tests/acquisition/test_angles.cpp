@@ -1,6 +1,4 @@
 // Tests for acquisition/simulation/angles.cpp.
-#include "acquisition/simulation/angles.h"
-
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -8,6 +6,8 @@
 #include <limits>
 #include <stdexcept>
 #include <vector>
+
+#include "acquisition/simulation/angles.h"
 
 namespace dxct::acquisition {
 namespace {
@@ -94,9 +94,8 @@ TEST(UniformArcAngles, RejectsBadArguments) {
   EXPECT_THROW(uniform_arc_angles(0, kPi), std::invalid_argument);
   EXPECT_THROW(uniform_arc_angles(4, 0.0), std::invalid_argument);
   EXPECT_THROW(uniform_arc_angles(4, -1.0), std::invalid_argument);
-  EXPECT_THROW(
-      uniform_arc_angles(4, std::numeric_limits<double>::quiet_NaN()),
-      std::invalid_argument);
+  EXPECT_THROW(uniform_arc_angles(4, std::numeric_limits<double>::quiet_NaN()),
+               std::invalid_argument);
   EXPECT_THROW(
       uniform_arc_angles(4, kPi, std::numeric_limits<double>::infinity()),
       std::invalid_argument);

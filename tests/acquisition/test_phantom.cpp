@@ -1,6 +1,4 @@
 // Tests for acquisition/simulation/phantom.cpp.
-#include "acquisition/simulation/phantom.h"
-
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -10,6 +8,8 @@
 #include <stdexcept>
 #include <string>
 #include <vector>
+
+#include "acquisition/simulation/phantom.h"
 
 namespace dxct::acquisition {
 namespace {
@@ -148,7 +148,8 @@ TEST(Phantom2d, AllLabelsPresentWithMinimumArea) {
         int64_t disc = 0;
         const auto counts = disc_counts(image, n, materials, disc);
         for (int l = 0; l < materials; ++l) {
-          EXPECT_GE(static_cast<double>(counts[l]), 0.02 * disc)
+          EXPECT_GE(static_cast<double>(counts[l]),
+                    0.02 * static_cast<double>(disc))
               << name_of(kind) << " m=" << materials << " seed=" << seed
               << " label " << l;
         }
@@ -165,7 +166,8 @@ TEST(Phantom2d, ManyMaterialsAllPresent) {
       int64_t disc = 0;
       const auto counts = disc_counts(image, n, materials, disc);
       for (int l = 0; l < materials; ++l) {
-        EXPECT_GE(static_cast<double>(counts[l]), 0.01 * disc)
+        EXPECT_GE(static_cast<double>(counts[l]),
+                  0.01 * static_cast<double>(disc))
             << name_of(kind) << " m=" << materials << " label " << l;
       }
     }
@@ -188,8 +190,8 @@ double thin_fraction(const std::vector<uint8_t>& im, int64_t n) {
       bool in_block = false;
       for (int64_t a = i - 1; a <= i && !in_block; ++a) {
         for (int64_t b = j - 1; b <= j && !in_block; ++b) {
-          in_block = at(a, b) == c && at(a + 1, b) == c &&
-                     at(a, b + 1) == c && at(a + 1, b + 1) == c;
+          in_block = at(a, b) == c && at(a + 1, b) == c && at(a, b + 1) == c &&
+                     at(a + 1, b + 1) == c;
         }
       }
       thin += !in_block;
@@ -201,11 +203,13 @@ double thin_fraction(const std::vector<uint8_t>& im, int64_t n) {
 TEST(Phantom2d, FeaturesResolvable) {
   for (PatternKind kind : all_kinds()) {
     for (uint64_t seed = 0; seed < 6; ++seed) {
-      EXPECT_LT(thin_fraction(make_phantom_2d(options(kind, 128, 6, seed)), 128),
-                0.025)
+      EXPECT_LT(
+          thin_fraction(make_phantom_2d(options(kind, 128, 6, seed)), 128),
+          0.025)
           << name_of(kind) << " seed=" << seed;
-      EXPECT_LT(thin_fraction(make_phantom_2d(options(kind, 128, 7, seed)), 128),
-                0.025)
+      EXPECT_LT(
+          thin_fraction(make_phantom_2d(options(kind, 128, 7, seed)), 128),
+          0.025)
           << name_of(kind) << " m=7 seed=" << seed;
     }
     EXPECT_LT(thin_fraction(make_phantom_2d(options(kind, 256, 6, 0)), 256),
@@ -256,7 +260,7 @@ TEST(Phantom2d, MixedMaterialsTouchManyOthers) {
   }
 }
 
-// The geometry is fixed in normalized coordinates (for sizes >= 128), so a
+// The geometry is fixed in normalized coordinates whatever the size, so a
 // finer rendering block-reduced matches the coarse one up to boundary pixels.
 TEST(Phantom2d, SupersampleAndSizeGiveTheSameObject) {
   for (PatternKind kind : all_kinds()) {
@@ -314,10 +318,14 @@ TEST(Phantom3d, SizeRangeDeterminism) {
   for (PatternKind kind : all_kinds()) {
     const Volume a = volume(kind, 40, 7, 4);
     ASSERT_EQ(a.v.size(), static_cast<size_t>(40 * 40 * 40));
-    EXPECT_TRUE(std::all_of(a.v.begin(), a.v.end(),
-                            [](uint8_t l) { return l < 7; }));
+    EXPECT_TRUE(
+        std::all_of(a.v.begin(), a.v.end(), [](uint8_t l) { return l < 7; }));
     EXPECT_EQ(a.v, volume(kind, 40, 7, 4).v) << name_of(kind);
     EXPECT_NE(a.v, volume(kind, 40, 7, 5).v) << name_of(kind);
+    // Supersampling renders the same object on the finer grid.
+    auto o = options(kind, 20, 7, 4);
+    o.supersample = 2;
+    EXPECT_EQ(make_phantom_3d(o), a.v) << name_of(kind);
   }
 }
 
@@ -345,7 +353,8 @@ TEST(Phantom3d, SevenMaterialsAllPresent) {
         }
       }
       for (int l = 0; l < 7; ++l) {
-        EXPECT_GE(static_cast<double>(counts[l]), 0.015 * ball)
+        EXPECT_GE(static_cast<double>(counts[l]),
+                  0.015 * static_cast<double>(ball))
             << name_of(kind) << " seed=" << seed << " label " << l;
       }
     }
@@ -375,7 +384,7 @@ TEST(Phantom3d, ExactQuarterTurnAndMirrorSymmetry) {
 // rotated (x', y', z) up to rasterization: one of the four voxels around the
 // rotated point carries it.
 TEST(Phantom3d, RotationalSymmetryAnyAngle) {
-  const int64_t n = 64;
+  const int64_t n = 96;
   for (PatternKind kind : all_kinds()) {
     const Volume vol = volume(kind, n, 7, 1);
     for (double angle : {0.3, 1.1, 2.0}) {
@@ -402,7 +411,8 @@ TEST(Phantom3d, RotationalSymmetryAnyAngle) {
           }
         }
       }
-      EXPECT_LT(static_cast<double>(differ), 0.002 * object)
+      EXPECT_LT(static_cast<double>(differ),
+                0.002 * static_cast<double>(object))
           << name_of(kind) << " angle " << angle << ": " << differ << " of "
           << object;
     }
@@ -427,7 +437,8 @@ TEST(Phantom3d, MeridianIsTheRightHalfOfThe2dPattern) {
         differ += l3 != l2;
       }
     }
-    EXPECT_LT(static_cast<double>(differ), 0.05 * total) << name_of(kind);
+    EXPECT_LT(static_cast<double>(differ), 0.05 * static_cast<double>(total))
+        << name_of(kind);
   }
 }
 
@@ -457,8 +468,7 @@ TEST(DownsampleLabels, ThreeDimensionalBlocks) {
       2, 6, 1, 3,  // k1 i0
       6, 2, 3, 1,  // k1 i1
   };
-  EXPECT_EQ(downsample_labels(vol, 2, 2, 4, 2),
-            (std::vector<uint8_t>{6, 1}));
+  EXPECT_EQ(downsample_labels(vol, 2, 2, 4, 2), (std::vector<uint8_t>{6, 1}));
 }
 
 TEST(DownsampleLabels, FactorOneIsIdentityAndUniformStaysUniform) {
@@ -475,9 +485,48 @@ TEST(DownsampleLabels, RejectsBadShapes) {
   EXPECT_THROW(downsample_labels(image, 1, 4, 4, 0), std::invalid_argument);
   EXPECT_THROW(downsample_labels(image, 1, 4, 4, 3), std::invalid_argument);
   EXPECT_THROW(downsample_labels(image, 0, 4, 4, 2), std::invalid_argument);
-  EXPECT_THROW(downsample_labels(std::vector<uint8_t>(3 * 4 * 4, 0), 3, 4, 4,
-                                 2),
-               std::invalid_argument);
+  EXPECT_THROW(
+      downsample_labels(std::vector<uint8_t>(3 * 4 * 4, 0), 3, 4, 4, 2),
+      std::invalid_argument);
+}
+
+// Fraction of pixels whose right or lower neighbour has another label.
+double boundary_fraction(const std::vector<uint8_t>& img, int64_t n) {
+  int64_t b = 0;
+  for (int64_t i = 0; i + 1 < n; ++i)
+    for (int64_t j = 0; j + 1 < n; ++j) {
+      const uint8_t l = img[static_cast<size_t>(i * n + j)];
+      if (l != img[static_cast<size_t>(i * n + j + 1)] || l != img[static_cast<size_t>((i + 1) * n + j)]) ++b;
+    }
+  return static_cast<double>(b) / static_cast<double>(n * n);
+}
+
+TEST(FeatureScale, CoarserFeaturesSameSizeAllLabels) {
+  PhantomOptions o;
+  o.size = 96;
+  o.materials = 6;
+  o.seed = 3;
+  const auto fine = make_phantom_2d(o);
+  o.feature_scale = 3.0;
+  const auto coarse = make_phantom_2d(o);
+  ASSERT_EQ(coarse.size(), fine.size());
+  EXPECT_LT(boundary_fraction(coarse, 96), 0.6 * boundary_fraction(fine, 96));
+  std::set<uint8_t> labels(coarse.begin(), coarse.end());
+  EXPECT_EQ(labels.size(), 6u);
+  EXPECT_EQ(make_phantom_2d(o), coarse);  // deterministic
+  o.feature_scale = 0.5;
+  EXPECT_THROW(make_phantom_2d(o), std::invalid_argument);
+}
+
+TEST(FeatureScale, Works3d) {
+  PhantomOptions o;
+  o.size = 48;
+  o.materials = 7;
+  o.feature_scale = 2.0;
+  const auto v = make_phantom_3d(o);
+  ASSERT_EQ(v.size(), static_cast<size_t>(48 * 48 * 48));
+  std::set<uint8_t> labels(v.begin(), v.end());
+  EXPECT_EQ(labels.size(), 7u);
 }
 
 }  // namespace

@@ -1,12 +1,12 @@
 // Tests for recon/metrics/metrics.cpp.
-#include "recon/metrics/metrics.h"
-
 #include <gtest/gtest.h>
 
 #include <cmath>
 #include <stdexcept>
 #include <string>
 #include <vector>
+
+#include "recon/metrics/metrics.h"
 
 namespace dxct::recon {
 namespace {
