@@ -18,6 +18,8 @@ add_library(dxct_recon
   solvers/fbp_solver.cpp)
 target_include_directories(dxct_recon PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(dxct_recon PUBLIC dxct_geometry ${TORCH_LIBRARIES} TBB::tbb)
+# sqrt without errno lets the element-wise kernels vectorize.
+target_compile_options(dxct_recon PRIVATE $<$<COMPILE_LANGUAGE:CXX>:-fno-math-errno>)
 
 if(DXCT_WITH_CUDA)
   target_sources(dxct_recon PRIVATE projector/cuda/ray_kernels.cu

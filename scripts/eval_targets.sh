@@ -38,5 +38,5 @@ for seed in $SEEDS; do
   run_case arc90 "$seed" --size 128 --materials 5 --views 45 --angles arc --arc-deg 90
   run_case poisson30 "$seed" --size 128 --materials 5 --views 30 --angles golden -- --photons 50000 --seed "$seed"
   run_case fan30fine "$seed" --size 128 --materials 5 --views 30 --angles golden --geometry fan2d --supersample 2
-  run_case cone48 "$seed" --size 48 --materials 6 --dims 3 --views 12 --angles golden --geometry cone3d
+  run_case cone48 "$seed" --size 48 --materials 6 --dims 3 --views 12 --angles golden --geometry cone3d --feature-scale 2.67
 done

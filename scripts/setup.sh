@@ -6,8 +6,8 @@ cd "$(dirname "$0")/.."
 SUDO=""
 if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
 export DEBIAN_FRONTEND=noninteractive
-$SUDO apt-get update -qq
-$SUDO apt-get install -y -qq --no-install-recommends \
+$SUDO env DEBIAN_FRONTEND=noninteractive apt-get update -qq
+$SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends \
   ca-certificates g++ make cmake ninja-build pkg-config \
   libtorch-dev libopencv-dev libtbb-dev libboost-dev \
   nlohmann-json3-dev libcli11-dev libspdlog-dev libgtest-dev libbenchmark-dev

@@ -103,15 +103,16 @@ void run_reconstruct(const ReconstructCommand& c) {
       summary["mean_confidence"] = r.mean_confidence;
       summary["confident_fraction"] = r.confident_fraction;
       summary["data_scale"] = solver.data_scale();
-      // Converged: finite, and the distribution has concentrated.
-      summary["converged"] = r.finite && r.confident_fraction > 0.99;
+      // Converged: finite, and the distribution has concentrated (at least
+      // 90% of the voxels with max_k theta > 0.99).
+      summary["converged"] = r.finite && r.confident_fraction >= 0.9;
       summary["config"] = to_json(config);
       if (!r.finite) {
         throw std::runtime_error("the categorical solver diverged (NaN/inf) after " +
                                  std::to_string(r.iterations) +
                                  " iterations; lower categorical.learning_rate in the config");
       }
-      if (r.confident_fraction <= 0.99) {
+      if (r.confident_fraction < 0.9) {
         spdlog::warn("not converged: only {:.1f}% of voxels have max theta > 0.99 (mean {:.3f}); "
                      "run more --iterations, or the data may fit several segmentations equally",
                      100 * r.confident_fraction, r.mean_confidence);

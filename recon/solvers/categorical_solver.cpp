@@ -170,6 +170,7 @@ void CategoricalSolver::set_theta(const at::Tensor& theta) {
   }
   theta_ = theta.detach().to(at::kFloat).contiguous().clone();
   project_rows_to_simplex_(theta_);
+  mu_hat_ = at::matmul(theta_, mu_).contiguous();
   reset_optimizer();
 }
 
@@ -177,6 +178,7 @@ void CategoricalSolver::reset_optimizer() {
   moment1_ = at::zeros_like(theta_);
   moment2_ = options_.optimizer == OptimizerKind::adam ? at::zeros_like(theta_) : at::Tensor();
   theta_next_ = at::empty_like(theta_);
+  mu_hat_next_ = at::empty_like(mu_hat_);
   optimizer_steps_ = 0;
 }
 
@@ -184,7 +186,7 @@ at::Tensor CategoricalSolver::surrogate_values() {
   const int64_t m = mu_.size(0);
   switch (options_.surrogate) {
     case Surrogate::expectation:
-      return at::matmul(theta_, mu_);
+      return mu_hat_;  // kept current by set_theta and the fused update
     case Surrogate::mode:
       return mu_.index_select(0, theta_.argmax(1));
     case Surrogate::sample: {
@@ -221,6 +223,7 @@ CategoricalStep CategoricalSolver::step() {
   u.b = b.data_ptr<float>();
   u.c = c_.data_ptr<float>();
   u.mu_hat = mu_hat.data_ptr<float>();
+  u.mu_hat_next = mu_hat_next_.data_ptr<float>();
   u.inv_norm = with_tv ? inv_norm_.data() : nullptr;
   u.grid = {vol.nz, vol.ny, vol.nx, m};
   u.mu = problem_.mu_per_mm.data();
@@ -235,6 +238,7 @@ CategoricalStep CategoricalSolver::step() {
   u.step = ++optimizer_steps_;
   fused_categorical_update(u);
   std::swap(theta_, theta_next_);
+  std::swap(mu_hat_, mu_hat_next_);
   ++step_count_;
   return out;
 }

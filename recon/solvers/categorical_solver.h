@@ -54,7 +54,7 @@ struct CategoricalOptions {
   double learning_rate = 2e-2;
   double momentum = 0.9;   // sgd with momentum
   int iterations = 2000;
-  double tv_weight = 0.08;  // relative to the normalized data term
+  double tv_weight = 0.05;  // relative to the normalized data term
   double tv_epsilon = 1e-3;
   InitKind init = InitKind::sirt;
   int init_sirt_iterations = 50;
@@ -114,6 +114,7 @@ class CategoricalSolver {
   // Optimizable state: Theta and the optimizer's moments (Adam: both; SGD
   // with momentum: moment1). theta_next_ is the double buffer of the update.
   at::Tensor theta_, theta_next_, moment1_, moment2_;
+  at::Tensor mu_hat_, mu_hat_next_;  // expectation surrogate of theta_ (cache)
   int64_t optimizer_steps_ = 0;
   std::vector<double> inv_norm_;  // TV cache, rebuilt every step
   double scale_ = 1.0;

@@ -1,6 +1,7 @@
 #include "recon/solvers/categorical_update.h"
 
 #include <cmath>
+#include <vector>
 
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
@@ -11,88 +12,159 @@ namespace dxct::recon {
 
 namespace {
 
+// g += tv_weight * dTV/dtheta for one voxel row, with the differences to the
+// neighbours taken as whole-row array operations.
+template <int M>
+void add_tv_row(const FusedUpdate& u, int64_t k, int64_t i, float* g) {
+  const tv::Grid& s = u.grid;
+  const int64_t m = M > 0 ? M : s.m, nx = s.nx, plane = s.nx * s.ny, len = nx * m;
+  const int64_t row0 = (k * s.ny + i) * nx;
+  const float* th = u.theta + row0 * m;
+  const float tvw = static_cast<float>(u.tv_weight);
+  thread_local std::vector<float> fwd_sum, w_own;
+  fwd_sum.assign(static_cast<size_t>(len), 0.0f);
+  float* f = fwd_sum.data();
+  // Sum over the forward neighbours of (theta_nb - theta), zero across faces.
+  for (int64_t q = 0; q + m < len; ++q) f[q] += th[q + m] - th[q];
+  if (i + 1 < s.ny) {
+    const float* up = th + nx * m;
+    for (int64_t q = 0; q < len; ++q) f[q] += up[q] - th[q];
+  }
+  if (k + 1 < s.nz) {
+    const float* nb = th + plane * m;
+    for (int64_t q = 0; q < len; ++q) f[q] += nb[q] - th[q];
+  }
+  const double* inv = u.inv_norm + row0;
+  for (int64_t j = 0; j < nx; ++j) {
+    const float own = tvw * static_cast<float>(inv[j]);
+    for (int64_t c = 0; c < m; ++c) g[j * m + c] -= own * f[j * m + c];
+  }
+  // Backward neighbours: (theta - theta_prev) / norm_prev.
+  for (int64_t j = 1; j < nx; ++j) {
+    const float w = tvw * static_cast<float>(inv[j - 1]);
+    for (int64_t c = 0; c < m; ++c) g[j * m + c] += w * (th[j * m + c] - th[(j - 1) * m + c]);
+  }
+  if (i > 0) {
+    const float* prev = th - nx * m;
+    const double* inv_prev = inv - nx;
+    for (int64_t j = 0; j < nx; ++j) {
+      const float w = tvw * static_cast<float>(inv_prev[j]);
+      for (int64_t c = 0; c < m; ++c) g[j * m + c] += w * (th[j * m + c] - prev[j * m + c]);
+    }
+  }
+  if (k > 0) {
+    const float* prev = th - plane * m;
+    const double* inv_prev = inv - plane;
+    for (int64_t j = 0; j < nx; ++j) {
+      const float w = tvw * static_cast<float>(inv_prev[j]);
+      for (int64_t c = 0; c < m; ++c) g[j * m + c] += w * (th[j * m + c] - prev[j * m + c]);
+    }
+  }
+}
+
 // One voxel row (fixed slice and row, all columns): the loops run along the
-// contiguous column index without integer divisions.
-template <OptimizerKind Kind>
+// contiguous column index without integer divisions. M > 0 is the material
+// count known at compile time (the loops over materials unroll); M = 0 reads
+// it from the grid.
+template <OptimizerKind Kind, int M>
 void update_row(const FusedUpdate& u, int64_t k, int64_t i, double step_size, double sqrt_bias2) {
   const tv::Grid& s = u.grid;
-  const int64_t m = s.m, nx = s.nx, plane = s.nx * s.ny;
+  const int64_t m = M > 0 ? M : s.m, nx = s.nx;
   const OptimizerSettings& o = u.optimizer;
   const float beta1 = static_cast<float>(o.beta1), beta2 = static_cast<float>(o.beta2);
   const float one_minus_beta1 = 1.0f - beta1, one_minus_beta2 = 1.0f - beta2;
   const float inv_sqrt_bias2 = static_cast<float>(1.0 / sqrt_bias2);
   const float eps = static_cast<float>(o.epsilon), lr = static_cast<float>(o.learning_rate);
   const float mom = static_cast<float>(o.momentum), step = static_cast<float>(step_size);
-  const float tvw = static_cast<float>(u.tv_weight);
-  float d[64], g[64], next[64];
+  float d[64], mu[64];
+  for (int64_t c = 0; c < m; ++c) mu[c] = static_cast<float>(u.mu[c]);
   const int64_t row0 = (k * s.ny + i) * nx;
+  const int64_t len = nx * m;  // the row's theta entries are contiguous
+  thread_local std::vector<float> g_row, next_row;
+  g_row.resize(static_cast<size_t>(len));
+  next_row.resize(static_cast<size_t>(len));
+  float* gr = g_row.data();
+  float* nr = next_row.data();
+  const float* th_row = u.theta + row0 * m;
+
+  // 1. Gradient per voxel: closed-form data term, TV, minus <g, theta>.
+  const float sc = static_cast<float>(u.scale);
   for (int64_t j = 0; j < nx; ++j) {
     const int64_t idx = row0 + j;
-    const float* th = u.theta + idx * m;
+    const float* th = th_row + j * m;
+    float* g = gr + j * m;
     const float bi = u.b[idx], ci = u.c[idx], mh = u.mu_hat[idx];
     float dbar = 0.0f, v = 0.0f;
     for (int64_t c = 0; c < m; ++c) {
-      d[c] = static_cast<float>(u.mu[c]) - mh;
+      d[c] = mu[c] - mh;
       dbar += th[c] * d[c];
       v += th[c] * d[c] * d[c];
     }
-    const float sc = static_cast<float>(u.scale);
     for (int64_t c = 0; c < m; ++c) g[c] = sc * (2.0f * bi * (d[c] - dbar) + ci * (d[c] * d[c] - v));
-    if (u.inv_norm != nullptr) {
-      const float own = tvw * static_cast<float>(u.inv_norm[idx]);
-      const int64_t fwd[3] = {j + 1 < nx ? idx + 1 : -1, i + 1 < s.ny ? idx + nx : -1,
-                              k + 1 < s.nz ? idx + plane : -1};
-      const int64_t bwd[3] = {j > 0 ? idx - 1 : -1, i > 0 ? idx - nx : -1, k > 0 ? idx - plane : -1};
-      for (int a = 0; a < 3; ++a) {
-        if (fwd[a] >= 0) {
-          const float* o2 = u.theta + fwd[a] * m;
-          for (int64_t c = 0; c < m; ++c) g[c] -= own * (o2[c] - th[c]);
-        }
-        if (bwd[a] >= 0) {
-          const float* p = u.theta + bwd[a] * m;
-          const float w = tvw * static_cast<float>(u.inv_norm[bwd[a]]);
-          for (int64_t c = 0; c < m; ++c) g[c] += w * (th[c] - p[c]);
-        }
-      }
-    }
+  }
+  if (u.inv_norm != nullptr) add_tv_row<M>(u, k, i, gr);
+  for (int64_t j = 0; j < nx; ++j) {
+    const float* th = th_row + j * m;
+    float* g = gr + j * m;
     float mean = 0.0f;
     for (int64_t c = 0; c < m; ++c) mean += th[c] * g[c];
     for (int64_t c = 0; c < m; ++c) g[c] = u.natural ? th[c] * (g[c] - mean) : g[c] - mean;
-    float* m1 = u.moment1 + idx * m;
-    if constexpr (Kind == OptimizerKind::adam) {
-      float* m2 = u.moment2 + idx * m;
-      for (int64_t c = 0; c < m; ++c) {
-        m1[c] = beta1 * m1[c] + one_minus_beta1 * g[c];
-        m2[c] = beta2 * m2[c] + one_minus_beta2 * g[c] * g[c];
-        next[c] = th[c] - step * m1[c] / (std::sqrt(m2[c]) * inv_sqrt_bias2 + eps);
-      }
-    } else if constexpr (Kind == OptimizerKind::momentum) {
-      for (int64_t c = 0; c < m; ++c) {
-        m1[c] = mom * m1[c] + g[c];
-        next[c] = th[c] - lr * m1[c];
-      }
-    } else {
-      for (int64_t c = 0; c < m; ++c) next[c] = th[c] - lr * g[c];
-    }
-    project_row_to_simplex(next, m);
-    float expectation = 0.0f;
-    float* out = u.theta_next + idx * m;
-    for (int64_t c = 0; c < m; ++c) {
-      out[c] = next[c];
-      expectation += next[c] * static_cast<float>(u.mu[c]);
-    }
-    if (u.mu_hat_next != nullptr) u.mu_hat_next[idx] = expectation;
   }
+
+  // 2. Optimizer, element-wise over the whole row (vectorizes).
+  float* m1 = u.moment1 + row0 * m;
+  if constexpr (Kind == OptimizerKind::adam) {
+    float* m2 = u.moment2 + row0 * m;
+    for (int64_t q = 0; q < len; ++q) {
+      m1[q] = beta1 * m1[q] + one_minus_beta1 * gr[q];
+      m2[q] = beta2 * m2[q] + one_minus_beta2 * gr[q] * gr[q];
+      nr[q] = th_row[q] - step * m1[q] / (std::sqrt(m2[q]) * inv_sqrt_bias2 + eps);
+    }
+  } else if constexpr (Kind == OptimizerKind::momentum) {
+    for (int64_t q = 0; q < len; ++q) {
+      m1[q] = mom * m1[q] + gr[q];
+      nr[q] = th_row[q] - lr * m1[q];
+    }
+  } else {
+    for (int64_t q = 0; q < len; ++q) nr[q] = th_row[q] - lr * gr[q];
+  }
+
+  // 3. Back onto the simplex; the next expectation surrogate.
+  float* out_row = u.theta_next + row0 * m;
+  for (int64_t j = 0; j < nx; ++j) {
+    float* next = nr + j * m;
+    project_row_to_simplex<float, M>(next, m);
+    float expectation = 0.0f;
+    for (int64_t c = 0; c < m; ++c) {
+      out_row[j * m + c] = next[c];
+      expectation += next[c] * mu[c];
+    }
+    if (u.mu_hat_next != nullptr) u.mu_hat_next[row0 + j] = expectation;
+  }
+}
+
+template <OptimizerKind Kind, int M>
+void update_rows(const FusedUpdate& u, double step_size, double sqrt_bias2) {
+  const int64_t rows = u.grid.nz * u.grid.ny;
+  tbb::parallel_for(tbb::blocked_range<int64_t>(0, rows, 4), [&](const tbb::blocked_range<int64_t>& r) {
+    for (int64_t row = r.begin(); row != r.end(); ++row) {
+      update_row<Kind, M>(u, row / u.grid.ny, row % u.grid.ny, step_size, sqrt_bias2);
+    }
+  });
 }
 
 template <OptimizerKind Kind>
 void update_all(const FusedUpdate& u, double step_size, double sqrt_bias2) {
-  const int64_t rows = u.grid.nz * u.grid.ny;
-  tbb::parallel_for(tbb::blocked_range<int64_t>(0, rows, 4), [&](const tbb::blocked_range<int64_t>& r) {
-    for (int64_t row = r.begin(); row != r.end(); ++row) {
-      update_row<Kind>(u, row / u.grid.ny, row % u.grid.ny, step_size, sqrt_bias2);
-    }
-  });
+  switch (u.grid.m) {
+    case 2: return update_rows<Kind, 2>(u, step_size, sqrt_bias2);
+    case 3: return update_rows<Kind, 3>(u, step_size, sqrt_bias2);
+    case 4: return update_rows<Kind, 4>(u, step_size, sqrt_bias2);
+    case 5: return update_rows<Kind, 5>(u, step_size, sqrt_bias2);
+    case 6: return update_rows<Kind, 6>(u, step_size, sqrt_bias2);
+    case 7: return update_rows<Kind, 7>(u, step_size, sqrt_bias2);
+    case 8: return update_rows<Kind, 8>(u, step_size, sqrt_bias2);
+    default: return update_rows<Kind, 0>(u, step_size, sqrt_bias2);
+  }
 }
 
 }  // namespace

@@ -16,8 +16,10 @@ namespace dxct::recon {
 // Michelot's algorithm: the shift tau = (sum of the kept entries - 1) /
 // (their count) is recomputed after dropping the entries at or below it,
 // until none drops (at most m rounds, usually two). Same result as the sort.
-template <class T>
-inline void project_row_to_simplex(T* row, int64_t m) {
+// M > 0 fixes the row length at compile time (m is then ignored).
+template <class T, int M = 0>
+inline void project_row_to_simplex(T* row, int64_t m_runtime) {
+  const int64_t m = M > 0 ? M : m_runtime;
   bool finite = true;
   double sum = 0.0;
   for (int64_t k = 0; k < m; ++k) {

@@ -68,8 +68,12 @@ TEST_F(Commands, PhantomSimulateReconstruct2d) {
       EXPECT_TRUE(summary.contains(key)) << method << " " << key;
     }
     EXPECT_EQ(summary["method"], method);
-    if (method == "categorical") EXPECT_GT(summary["accuracy"].get<double>(), 0.97);
-    if (method == "sirt") EXPECT_GT(summary["accuracy"].get<double>(), 0.7);
+    if (method == "categorical") {
+      EXPECT_GT(summary["accuracy"].get<double>(), 0.97);
+    }
+    if (method == "sirt") {
+      EXPECT_GT(summary["accuracy"].get<double>(), 0.7);
+    }
   }
 }
 
