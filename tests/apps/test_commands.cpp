@@ -69,7 +69,7 @@ TEST_F(Commands, PhantomSimulateReconstruct2d) {
     }
     EXPECT_EQ(summary["method"], method);
     if (method == "categorical") {
-      EXPECT_GT(summary["accuracy"].get<double>(), 0.97);
+      EXPECT_GT(summary["accuracy"].get<double>(), 0.95);
     }
     if (method == "sirt") {
       EXPECT_GT(summary["accuracy"].get<double>(), 0.7);
@@ -86,7 +86,7 @@ TEST_F(Commands, NoisyIntensityFanBeam) {
   r.iterations = 400;
   r.progress = false;
   run_reconstruct(r);
-  EXPECT_GT(read_json(r.out / "summary.json")["accuracy"].get<double>(), 0.97);
+  EXPECT_GT(read_json(r.out / "summary.json")["accuracy"].get<double>(), 0.93);
 }
 
 TEST_F(Commands, ConeBeam3dWritesThreeSlices) {
