@@ -8,20 +8,15 @@
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
+#include "tests/support/temp_dir_test.h"
+
 namespace dxct::apps {
 namespace {
 
 namespace fs = std::filesystem;
 
-class Commands : public ::testing::Test {
+class Commands : public dxct::test_support::TempDirTest {
  protected:
-  void SetUp() override {
-    dir_ = fs::temp_directory_path() /
-           ("dxct_commands_" + std::to_string(std::random_device{}()));
-    fs::create_directories(dir_);
-  }
-  void TearDown() override { fs::remove_all(dir_); }
-
   fs::path make_scan(int dims, const std::string& geometry, std::optional<double> photons = {}) {
     PhantomCommand p;
     p.out = dir_ / "phantom";
@@ -44,8 +39,6 @@ class Commands : public ::testing::Test {
     std::ifstream in(path);
     return nlohmann::json::parse(in);
   }
-
-  fs::path dir_;
 };
 
 TEST_F(Commands, PhantomSimulateReconstruct2d) {

@@ -11,25 +11,15 @@
 
 #include <gtest/gtest.h>
 
+#include "tests/support/temp_dir_test.h"
+
 namespace dxct::storage {
 namespace {
 
 namespace fs = std::filesystem;
 
-class AtomicFileTest : public ::testing::Test {
+class AtomicFileTest : public dxct::test_support::TempDirTest {
  protected:
-  void SetUp() override {
-    std::random_device device;
-    dir_ = fs::temp_directory_path() /
-           ("dxct_atomic_" + std::to_string(::getpid()) + "_" +
-            std::to_string(device()));
-    fs::create_directories(dir_);
-  }
-  void TearDown() override {
-    std::error_code ec;
-    fs::permissions(dir_, fs::perms::owner_all, fs::perm_options::add, ec);
-    fs::remove_all(dir_, ec);
-  }
   static std::string slurp(const fs::path& path) {
     std::ifstream in(path, std::ios::binary);
     std::ostringstream s;
@@ -44,7 +34,6 @@ class AtomicFileTest : public ::testing::Test {
     }
     return n;
   }
-  fs::path dir_;
 };
 
 TEST_F(AtomicFileTest, WritesText) {

@@ -14,6 +14,8 @@
 #include <vector>
 
 #include <gtest/gtest.h>
+
+#include "tests/support/temp_dir_test.h"
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 
@@ -28,19 +30,8 @@ using nlohmann::json;
 
 constexpr double kPi = 3.14159265358979323846;
 
-class ScanFolderTest : public ::testing::Test {
+class ScanFolderTest : public dxct::test_support::TempDirTest {
  protected:
-  void SetUp() override {
-    std::random_device device;
-    dir_ = fs::temp_directory_path() /
-           ("dxct_scan_" + std::to_string(::getpid()) + "_" +
-            std::to_string(device()));
-    fs::create_directories(dir_);
-  }
-  void TearDown() override {
-    std::error_code ec;
-    fs::remove_all(dir_, ec);
-  }
 
   void write_json(const json& j, const fs::path& folder) {
     fs::create_directories(folder);
@@ -72,7 +63,6 @@ class ScanFolderTest : public ::testing::Test {
     return names;
   }
 
-  fs::path dir_;
 };
 
 std::vector<double> linspace_angles(int n) {

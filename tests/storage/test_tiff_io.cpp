@@ -10,6 +10,8 @@
 #include <string>
 
 #include <gtest/gtest.h>
+
+#include "tests/support/temp_dir_test.h"
 #include <opencv2/core.hpp>
 
 #include "storage/scan_folder.h"
@@ -19,20 +21,8 @@ namespace {
 
 namespace fs = std::filesystem;
 
-class TiffIoTest : public ::testing::Test {
+class TiffIoTest : public dxct::test_support::TempDirTest {
  protected:
-  void SetUp() override {
-    std::random_device device;
-    dir_ = fs::temp_directory_path() /
-           ("dxct_tiff_" + std::to_string(::getpid()) + "_" +
-            std::to_string(device()));
-    fs::create_directories(dir_);
-  }
-  void TearDown() override {
-    std::error_code ec;
-    fs::remove_all(dir_, ec);
-  }
-  fs::path dir_;
 };
 
 bool same_pixels(const cv::Mat& a, const cv::Mat& b) {
