@@ -9,6 +9,7 @@ add_library(dxct_recon
   projector/projector.cpp
   projector/cpu_ray_projector.cpp
   projector/cpu_matrix_projector.cpp
+  projector/differentiable_projection.cpp
   solvers/problem.cpp
   solvers/simplex.cpp
   solvers/total_variation.cpp

@@ -46,7 +46,7 @@ ReconConfig parse_recon_config(const json& j) {
   if (j.contains("categorical")) {
     const json& cj = j.at("categorical");
     check_keys(cj, "categorical",
-               {"iterations", "learning_rate", "tv_weight", "tv_epsilon", "surrogate", "simplex",
+               {"iterations", "learning_rate", "tv_weight", "tv_epsilon", "surrogate", "gradient", "simplex",
                 "optimizer", "momentum", "init", "init_sirt_iterations", "seed"});
     auto& o = c.categorical;
     read(cj, "categorical", "iterations", o.iterations);
@@ -58,6 +58,7 @@ ReconConfig parse_recon_config(const json& j) {
     read(cj, "categorical", "seed", o.seed);
     std::string s;
     if (cj.contains("surrogate")) { read(cj, "categorical", "surrogate", s); o.surrogate = recon::parse_surrogate(s); }
+    if (cj.contains("gradient")) { read(cj, "categorical", "gradient", s); o.gradient = recon::parse_gradient(s); }
     if (cj.contains("simplex")) { read(cj, "categorical", "simplex", s); o.simplex = recon::parse_simplex_method(s); }
     if (cj.contains("optimizer")) { read(cj, "categorical", "optimizer", s); o.optimizer = recon::parse_optimizer(s); }
     if (cj.contains("init")) { read(cj, "categorical", "init", s); o.init = recon::parse_init(s); }
@@ -99,6 +100,7 @@ json to_json(const ReconConfig& c) {
                 {"tv_weight", o.tv_weight},
                 {"tv_epsilon", o.tv_epsilon},
                 {"surrogate", recon::to_string(o.surrogate)},
+                {"gradient", recon::to_string(o.gradient)},
                 {"simplex", recon::to_string(o.simplex)},
                 {"optimizer", recon::to_string(o.optimizer)},
                 {"momentum", o.momentum},

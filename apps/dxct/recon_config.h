@@ -5,7 +5,7 @@
 // {
 //   "projector": "auto" | "ray" | "matrix" | "cuda",
 //   "categorical": { "iterations", "learning_rate", "tv_weight",
-//                    "tv_epsilon", "surrogate", "simplex", "optimizer",
+//                    "tv_epsilon", "surrogate", "gradient", "simplex", "optimizer",
 //                    "momentum", "init", "init_sirt_iterations", "seed" },
 //   "sirt": { "iterations" }
 // }

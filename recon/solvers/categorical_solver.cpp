@@ -8,6 +8,9 @@
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 
+#include <torch/optim/adam.h>
+#include <torch/optim/sgd.h>
+
 #include "recon/solvers/categorical_update.h"
 #include "recon/solvers/simplex.h"
 #include "recon/solvers/sirt_solver.h"
@@ -42,7 +45,11 @@ const std::vector<std::pair<const char*, Surrogate>> kSurrogates = {
     {"sample", Surrogate::sample}};
 const std::vector<std::pair<const char*, SimplexMethod>> kSimplex = {
     {"modified-natural", SimplexMethod::modified_natural},
-    {"natural", SimplexMethod::natural}};
+    {"natural", SimplexMethod::natural},
+    {"projected", SimplexMethod::projected},
+    {"softmax", SimplexMethod::softmax}};
+const std::vector<std::pair<const char*, GradientKind>> kGradients = {
+    {"ideal", GradientKind::ideal}, {"surrogate", GradientKind::surrogate}};
 const std::vector<std::pair<const char*, OptimizerKind>> kOptimizers = {
     {"adam", OptimizerKind::adam}, {"sgd", OptimizerKind::sgd},
     {"momentum", OptimizerKind::momentum}};
@@ -57,6 +64,8 @@ SimplexMethod parse_simplex_method(const std::string& n) {
 }
 OptimizerKind parse_optimizer(const std::string& n) { return parse_enum(n, "optimizer", kOptimizers); }
 InitKind parse_init(const std::string& n) { return parse_enum(n, "init", kInits); }
+GradientKind parse_gradient(const std::string& n) { return parse_enum(n, "gradient", kGradients); }
+std::string to_string(GradientKind v) { return enum_name(v, kGradients); }
 std::string to_string(Surrogate v) { return enum_name(v, kSurrogates); }
 std::string to_string(SimplexMethod v) { return enum_name(v, kSimplex); }
 std::string to_string(OptimizerKind v) { return enum_name(v, kOptimizers); }
@@ -114,6 +123,18 @@ at::Tensor modified_ideal_gradient(const at::Tensor& theta_in, const at::Tensor&
                       });
   });
   return g;
+}
+
+at::Tensor expectation_surrogate_gradient(const at::Tensor& theta, const at::Tensor& b,
+                                          const at::Tensor& c, const std::vector<double>& mu,
+                                          double scale) {
+  const int64_t n = theta.size(0), m = theta.size(1);
+  const at::Tensor mu_t =
+      at::tensor(std::vector<double>(mu.begin(), mu.end())).to(theta.scalar_type()).reshape({1, m});
+  const at::Tensor mu_hat = at::matmul(theta, mu_t.reshape({m, 1}));  // [N, 1]
+  const at::Tensor bb = b.reshape({n, 1}).to(theta.scalar_type());
+  const at::Tensor cc = c.reshape({n, 1}).to(theta.scalar_type());
+  return scale * (2.0 * static_cast<double>(n) * bb * mu_t + cc * (mu_t * mu_t - 2.0 * mu_hat * mu_t));
 }
 
 CategoricalSolver::CategoricalSolver(const Problem& problem, CategoricalOptions options)
@@ -180,6 +201,71 @@ void CategoricalSolver::reset_optimizer() {
   theta_next_ = at::empty_like(theta_);
   mu_hat_next_ = at::empty_like(mu_hat_);
   optimizer_steps_ = 0;
+  optimizer_.reset();
+  if (!fused_path()) {
+    param_ = options_.simplex == SimplexMethod::softmax ? at::log(theta_ + 1e-6) : theta_.clone();
+    param_.set_requires_grad(true);
+    std::vector<at::Tensor> params{param_};
+    switch (options_.optimizer) {
+      case OptimizerKind::adam:
+        optimizer_ = std::make_unique<torch::optim::Adam>(
+            params, torch::optim::AdamOptions(options_.learning_rate));
+        break;
+      case OptimizerKind::sgd:
+        optimizer_ = std::make_unique<torch::optim::SGD>(
+            params, torch::optim::SGDOptions(options_.learning_rate));
+        break;
+      case OptimizerKind::momentum:
+        optimizer_ = std::make_unique<torch::optim::SGD>(
+            params, torch::optim::SGDOptions(options_.learning_rate).momentum(options_.momentum));
+        break;
+    }
+  }
+}
+
+bool CategoricalSolver::fused_path() const {
+  return options_.gradient == GradientKind::ideal &&
+         (options_.simplex == SimplexMethod::modified_natural ||
+          options_.simplex == SimplexMethod::natural);
+}
+
+void CategoricalSolver::general_update(const at::Tensor& mu_hat, const at::Tensor& b,
+                                       double residual) {
+  at::NoGradGuard no_grad;
+  const Projector& a = *problem_.projector;
+  const int64_t n = theta_.size(0), m = theta_.size(1);
+  at::Tensor g;
+  if (options_.gradient == GradientKind::surrogate && options_.surrogate == Surrogate::expectation) {
+    g = expectation_surrogate_gradient(theta_, b, c_, problem_.mu_per_mm, scale_).contiguous();
+  } else {
+    g = modified_ideal_gradient(theta_, mu_hat, b, c_, problem_.mu_per_mm, scale_);
+    if (options_.simplex == SimplexMethod::projected) {
+      // The raw ideal gradient: add back <g, theta>_i = s (C + 2 dbar b + v c)
+      // with C = sum_r w_r e_r^2 (the part every candidate shares).
+      const at::Tensor d = mu_.reshape({1, m}) - mu_hat.reshape({n, 1});
+      const at::Tensor dbar = (theta_ * d).sum(1);
+      const at::Tensor v = (theta_ * d * d).sum(1);
+      g.add_((scale_ * (residual + 2.0 * dbar * b + v * c_)).reshape({n, 1}));
+    }
+  }
+  total_variation_add_gradient(theta_, a.volume(), options_.tv_epsilon, options_.tv_weight, g);
+  const at::Tensor mean = (g * theta_).sum(1, true);
+  switch (options_.simplex) {
+    case SimplexMethod::modified_natural: g = g - mean; break;
+    case SimplexMethod::natural:
+    case SimplexMethod::softmax: g = theta_ * (g - mean); break;  // softmax: chain rule
+    case SimplexMethod::projected: break;
+  }
+  param_.mutable_grad() = g;
+  optimizer_->step();
+  if (options_.simplex == SimplexMethod::softmax) {
+    theta_ = at::softmax(param_.detach(), 1).contiguous();
+  } else {
+    at::Tensor p = param_.detach();
+    project_rows_to_simplex_(p);
+    theta_ = p.clone();
+  }
+  mu_hat_ = at::matmul(theta_, mu_).contiguous();
 }
 
 at::Tensor CategoricalSolver::surrogate_values() {
@@ -212,10 +298,15 @@ CategoricalStep CategoricalSolver::step() {
   out.residual = (we * e).sum().item<double>();
   out.data_loss = scale_ * out.residual;
   const int64_t m = theta_.size(1);
-  const bool with_tv = options_.tv_weight > 0;
   inv_norm_.resize(static_cast<size_t>(vol.voxel_count()));
   out.tv = total_variation_inverse_norms(theta_.data_ptr<float>(), vol, m, options_.tv_epsilon,
                                          inv_norm_.data());
+  if (!fused_path()) {
+    general_update(mu_hat, b, out.residual);
+    ++step_count_;
+    return out;
+  }
+  const bool with_tv = options_.tv_weight > 0;
 
   FusedUpdate u;
   u.theta = theta_.data_ptr<float>();

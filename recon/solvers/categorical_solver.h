@@ -30,10 +30,26 @@
 
 #include "recon/solvers/problem.h"
 
+namespace torch::optim {
+class Optimizer;
+}
+
 namespace dxct::recon {
 
 enum class Surrogate { expectation, mode, sample };
-enum class SimplexMethod { modified_natural, natural };
+// How Theta stays on the simplex (section 3.6): modified natural gradient
+// g - <g, theta> (default), projected natural gradient theta o (g - <g,
+// theta>), projected gradient descent on the raw gradient, each followed by
+// the Euclidean projection; or softmax logits (theta = softmax(l), no
+// projection).
+enum class SimplexMethod { modified_natural, natural, projected, softmax };
+// Ideal gradient (Eq. 9, default) or the surrogate objective's full gradient
+// with its coupling terms (Eq. 8). For the expectation surrogate
+//   J = sum_r w_r e_r^2 + (1/N) sum_i c_i var_i,  var_i = sum_k theta_ik mu_k^2 - mu_hat_i^2,
+//   N dJ/dtheta_jl = 2 N b_j mu_l + c_j (mu_l^2 - 2 mu_hat_j mu_l)
+// (tests check it against autograd through the projector); for mode and
+// sample the coupling vanishes and it equals the ideal gradient.
+enum class GradientKind { ideal, surrogate };
 enum class OptimizerKind { adam, sgd, momentum };
 enum class InitKind { sirt, uniform };
 
@@ -42,6 +58,8 @@ Surrogate parse_surrogate(const std::string& name);
 SimplexMethod parse_simplex_method(const std::string& name);
 OptimizerKind parse_optimizer(const std::string& name);
 InitKind parse_init(const std::string& name);
+GradientKind parse_gradient(const std::string& name);
+std::string to_string(GradientKind value);
 std::string to_string(Surrogate value);
 std::string to_string(SimplexMethod value);
 std::string to_string(OptimizerKind value);
@@ -49,6 +67,7 @@ std::string to_string(InitKind value);
 
 struct CategoricalOptions {
   Surrogate surrogate = Surrogate::expectation;
+  GradientKind gradient = GradientKind::ideal;
   SimplexMethod simplex = SimplexMethod::modified_natural;
   OptimizerKind optimizer = OptimizerKind::adam;
   double learning_rate = 2e-2;
@@ -86,6 +105,11 @@ at::Tensor modified_ideal_gradient(const at::Tensor& theta,
                                    const at::Tensor& b, const at::Tensor& c,
                                    const std::vector<double>& mu, double scale);
 
+// s N dJ/dtheta for the expectation surrogate (see GradientKind).
+at::Tensor expectation_surrogate_gradient(const at::Tensor& theta, const at::Tensor& b,
+                                          const at::Tensor& c, const std::vector<double>& mu,
+                                          double scale);
+
 class CategoricalSolver {
  public:
   CategoricalSolver(const Problem& problem, CategoricalOptions options);
@@ -105,6 +129,9 @@ class CategoricalSolver {
  private:
   void initialize();
   void reset_optimizer();
+  bool fused_path() const;
+  // The variants' path: separate tensor ops and torch::optim.
+  void general_update(const at::Tensor& mu_hat, const at::Tensor& b, double residual);
   at::Tensor surrogate_values();
 
   Problem problem_;
@@ -117,6 +144,10 @@ class CategoricalSolver {
   at::Tensor mu_hat_, mu_hat_next_;  // expectation surrogate of theta_ (cache)
   int64_t optimizer_steps_ = 0;
   std::vector<double> inv_norm_;  // TV cache, rebuilt every step
+  // General path: the optimizer's parameter (Theta, or the logits for
+  // softmax) and a torch::optim optimizer over it.
+  at::Tensor param_;
+  std::unique_ptr<torch::optim::Optimizer> optimizer_;
   double scale_ = 1.0;
   uint64_t step_count_ = 0;
 };

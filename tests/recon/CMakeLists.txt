@@ -2,4 +2,5 @@ dxct_add_test(dxct_recon_tests
   SOURCES test_projector.cpp test_geometry.cpp test_simplex.cpp
           test_total_variation.cpp test_categorical_solver.cpp
           test_fbp_solver.cpp test_categorical_update.cpp test_metrics.cpp
+          test_differentiable_projection.cpp test_categorical_variants.cpp
   LIBS dxct_recon)

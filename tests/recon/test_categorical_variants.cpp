@@ -1,0 +1,170 @@
+// The design space of section 3 (surrogates x gradients x simplex handling x
+// optimizers): the surrogate gradient against autograd, every combination
+// lowering the loss while Theta stays on the simplex, and a converged state
+// being a 1-flip local minimum.
+#include <cmath>
+#include <tuple>
+
+#include <ATen/ATen.h>
+#include <gtest/gtest.h>
+#include <torch/autograd.h>
+
+#include "recon/projector/cpu_ray_projector.h"
+#include "recon/projector/differentiable_projection.h"
+#include "recon/solvers/categorical_solver.h"
+
+namespace dxct::recon {
+namespace {
+
+struct Scene {
+  std::unique_ptr<CpuRayProjector> projector;
+  Problem problem;
+  at::Tensor truth;
+};
+
+Scene make_scene(int views, int64_t n) {
+  CircularGeometry c;
+  c.type = GeometryType::parallel2d;
+  c.cols = 3 * n / 2;
+  for (int k = 0; k < views; ++k) c.angles_rad.push_back(std::fmod(k * 0.6180339887, 1.0) * 2 * M_PI);
+  VolumeGeometry v;
+  v.ny = v.nx = n;
+  Scene s;
+  s.projector = std::make_unique<CpuRayProjector>(expand(c), v);
+  s.truth = at::zeros({n * n}, at::kLong);
+  auto t = s.truth.accessor<int64_t, 1>();
+  for (int64_t i = 0; i < n; ++i)
+    for (int64_t j = 0; j < n; ++j) {
+      const double x = j - (n - 1) / 2.0, y = (n - 1) / 2.0 - i;
+      if (x * x + y * y < 0.15 * n * n) t[i * n + j] = 2;
+      if (std::abs(x + 1) < 0.15 * n && std::abs(y) < 0.12 * n) t[i * n + j] = 1;
+    }
+  s.problem.mu_per_mm = {0.0, 0.02, 0.04};
+  const at::Tensor mu = at::tensor(std::vector<float>{0.0f, 0.02f, 0.04f});
+  s.problem.projector = s.projector.get();
+  s.problem.tau = s.projector->forward(mu.index_select(0, s.truth)).reshape({-1});
+  s.problem.weights = at::ones_like(s.problem.tau);
+  return s;
+}
+
+TEST(SurrogateGradient, ClosedFormMatchesAutograd) {
+  Scene s = make_scene(6, 10);
+  const Projector& a = *s.projector;
+  const std::vector<double> mu = s.problem.mu_per_mm;
+  const int64_t n = 100, m = 3;
+  at::manual_seed(5);
+  at::Tensor theta = at::rand({n, m}, at::kDouble);
+  theta = (theta / theta.sum(1, true)).detach().set_requires_grad(true);
+  const at::Tensor mu_t = at::tensor(mu, at::kDouble);
+  const at::Tensor w = at::rand({a.geometry().ray_count()}, at::kDouble);
+  const at::Tensor tau = s.problem.tau.to(at::kDouble);
+  const at::Tensor c = a.back_squared(w).reshape({-1});
+  // J = (1/N) sum_i sum_k theta_ik L_i(k) with L_i(k) = sum_r w (e + d_ik A_ri)^2,
+  // written as sum w e^2 + (1/N) sum_i c_i var_i.
+  const at::Tensor mu_hat = at::matmul(theta, mu_t);
+  const at::Tensor e = differentiable_forward(a, mu_hat).reshape({-1}) - tau;
+  const at::Tensor var = at::matmul(theta, mu_t * mu_t) - mu_hat * mu_hat;
+  const at::Tensor j = (w * e * e).sum() + (c * var).sum() / static_cast<double>(n);
+  j.backward();
+  const at::Tensor b = a.back(w * e.detach()).reshape({-1});
+  const double scale = 0.7;
+  const at::Tensor closed = expectation_surrogate_gradient(theta.detach(), b, c, mu, scale);
+  const at::Tensor reference = scale * static_cast<double>(n) * theta.grad();
+  EXPECT_LT((closed - reference).abs().max().item<double>(),
+            1e-9 * reference.abs().max().item<double>());
+}
+
+using Combination = std::tuple<Surrogate, GradientKind, SimplexMethod, OptimizerKind>;
+
+class EveryCombination : public ::testing::TestWithParam<Combination> {};
+
+TEST_P(EveryCombination, LowersTheLossAndStaysOnTheSimplex) {
+  const auto [surrogate, gradient, simplex, optimizer] = GetParam();
+  Scene s = make_scene(8, 16);
+  CategoricalOptions o;
+  o.surrogate = surrogate;
+  o.gradient = gradient;
+  o.simplex = simplex;
+  o.optimizer = optimizer;
+  o.init = InitKind::uniform;
+  o.iterations = 60;
+  o.tv_weight = 0.01;
+  o.learning_rate = optimizer == OptimizerKind::adam ? 0.02 : 0.005;
+  // SGD has no step adaptation: the expectation surrogate's full gradient
+  // is about N times the ideal one (its coupling term 2 N b mu), so scale.
+  if (optimizer != OptimizerKind::adam && gradient == GradientKind::surrogate &&
+      surrogate == Surrogate::expectation) {
+    o.learning_rate /= 256.0;
+  }
+  CategoricalSolver solver(s.problem, o);
+  const double before = solver.label_residual();
+  const double data_before = solver.step().data_loss;
+  const auto r = solver.run();
+  ASSERT_TRUE(r.finite);
+  EXPECT_LT((r.theta.sum(1) - 1).abs().max().item<double>(), 1e-5);
+  EXPECT_GE(r.theta.min().item<double>(), 0.0);
+  // The data term of the surrogate state went down.
+  CategoricalSolver probe(s.problem, o);
+  probe.set_theta(r.theta);
+  const double data_after = probe.step().data_loss;
+  if (simplex == SimplexMethod::projected && optimizer == OptimizerKind::adam) {
+    // The paper's Fig. 5: the raw ideal gradient is all-positive and Adam's
+    // per-coordinate normalization turns it into a near-uniform shift that
+    // the projection cancels, so this pair barely moves. It must not diverge.
+    EXPECT_LE(data_after, data_before * (1 + 1e-6));
+  } else {
+    EXPECT_LT(data_after, data_before);
+  }
+  (void)before;
+}
+
+INSTANTIATE_TEST_SUITE_P(
+    DesignSpace, EveryCombination,
+    ::testing::Combine(::testing::Values(Surrogate::expectation, Surrogate::mode, Surrogate::sample),
+                       ::testing::Values(GradientKind::ideal, GradientKind::surrogate),
+                       ::testing::Values(SimplexMethod::modified_natural, SimplexMethod::natural,
+                                         SimplexMethod::projected, SimplexMethod::softmax),
+                       ::testing::Values(OptimizerKind::adam, OptimizerKind::sgd,
+                                         OptimizerKind::momentum)),
+    [](const ::testing::TestParamInfo<Combination>& info) {
+      std::string name = to_string(std::get<0>(info.param)) + "_" + to_string(std::get<1>(info.param)) +
+                         "_" + to_string(std::get<2>(info.param)) + "_" + to_string(std::get<3>(info.param));
+      for (char& ch : name)
+        if (ch == '-') ch = '_';
+      return name;
+    });
+
+TEST(Convergence, ConvergedStateIsAOneFlipLocalMinimum) {
+  // Without TV the converged one-hot state must not be improvable by changing
+  // any single voxel to any other material (supplement, section 1).
+  Scene s = make_scene(5, 10);
+  CategoricalOptions o;
+  o.tv_weight = 0.0;
+  o.iterations = 3000;
+  o.init = InitKind::uniform;
+  CategoricalSolver solver(s.problem, o);
+  const auto r = solver.run();
+  ASSERT_GT(r.confident_fraction, 0.99);
+  const at::Tensor mu = at::tensor(std::vector<double>{0.0, 0.02, 0.04});
+  at::Tensor labels = r.labels.reshape({-1}).to(at::kLong);
+  const at::Tensor tau = s.problem.tau.to(at::kDouble);
+  auto loss_of = [&](const at::Tensor& l) {
+    const at::Tensor e = s.projector->forward(mu.index_select(0, l)).reshape({-1}) - tau;
+    return (e * e).sum().item<double>();
+  };
+  const double base = loss_of(labels);
+  int improving = 0;
+  for (int64_t i = 0; i < labels.numel(); ++i) {
+    const int64_t own = labels[i].item<int64_t>();
+    for (int64_t k = 0; k < 3; ++k) {
+      if (k == own) continue;
+      at::Tensor flipped = labels.clone();
+      flipped[i] = k;
+      if (loss_of(flipped) < base * (1 - 1e-9) - 1e-12) ++improving;
+    }
+  }
+  EXPECT_EQ(improving, 0) << "loss " << base;
+}
+
+}  // namespace
+}  // namespace dxct::recon
