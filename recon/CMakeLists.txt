@@ -16,7 +16,8 @@ add_library(dxct_recon
   solvers/sirt_solver.cpp
   solvers/categorical_update.cpp
   solvers/categorical_solver.cpp
-  solvers/fbp_solver.cpp)
+  solvers/fbp_solver.cpp
+  solvers/dart_solver.cpp)
 target_include_directories(dxct_recon PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(dxct_recon PUBLIC dxct_geometry ${TORCH_LIBRARIES} TBB::tbb)
 # sqrt without errno lets the element-wise kernels vectorize.

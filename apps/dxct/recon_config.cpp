@@ -40,7 +40,7 @@ void read(const json& object, const std::string& where, const char* key, T& out)
 
 ReconConfig parse_recon_config(const json& j) {
   ReconConfig c;
-  check_keys(j, "config", {"projector", "categorical", "sirt", "comment"});
+  check_keys(j, "config", {"projector", "categorical", "sirt", "dart", "comment"});
   read(j, "config", "projector", c.projector);
   recon::parse_projector_kind(c.projector);
   if (j.contains("categorical")) {
@@ -68,6 +68,19 @@ ReconConfig parse_recon_config(const json& j) {
     check_keys(j.at("sirt"), "sirt", {"iterations"});
     read(j.at("sirt"), "sirt", "iterations", c.sirt.iterations);
     if (c.sirt.iterations < 0) throw std::invalid_argument("sirt.iterations must be >= 0");
+  }
+  if (j.contains("dart")) {
+    const json& dj = j.at("dart");
+    check_keys(dj, "dart", {"sirt_start_iterations", "dart_iterations", "sirt_iterations",
+                            "free_probability", "smoothing", "seed"});
+    auto& d = c.dart;
+    read(dj, "dart", "sirt_start_iterations", d.sirt_start_iterations);
+    read(dj, "dart", "dart_iterations", d.dart_iterations);
+    read(dj, "dart", "sirt_iterations", d.sirt_iterations);
+    read(dj, "dart", "free_probability", d.free_probability);
+    read(dj, "dart", "smoothing", d.smoothing);
+    read(dj, "dart", "seed", d.seed);
+    d.validate();
   }
   return c;
 }
@@ -107,7 +120,14 @@ json to_json(const ReconConfig& c) {
                 {"init", recon::to_string(o.init)},
                 {"init_sirt_iterations", o.init_sirt_iterations},
                 {"seed", o.seed}}},
-              {"sirt", {{"iterations", c.sirt.iterations}}}};
+              {"sirt", {{"iterations", c.sirt.iterations}}},
+              {"dart",
+               {{"sirt_start_iterations", c.dart.sirt_start_iterations},
+                {"dart_iterations", c.dart.dart_iterations},
+                {"sirt_iterations", c.dart.sirt_iterations},
+                {"free_probability", c.dart.free_probability},
+                {"smoothing", c.dart.smoothing},
+                {"seed", c.dart.seed}}}};
 }
 
 }  // namespace dxct::apps

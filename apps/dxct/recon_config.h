@@ -7,7 +7,9 @@
 //   "categorical": { "iterations", "learning_rate", "tv_weight",
 //                    "tv_epsilon", "surrogate", "gradient", "simplex", "optimizer",
 //                    "momentum", "init", "init_sirt_iterations", "seed" },
-//   "sirt": { "iterations" }
+//   "sirt": { "iterations" },
+//   "dart": { "sirt_start_iterations", "dart_iterations", "sirt_iterations",
+//             "free_probability", "smoothing", "seed" }
 // }
 #pragma once
 
@@ -17,6 +19,7 @@
 #include <nlohmann/json_fwd.hpp>
 
 #include "recon/solvers/categorical_solver.h"
+#include "recon/solvers/dart_solver.h"
 #include "recon/solvers/sirt_solver.h"
 
 namespace dxct::apps {
@@ -25,6 +28,7 @@ struct ReconConfig {
   std::string projector = "auto";
   recon::CategoricalOptions categorical;
   recon::SirtOptions sirt;
+  recon::DartOptions dart;
 };
 
 ReconConfig parse_recon_config(const nlohmann::json& json);

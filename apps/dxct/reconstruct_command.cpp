@@ -13,6 +13,7 @@
 #include "recon/metrics/metrics.h"
 #include "recon/projector/projector.h"
 #include "recon/solvers/categorical_solver.h"
+#include "recon/solvers/dart_solver.h"
 #include "recon/solvers/fbp_solver.h"
 #include "recon/solvers/sirt_solver.h"
 #include "storage/atomic_file.h"
@@ -49,13 +50,15 @@ void run_reconstruct(const ReconstructCommand& c) {
   ReconConfig config = c.config ? load_recon_config(*c.config) : ReconConfig{};
   if (c.projector) config.projector = *c.projector;
   const recon::ProjectorKind projector_kind = recon::parse_projector_kind(config.projector);
-  if (c.method != "categorical" && c.method != "sirt" && c.method != "fbp") {
-    throw std::invalid_argument("unknown method '" + c.method + "'; use one of: categorical, sirt, fbp");
+  if (c.method != "categorical" && c.method != "sirt" && c.method != "fbp" && c.method != "dart") {
+    throw std::invalid_argument("unknown method '" + c.method +
+                                "'; use one of: categorical, sirt, dart, fbp");
   }
   if (c.iterations) {
     if (*c.iterations < 0) throw std::invalid_argument("--iterations must be >= 0");
     config.categorical.iterations = *c.iterations;
     config.sirt.iterations = *c.iterations;
+    config.dart.dart_iterations = *c.iterations;
   }
 
   const storage::Scan scan = storage::read_scan_folder(c.scan);
@@ -123,6 +126,11 @@ void run_reconstruct(const ReconstructCommand& c) {
       labels = r.labels;
       iterations = r.iterations;
       summary["config"] = {{"sirt", {{"iterations", config.sirt.iterations}}}};
+    } else if (c.method == "dart") {
+      const auto r = recon::reconstruct_dart(problem, config.dart, progress);
+      labels = r.labels;
+      iterations = r.iterations;
+      summary["config"] = to_json(config)["dart"];
     } else {
       labels = recon::reconstruct_fbp(problem).labels;
       iterations = 1;

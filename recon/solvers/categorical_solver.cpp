@@ -157,6 +157,11 @@ CategoricalSolver::CategoricalSolver(const Problem& problem, CategoricalOptions 
         "and the data (every pixel may be masked as invalid)");
   }
   scale_ = 1.0 / (c_mean * (hi - lo) * (hi - lo));
+  // TV per axis: a 3D grid has three difference directions to a 2D grid's
+  // two, so the weight is scaled by 2 / (number of axes longer than 1).
+  const auto& vol = problem_.projector->volume();
+  const int axes = (vol.nx > 1) + (vol.ny > 1) + (vol.nz > 1);
+  tv_weight_ = options_.tv_weight * 2.0 / std::max(1, axes);
   initialize();
 }
 
@@ -248,7 +253,7 @@ void CategoricalSolver::general_update(const at::Tensor& mu_hat, const at::Tenso
       g.add_((scale_ * (residual + 2.0 * dbar * b + v * c_)).reshape({n, 1}));
     }
   }
-  total_variation_add_gradient(theta_, a.volume(), options_.tv_epsilon, options_.tv_weight, g);
+  total_variation_add_gradient(theta_, a.volume(), options_.tv_epsilon, tv_weight_, g);
   const at::Tensor mean = (g * theta_).sum(1, true);
   switch (options_.simplex) {
     case SimplexMethod::modified_natural: g = g - mean; break;
@@ -306,7 +311,7 @@ CategoricalStep CategoricalSolver::step() {
     ++step_count_;
     return out;
   }
-  const bool with_tv = options_.tv_weight > 0;
+  const bool with_tv = tv_weight_ > 0;
 
   FusedUpdate u;
   u.theta = theta_.data_ptr<float>();
@@ -319,7 +324,7 @@ CategoricalStep CategoricalSolver::step() {
   u.grid = {vol.nz, vol.ny, vol.nx, m};
   u.mu = problem_.mu_per_mm.data();
   u.scale = scale_;
-  u.tv_weight = options_.tv_weight;
+  u.tv_weight = tv_weight_;
   u.natural = options_.simplex == SimplexMethod::natural;
   u.optimizer.kind = options_.optimizer;
   u.optimizer.learning_rate = options_.learning_rate;
@@ -349,7 +354,7 @@ CategoricalResult CategoricalSolver::run(const ProgressCallback& progress) {
   CategoricalResult out;
   for (int it = 0; it < options_.iterations; ++it) {
     const CategoricalStep s = step();
-    const double loss = s.data_loss + options_.tv_weight * s.tv;
+    const double loss = s.data_loss + tv_weight_ * s.tv;
     out.loss_history.push_back(loss);
     ++out.iterations;
     if (!std::isfinite(loss)) {

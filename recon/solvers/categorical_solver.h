@@ -14,7 +14,8 @@
 // Normalization (so one TV weight serves every scene size): the data term is
 // divided by s^-1 = mean_i(c_i) * (mu_max - mu_min)^2, i.e. by the cost of
 // changing one average voxel across the whole attenuation range. The total
-// objective is s sum_r w_r e_r^2 + tv_weight TV(Theta) (total_variation.h).
+// objective is s sum_r w_r e_r^2 + (2 / D) tv_weight TV(Theta), D the number of
+// grid axes (2 or 3), so one tv_weight serves 2D and 3D (total_variation.h).
 //
 // Inputs: Problem (projector, tau, weights, mu). Output: Theta [N, m] and
 // uint8 labels argmax_k theta_ik. Tests: test_categorical_solver.cpp (the
@@ -149,6 +150,7 @@ class CategoricalSolver {
   at::Tensor param_;
   std::unique_ptr<torch::optim::Optimizer> optimizer_;
   double scale_ = 1.0;
+  double tv_weight_ = 0.0;  // options_.tv_weight * 2 / axes
   uint64_t step_count_ = 0;
 };
 

@@ -3,5 +3,5 @@ dxct_add_test(dxct_recon_tests
           test_total_variation.cpp test_categorical_solver.cpp
           test_fbp_solver.cpp test_categorical_update.cpp test_metrics.cpp
           test_differentiable_projection.cpp test_categorical_variants.cpp
-          test_numerical_stability.cpp
+          test_numerical_stability.cpp test_dart_solver.cpp
   LIBS dxct_recon)
