@@ -1,5 +1,6 @@
 #include "recon/solvers/total_variation.h"
 
+#include <cmath>
 #include <stdexcept>
 #include <vector>
 
@@ -12,21 +13,77 @@
 
 namespace dxct::recon {
 
-template <class T>
-double total_variation_inverse_norms(const T* theta, const VolumeGeometry& volume, int64_t m,
-                                     double eps, double* inv_norm) {
-  const tv::Grid s{volume.nz, volume.ny, volume.nx, m};
+namespace {
+
+// One voxel row: squared forward differences summed over channels and axes,
+// as whole-row array operations. M > 0: channel count known at compile time.
+template <class T, int M>
+double row_inverse_norms(const T* theta, const tv::Grid& s, int64_t k, int64_t i, double eps,
+                         double* inv_norm) {
+  const int64_t m = M > 0 ? M : s.m, nx = s.nx, len = nx * m;
+  const int64_t row0 = (k * s.ny + i) * nx;
+  const T* th = theta + row0 * m;
+  thread_local std::vector<double> sq;
+  sq.assign(static_cast<size_t>(len), 0.0);
+  double* q = sq.data();
+  for (int64_t e = 0; e + m < len; ++e) {
+    const double d = static_cast<double>(th[e + m]) - static_cast<double>(th[e]);
+    q[e] += d * d;
+  }
+  if (i + 1 < s.ny) {
+    const T* up = th + nx * m;
+    for (int64_t e = 0; e < len; ++e) {
+      const double d = static_cast<double>(up[e]) - static_cast<double>(th[e]);
+      q[e] += d * d;
+    }
+  }
+  if (k + 1 < s.nz) {
+    const T* nb = th + s.nx * s.ny * m;
+    for (int64_t e = 0; e < len; ++e) {
+      const double d = static_cast<double>(nb[e]) - static_cast<double>(th[e]);
+      q[e] += d * d;
+    }
+  }
+  double total = 0.0;
+  for (int64_t j = 0; j < nx; ++j) {
+    double sum = eps * eps;
+    for (int64_t c = 0; c < m; ++c) sum += q[j * m + c];
+    const double norm = std::sqrt(sum);
+    inv_norm[row0 + j] = 1.0 / norm;
+    total += norm - eps;
+  }
+  return total;
+}
+
+template <class T, int M>
+double all_inverse_norms(const T* theta, const tv::Grid& s, double eps, double* inv_norm) {
   return tbb::parallel_reduce(
-      tbb::blocked_range<int64_t>(0, volume.voxel_count(), 2048), 0.0,
+      tbb::blocked_range<int64_t>(0, s.nz * s.ny, 8), 0.0,
       [&](const tbb::blocked_range<int64_t>& r, double acc) {
-        for (int64_t idx = r.begin(); idx != r.end(); ++idx) {
-          const double norm = tv::norm_at(theta, s, idx, eps);
-          inv_norm[idx] = 1.0 / norm;
-          acc += norm - eps;
+        for (int64_t row = r.begin(); row != r.end(); ++row) {
+          acc += row_inverse_norms<T, M>(theta, s, row / s.ny, row % s.ny, eps, inv_norm);
         }
         return acc;
       },
       [](double a, double b) { return a + b; });
+}
+
+}  // namespace
+
+template <class T>
+double total_variation_inverse_norms(const T* theta, const VolumeGeometry& volume, int64_t m,
+                                     double eps, double* inv_norm) {
+  const tv::Grid s{volume.nz, volume.ny, volume.nx, m};
+  switch (m) {
+    case 2: return all_inverse_norms<T, 2>(theta, s, eps, inv_norm);
+    case 3: return all_inverse_norms<T, 3>(theta, s, eps, inv_norm);
+    case 4: return all_inverse_norms<T, 4>(theta, s, eps, inv_norm);
+    case 5: return all_inverse_norms<T, 5>(theta, s, eps, inv_norm);
+    case 6: return all_inverse_norms<T, 6>(theta, s, eps, inv_norm);
+    case 7: return all_inverse_norms<T, 7>(theta, s, eps, inv_norm);
+    case 8: return all_inverse_norms<T, 8>(theta, s, eps, inv_norm);
+    default: return all_inverse_norms<T, 0>(theta, s, eps, inv_norm);
+  }
 }
 template double total_variation_inverse_norms<float>(const float*, const VolumeGeometry&, int64_t,
                                                      double, double*);
