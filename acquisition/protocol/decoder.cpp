@@ -28,17 +28,21 @@ uint64_t max_payload_bytes(MessageType type, const DecoderLimits& limits) {
   // rows, cols < 2^32, so max_rows * max_cols * 4 < 2^66: bound it first.
   const uint64_t pixels = uint64_t{limits.max_rows} * limits.max_cols;
   const uint64_t pixel_bytes =
-      pixels > limits.max_frame_bytes / 4 ? limits.max_frame_bytes
-                                          : pixels * 4;
+      pixels > limits.max_frame_bytes / 4 ? limits.max_frame_bytes : pixels * 4;
   switch (type) {
-    case MessageType::scan_header: return limits.max_scan_header_bytes;
+    case MessageType::scan_header:
+      return limits.max_scan_header_bytes;
     case MessageType::dark:
-    case MessageType::flat: return wire::kFramePrefixBytes + pixel_bytes;
+    case MessageType::flat:
+      return wire::kFramePrefixBytes + pixel_bytes;
     case MessageType::projection:
       return wire::kFramePrefixBytes + wire::kVectorBytes + pixel_bytes;
-    case MessageType::end_of_scan: return wire::kEndOfScanBytes;
-    case MessageType::ack: return wire::kAckBytes;
-    case MessageType::error: return limits.max_error_bytes;
+    case MessageType::end_of_scan:
+      return wire::kEndOfScanBytes;
+    case MessageType::ack:
+      return wire::kAckBytes;
+    case MessageType::error:
+      return limits.max_error_bytes;
   }
   return 0;
 }
@@ -76,9 +80,12 @@ bool is_frame(MessageType type) {
 
 FrameKind frame_kind(MessageType type) {
   switch (type) {
-    case MessageType::dark: return FrameKind::dark;
-    case MessageType::flat: return FrameKind::flat;
-    default: return FrameKind::projection;
+    case MessageType::dark:
+      return FrameKind::dark;
+    case MessageType::flat:
+      return FrameKind::flat;
+    default:
+      return FrameKind::projection;
   }
 }
 
@@ -130,8 +137,9 @@ MessageType check_header(const wire::Header& h, const uint8_t* bytes,
   if (length > limit) {
     std::string what;
     if (type == MessageType::scan_header) {
-      what = "the scan header JSON limit; shorten the scan.json content or "
-             "raise max_scan_header_bytes";
+      what =
+          "the scan header JSON limit; shorten the scan.json content or "
+          "raise max_scan_header_bytes";
     } else if (type == MessageType::error) {
       what = "the ERROR reason limit; send a shorter reason";
     } else {

@@ -48,8 +48,8 @@ struct DecoderLimits {
   uint64_t max_scan_header_bytes = uint64_t{1} << 20;  // 1 MiB of JSON
   uint32_t max_rows = 8192;
   uint32_t max_cols = 8192;
-  uint64_t max_frame_bytes = uint64_t{256} << 20;      // 256 MiB of pixels
-  uint64_t max_error_bytes = uint64_t{64} << 10;       // 64 KiB of reason
+  uint64_t max_frame_bytes = uint64_t{256} << 20;  // 256 MiB of pixels
+  uint64_t max_error_bytes = uint64_t{64} << 10;   // 64 KiB of reason
 };
 // Throws std::invalid_argument naming a zero limit.
 void validate(const DecoderLimits& limits);

@@ -10,13 +10,20 @@ namespace dxct::acquisition::protocol {
 
 std::string to_string(MessageType type) {
   switch (type) {
-    case MessageType::scan_header: return "SCAN_HEADER";
-    case MessageType::dark: return "DARK";
-    case MessageType::flat: return "FLAT";
-    case MessageType::projection: return "PROJECTION";
-    case MessageType::end_of_scan: return "END_OF_SCAN";
-    case MessageType::ack: return "ACK";
-    case MessageType::error: return "ERROR";
+    case MessageType::scan_header:
+      return "SCAN_HEADER";
+    case MessageType::dark:
+      return "DARK";
+    case MessageType::flat:
+      return "FLAT";
+    case MessageType::projection:
+      return "PROJECTION";
+    case MessageType::end_of_scan:
+      return "END_OF_SCAN";
+    case MessageType::ack:
+      return "ACK";
+    case MessageType::error:
+      return "ERROR";
   }
   char buffer[16];
   std::snprintf(buffer, sizeof buffer, "type 0x%04x",
@@ -40,9 +47,12 @@ bool is_known_message_type(uint16_t value) {
 
 MessageType message_type(FrameKind kind) {
   switch (kind) {
-    case FrameKind::dark: return MessageType::dark;
-    case FrameKind::flat: return MessageType::flat;
-    case FrameKind::projection: return MessageType::projection;
+    case FrameKind::dark:
+      return MessageType::dark;
+    case FrameKind::flat:
+      return MessageType::flat;
+    case FrameKind::projection:
+      return MessageType::projection;
   }
   throw std::invalid_argument("unknown FrameKind " +
                               std::to_string(static_cast<int>(kind)) +
@@ -51,25 +61,32 @@ MessageType message_type(FrameKind kind) {
 
 const char* to_string(FrameKind kind) {
   switch (kind) {
-    case FrameKind::dark: return "dark";
-    case FrameKind::flat: return "flat";
-    case FrameKind::projection: return "projection";
+    case FrameKind::dark:
+      return "dark";
+    case FrameKind::flat:
+      return "flat";
+    case FrameKind::projection:
+      return "projection";
   }
   return "unknown frame kind";
 }
 
 const char* to_string(PixelType dtype) {
   switch (dtype) {
-    case PixelType::uint16: return "uint16";
-    case PixelType::float32: return "float32";
+    case PixelType::uint16:
+      return "uint16";
+    case PixelType::float32:
+      return "float32";
   }
   return "unknown dtype";
 }
 
 size_t bytes_per_pixel(PixelType dtype) {
   switch (dtype) {
-    case PixelType::uint16: return 2;
-    case PixelType::float32: return 4;
+    case PixelType::uint16:
+      return 2;
+    case PixelType::float32:
+      return 4;
   }
   throw std::invalid_argument("unknown PixelType " +
                               std::to_string(static_cast<int>(dtype)) +
@@ -186,8 +203,9 @@ std::vector<uint8_t> encode(const FrameMessage& message) {
   const MessageType type = message_type(message.kind);
   const std::string name = wire::frame_name(message.kind, message.index);
   if (message.angle_rad && message.geometry_vector) {
-    refuse(name, "both angle_rad and geometry_vector are set; give exactly "
-                 "one");
+    refuse(name,
+           "both angle_rad and geometry_vector are set; give exactly "
+           "one");
   }
   wire::GeometryKind geometry = wire::GeometryKind::none;
   if (message.angle_rad) geometry = wire::GeometryKind::angle;
@@ -198,8 +216,8 @@ std::vector<uint8_t> encode(const FrameMessage& message) {
                      std::to_string(static_cast<int>(message.dtype)) +
                      "; use uint16 or float32");
   }
-  const uint64_t pixel_bytes = uint64_t{message.rows} * message.cols *
-                               bytes_per_pixel(message.dtype);
+  const uint64_t pixel_bytes =
+      uint64_t{message.rows} * message.cols * bytes_per_pixel(message.dtype);
   if (message.rows > 0 && message.cols > 0 &&
       message.pixels.size() != pixel_bytes) {
     refuse(name, "pixels holds " + std::to_string(message.pixels.size()) +

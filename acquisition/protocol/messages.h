@@ -36,7 +36,7 @@ enum class MessageType : uint16_t {
   flat = 0x0003,
   projection = 0x0004,
   end_of_scan = 0x0005,
-  ack = 0x0081,          // server -> client
+  ack = 0x0081,  // server -> client
   error = 0x0082,
 };
 // "SCAN_HEADER", "DARK", ..., as in docs/protocol.md; "type 0x0042" for a
@@ -52,8 +52,8 @@ const char* to_string(FrameKind kind);
 
 // Pixel data type of a frame; pixels are little-endian on the wire.
 enum class PixelType : uint8_t { uint16 = 1, float32 = 2 };
-const char* to_string(PixelType dtype);  // "uint16", "float32"
-size_t bytes_per_pixel(PixelType dtype);   // 2, 4
+const char* to_string(PixelType dtype);   // "uint16", "float32"
+size_t bytes_per_pixel(PixelType dtype);  // 2, 4
 
 // The scan.json content (docs/scan_format.md): one UTF-8 JSON object with
 // geometry, volume, materials and data. The codec checks that it is one
@@ -104,8 +104,8 @@ struct ErrorMessage {
   std::string reason;
 };
 
-using Message = std::variant<ScanHeaderMessage, FrameMessage,
-                             EndOfScanMessage, AckMessage, ErrorMessage>;
+using Message = std::variant<ScanHeaderMessage, FrameMessage, EndOfScanMessage,
+                             AckMessage, ErrorMessage>;
 
 MessageType message_type(const Message& message);
 // "PROJECTION 17 (512 x 512 uint16, angle 0.785 rad)", for logs.

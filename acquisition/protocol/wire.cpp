@@ -4,17 +4,19 @@
 
 #include <cmath>
 #include <limits>
-#include <sstream>
-
 #include <nlohmann/json.hpp>
+#include <sstream>
 
 namespace dxct::acquisition::protocol::wire {
 
 size_t geometry_bytes(GeometryKind kind) {
   switch (kind) {
-    case GeometryKind::none: return 0;
-    case GeometryKind::angle: return kAngleBytes;
-    case GeometryKind::vector: return kVectorBytes;
+    case GeometryKind::none:
+      return 0;
+    case GeometryKind::angle:
+      return kAngleBytes;
+    case GeometryKind::vector:
+      return kVectorBytes;
   }
   return 0;
 }
@@ -72,9 +74,12 @@ Problem problem(ProtocolErrorCode code, const std::string& reason) {
 
 const char* geometry_words(GeometryKind kind) {
   switch (kind) {
-    case GeometryKind::none: return "no geometry";
-    case GeometryKind::angle: return "an angle";
-    case GeometryKind::vector: return "a geometry vector";
+    case GeometryKind::none:
+      return "no geometry";
+    case GeometryKind::angle:
+      return "an angle";
+    case GeometryKind::vector:
+      return "a geometry vector";
   }
   return "?";
 }
@@ -101,13 +106,14 @@ std::optional<Problem> check_frame_prefix(FrameKind kind,
   }
   const auto geometry = static_cast<GeometryKind>(prefix.geometry);
   if (kind == FrameKind::projection && geometry == GeometryKind::none) {
-    s << name << " has no geometry (geometry kind 0); send 1 with angle_rad "
-                 "or 2 with a 12-number geometry vector";
+    s << name
+      << " has no geometry (geometry kind 0); send 1 with angle_rad "
+         "or 2 with a 12-number geometry vector";
     return problem(ProtocolErrorCode::invalid_field, s.str());
   }
   if (kind != FrameKind::projection && geometry != GeometryKind::none) {
-    s << name << " carries " << geometry_words(geometry)
-      << " (geometry kind " << int{prefix.geometry}
+    s << name << " carries " << geometry_words(geometry) << " (geometry kind "
+      << int{prefix.geometry}
       << "); dark and flat frames have none: send geometry kind 0";
     return problem(ProtocolErrorCode::invalid_field, s.str());
   }
@@ -145,8 +151,8 @@ std::optional<Problem> check_frame_prefix(FrameKind kind,
   if (payload_length != expected) {
     s << name << " payload is " << payload_length << " bytes, but "
       << prefix.rows << " rows x " << prefix.cols << " cols of "
-      << to_string(dtype) << " with " << geometry_words(geometry)
-      << " take " << expected << " (" << kFramePrefixBytes << " + "
+      << to_string(dtype) << " with " << geometry_words(geometry) << " take "
+      << expected << " (" << kFramePrefixBytes << " + "
       << geometry_bytes(geometry) << " + " << pixels * bpp
       << "): send exactly rows * cols pixels";
     return problem(ProtocolErrorCode::payload_size_mismatch, s.str());
@@ -234,11 +240,10 @@ std::optional<Problem> check_scan_header_json(const std::string& json) {
     std::string detail = checker.error();
     const bool truncated =
         detail.find("unexpected end of input") != std::string::npos;
-    return problem(
-        ProtocolErrorCode::invalid_json,
-        std::string("SCAN_HEADER is not valid JSON") +
-            (truncated ? " (truncated)" : "") + ": " + detail +
-            "; send the whole scan.json content as UTF-8 JSON");
+    return problem(ProtocolErrorCode::invalid_json,
+                   std::string("SCAN_HEADER is not valid JSON") +
+                       (truncated ? " (truncated)" : "") + ": " + detail +
+                       "; send the whole scan.json content as UTF-8 JSON");
   }
   if (!checker.top_is_object()) {
     return problem(ProtocolErrorCode::invalid_json,

@@ -1,6 +1,7 @@
 // The byte layout of the dxct wire protocol (docs/protocol.md) and the checks
 // that the encoder (messages.cpp) and the decoder (decoder.cpp) share.
 // Internal to the codec: the rest of dxct uses messages.h and decoder.h.
+// Tests: tests/acquisition/test_protocol.cpp (layout, CRC, examples).
 //
 // Message header, 28 bytes, little-endian:
 //   0  magic          4 bytes "DXCT" (44 58 43 54)
@@ -60,14 +61,18 @@ uint32_t crc32(const uint8_t* data, size_t n);
 
 // Little-endian scalars, independent of the host's byte order.
 inline void put_u16(uint8_t* p, uint16_t v) {
-  p[0] = static_cast<uint8_t>(v);
-  p[1] = static_cast<uint8_t>(v >> 8);
+  const uint8_t b[2] = {static_cast<uint8_t>(v), static_cast<uint8_t>(v >> 8)};
+  std::memcpy(p, b, sizeof b);
 }
 inline void put_u32(uint8_t* p, uint32_t v) {
-  for (int i = 0; i < 4; ++i) p[i] = static_cast<uint8_t>(v >> (8 * i));
+  uint8_t b[4];
+  for (int i = 0; i < 4; ++i) b[i] = static_cast<uint8_t>(v >> (8 * i));
+  std::memcpy(p, b, sizeof b);
 }
 inline void put_u64(uint8_t* p, uint64_t v) {
-  for (int i = 0; i < 8; ++i) p[i] = static_cast<uint8_t>(v >> (8 * i));
+  uint8_t b[8];
+  for (int i = 0; i < 8; ++i) b[i] = static_cast<uint8_t>(v >> (8 * i));
+  std::memcpy(p, b, sizeof b);
 }
 inline void put_f64(uint8_t* p, double v) {
   uint64_t bits;

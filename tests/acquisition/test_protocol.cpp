@@ -8,10 +8,12 @@
 #include <cstdint>
 #include <cstdlib>
 #include <cstring>
+#include <fstream>
 #include <limits>
 #include <new>
 #include <optional>
 #include <random>
+#include <sstream>
 #include <stdexcept>
 #include <string>
 #include <system_error>
@@ -29,6 +31,11 @@ std::atomic<bool> g_track_allocations{false};
 std::atomic<size_t> g_largest_allocation{0};
 }  // namespace
 
+// GCC 12 flags free() on memory from this operator new as mismatched; the
+// pair is malloc/free on both sides, so the warning does not apply.
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC diagnostic ignored "-Wmismatched-new-delete"
+#endif
 void* operator new(std::size_t n) {
   if (g_track_allocations.load(std::memory_order_relaxed)) {
     size_t seen = g_largest_allocation.load(std::memory_order_relaxed);
@@ -95,8 +102,8 @@ FrameMessage angle_projection(uint32_t index, double angle_rad,
 FrameMessage vector_projection(uint32_t index) {
   FrameMessage f =
       make_frame(FrameKind::projection, index, 4, 6, PixelType::float32);
-  f.geometry_vector = std::array<double, 12>{0, -400, 0, 0, 200, 0,
-                                             0.4, 0, 0, 0, 0, 0.4};
+  f.geometry_vector =
+      std::array<double, 12>{0, -400, 0, 0, 200, 0, 0.4, 0, 0, 0, 0, 0.4};
   return f;
 }
 
@@ -178,8 +185,8 @@ Bytes text_bytes(const std::string& s) { return Bytes(s.begin(), s.end()); }
 // A frame payload with free fields: geometry numbers and pixel bytes given.
 Bytes raw_frame_payload(uint32_t index, uint32_t rows, uint32_t cols,
                         uint8_t dtype, uint8_t geometry,
-                        const std::vector<double>& numbers,
-                        size_t pixel_bytes, uint16_t reserved = 0) {
+                        const std::vector<double>& numbers, size_t pixel_bytes,
+                        uint16_t reserved = 0) {
   Bytes p(wire::kFramePrefixBytes + 8 * numbers.size() + pixel_bytes, 0x5a);
   wire::put_u32(p.data(), index);
   wire::put_u32(p.data() + 4, rows);
@@ -222,8 +229,7 @@ void expect_encode_refused(const Message& m, const std::string& words) {
     encode(m);
     ADD_FAILURE() << "encoded; expected a refusal naming '" << words << "'";
   } catch (const std::invalid_argument& e) {
-    EXPECT_NE(std::string(e.what()).find(words), std::string::npos)
-        << e.what();
+    EXPECT_NE(std::string(e.what()).find(words), std::string::npos) << e.what();
   }
 }
 
@@ -273,9 +279,71 @@ TEST(ProtocolWire, FrameLayoutIsAsDocumented) {
   EXPECT_EQ(v[28 + 13], 2);  // vector
   EXPECT_EQ(wire::get_f64(v.data() + 28 + 16 + 8), -400.0);
 
-  const Bytes d = encode(make_frame(FrameKind::dark, 0, 1, 1, PixelType::uint16));
+  const Bytes d =
+      encode(make_frame(FrameKind::dark, 0, 1, 1, PixelType::uint16));
   EXPECT_EQ(d.size(), 28u + 16u + 2u);
   EXPECT_EQ(d[28 + 13], 0);  // no geometry
+}
+
+// The example messages of docs/protocol.md, byte for byte: they pin the
+// format (and the CRC) against accidental change.
+const Bytes kAckExample = {
+    0x44, 0x58, 0x43, 0x54, 0x01, 0x00, 0x81, 0x00, 0x00, 0x00, 0x00, 0x00,
+    0x08, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x69, 0xe1, 0xcd, 0x09,
+    0xd0, 0xa9, 0x04, 0x7d, 0x04, 0x00, 0x00, 0x00, 0x11, 0x00, 0x00, 0x00};
+const Bytes kProjectionExample = {
+    0x44, 0x58, 0x43, 0x54, 0x01, 0x00, 0x04, 0x00, 0x00, 0x00, 0x00, 0x00,
+    0x1c, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x96, 0x10, 0x96, 0xfb,
+    0x8c, 0xf0, 0x74, 0x58, 0x02, 0x00, 0x00, 0x00, 0x01, 0x00, 0x00, 0x00,
+    0x02, 0x00, 0x00, 0x00, 0x01, 0x01, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00,
+    0x00, 0x00, 0xf8, 0x3f, 0xe8, 0x03, 0x10, 0x27};
+
+FrameMessage projection_example() {
+  FrameMessage f;
+  f.kind = FrameKind::projection;
+  f.index = 2;
+  f.rows = 1;
+  f.cols = 2;
+  f.dtype = PixelType::uint16;
+  f.angle_rad = 1.5;
+  f.pixels = {0xe8, 0x03, 0x10, 0x27};  // 1000, 10000
+  return f;
+}
+
+TEST(ProtocolWire, ExampleMessagesEncodeAndDecode) {
+  EXPECT_EQ(encode(AckMessage{MessageType::projection, 17}), kAckExample);
+  EXPECT_EQ(encode(projection_example()), kProjectionExample);
+  Decoder decoder;
+  decoder.feed(kProjectionExample);
+  const auto m = decoder.next();
+  ASSERT_TRUE(m);
+  EXPECT_TRUE(same_message(*m, projection_example()));
+}
+
+TEST(ProtocolWire, DocumentedExamplesMatch) {
+  const char* root = std::getenv("DXCT_SOURCE_DIR");
+  if (!root) GTEST_SKIP() << "DXCT_SOURCE_DIR is not set";
+  std::ifstream in(std::string(root) + "/docs/protocol.md");
+  ASSERT_TRUE(in) << root << "/docs/protocol.md";
+  std::vector<Bytes> blocks;
+  std::string line;
+  bool inside = false;
+  while (std::getline(in, line)) {
+    if (line.rfind("```hex", 0) == 0) {
+      inside = true;
+      blocks.emplace_back();
+    } else if (inside && line.rfind("```", 0) == 0) {
+      inside = false;
+    } else if (inside) {
+      std::istringstream hex(line);
+      unsigned v;
+      while (hex >> std::hex >> v)
+        blocks.back().push_back(static_cast<uint8_t>(v));
+    }
+  }
+  ASSERT_EQ(blocks.size(), 2u);
+  EXPECT_EQ(blocks[0], kAckExample);
+  EXPECT_EQ(blocks[1], kProjectionExample);
 }
 
 // --- round trips -----------------------------------------------------------
@@ -399,7 +467,8 @@ TEST(ProtocolPartial, DisconnectMidFrameDropsOnlyThatFrame) {
 // --- malformed input -------------------------------------------------------
 
 TEST(ProtocolMalformed, BadMagicFromTheFirstByte) {
-  expect_refused(text_bytes("GET / HTTP/1.1\r\n\r\n"), ProtocolErrorCode::bad_magic,
+  expect_refused(text_bytes("GET / HTTP/1.1\r\n\r\n"),
+                 ProtocolErrorCode::bad_magic,
                  {"bad magic", "GET ", "DXCT", "docs/protocol.md"});
   Decoder decoder;
   decoder.feed(text_bytes("X"));
@@ -458,22 +527,23 @@ TEST(ProtocolMalformed, OversizedLengthsRefusedFromTheHeaderAlone) {
     EXPECT_LT(g_largest_allocation.load(), size_t{4096});
   }
   // Fixed-size messages must have their exact size.
-  expect_refused(raw_message(static_cast<uint16_t>(MessageType::ack), {}, 1, 0,
-                             huge),
-                 ProtocolErrorCode::payload_size_mismatch,
-                 {"ACK payload must be 8 bytes"});
-  expect_refused(raw_message(static_cast<uint16_t>(MessageType::end_of_scan),
-                             Bytes(13)),
-                 ProtocolErrorCode::payload_size_mismatch,
-                 {"END_OF_SCAN payload must be 12 bytes", "13"});
+  expect_refused(
+      raw_message(static_cast<uint16_t>(MessageType::ack), {}, 1, 0, huge),
+      ProtocolErrorCode::payload_size_mismatch,
+      {"ACK payload must be 8 bytes"});
+  expect_refused(
+      raw_message(static_cast<uint16_t>(MessageType::end_of_scan), Bytes(13)),
+      ProtocolErrorCode::payload_size_mismatch,
+      {"END_OF_SCAN payload must be 12 bytes", "13"});
 }
 
 TEST(ProtocolMalformed, MemoryFollowsBytesReceivedNotBytesClaimed) {
   // A projection of 8192 x 8192 float32 is within the default limits, but
   // only its first bytes arrive: the decoder holds those, not 256 MiB.
-  const Bytes full_payload_prefix = raw_frame_payload(
-      0, 8192, 8192, 2, 1, {0.5}, 4096);
-  const uint64_t claimed = wire::kFramePrefixBytes + 8 + uint64_t{8192} * 8192 * 4;
+  const Bytes full_payload_prefix =
+      raw_frame_payload(0, 8192, 8192, 2, 1, {0.5}, 4096);
+  const uint64_t claimed =
+      wire::kFramePrefixBytes + 8 + uint64_t{8192} * 8192 * 4;
   Bytes b = raw_message(kProjection, full_payload_prefix, 1, 0, claimed);
   Decoder decoder;
   g_largest_allocation = 0;
@@ -537,9 +607,9 @@ TEST(ProtocolMalformed, PayloadSizeInconsistentWithRowsColsDtype) {
       {"PROJECTION 8 payload is 54 bytes", "4 rows x 4 cols of uint16",
        "take 56"});
   // float32 pixels sent with a uint16 length.
-  expect_refused(
-      raw_message(kDark, raw_frame_payload(0, 2, 2, 2, 0, {}, 8)),
-      ProtocolErrorCode::payload_size_mismatch, {"DARK 0", "float32"});
+  expect_refused(raw_message(kDark, raw_frame_payload(0, 2, 2, 2, 0, {}, 8)),
+                 ProtocolErrorCode::payload_size_mismatch,
+                 {"DARK 0", "float32"});
   // Shorter than the frame prefix.
   expect_refused(raw_message(kDark, Bytes(4)),
                  ProtocolErrorCode::payload_size_mismatch,
@@ -605,9 +675,10 @@ TEST(ProtocolMalformed, BadFrameFields) {
 }
 
 TEST(ProtocolMalformed, ScanHeaderJson) {
-  expect_refused(raw_message(kScanHeader, text_bytes(R"({"geometry": {"type")")),
-                 ProtocolErrorCode::invalid_json,
-                 {"SCAN_HEADER is not valid JSON (truncated)", "scan.json"});
+  expect_refused(
+      raw_message(kScanHeader, text_bytes(R"({"geometry": {"type")")),
+      ProtocolErrorCode::invalid_json,
+      {"SCAN_HEADER is not valid JSON (truncated)", "scan.json"});
   const std::string json(kScanJson);
   expect_refused(
       raw_message(kScanHeader, text_bytes(json.substr(0, json.size() - 1))),
@@ -722,8 +793,7 @@ Outcome run(const Bytes& bytes, std::mt19937& rng) {
   size_t pos = 0;
   try {
     while (pos < bytes.size()) {
-      const size_t n =
-          std::min<size_t>(1 + rng() % 40, bytes.size() - pos);
+      const size_t n = std::min<size_t>(1 + rng() % 40, bytes.size() - pos);
       decoder.feed(bytes.data() + pos, n);
       pos += n;
       while (auto m = decoder.next()) out.messages.push_back(std::move(*m));
@@ -778,8 +848,8 @@ TEST(ProtocolRobustness, RandomPayloadsUnderValidHeadersDecodeCanonically) {
         payload[i] = static_cast<uint8_t>(rng());
       }
     } else if (type == 0x0001) {
-      const char* pieces[] = {"{", "}", "[", "]", "\"a\"", ":", ",", "1",
-                              "null", " ", "\"\xc3\xa9\"", "\xff"};
+      const char* pieces[] = {"{", "}", "[",    "]", "\"a\"",        ":",
+                              ",", "1", "null", " ", "\"\xc3\xa9\"", "\xff"};
       const int n = rng() % 12;
       for (int i = 0; i < n; ++i) {
         const std::string p = pieces[rng() % 12];
@@ -787,7 +857,8 @@ TEST(ProtocolRobustness, RandomPayloadsUnderValidHeadersDecodeCanonically) {
       }
     } else {
       payload.resize(rng() % 16);
-      for (auto& x : payload) x = static_cast<uint8_t>(rng() % 4 ? rng() % 6 : rng());
+      for (auto& x : payload)
+        x = static_cast<uint8_t>(rng() % 4 ? rng() % 6 : rng());
       if (type == 0x0082 && rng() % 2) {
         for (auto& x : payload) x = 'a' + x % 26;
       }
@@ -812,8 +883,8 @@ TEST(ProtocolRobustness, RandomPayloadsUnderValidHeadersDecodeCanonically) {
 TEST(ProtocolRobustness, EverySingleByteCorruptionIsRefused) {
   std::mt19937 rng(99);
   std::vector<Message> messages = every_message();
-  FrameMessage big = make_frame(FrameKind::projection, 1, 64, 64,
-                                PixelType::uint16);
+  FrameMessage big =
+      make_frame(FrameKind::projection, 1, 64, 64, PixelType::uint16);
   big.angle_rad = 1.0;
   messages.push_back(big);
   const Bytes trailer = encode(EndOfScanMessage{1, 2, 3});
@@ -821,8 +892,6 @@ TEST(ProtocolRobustness, EverySingleByteCorruptionIsRefused) {
   for (const auto& m : messages) {
     const Bytes good = encode(m);
     for (size_t pos = 0; pos < good.size(); ++pos) {
-      // Every byte of small messages; the header and a sample of big ones.
-      if (good.size() > 512 && pos >= 200 && rng() % 16 != 0) continue;
       Bytes bad = good;
       bad[pos] ^= static_cast<uint8_t>(1 + rng() % 255);
       bad.insert(bad.end(), trailer.begin(), trailer.end());
@@ -832,7 +901,7 @@ TEST(ProtocolRobustness, EverySingleByteCorruptionIsRefused) {
       ++cases;
     }
   }
-  EXPECT_GT(cases, 3000u);
+  EXPECT_GT(cases, 9000u);
 }
 
 TEST(ProtocolRobustness, TruncatedStreamsWaitAndNeverMisparse) {
