@@ -1,0 +1,259 @@
+#include "storage/scan_store.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <sstream>
+
+#include <nlohmann/json.hpp>
+
+#include "storage/atomic_file.h"
+#include "storage/tiff_io.h"
+
+namespace dxct::storage {
+
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+std::string frame_name(int64_t index) {
+  char name[32];
+  std::snprintf(name, sizeof(name), "%06lld.tif", static_cast<long long>(index));
+  return name;
+}
+
+bool same_pixels(const cv::Mat& a, const cv::Mat& b) {
+  if (a.rows != b.rows || a.cols != b.cols || a.type() != b.type()) return false;
+  return cv::norm(a, b, cv::NORM_INF) == 0.0;
+}
+
+json parse_json(const std::string& text, const std::string& what) {
+  try {
+    return json::parse(text);
+  } catch (const json::exception& e) {
+    throw ScanError(what + " is not valid JSON: " + e.what());
+  }
+}
+
+}  // namespace
+
+ScanStore::ScanStore(fs::path folder, const std::string& header_json)
+    : folder_(std::move(folder)) {
+  json h = parse_json(header_json, "scan header");
+  if (!h.is_object() || !h.contains("geometry") || !h["geometry"].is_object()) {
+    throw ScanError("scan header needs a geometry object (type, detector), volume and materials");
+  }
+  // Frames carry their own angles or vectors: the header's are not used.
+  json& g = h["geometry"];
+  g.erase("angles_rad");
+  g.erase("vectors");
+  std::string kind = "intensity";
+  if (h.contains("data") && h["data"].is_object() && h["data"].contains("kind") &&
+      h["data"]["kind"].is_string()) {
+    kind = h["data"]["kind"].get<std::string>();
+  }
+  if (kind != "log" && kind != "intensity") {
+    throw ScanError("scan header data.kind '" + kind + "' is unknown; use log or intensity");
+  }
+  // Validate with one placeholder projection at angle 0 (vectors if the
+  // header gives no detector spacing: then frames must carry vectors).
+  json check = h;
+  has_circular_ = check["geometry"].contains("detector") && check["geometry"]["detector"].is_object() &&
+                  check["geometry"]["detector"].contains("spacing_mm");
+  if (has_circular_) {
+    check["geometry"]["angles_rad"] = json::array({0.0});
+  } else {
+    const bool three_d = check["geometry"].value("type", "") == "parallel3d" ||
+                         check["geometry"].value("type", "") == "cone3d";
+    check["geometry"].erase("source_origin_mm");
+    check["geometry"].erase("origin_detector_mm");
+    check["geometry"]["vectors"] =
+        three_d ? json::array({json::array({0, -1, 0, 0, 1, 0, 1, 0, 0, 0, 0, 1})})
+                : json::array({json::array({0, -1, 0, 0, 1, 0})});
+  }
+  check["data"] = kind == "log" ? json{{"kind", "log"}, {"projections", "projections"}}
+                                : json{{"kind", "intensity"},
+                                       {"projections", "projections"},
+                                       {"flat", "flat.tif"},
+                                       {"dark", "dark.tif"}};
+  check.erase("truth");
+  header_ = parse_scan_header(check);
+  header_.geometry.vectors.clear();
+  if (has_circular_) {
+    const json& gj = check["geometry"];
+    const json& det = gj["detector"];
+    circular_.type = header_.geometry.type;
+    circular_.cols = header_.geometry.cols;
+    circular_.rows = header_.geometry.rows;
+    if (det["spacing_mm"].is_array()) {
+      circular_.spacing_v_mm = det["spacing_mm"][0].get<double>();
+      circular_.spacing_u_mm = det["spacing_mm"][1].get<double>();
+    } else {
+      circular_.spacing_u_mm = circular_.spacing_v_mm = det["spacing_mm"].get<double>();
+    }
+    circular_.source_origin_mm = gj.value("source_origin_mm", 0.0);
+    circular_.origin_detector_mm = gj.value("origin_detector_mm", 0.0);
+  }
+
+  header_text_ = h.dump(2) + "\n";
+  std::error_code ec;
+  fs::create_directories(folder_ / "projections", ec);
+  if (ec) {
+    throw ScanError("cannot create the scan store '" + folder_.string() + "': " + ec.message() +
+                    "; check that --out is writable");
+  }
+  const fs::path header_path = folder_ / "header.json";
+  if (fs::exists(header_path)) {
+    std::ifstream in(header_path);
+    std::stringstream old;
+    old << in.rdbuf();
+    if (parse_json(old.str(), header_path.string()) != h) {
+      throw ScanError("'" + folder_.string() +
+                      "' already holds a recording of a different scan; use another --out");
+    }
+    resume();
+  } else {
+    write_text_atomic(header_path, header_text_);
+  }
+}
+
+void ScanStore::resume() {
+  const fs::path scan_json = folder_ / "scan.json";
+  std::vector<recon::ProjectionVector> vectors;
+  if (fs::exists(scan_json)) {
+    std::ifstream in(scan_json);
+    std::stringstream text;
+    text << in.rdbuf();
+    vectors = parse_scan_header(parse_json(text.str(), scan_json.string())).geometry.vectors;
+  }
+  std::vector<int64_t> indices;
+  for (const auto& entry : fs::directory_iterator(folder_ / "projections")) {
+    const std::string name = entry.path().filename().string();
+    if (name.size() == 10 && name.substr(6) == ".tif") indices.push_back(std::stoll(name.substr(0, 6)));
+  }
+  std::sort(indices.begin(), indices.end());
+  // scan.json is written after each projection file: a file without its
+  // vector (a crash between the two) is dropped; the sender resends it.
+  for (size_t k = 0; k < indices.size(); ++k) {
+    if (k < vectors.size()) {
+      projections_[indices[k]] = vectors[k];
+    } else {
+      fs::remove(folder_ / "projections" / frame_name(indices[k]));
+    }
+  }
+  auto load = [&](const char* file, std::map<int64_t, cv::Mat>& frames) {
+    if (!fs::exists(folder_ / file)) return;
+    const auto pages = read_tiff_pages(folder_ / file);
+    for (size_t k = 0; k < pages.size(); ++k) frames[static_cast<int64_t>(k)] = pages[k];
+  };
+  load("dark.tif", darks_);
+  load("flat.tif", flats_);
+}
+
+void ScanStore::check_pixels(const cv::Mat& pixels, const char* what) const {
+  if (pixels.rows != header_.geometry.rows || pixels.cols != header_.geometry.cols) {
+    throw ScanError(std::string(what) + " frame is " + std::to_string(pixels.rows) + " x " +
+                    std::to_string(pixels.cols) + " but the detector is " +
+                    std::to_string(header_.geometry.rows) + " x " +
+                    std::to_string(header_.geometry.cols));
+  }
+  if (pixels.type() != CV_16U && pixels.type() != CV_32F) {
+    throw ScanError(std::string(what) + " frame must be uint16 or float32");
+  }
+  if (header_.data_kind == "log" && pixels.type() != CV_32F) {
+    throw ScanError("log (optical depth) scans take float32 projections");
+  }
+}
+
+bool ScanStore::complete() const {
+  if (projections_.empty()) return false;
+  return header_.data_kind == "log" || (!darks_.empty() && !flats_.empty());
+}
+
+void ScanStore::write_scan_json() {
+  if (!complete()) return;
+  ScanHeader h = header_;
+  h.geometry.vectors.clear();
+  for (const auto& [index, vector] : projections_) h.geometry.vectors.push_back(vector);
+  h.projections = "projections";
+  if (h.data_kind == "intensity") {
+    h.flat = "flat.tif";
+    h.dark = "dark.tif";
+  }
+  write_text_atomic(folder_ / "scan.json", to_json(h).dump(2) + "\n");
+}
+
+ScanStore::Stored ScanStore::store_projection(int64_t index, std::optional<double> angle_rad,
+                                              std::optional<recon::ProjectionVector> vector,
+                                              const cv::Mat& pixels) {
+  if (index < 0 || index > 999999) throw ScanError("projection index must be in [0, 999999]");
+  if (angle_rad.has_value() == vector.has_value()) {
+    throw ScanError("a projection needs exactly one of an angle or a geometry vector");
+  }
+  check_pixels(pixels, "projection");
+  recon::ProjectionVector v{};
+  if (angle_rad) {
+    if (!has_circular_) {
+      throw ScanError("projection " + std::to_string(index) +
+                      " gives an angle but the scan header has no detector.spacing_mm "
+                      "(and source distances for fan/cone); send geometry vectors instead");
+    }
+    recon::CircularGeometry c = circular_;
+    c.angles_rad = {*angle_rad};
+    v = recon::expand(c).vectors[0];
+  } else {
+    v = *vector;
+    if (recon::is_2d(header_.geometry.type)) v[11] = 1.0;
+  }
+  const fs::path file = folder_ / "projections" / frame_name(index);
+  const auto it = projections_.find(index);
+  if (it != projections_.end()) {
+    const auto stored = read_tiff_pages(file);
+    if (it->second == v && stored.size() == 1 && same_pixels(stored[0], pixels)) return Stored::duplicate;
+    throw ScanError("projection " + std::to_string(index) +
+                    " was already stored with different data or geometry");
+  }
+  write_tiff_pages(file, {pixels});
+  projections_[index] = v;
+  write_scan_json();
+  return Stored::added;
+}
+
+ScanStore::Stored ScanStore::store_calibration(std::map<int64_t, cv::Mat>& frames, int64_t index,
+                                               const cv::Mat& pixels, const char* file) {
+  if (header_.data_kind == "log") {
+    throw ScanError(std::string("a log (optical depth) scan takes no ") +
+                    (std::string(file) == "dark.tif" ? "dark" : "flat") + " frames");
+  }
+  check_pixels(pixels, file);
+  const auto it = frames.find(index);
+  if (it != frames.end()) {
+    if (same_pixels(it->second, pixels)) return Stored::duplicate;
+    throw ScanError(std::string(file) + " frame " + std::to_string(index) +
+                    " was already stored with different data");
+  }
+  // All frames of a kind share one pixel type (the first one's); pages are
+  // written in index order (a resumed store numbers them 0, 1, ...).
+  std::map<int64_t, cv::Mat> next = frames;
+  cv::Mat converted;
+  pixels.convertTo(converted, frames.empty() ? pixels.type() : frames.begin()->second.type());
+  next[index] = converted.clone();
+  std::vector<cv::Mat> pages;
+  for (const auto& [i, m] : next) pages.push_back(m);
+  write_tiff_pages(folder_ / file, pages);
+  frames = std::move(next);
+  write_scan_json();
+  return Stored::added;
+}
+
+ScanStore::Stored ScanStore::store_dark(int64_t index, const cv::Mat& pixels) {
+  return store_calibration(darks_, index, pixels, "dark.tif");
+}
+
+ScanStore::Stored ScanStore::store_flat(int64_t index, const cv::Mat& pixels) {
+  return store_calibration(flats_, index, pixels, "flat.tif");
+}
+
+}  // namespace dxct::storage

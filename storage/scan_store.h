@@ -1,0 +1,78 @@
+// The scan store: a scan folder (docs/scan_format.md) recorded frame by
+// frame as a live scan arrives, so that a live scan re-runs offline and a
+// crash loses nothing that was acknowledged.
+//
+//   DIR/header.json            the scan header as received (geometry type,
+//                              detector, volume, materials, data.kind)
+//   DIR/projections/NNNNNN.tif one single-page TIFF per projection (by index)
+//   DIR/dark.tif, DIR/flat.tif all dark / flat frames, one page each
+//   DIR/scan.json              rewritten after every stored projection: the
+//                              geometry vectors of the stored projections in
+//                              index order; a complete scan folder at every
+//                              moment once one projection is stored
+//
+// Every file is written atomically and synced before store_* returns, so a
+// frame is on disk before it is acknowledged. Storing the same frame again
+// is a no-op when identical and an error when it differs. Opening a folder
+// that already holds a recording resumes it. Not thread-safe: one writer.
+// Tests: tests/storage/test_scan_store.cpp.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <filesystem>
+#include <map>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "storage/scan_folder.h"
+
+namespace dxct::storage {
+
+class ScanStore {
+ public:
+  // header_json: the scan.json content a scanner sends (geometry with type,
+  // detector and, for angles, spacing and source distances; volume;
+  // materials; optional data.kind, default "intensity"). Throws ScanError
+  // naming the problem. When DIR already holds a recording with the same
+  // header, it is resumed; a different header is refused.
+  ScanStore(std::filesystem::path folder, const std::string& header_json);
+
+  enum class Stored { added, duplicate };
+
+  // pixels: [rows x cols] CV_16U (intensity) or CV_32F (log or intensity).
+  // Exactly one of angle_rad / vector gives the projection's geometry.
+  Stored store_projection(int64_t index, std::optional<double> angle_rad,
+                          std::optional<recon::ProjectionVector> vector, const cv::Mat& pixels);
+  Stored store_dark(int64_t index, const cv::Mat& pixels);
+  Stored store_flat(int64_t index, const cv::Mat& pixels);
+
+  const std::filesystem::path& folder() const { return folder_; }
+  int64_t projection_count() const { return static_cast<int64_t>(projections_.size()); }
+  int64_t dark_count() const { return static_cast<int64_t>(darks_.size()); }
+  int64_t flat_count() const { return static_cast<int64_t>(flats_.size()); }
+  // True once the folder is a readable scan (a projection, and for
+  // intensity data at least one dark and one flat).
+  bool complete() const;
+  const ScanHeader& header() const { return header_; }
+
+ private:
+  void check_pixels(const cv::Mat& pixels, const char* what) const;
+  void write_scan_json();
+  Stored store_calibration(std::map<int64_t, cv::Mat>& frames, int64_t index, const cv::Mat& pixels,
+                           const char* file);
+  void resume();
+
+  std::filesystem::path folder_;
+  std::string header_text_;
+  ScanHeader header_;              // geometry.vectors = stored projections
+  recon::CircularGeometry circular_;  // to expand angles
+  bool has_circular_ = false;
+  std::map<int64_t, recon::ProjectionVector> projections_;
+  std::map<int64_t, cv::Mat> darks_, flats_;
+};
+
+}  // namespace dxct::storage

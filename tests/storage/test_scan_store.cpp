@@ -1,0 +1,98 @@
+#include "storage/scan_store.h"
+
+#include <cmath>
+#include <filesystem>
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+#include "tests/support/temp_dir_test.h"
+
+namespace dxct::storage {
+namespace {
+
+namespace fs = std::filesystem;
+
+std::string header(const std::string& kind = "intensity") {
+  return nlohmann::json{
+      {"geometry",
+       {{"type", "fan2d"},
+        {"detector", {{"cols", 8}, {"spacing_mm", 1.5}}},
+        {"source_origin_mm", 40.0},
+        {"origin_detector_mm", 20.0}}},
+      {"volume", {{"shape", {6, 6}}, {"voxel_mm", 1.0}}},
+      {"materials", {{{"name", "air"}, {"mu_per_mm", 0.0}}, {{"name", "pla"}, {"mu_per_mm", 0.02}}}},
+      {"data", {{"kind", kind}}}}
+      .dump();
+}
+
+cv::Mat counts(uint16_t base) {
+  cv::Mat m(1, 8, CV_16U);
+  for (int j = 0; j < 8; ++j) m.at<uint16_t>(0, j) = static_cast<uint16_t>(base + 10 * j);
+  return m;
+}
+
+class ScanStoreTest : public dxct::test_support::TempDirTest {};
+
+TEST_F(ScanStoreTest, RecordsAReadableScanFrameByFrameInAnyOrder) {
+  ScanStore store(dir_ / "scan", header());
+  EXPECT_FALSE(store.complete());
+  // Out of order, and projections before the calibration frames.
+  EXPECT_EQ(store.store_projection(2, 0.4, std::nullopt, counts(500)), ScanStore::Stored::added);
+  EXPECT_EQ(store.store_projection(0, 0.0, std::nullopt, counts(600)), ScanStore::Stored::added);
+  EXPECT_FALSE(fs::exists(dir_ / "scan" / "scan.json"));  // no dark/flat yet
+  store.store_dark(0, cv::Mat(1, 8, CV_16U, cv::Scalar(100)));
+  store.store_flat(0, cv::Mat(1, 8, CV_16U, cv::Scalar(2000)));
+  EXPECT_TRUE(store.complete());
+  const Scan scan = read_scan_folder(dir_ / "scan");
+  ASSERT_EQ(scan.header.geometry.projection_count(), 2);
+  // Index order: projection 0 (angle 0) first; tau from its counts.
+  EXPECT_NEAR(scan.header.geometry.vectors[0][1], -40.0, 1e-12);
+  EXPECT_NEAR(scan.tau[0], -std::log((600.0 - 100) / (2000.0 - 100)), 1e-5);
+  EXPECT_NEAR(scan.tau[8], -std::log((500.0 - 100) / (2000.0 - 100)), 1e-5);
+}
+
+TEST_F(ScanStoreTest, DuplicatesAreIdempotentAndConflictsRefused) {
+  ScanStore store(dir_ / "scan", header());
+  EXPECT_EQ(store.store_projection(1, 0.1, std::nullopt, counts(500)), ScanStore::Stored::added);
+  EXPECT_EQ(store.store_projection(1, 0.1, std::nullopt, counts(500)), ScanStore::Stored::duplicate);
+  EXPECT_THROW(store.store_projection(1, 0.1, std::nullopt, counts(501)), ScanError);
+  EXPECT_THROW(store.store_projection(1, 0.2, std::nullopt, counts(500)), ScanError);
+  EXPECT_EQ(store.projection_count(), 1);
+}
+
+TEST_F(ScanStoreTest, ResumesAfterARestartAndRefusesAnotherScan) {
+  {
+    ScanStore store(dir_ / "scan", header());
+    store.store_dark(0, cv::Mat(1, 8, CV_16U, cv::Scalar(100)));
+    store.store_flat(0, cv::Mat(1, 8, CV_16U, cv::Scalar(2000)));
+    store.store_projection(0, 0.0, std::nullopt, counts(600));
+    store.store_projection(1, 0.5, std::nullopt, counts(700));
+  }
+  ScanStore again(dir_ / "scan", header());
+  EXPECT_EQ(again.projection_count(), 2);
+  EXPECT_EQ(again.dark_count(), 1);
+  EXPECT_EQ(again.store_projection(1, 0.5, std::nullopt, counts(700)), ScanStore::Stored::duplicate);
+  again.store_projection(2, 1.0, std::nullopt, counts(800));
+  EXPECT_EQ(read_scan_folder(dir_ / "scan").header.geometry.projection_count(), 3);
+  EXPECT_THROW(ScanStore(dir_ / "scan", header("log")), ScanError);
+}
+
+TEST_F(ScanStoreTest, RefusesBadFrames) {
+  ScanStore store(dir_ / "scan", header("log"));
+  EXPECT_THROW(store.store_projection(0, 0.0, std::nullopt, cv::Mat(1, 7, CV_32F, cv::Scalar(0))), ScanError);
+  EXPECT_THROW(store.store_projection(0, 0.0, std::nullopt, counts(1)), ScanError);  // uint16 log
+  EXPECT_THROW(store.store_projection(0, std::nullopt, std::nullopt, cv::Mat(1, 8, CV_32F)), ScanError);
+  EXPECT_THROW(store.store_dark(0, cv::Mat(1, 8, CV_32F, cv::Scalar(0))), ScanError);
+  EXPECT_THROW(ScanStore(dir_ / "other", "{not json"), ScanError);
+  EXPECT_THROW(ScanStore(dir_ / "other2", R"({"geometry": {"type": "helix"}})"), ScanError);
+  // A geometry vector instead of an angle.
+  recon::ProjectionVector v{0, -40, 0, 0, 20, 0, 1.5, 0, 0, 0, 0, 1};
+  EXPECT_EQ(store.store_projection(0, std::nullopt, v, cv::Mat(1, 8, CV_32F, cv::Scalar(0.1))),
+            ScanStore::Stored::added);
+  EXPECT_TRUE(store.complete());
+  EXPECT_EQ(read_scan_folder(dir_ / "scan").header.geometry.projection_count(), 1);
+}
+
+}  // namespace
+}  // namespace dxct::storage
