@@ -12,43 +12,19 @@
 #include "recon/projector/cpu_ray_projector.h"
 #include "recon/projector/differentiable_projection.h"
 #include "recon/solvers/categorical_solver.h"
+#include "tests/recon/disc_scene.h"
 
 namespace dxct::recon {
 namespace {
 
-struct Scene {
-  std::unique_ptr<CpuRayProjector> projector;
-  Problem problem;
-  at::Tensor truth;
-};
+using test_scenes::DiscScene;
 
-Scene make_scene(int views, int64_t n) {
-  CircularGeometry c;
-  c.type = GeometryType::parallel2d;
-  c.cols = 3 * n / 2;
-  for (int k = 0; k < views; ++k) c.angles_rad.push_back(std::fmod(k * 0.6180339887, 1.0) * 2 * M_PI);
-  VolumeGeometry v;
-  v.ny = v.nx = n;
-  Scene s;
-  s.projector = std::make_unique<CpuRayProjector>(expand(c), v);
-  s.truth = at::zeros({n * n}, at::kLong);
-  auto t = s.truth.accessor<int64_t, 1>();
-  for (int64_t i = 0; i < n; ++i)
-    for (int64_t j = 0; j < n; ++j) {
-      const double x = j - (n - 1) / 2.0, y = (n - 1) / 2.0 - i;
-      if (x * x + y * y < 0.15 * n * n) t[i * n + j] = 2;
-      if (std::abs(x + 1) < 0.15 * n && std::abs(y) < 0.12 * n) t[i * n + j] = 1;
-    }
-  s.problem.mu_per_mm = {0.0, 0.02, 0.04};
-  const at::Tensor mu = at::tensor(std::vector<float>{0.0f, 0.02f, 0.04f});
-  s.problem.projector = s.projector.get();
-  s.problem.tau = s.projector->forward(mu.index_select(0, s.truth)).reshape({-1});
-  s.problem.weights = at::ones_like(s.problem.tau);
-  return s;
+DiscScene make_scene(int views, int64_t n) {
+  return test_scenes::make_disc_scene(test_scenes::golden_angles(views), n);
 }
 
 TEST(SurrogateGradient, ClosedFormMatchesAutograd) {
-  Scene s = make_scene(6, 10);
+  DiscScene s = make_scene(6, 10);
   const Projector& a = *s.projector;
   const std::vector<double> mu = s.problem.mu_per_mm;
   const int64_t n = 100, m = 3;
@@ -80,7 +56,7 @@ class EveryCombination : public ::testing::TestWithParam<Combination> {};
 
 TEST_P(EveryCombination, LowersTheLossAndStaysOnTheSimplex) {
   const auto [surrogate, gradient, simplex, optimizer] = GetParam();
-  Scene s = make_scene(8, 16);
+  DiscScene s = make_scene(8, 16);
   CategoricalOptions o;
   o.surrogate = surrogate;
   o.gradient = gradient;
@@ -137,7 +113,7 @@ INSTANTIATE_TEST_SUITE_P(
 TEST(Convergence, ConvergedStateIsAOneFlipLocalMinimum) {
   // Without TV the converged one-hot state must not be improvable by changing
   // any single voxel to any other material (supplement, section 1).
-  Scene s = make_scene(5, 10);
+  DiscScene s = make_scene(5, 10);
   CategoricalOptions o;
   o.tv_weight = 0.0;
   o.iterations = 3000;
