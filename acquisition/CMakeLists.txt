@@ -12,3 +12,18 @@ add_library(dxct_protocol protocol/protocol_error.cpp protocol/wire.cpp
 target_include_directories(dxct_protocol PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(dxct_protocol PRIVATE ZLIB::ZLIB
   nlohmann_json::nlohmann_json)
+
+# TCP transport of the live pipeline (docs/protocol.md): the server that
+# hands decoded messages to a MessageSink, and the sender used by replay and
+# the virtual scanner. Boost.Asio (header-only) stays out of the headers.
+find_package(Boost REQUIRED)
+add_library(dxct_tcp tcp/tcp_server.cpp tcp/tcp_sender.cpp
+  tcp/memory_sink.cpp tcp/tcp_error_message.cpp tcp/tcp_log.cpp)
+target_include_directories(dxct_tcp PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(dxct_tcp PUBLIC dxct_protocol Threads::Threads
+  PRIVATE Boost::headers spdlog::spdlog)
+
+# Replay source: a recorded scan folder as protocol messages (dxct replay).
+add_library(dxct_replay replay/scan_messages.cpp)
+target_include_directories(dxct_replay PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(dxct_replay PUBLIC dxct_protocol dxct_storage nlohmann_json::nlohmann_json)

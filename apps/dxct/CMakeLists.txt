@@ -6,9 +6,12 @@ add_library(dxct_commands
   progress_bar.cpp
   phantom_command.cpp
   simulate_command.cpp
-  reconstruct_command.cpp)
+  reconstruct_command.cpp
+  live_command.cpp
+  replay_command.cpp)
 target_include_directories(dxct_commands PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(dxct_commands PUBLIC dxct_recon dxct_storage dxct_simulation
+  dxct_pipeline dxct_replay
   dxct_common ${OpenCV_LIBS} nlohmann_json::nlohmann_json spdlog::spdlog)
 
 add_executable(dxct main.cpp)

@@ -6,8 +6,10 @@
 
 #include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <optional>
 #include <string>
+#include <utility>
 
 namespace dxct::apps {
 
@@ -54,5 +56,32 @@ struct ReconstructCommand {
   bool progress = true;  // a progress bar when stderr is a terminal
 };
 void run_reconstruct(const ReconstructCommand& command);
+
+// dxct live: serve scans over TCP (docs/protocol.md), record each into
+// DIR/scan/ (a scan folder, every frame synced before it is acknowledged) and,
+// when a scan has ended, reconstruct it into DIR/final/. --once: exit after
+// the first scan's final result is written. SIGINT/SIGTERM stop cleanly.
+struct LiveCommand {
+  std::string listen = "127.0.0.1:5530";  // HOST:PORT (port 0: any free port)
+  std::filesystem::path out;
+  std::optional<std::filesystem::path> config;
+  bool once = false;
+  bool progress = true;
+  std::function<void(uint16_t port)> on_listening;  // for tests and scripts
+};
+void run_live(const LiveCommand& command);
+
+// dxct replay: send a recorded scan folder to a `dxct live` server (dark,
+// flat, projections in order) at --fps frames per second or as fast as
+// possible; reconnects and resends what was not acknowledged.
+struct ReplayCommand {
+  std::filesystem::path scan;
+  std::string to;  // HOST:PORT
+  std::optional<double> fps;
+};
+void run_replay(const ReplayCommand& command);
+
+// "host:port" -> (host, port); throws std::invalid_argument naming the format.
+std::pair<std::string, uint16_t> parse_endpoint(const std::string& text, bool allow_port_zero);
 
 }  // namespace dxct::apps

@@ -1,5 +1,5 @@
 // dxct: discrete X-ray CT reconstruction. Subcommands: phantom, simulate,
-// reconstruct. Errors print one line naming the problem and exit with 2.
+// reconstruct, live, replay. Errors print one line naming the problem and exit with 2.
 #include <exception>
 #include <iostream>
 
@@ -53,12 +53,32 @@ int main(int argc, char** argv) {
   reconstruct->add_option("--projector", rc.projector, "auto, ray, matrix, cuda");
   reconstruct->add_flag("--no-progress", no_progress, "no progress bar");
 
+  LiveCommand live_cmd;
+  bool live_no_progress = false;
+  auto* live = app.add_subcommand("live", "serve scans over TCP, record and reconstruct them");
+  live->add_option("--listen", live_cmd.listen, "HOST:PORT to listen on (default 127.0.0.1:5530)");
+  live->add_option("--out", live_cmd.out, "output folder (scan/, final/)")->required();
+  live->add_option("--config", live_cmd.config, "JSON config for the reconstruction");
+  live->add_flag("--once", live_cmd.once, "exit after the first scan's final result is written");
+  live->add_flag("--no-progress", live_no_progress, "no progress bar");
+
+  ReplayCommand replay_cmd;
+  auto* replay = app.add_subcommand("replay", "send a recorded scan folder to a dxct live server");
+  replay->add_option("scan", replay_cmd.scan, "scan folder")->required();
+  replay->add_option("--to", replay_cmd.to, "HOST:PORT of the server")->required();
+  replay->add_option("--fps", replay_cmd.fps, "frames per second (default: as fast as possible)");
+
   CLI11_PARSE(app, argc, argv);
   spdlog::set_level(verbose ? spdlog::level::debug : spdlog::level::info);
   spdlog::set_pattern("%^[%l]%$ %v");
   try {
     if (*phantom) run_phantom(ph);
     if (*simulate) run_simulate(sim);
+    if (*live) {
+      live_cmd.progress = !live_no_progress;
+      run_live(live_cmd);
+    }
+    if (*replay) run_replay(replay_cmd);
     if (*reconstruct) {
       rc.progress = !no_progress;
       run_reconstruct(rc);

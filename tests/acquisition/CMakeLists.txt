@@ -4,3 +4,6 @@ dxct_add_test(dxct_acquisition_tests
 dxct_add_test(dxct_protocol_tests
   SOURCES test_protocol.cpp
   LIBS dxct_protocol)
+dxct_add_test(dxct_tcp_tests
+  SOURCES test_tcp_server.cpp test_tcp_sender.cpp
+  LIBS dxct_tcp)

@@ -1,0 +1,109 @@
+#include "acquisition/replay/scan_messages.h"
+
+#include <cstring>
+#include <fstream>
+#include <sstream>
+
+#include <nlohmann/json.hpp>
+
+#include "storage/scan_folder.h"
+#include "storage/tiff_io.h"
+
+namespace dxct::acquisition {
+
+namespace {
+
+namespace fs = std::filesystem;
+using protocol::FrameKind;
+using protocol::FrameMessage;
+using protocol::PixelType;
+
+// Rows [first, first + rows) of a page as one frame.
+FrameMessage frame_of(const cv::Mat& page, int first, int rows, FrameKind kind, uint32_t index) {
+  FrameMessage f;
+  f.kind = kind;
+  f.index = index;
+  f.rows = static_cast<uint32_t>(rows);
+  f.cols = static_cast<uint32_t>(page.cols);
+  if (page.type() == CV_16U) {
+    f.dtype = PixelType::uint16;
+  } else if (page.type() == CV_32F) {
+    f.dtype = PixelType::float32;
+  } else {
+    throw storage::ScanError("replay sends uint16 or float32 frames; found another pixel type");
+  }
+  const size_t row_bytes = static_cast<size_t>(page.cols) * page.elemSize();
+  f.pixels.resize(row_bytes * static_cast<size_t>(rows));
+  for (int r = 0; r < rows; ++r) std::memcpy(f.pixels.data() + r * row_bytes, page.ptr(first + r), row_bytes);
+  return f;
+}
+
+std::vector<cv::Mat> pages_of(const fs::path& path) {
+  return fs::is_directory(path) ? storage::read_tiff_folder(path) : storage::read_tiff_pages(path);
+}
+
+// One frame per detector-sized block: 2D pages [k x cols] hold k frames.
+std::vector<FrameMessage> frames_of(const std::vector<cv::Mat>& pages, int64_t rows, FrameKind kind) {
+  std::vector<FrameMessage> out;
+  uint32_t index = 0;
+  for (const auto& page : pages) {
+    for (int first = 0; first + rows <= page.rows; first += static_cast<int>(rows)) {
+      out.push_back(frame_of(page, first, static_cast<int>(rows), kind, index++));
+    }
+  }
+  return out;
+}
+
+}  // namespace
+
+std::vector<protocol::Message> scan_folder_messages(const fs::path& scan) {
+  const fs::path file = scan / "scan.json";
+  std::ifstream in(file);
+  if (!in) throw storage::ScanError("no scan.json in '" + scan.string() + "'; give a scan folder");
+  std::stringstream text;
+  text << in.rdbuf();
+  nlohmann::json j;
+  try {
+    j = nlohmann::json::parse(text.str());
+  } catch (const nlohmann::json::exception& e) {
+    throw storage::ScanError("'" + file.string() + "' is not valid JSON: " + e.what());
+  }
+  const storage::ScanHeader h = storage::parse_scan_header(j);
+
+  // The header: what a scanner knows before the first frame.
+  nlohmann::json header{{"geometry",
+                         {{"type", recon::to_string(h.geometry.type)},
+                          {"detector", recon::is_2d(h.geometry.type)
+                                           ? nlohmann::json{{"cols", h.geometry.cols}}
+                                           : nlohmann::json{{"cols", h.geometry.cols}, {"rows", h.geometry.rows}}}}},
+                        {"volume", j.at("volume")},
+                        {"materials", j.at("materials")},
+                        {"data", {{"kind", h.data_kind}}}};
+  std::vector<protocol::Message> out;
+  out.push_back(protocol::ScanHeaderMessage{header.dump()});
+
+  std::vector<FrameMessage> darks, flats;
+  if (h.data_kind == "intensity") {
+    darks = frames_of(pages_of(scan / h.dark), h.geometry.rows, FrameKind::dark);
+    flats = frames_of(pages_of(scan / h.flat), h.geometry.rows, FrameKind::flat);
+  }
+  for (auto& f : darks) out.push_back(std::move(f));
+  for (auto& f : flats) out.push_back(std::move(f));
+  std::vector<FrameMessage> projections =
+      frames_of(pages_of(scan / h.projections), h.geometry.rows, FrameKind::projection);
+  if (static_cast<int64_t>(projections.size()) != h.geometry.projection_count()) {
+    throw storage::ScanError("'" + scan.string() + "' holds " + std::to_string(projections.size()) +
+                             " projections but its geometry lists " +
+                             std::to_string(h.geometry.projection_count()));
+  }
+  for (size_t p = 0; p < projections.size(); ++p) {
+    projections[p].geometry_vector = h.geometry.vectors[p];
+    out.push_back(std::move(projections[p]));
+  }
+  out.push_back(protocol::EndOfScanMessage{static_cast<uint32_t>(h.geometry.projection_count()),
+                                           static_cast<uint32_t>(darks.size()),
+                                           static_cast<uint32_t>(flats.size())});
+  return out;
+}
+
+}  // namespace dxct::acquisition

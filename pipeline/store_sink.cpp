@@ -1,0 +1,92 @@
+#include "pipeline/store_sink.h"
+
+#include <cstring>
+
+#include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+
+namespace dxct::pipeline {
+
+namespace protocol = acquisition::protocol;
+using acquisition::tcp::ConnectionInfo;
+using acquisition::tcp::SinkResult;
+
+ScanStoreSink::ScanStoreSink(std::filesystem::path scan_folder) : folder_(std::move(scan_folder)) {}
+
+SinkResult ScanStoreSink::on_scan_header(const ConnectionInfo&, const protocol::ScanHeaderMessage& header) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  try {
+    if (store_) {
+      // A sender that reconnected sends the header again: the same one is fine.
+      if (nlohmann::json::parse(header.json) == nlohmann::json::parse(header_json_)) return SinkResult::stored();
+      return SinkResult::refused("a different scan is already being recorded in '" + folder_.string() + "'");
+    }
+    store_.emplace(folder_, header.json);
+    header_json_ = header.json;
+    ended_ = false;
+    return SinkResult::stored();
+  } catch (const std::exception& e) {
+    return SinkResult::refused(e.what());
+  }
+}
+
+SinkResult ScanStoreSink::on_frame(const ConnectionInfo&, const protocol::FrameMessage& frame) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  if (!store_) return SinkResult::refused("a frame arrived before the scan header");
+  try {
+    const int type = frame.dtype == protocol::PixelType::uint16 ? CV_16U : CV_32F;
+    cv::Mat pixels(static_cast<int>(frame.rows), static_cast<int>(frame.cols), type);
+    std::memcpy(pixels.data, frame.pixels.data(), frame.pixels.size());
+    switch (frame.kind) {
+      case protocol::FrameKind::dark:
+        store_->store_dark(frame.index, pixels);
+        break;
+      case protocol::FrameKind::flat:
+        store_->store_flat(frame.index, pixels);
+        break;
+      case protocol::FrameKind::projection: {
+        std::optional<recon::ProjectionVector> vector;
+        if (frame.geometry_vector) {
+          recon::ProjectionVector v{};
+          std::copy(frame.geometry_vector->begin(), frame.geometry_vector->end(), v.begin());
+          vector = v;
+        }
+        store_->store_projection(frame.index, frame.angle_rad, vector, pixels);
+        break;
+      }
+    }
+    return SinkResult::stored();
+  } catch (const std::exception& e) {
+    return SinkResult::refused(e.what());
+  }
+}
+
+SinkResult ScanStoreSink::on_end_of_scan(const ConnectionInfo&, const protocol::EndOfScanMessage& end) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  if (!store_) return SinkResult::refused("end of scan before the scan header");
+  if (store_->projection_count() < end.projection_count || store_->dark_count() < end.dark_count ||
+      store_->flat_count() < end.flat_count) {
+    return SinkResult::refused("end of scan announces " + std::to_string(end.projection_count) +
+                               " projections, " + std::to_string(end.dark_count) + " darks and " +
+                               std::to_string(end.flat_count) + " flats but " +
+                               std::to_string(store_->projection_count()) + ", " +
+                               std::to_string(store_->dark_count()) + " and " +
+                               std::to_string(store_->flat_count()) + " are stored; resend the missing frames");
+  }
+  if (!store_->complete()) return SinkResult::refused("the recorded scan is incomplete (dark/flat frames missing)");
+  ended_ = true;
+  ended_cv_.notify_all();
+  return SinkResult::stored();
+}
+
+bool ScanStoreSink::wait_for_end(std::chrono::milliseconds timeout) {
+  std::unique_lock<std::mutex> lock(mutex_);
+  return ended_cv_.wait_for(lock, timeout, [&] { return ended_; });
+}
+
+int64_t ScanStoreSink::projections_stored() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return store_ ? store_->projection_count() : 0;
+}
+
+}  // namespace dxct::pipeline

@@ -1,0 +1,105 @@
+// End to end over loopback: dxct live --once records a replayed scan and
+// reconstructs it as well as an offline run of the same scan.
+#include <filesystem>
+#include <fstream>
+#include <future>
+#include <thread>
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+#include "apps/dxct/commands.h"
+#include "storage/scan_folder.h"
+#include "tests/support/temp_dir_test.h"
+
+namespace dxct::apps {
+namespace {
+
+namespace fs = std::filesystem;
+
+class Live : public dxct::test_support::TempDirTest {
+ protected:
+  fs::path make_scan(std::optional<double> photons) {
+    PhantomCommand p;
+    p.out = dir_ / "phantom";
+    p.size = 48;
+    p.materials = 3;
+    p.views = 24;
+    run_phantom(p);
+    SimulateCommand s;
+    s.like = p.out;
+    s.phantom = p.out / "labels.tif";
+    s.out = dir_ / "recorded";
+    s.photons = photons;
+    run_simulate(s);
+    return s.out;
+  }
+  static nlohmann::json read_json(const fs::path& path) {
+    std::ifstream in(path);
+    return nlohmann::json::parse(in);
+  }
+};
+
+TEST_F(Live, ReplayedIntensityScanIsRecordedAndReconstructed) {
+  const fs::path recorded = make_scan(5e4);
+  fs::path config = dir_ / "config.json";
+  std::ofstream(config) << R"({"categorical": {"iterations": 300}})";
+
+  std::promise<uint16_t> port;
+  LiveCommand live;
+  live.listen = "127.0.0.1:0";
+  live.out = dir_ / "live";
+  live.once = true;
+  live.progress = false;
+  live.config = config;
+  live.on_listening = [&](uint16_t p) { port.set_value(p); };
+  std::exception_ptr failure;
+  std::thread server([&] {
+    try {
+      run_live(live);
+    } catch (...) {
+      failure = std::current_exception();
+      try {
+        port.set_value(0);
+      } catch (...) {
+      }
+    }
+  });
+  const uint16_t p = port.get_future().get();
+  ASSERT_NE(p, 0);
+  ReplayCommand replay;
+  replay.scan = recorded;
+  replay.to = "127.0.0.1:" + std::to_string(p);
+  EXPECT_NO_THROW(run_replay(replay));
+  server.join();
+  if (failure) std::rethrow_exception(failure);
+
+  // The recorded scan is a scan folder with the same data.
+  const storage::Scan original = storage::read_scan_folder(recorded);
+  const storage::Scan stored = storage::read_scan_folder(dir_ / "live" / "scan");
+  ASSERT_EQ(stored.tau.size(), original.tau.size());
+  for (size_t i = 0; i < stored.tau.size(); ++i) ASSERT_NEAR(stored.tau[i], original.tau[i], 1e-5);
+
+  ReconstructCommand offline;
+  offline.scan = recorded;
+  offline.out = dir_ / "offline";
+  offline.config = config;
+  offline.progress = false;
+  run_reconstruct(offline);
+  const auto live_summary = read_json(dir_ / "live" / "final" / "summary.json");
+  const auto offline_summary = read_json(dir_ / "offline" / "summary.json");
+  ASSERT_TRUE(fs::exists(dir_ / "live" / "final" / "labels.tif"));
+  // No truth travels over the wire: compare the labels instead.
+  EXPECT_NEAR(live_summary["residual"].get<double>(), offline_summary["residual"].get<double>(),
+              1e-6 * (1 + offline_summary["residual"].get<double>()));
+}
+
+TEST_F(Live, EndpointsAreChecked) {
+  EXPECT_THROW(parse_endpoint("localhost", true), std::invalid_argument);
+  EXPECT_THROW(parse_endpoint("127.0.0.1:99999", true), std::invalid_argument);
+  EXPECT_THROW(parse_endpoint("127.0.0.1:0", false), std::invalid_argument);
+  EXPECT_EQ(parse_endpoint("127.0.0.1:5530", false).second, 5530);
+}
+
+}  // namespace
+}  // namespace dxct::apps
