@@ -1,3 +1,6 @@
 # Benchmark programs (Google Benchmark), not part of the test suite.
 add_executable(dxct_step_bench step_bench.cpp)
 target_link_libraries(dxct_step_bench PRIVATE dxct_recon benchmark::benchmark)
+
+add_executable(dxct_ingest_bench ingest_bench.cpp)
+target_link_libraries(dxct_ingest_bench PRIVATE dxct_pipeline)

@@ -151,7 +151,9 @@ void write_tiff_pages(const fs::path& path, const std::vector<cv::Mat>& pages) {
   write_atomic(path, [&pages](const fs::path& tmp) {
     bool ok = false;
     try {
-      ok = cv::imwritemulti(tmp.string(), pages);
+      // Uncompressed: OpenCV's default (LZW) costs more than the disk write
+      // at live ingest rates.
+      ok = cv::imwritemulti(tmp.string(), pages, {cv::IMWRITE_TIFF_COMPRESSION, 1});
     } catch (const cv::Exception& e) {
       throw std::runtime_error(std::string("OpenCV TIFF writer failed: ") +
                                e.what());
