@@ -67,6 +67,7 @@ struct LiveCommand {
   std::optional<std::filesystem::path> config;
   bool once = false;
   bool progress = true;
+  std::optional<double> timeout_s;  // give up when no scan has ended by then
   std::function<void(uint16_t port)> on_listening;  // for tests and scripts
 };
 void run_live(const LiveCommand& command);
@@ -80,6 +81,20 @@ struct ReplayCommand {
   std::optional<double> fps;
 };
 void run_replay(const ReplayCommand& command);
+
+// dxct scanner: a virtual scanner. Renders a label phantom through the
+// forward model with the template's geometry (as dxct simulate, with Poisson
+// noise when photons are given) and streams it to a `dxct live` server like
+// hardware would: dark, flat, then projections at --fps.
+struct ScannerCommand {
+  std::filesystem::path like;     // template scan folder or scan.json
+  std::filesystem::path phantom;  // uint8 label TIFF
+  std::string to;                 // HOST:PORT
+  std::optional<double> fps;
+  std::optional<double> photons;
+  uint64_t seed = 0;
+};
+void run_scanner(const ScannerCommand& command);
 
 // "host:port" -> (host, port); throws std::invalid_argument naming the format.
 std::pair<std::string, uint16_t> parse_endpoint(const std::string& text, bool allow_port_zero);

@@ -60,8 +60,14 @@ void run_live(const LiveCommand& c) {
   auto previous_int = std::signal(SIGINT, on_stop_signal);
   auto previous_term = std::signal(SIGTERM, on_stop_signal);
   bool reconstructed = false;
+  const auto started = std::chrono::steady_clock::now();
   try {
     while (!g_stop) {
+      if (!reconstructed && c.timeout_s &&
+          std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count() > *c.timeout_s) {
+        throw std::runtime_error("no scan ended within --timeout " + std::to_string(*c.timeout_s) +
+                                 " s; what arrived is kept in " + (c.out / "scan").string());
+      }
       if (!reconstructed && sink.wait_for_end(std::chrono::milliseconds(200))) {
         spdlog::info("scan ended with {} projections; reconstructing", sink.projections_stored());
         ReconstructCommand rc;

@@ -1,5 +1,5 @@
 // dxct: discrete X-ray CT reconstruction. Subcommands: phantom, simulate,
-// reconstruct, live, replay. Errors print one line naming the problem and exit with 2.
+// reconstruct, live, replay, scanner. Errors print one line naming the problem and exit with 2.
 #include <exception>
 #include <iostream>
 
@@ -61,12 +61,22 @@ int main(int argc, char** argv) {
   live->add_option("--config", live_cmd.config, "JSON config for the reconstruction");
   live->add_flag("--once", live_cmd.once, "exit after the first scan's final result is written");
   live->add_flag("--no-progress", live_no_progress, "no progress bar");
+  live->add_option("--timeout", live_cmd.timeout_s, "seconds to wait for a scan to end (default: forever)");
 
   ReplayCommand replay_cmd;
   auto* replay = app.add_subcommand("replay", "send a recorded scan folder to a dxct live server");
   replay->add_option("scan", replay_cmd.scan, "scan folder")->required();
   replay->add_option("--to", replay_cmd.to, "HOST:PORT of the server")->required();
   replay->add_option("--fps", replay_cmd.fps, "frames per second (default: as fast as possible)");
+
+  ScannerCommand scanner_cmd;
+  auto* scanner = app.add_subcommand("scanner", "virtual scanner: render a phantom and stream it to dxct live");
+  scanner->add_option("--like", scanner_cmd.like, "template scan folder or scan.json (geometry)")->required();
+  scanner->add_option("--phantom", scanner_cmd.phantom, "uint8 label TIFF (dxct phantom writes one)")->required();
+  scanner->add_option("--to", scanner_cmd.to, "HOST:PORT of the server")->required();
+  scanner->add_option("--fps", scanner_cmd.fps, "frames per second (default: as fast as possible)");
+  scanner->add_option("--photons", scanner_cmd.photons, "photons per detector pixel (Poisson noise)");
+  scanner->add_option("--seed", scanner_cmd.seed, "noise seed");
 
   CLI11_PARSE(app, argc, argv);
   spdlog::set_level(verbose ? spdlog::level::debug : spdlog::level::info);
@@ -79,6 +89,7 @@ int main(int argc, char** argv) {
       run_live(live_cmd);
     }
     if (*replay) run_replay(replay_cmd);
+    if (*scanner) run_scanner(scanner_cmd);
     if (*reconstruct) {
       rc.progress = !no_progress;
       run_reconstruct(rc);

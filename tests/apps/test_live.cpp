@@ -50,6 +50,7 @@ TEST_F(Live, ReplayedIntensityScanIsRecordedAndReconstructed) {
   live.listen = "127.0.0.1:0";
   live.out = dir_ / "live";
   live.once = true;
+  live.timeout_s = 120;
   live.progress = false;
   live.config = config;
   live.on_listening = [&](uint16_t p) { port.set_value(p); };
@@ -92,6 +93,50 @@ TEST_F(Live, ReplayedIntensityScanIsRecordedAndReconstructed) {
   // No truth travels over the wire: compare the labels instead.
   EXPECT_NEAR(live_summary["residual"].get<double>(), offline_summary["residual"].get<double>(),
               1e-6 * (1 + offline_summary["residual"].get<double>()));
+}
+
+TEST_F(Live, VirtualScannerStreamsAPhantom) {
+  make_scan(std::nullopt);  // writes the phantom and its template
+  std::promise<uint16_t> port;
+  LiveCommand live;
+  live.listen = "127.0.0.1:0";
+  live.out = dir_ / "live";
+  live.once = true;
+  live.timeout_s = 120;
+  live.progress = false;
+  fs::path config = dir_ / "config.json";
+  std::ofstream(config) << R"({"categorical": {"iterations": 200}})";
+  live.config = config;
+  live.on_listening = [&](uint16_t p) { port.set_value(p); };
+  std::exception_ptr failure;
+  std::thread server([&] {
+    try {
+      run_live(live);
+    } catch (...) {
+      failure = std::current_exception();
+      try {
+        port.set_value(0);
+      } catch (...) {
+      }
+    }
+  });
+  auto port_future = port.get_future();
+  const uint16_t p = port_future.get();
+  if (p == 0) {
+    server.join();
+    std::rethrow_exception(failure);
+  }
+  ScannerCommand scanner;
+  scanner.like = dir_ / "phantom";
+  scanner.phantom = dir_ / "phantom" / "labels.tif";
+  scanner.to = "127.0.0.1:" + std::to_string(p);
+  scanner.fps = 200;
+  scanner.photons = 2e4;
+  EXPECT_NO_THROW(run_scanner(scanner));
+  server.join();
+  if (failure) std::rethrow_exception(failure);
+  EXPECT_EQ(storage::read_scan_folder(dir_ / "live" / "scan").header.geometry.projection_count(), 24);
+  EXPECT_TRUE(fs::exists(dir_ / "live" / "final" / "labels.tif"));
 }
 
 TEST_F(Live, EndpointsAreChecked) {
