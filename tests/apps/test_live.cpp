@@ -17,6 +17,48 @@ namespace {
 
 namespace fs = std::filesystem;
 
+// `dxct live --once` on an ephemeral loopback port in a thread of its own.
+class LiveServer {
+ public:
+  LiveServer(const fs::path& out, const fs::path& config) {
+    command_.listen = "127.0.0.1:0";
+    command_.out = out;
+    command_.once = true;
+    command_.timeout_s = 120;
+    command_.progress = false;
+    command_.config = config;
+    command_.on_listening = [this](uint16_t p) { port_.set_value(p); };
+    thread_ = std::thread([this] {
+      try {
+        run_live(command_);
+      } catch (...) {
+        failure_ = std::current_exception();
+        try {
+          port_.set_value(0);
+        } catch (...) {
+        }
+      }
+    });
+    port_number_ = port_.get_future().get();
+  }
+  ~LiveServer() {
+    if (thread_.joinable()) thread_.join();
+  }
+  std::string endpoint() const { return "127.0.0.1:" + std::to_string(port_number_); }
+  // Waits for the server to finish; rethrows what it threw.
+  void join() {
+    thread_.join();
+    if (failure_) std::rethrow_exception(failure_);
+  }
+
+ private:
+  LiveCommand command_;
+  std::promise<uint16_t> port_;
+  uint16_t port_number_ = 0;
+  std::exception_ptr failure_;
+  std::thread thread_;
+};
+
 class Live : public dxct::test_support::TempDirTest {
  protected:
   fs::path make_scan(std::optional<double> photons) {
@@ -45,35 +87,12 @@ TEST_F(Live, ReplayedIntensityScanIsRecordedAndReconstructed) {
   fs::path config = dir_ / "config.json";
   std::ofstream(config) << R"({"categorical": {"iterations": 300}})";
 
-  std::promise<uint16_t> port;
-  LiveCommand live;
-  live.listen = "127.0.0.1:0";
-  live.out = dir_ / "live";
-  live.once = true;
-  live.timeout_s = 120;
-  live.progress = false;
-  live.config = config;
-  live.on_listening = [&](uint16_t p) { port.set_value(p); };
-  std::exception_ptr failure;
-  std::thread server([&] {
-    try {
-      run_live(live);
-    } catch (...) {
-      failure = std::current_exception();
-      try {
-        port.set_value(0);
-      } catch (...) {
-      }
-    }
-  });
-  const uint16_t p = port.get_future().get();
-  ASSERT_NE(p, 0);
+  LiveServer server(dir_ / "live", config);
   ReplayCommand replay;
   replay.scan = recorded;
-  replay.to = "127.0.0.1:" + std::to_string(p);
+  replay.to = server.endpoint();
   EXPECT_NO_THROW(run_replay(replay));
   server.join();
-  if (failure) std::rethrow_exception(failure);
 
   // The recorded scan is a scan folder with the same data.
   const storage::Scan original = storage::read_scan_folder(recorded);
@@ -97,44 +116,17 @@ TEST_F(Live, ReplayedIntensityScanIsRecordedAndReconstructed) {
 
 TEST_F(Live, VirtualScannerStreamsAPhantom) {
   make_scan(std::nullopt);  // writes the phantom and its template
-  std::promise<uint16_t> port;
-  LiveCommand live;
-  live.listen = "127.0.0.1:0";
-  live.out = dir_ / "live";
-  live.once = true;
-  live.timeout_s = 120;
-  live.progress = false;
   fs::path config = dir_ / "config.json";
   std::ofstream(config) << R"({"categorical": {"iterations": 200}})";
-  live.config = config;
-  live.on_listening = [&](uint16_t p) { port.set_value(p); };
-  std::exception_ptr failure;
-  std::thread server([&] {
-    try {
-      run_live(live);
-    } catch (...) {
-      failure = std::current_exception();
-      try {
-        port.set_value(0);
-      } catch (...) {
-      }
-    }
-  });
-  auto port_future = port.get_future();
-  const uint16_t p = port_future.get();
-  if (p == 0) {
-    server.join();
-    std::rethrow_exception(failure);
-  }
+  LiveServer server(dir_ / "live", config);
   ScannerCommand scanner;
   scanner.like = dir_ / "phantom";
   scanner.phantom = dir_ / "phantom" / "labels.tif";
-  scanner.to = "127.0.0.1:" + std::to_string(p);
+  scanner.to = server.endpoint();
   scanner.fps = 200;
   scanner.photons = 2e4;
   EXPECT_NO_THROW(run_scanner(scanner));
   server.join();
-  if (failure) std::rethrow_exception(failure);
   EXPECT_EQ(storage::read_scan_folder(dir_ / "live" / "scan").header.geometry.projection_count(), 24);
   EXPECT_TRUE(fs::exists(dir_ / "live" / "final" / "labels.tif"));
 }
