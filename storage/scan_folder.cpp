@@ -810,13 +810,7 @@ void finish_write(const fs::path& folder, const ScanHeader& header,
                   const std::vector<uint8_t>& truth) {
   if (!truth.empty()) {
     const recon::VolumeGeometry& v = header.volume;
-    std::vector<cv::Mat> pages;
-    for (int64_t k = 0; k < v.nz; ++k) {
-      pages.emplace_back(static_cast<int>(v.ny), static_cast<int>(v.nx),
-                         CV_8U,
-                         const_cast<uint8_t*>(truth.data() + k * v.ny * v.nx));
-    }
-    write_tiff_pages(folder / header.truth, pages);
+    write_label_tiff(folder / header.truth, truth, v.nz, v.ny, v.nx);
   }
   std::string text;
   format_json(to_json(header), 0, text);

@@ -166,4 +166,41 @@ void write_tiff_pages(const fs::path& path, const std::vector<cv::Mat>& pages) {
   });
 }
 
+LabelVolume read_label_tiff(const fs::path& path) {
+  const std::vector<cv::Mat> pages = read_tiff_pages(path);
+  LabelVolume v;
+  v.nz = static_cast<int64_t>(pages.size());
+  v.ny = pages.empty() ? 0 : pages[0].rows;
+  v.nx = pages.empty() ? 0 : pages[0].cols;
+  v.labels.reserve(static_cast<size_t>(v.nz * v.ny * v.nx));
+  for (size_t p = 0; p < pages.size(); ++p) {
+    if (pages[p].type() != CV_8U) {
+      throw ScanError("'" + path.string() + "' page " + std::to_string(p) + " holds " +
+                      pixel_type_name(pages[p]) + " pixels; label images are uint8");
+    }
+    if (pages[p].rows != v.ny || pages[p].cols != v.nx) {
+      throw ScanError("'" + path.string() + "' page " + std::to_string(p) +
+                      " differs in size from page 0; every slice must be [ny x nx]");
+    }
+    const cv::Mat page = pages[p].isContinuous() ? pages[p] : pages[p].clone();
+    v.labels.insert(v.labels.end(), page.ptr<uint8_t>(), page.ptr<uint8_t>() + page.total());
+  }
+  return v;
+}
+
+void write_label_tiff(const fs::path& path, const std::vector<uint8_t>& labels, int64_t nz,
+                      int64_t ny, int64_t nx) {
+  if (static_cast<int64_t>(labels.size()) != nz * ny * nx) {
+    throw std::invalid_argument("label volume has " + std::to_string(labels.size()) +
+                                " values, not " + std::to_string(nz) + " x " + std::to_string(ny) +
+                                " x " + std::to_string(nx));
+  }
+  std::vector<cv::Mat> pages;
+  for (int64_t k = 0; k < nz; ++k) {
+    pages.emplace_back(static_cast<int>(ny), static_cast<int>(nx), CV_8U,
+                       const_cast<uint8_t*>(labels.data() + k * ny * nx));
+  }
+  write_tiff_pages(path, pages);
+}
+
 }  // namespace dxct::storage

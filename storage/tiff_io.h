@@ -26,4 +26,18 @@ void write_tiff_pages(const std::filesystem::path& path,
 // error messages.
 std::string pixel_type_name(const cv::Mat& page);
 
+// A uint8 label image or volume: nz pages of [ny x nx], row-major.
+struct LabelVolume {
+  int64_t nz = 0, ny = 0, nx = 0;
+  std::vector<uint8_t> labels;  // [nz][ny][nx]
+};
+
+// Throws ScanError naming the file when a page is not uint8 or the pages
+// differ in size.
+LabelVolume read_label_tiff(const std::filesystem::path& path);
+
+// Writes labels ([nz][ny][nx]) as nz uint8 pages, atomically.
+void write_label_tiff(const std::filesystem::path& path, const std::vector<uint8_t>& labels,
+                      int64_t nz, int64_t ny, int64_t nx);
+
 }  // namespace dxct::storage

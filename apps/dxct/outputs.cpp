@@ -38,13 +38,7 @@ void write_png(const std::filesystem::path& path, const cv::Mat& image) {
 
 void write_labels_tiff(const std::filesystem::path& path, const std::vector<uint8_t>& labels,
                        const recon::VolumeGeometry& v) {
-  std::vector<cv::Mat> pages;
-  for (int64_t k = 0; k < v.nz; ++k) {
-    cv::Mat page(static_cast<int>(v.ny), static_cast<int>(v.nx), CV_8U);
-    std::copy_n(labels.data() + k * v.ny * v.nx, v.ny * v.nx, page.ptr<uint8_t>());
-    pages.push_back(page);
-  }
-  storage::write_tiff_pages(path, pages);
+  storage::write_label_tiff(path, labels, v.nz, v.ny, v.nx);
 }
 
 std::vector<std::string> write_label_previews(const std::filesystem::path& folder,

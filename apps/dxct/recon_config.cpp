@@ -14,74 +14,106 @@ namespace {
 
 using nlohmann::json;
 
-void check_keys(const json& object, const std::string& where, const std::set<std::string>& allowed) {
-  if (!object.is_object()) throw std::invalid_argument(where + " must be a JSON object");
-  for (const auto& item : object.items()) {
-    if (allowed.count(item.key()) == 0) {
+// One JSON object of the config: every key read is named once, and finish()
+// refuses the keys nobody read, listing the allowed ones.
+class Section {
+ public:
+  Section(const json& object, std::string where) : object_(object), where_(std::move(where)) {
+    if (!object_.is_object()) throw std::invalid_argument(where_ + " must be a JSON object");
+  }
+
+  template <class T>
+  Section& field(const char* key, T& out) {
+    allowed_.insert(key);
+    if (!object_.contains(key)) return *this;
+    try {
+      out = object_.at(key).get<T>();
+    } catch (const json::exception&) {
+      throw std::invalid_argument("config key '" + where_ + "." + key + "' has the wrong type");
+    }
+    return *this;
+  }
+
+  // A string naming one of an enum's values, parsed by parse.
+  template <class E>
+  Section& choice(const char* key, E& out, E (*parse)(const std::string&)) {
+    std::string name;
+    field(key, name);
+    if (object_.contains(key)) out = parse(name);
+    return *this;
+  }
+
+  template <class Read>
+  Section& section(const char* key, Read&& read) {
+    allowed_.insert(key);
+    if (object_.contains(key)) {
+      Section inner(object_.at(key), key);
+      read(inner);
+      inner.finish();
+    }
+    return *this;
+  }
+
+  Section& ignore(const char* key) {
+    allowed_.insert(key);
+    return *this;
+  }
+
+  void finish() const {
+    for (const auto& item : object_.items()) {
+      if (allowed_.count(item.key()) != 0) continue;
       std::string list;
-      for (const auto& a : allowed) list += (list.empty() ? "" : ", ") + a;
-      throw std::invalid_argument("unknown config key '" + where + "." + item.key() +
+      for (const auto& a : allowed_) list += (list.empty() ? "" : ", ") + a;
+      throw std::invalid_argument("unknown config key '" + where_ + "." + item.key() +
                                   "'; allowed keys: " + list);
     }
   }
-}
 
-template <class T>
-void read(const json& object, const std::string& where, const char* key, T& out) {
-  if (!object.contains(key)) return;
-  try {
-    out = object.at(key).get<T>();
-  } catch (const json::exception&) {
-    throw std::invalid_argument("config key '" + where + "." + key + "' has the wrong type");
-  }
-}
+ private:
+  const json& object_;
+  std::string where_;
+  std::set<std::string> allowed_;
+};
 
 }  // namespace
 
 ReconConfig parse_recon_config(const json& j) {
   ReconConfig c;
-  check_keys(j, "config", {"projector", "categorical", "sirt", "dart", "comment"});
-  read(j, "config", "projector", c.projector);
+  Section(j, "config")
+      .ignore("comment")
+      .field("projector", c.projector)
+      .section("categorical",
+               [&](Section& s) {
+                 auto& o = c.categorical;
+                 s.field("iterations", o.iterations)
+                     .field("learning_rate", o.learning_rate)
+                     .field("tv_weight", o.tv_weight)
+                     .field("tv_epsilon", o.tv_epsilon)
+                     .field("momentum", o.momentum)
+                     .field("init_sirt_iterations", o.init_sirt_iterations)
+                     .field("seed", o.seed)
+                     .choice("surrogate", o.surrogate, recon::parse_surrogate)
+                     .choice("gradient", o.gradient, recon::parse_gradient)
+                     .choice("simplex", o.simplex, recon::parse_simplex_method)
+                     .choice("optimizer", o.optimizer, recon::parse_optimizer)
+                     .choice("init", o.init, recon::parse_init);
+               })
+      .section("sirt", [&](Section& s) { s.field("iterations", c.sirt.iterations); })
+      .section("dart",
+               [&](Section& s) {
+                 auto& d = c.dart;
+                 s.field("sirt_start_iterations", d.sirt_start_iterations)
+                     .field("dart_iterations", d.dart_iterations)
+                     .field("sirt_iterations", d.sirt_iterations)
+                     .field("free_probability", d.free_probability)
+                     .field("smoothing", d.smoothing)
+                     .field("seed", d.seed);
+               })
+      .finish();
   recon::parse_projector_kind(c.projector);
-  if (j.contains("categorical")) {
-    const json& cj = j.at("categorical");
-    check_keys(cj, "categorical",
-               {"iterations", "learning_rate", "tv_weight", "tv_epsilon", "surrogate", "gradient", "simplex",
-                "optimizer", "momentum", "init", "init_sirt_iterations", "seed"});
-    auto& o = c.categorical;
-    read(cj, "categorical", "iterations", o.iterations);
-    read(cj, "categorical", "learning_rate", o.learning_rate);
-    read(cj, "categorical", "tv_weight", o.tv_weight);
-    read(cj, "categorical", "tv_epsilon", o.tv_epsilon);
-    read(cj, "categorical", "momentum", o.momentum);
-    read(cj, "categorical", "init_sirt_iterations", o.init_sirt_iterations);
-    read(cj, "categorical", "seed", o.seed);
-    std::string s;
-    if (cj.contains("surrogate")) { read(cj, "categorical", "surrogate", s); o.surrogate = recon::parse_surrogate(s); }
-    if (cj.contains("gradient")) { read(cj, "categorical", "gradient", s); o.gradient = recon::parse_gradient(s); }
-    if (cj.contains("simplex")) { read(cj, "categorical", "simplex", s); o.simplex = recon::parse_simplex_method(s); }
-    if (cj.contains("optimizer")) { read(cj, "categorical", "optimizer", s); o.optimizer = recon::parse_optimizer(s); }
-    if (cj.contains("init")) { read(cj, "categorical", "init", s); o.init = recon::parse_init(s); }
-    o.validate();
-  }
-  if (j.contains("sirt")) {
-    check_keys(j.at("sirt"), "sirt", {"iterations"});
-    read(j.at("sirt"), "sirt", "iterations", c.sirt.iterations);
-    if (c.sirt.iterations < 0) throw std::invalid_argument("sirt.iterations must be >= 0");
-  }
-  if (j.contains("dart")) {
-    const json& dj = j.at("dart");
-    check_keys(dj, "dart", {"sirt_start_iterations", "dart_iterations", "sirt_iterations",
-                            "free_probability", "smoothing", "seed"});
-    auto& d = c.dart;
-    read(dj, "dart", "sirt_start_iterations", d.sirt_start_iterations);
-    read(dj, "dart", "dart_iterations", d.dart_iterations);
-    read(dj, "dart", "sirt_iterations", d.sirt_iterations);
-    read(dj, "dart", "free_probability", d.free_probability);
-    read(dj, "dart", "smoothing", d.smoothing);
-    read(dj, "dart", "seed", d.seed);
-    d.validate();
-  }
+  c.categorical.validate();
+  if (c.sirt.iterations < 0) throw std::invalid_argument("sirt.iterations must be >= 0");
+  c.dart.validate();
   return c;
 }
 

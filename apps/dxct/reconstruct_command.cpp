@@ -36,11 +36,11 @@ std::vector<uint8_t> to_vector(const at::Tensor& labels) {
   return std::vector<uint8_t>(l.data_ptr<uint8_t>(), l.data_ptr<uint8_t>() + l.numel());
 }
 
+// p must be recon::prepared (left-out rays have tau 0).
 double residual_of(const recon::Problem& p, const at::Tensor& labels) {
   std::vector<float> mu(p.mu_per_mm.begin(), p.mu_per_mm.end());
   const at::Tensor x = at::tensor(mu).index_select(0, labels.reshape({-1}).to(at::kLong));
-  const at::Tensor tau = at::where(p.weights > 0, p.tau, at::zeros_like(p.tau));
-  const at::Tensor e = p.projector->forward(x).reshape({-1}) - tau;
+  const at::Tensor e = p.projector->forward(x).reshape({-1}) - p.tau;
   return (p.weights * e * e).sum().item<double>();
 }
 
@@ -78,6 +78,7 @@ void run_reconstruct(const ReconstructCommand& c) {
   problem.tau = to_tensor(scan.tau);
   problem.weights = to_tensor(scan.weights);
   for (const auto& m : h.materials) problem.mu_per_mm.push_back(m.mu_per_mm);
+  problem = recon::prepared(problem);
   spdlog::info("{}: {} {} projections of {} x {}, volume {} x {} x {}, {} materials, projector {}",
                c.scan.string(), h.geometry.projection_count(), recon::to_string(h.geometry.type),
                h.geometry.rows, h.geometry.cols, h.volume.nz, h.volume.ny, h.volume.nx,
@@ -142,8 +143,7 @@ void run_reconstruct(const ReconstructCommand& c) {
   summary["setup_seconds"] = std::chrono::duration<double>(t0 - t_setup).count();
   summary["seconds_per_iteration"] = iterations > 0 ? seconds / iterations : 0.0;
   const double residual = residual_of(problem, labels);
-  const at::Tensor tau_used = at::where(problem.weights > 0, problem.tau, at::zeros_like(problem.tau));
-  const double data_norm = (problem.weights * tau_used * tau_used).sum().item<double>();
+  const double data_norm = (problem.weights * problem.tau * problem.tau).sum().item<double>();
   summary["residual"] = residual;
   summary["relative_residual"] = data_norm > 0 ? std::sqrt(residual / data_norm) : 0.0;
 

@@ -38,32 +38,16 @@ storage::ScanHeader read_template(const std::filesystem::path& like) {
   return storage::parse_scan_header(j);
 }
 
-std::vector<uint8_t> read_labels(const std::filesystem::path& path, int64_t& nz, int64_t& ny,
-                                 int64_t& nx) {
-  const auto pages = storage::read_tiff_pages(path);
-  if (pages.empty() || pages[0].type() != CV_8U) {
-    throw std::invalid_argument("phantom '" + path.string() + "' must be a uint8 label TIFF");
-  }
-  nz = static_cast<int64_t>(pages.size());
-  ny = pages[0].rows;
-  nx = pages[0].cols;
-  std::vector<uint8_t> labels;
-  labels.reserve(static_cast<size_t>(nz * ny * nx));
-  for (const auto& p : pages) {
-    if (p.rows != ny || p.cols != nx || p.type() != CV_8U) {
-      throw std::invalid_argument("phantom '" + path.string() + "' pages differ in size or type");
-    }
-    for (int i = 0; i < p.rows; ++i) labels.insert(labels.end(), p.ptr<uint8_t>(i), p.ptr<uint8_t>(i) + p.cols);
-  }
-  return labels;
-}
-
 }  // namespace
 
 void run_simulate(const SimulateCommand& c) {
   storage::ScanHeader h = read_template(c.like);
-  int64_t pz = 0, py = 0, px = 0;
-  const std::vector<uint8_t> labels = read_labels(c.phantom, pz, py, px);
+  const storage::LabelVolume phantom = storage::read_label_tiff(c.phantom);
+  const int64_t pz = phantom.nz, py = phantom.ny, px = phantom.nx;
+  if (phantom.labels.empty()) {
+    throw std::invalid_argument("phantom '" + c.phantom.string() + "' holds no labels");
+  }
+  const std::vector<uint8_t>& labels = phantom.labels;
   const auto& v = h.volume;
   // The phantom may be an integer factor finer than the template's grid.
   if (px % v.nx != 0 || py % v.ny != 0 || pz % v.nz != 0 || px / v.nx != py / v.ny ||

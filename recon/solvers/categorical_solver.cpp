@@ -138,18 +138,13 @@ at::Tensor expectation_surrogate_gradient(const at::Tensor& theta, const at::Ten
 }
 
 CategoricalSolver::CategoricalSolver(const Problem& problem, CategoricalOptions options)
-    : problem_(problem), options_(options) {
+    : problem_(prepared(problem)), options_(options) {
   options_.validate();
-  validate_problem(problem_);
   if (problem_.mu_per_mm.size() > 64) throw std::invalid_argument("at most 64 materials");
-  problem_.tau = problem_.tau.reshape({-1}).to(at::kFloat).contiguous();
-  problem_.weights = problem_.weights.reshape({-1}).to(at::kFloat).contiguous();
-  problem_.tau = at::where(problem_.weights > 0, problem_.tau, at::zeros_like(problem_.tau));
   std::vector<float> mu_f(problem_.mu_per_mm.begin(), problem_.mu_per_mm.end());
   mu_ = at::tensor(mu_f, at::kFloat);
   c_ = problem_.projector->back_squared(problem_.weights).reshape({-1}).contiguous();
-  const double lo = *std::min_element(problem_.mu_per_mm.begin(), problem_.mu_per_mm.end());
-  const double hi = *std::max_element(problem_.mu_per_mm.begin(), problem_.mu_per_mm.end());
+  const auto [lo, hi] = mu_range(problem_.mu_per_mm);
   const double c_mean = c_.mean().item<double>();
   if (!(c_mean > 0)) {
     throw std::invalid_argument(
@@ -234,8 +229,8 @@ bool CategoricalSolver::fused_path() const {
           options_.simplex == SimplexMethod::natural);
 }
 
-void CategoricalSolver::general_update(const at::Tensor& mu_hat, const at::Tensor& b,
-                                       double residual) {
+double CategoricalSolver::general_update(const at::Tensor& mu_hat, const at::Tensor& b,
+                                         double residual) {
   at::NoGradGuard no_grad;
   const Projector& a = *problem_.projector;
   const int64_t n = theta_.size(0), m = theta_.size(1);
@@ -253,7 +248,7 @@ void CategoricalSolver::general_update(const at::Tensor& mu_hat, const at::Tenso
       g.add_((scale_ * (residual + 2.0 * dbar * b + v * c_)).reshape({n, 1}));
     }
   }
-  total_variation_add_gradient(theta_, a.volume(), options_.tv_epsilon, tv_weight_, g);
+  const double tv = total_variation_add_gradient(theta_, a.volume(), options_.tv_epsilon, tv_weight_, g);
   const at::Tensor mean = (g * theta_).sum(1, true);
   switch (options_.simplex) {
     case SimplexMethod::modified_natural: g = g - mean; break;
@@ -271,10 +266,10 @@ void CategoricalSolver::general_update(const at::Tensor& mu_hat, const at::Tenso
     theta_ = p.clone();
   }
   mu_hat_ = at::matmul(theta_, mu_).contiguous();
+  return tv;
 }
 
 at::Tensor CategoricalSolver::surrogate_values() {
-  const int64_t m = mu_.size(0);
   switch (options_.surrogate) {
     case Surrogate::expectation:
       return mu_hat_;  // kept current by set_theta and the fused update
@@ -284,7 +279,6 @@ at::Tensor CategoricalSolver::surrogate_values() {
       auto gen = at::make_generator<at::CPUGeneratorImpl>(options_.seed + step_count_);
       const at::Tensor idx =
           at::multinomial(theta_.clamp_min(0) + 1e-12, 1, false, gen).reshape({-1});
-      (void)m;
       return mu_.index_select(0, idx);
     }
   }
@@ -302,15 +296,15 @@ CategoricalStep CategoricalSolver::step() {
   CategoricalStep out;
   out.residual = (we * e).sum().item<double>();
   out.data_loss = scale_ * out.residual;
+  if (!fused_path()) {
+    out.tv = general_update(mu_hat, b, out.residual);
+    ++step_count_;
+    return out;
+  }
   const int64_t m = theta_.size(1);
   inv_norm_.resize(static_cast<size_t>(vol.voxel_count()));
   out.tv = total_variation_inverse_norms(theta_.data_ptr<float>(), vol, m, options_.tv_epsilon,
                                          inv_norm_.data());
-  if (!fused_path()) {
-    general_update(mu_hat, b, out.residual);
-    ++step_count_;
-    return out;
-  }
   const bool with_tv = tv_weight_ > 0;
 
   FusedUpdate u;

@@ -131,8 +131,8 @@ class CategoricalSolver {
   void initialize();
   void reset_optimizer();
   bool fused_path() const;
-  // The variants' path: separate tensor ops and torch::optim.
-  void general_update(const at::Tensor& mu_hat, const at::Tensor& b, double residual);
+  // The variants' path: separate tensor ops and torch::optim. Returns TV.
+  double general_update(const at::Tensor& mu_hat, const at::Tensor& b, double residual);
   at::Tensor surrogate_values();
 
   Problem problem_;

@@ -1,6 +1,5 @@
 #include "recon/solvers/dart_solver.h"
 
-#include <algorithm>
 #include <stdexcept>
 
 #include <ATen/ATen.h>
@@ -46,15 +45,12 @@ at::Tensor window_mean(const at::Tensor& x, const VolumeGeometry& v) {
 DartResult reconstruct_dart(const Problem& problem_in, const DartOptions& o,
                             const ProgressCallback& progress) {
   o.validate();
-  validate_problem(problem_in);
-  Problem problem = problem_in;
+  const Problem problem = prepared(problem_in);
   const Projector& a = *problem.projector;
   const VolumeGeometry& v = a.volume();
-  problem.tau = problem.tau.reshape({-1}).to(at::kFloat).contiguous();
-  problem.weights = problem.weights.reshape({-1}).to(at::kFloat).contiguous();
-  const at::Tensor tau = at::where(problem.weights > 0, problem.tau, at::zeros_like(problem.tau));
-  const double lo = *std::min_element(problem.mu_per_mm.begin(), problem.mu_per_mm.end());
-  const double hi = *std::max_element(problem.mu_per_mm.begin(), problem.mu_per_mm.end());
+  const at::Tensor& tau = problem.tau;
+  const auto [lo, hi] = mu_range(problem.mu_per_mm);
+  const at::Tensor back_weights = a.back(problem.weights);
   std::vector<float> mu_f(problem.mu_per_mm.begin(), problem.mu_per_mm.end());
   const at::Tensor mu = at::tensor(mu_f);
 
@@ -75,15 +71,11 @@ DartResult reconstruct_dart(const Problem& problem_in, const DartOptions& o,
     const at::Tensor fixed = 1.0f - free;
     // Data left for the free voxels, and SIRT weights restricted to them.
     const at::Tensor rest = tau - a.forward(s * fixed).reshape({-1});
-    const at::Tensor row_sum = a.forward(free).reshape({-1});
-    const at::Tensor row_inv = at::where(row_sum > 0, problem.weights / row_sum.clamp_min(1e-30),
-                                         at::zeros_like(row_sum));
-    const at::Tensor col_sum = a.back(problem.weights).reshape(x.sizes()) * free;
-    const at::Tensor col_inv = at::where(col_sum > 0, 1.0 / col_sum.clamp_min(1e-30), at::zeros_like(col_sum));
+    const SirtWeights norm = sirt_weights(a, problem.weights, back_weights, free);
     at::Tensor xf = x * free;
     for (int k = 0; k < o.sirt_iterations; ++k) {
-      const at::Tensor r = (rest - a.forward(xf).reshape({-1})) * row_inv;
-      xf = (xf + a.back(r).reshape(x.sizes()) * col_inv).clamp(lo, hi) * free;
+      const at::Tensor r = (rest - a.forward(xf).reshape({-1})) * norm.row_inv;
+      xf = (xf + a.back(r).reshape(x.sizes()) * norm.col_inv).clamp(lo, hi) * free;
     }
     x = s * fixed + xf;
     const at::Tensor smooth = (1.0 - o.smoothing) * x + o.smoothing * window_mean(x, v);

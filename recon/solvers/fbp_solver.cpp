@@ -64,7 +64,6 @@ Frame make_frame(const ProjectionVector& pv, bool parallel) {
 }  // namespace
 
 FbpResult reconstruct_fbp(const Problem& problem) {
-  validate_problem(problem);
   const Projector& a = *problem.projector;
   const ProjectionGeometry& g = a.geometry();
   const VolumeGeometry& vol = a.volume();
@@ -73,10 +72,7 @@ FbpResult reconstruct_fbp(const Problem& problem) {
   std::vector<Frame> frames;
   for (const auto& pv : g.vectors) frames.push_back(make_frame(pv, parallel));
 
-  const at::Tensor tau_t = at::where(problem.weights.reshape({-1}) > 0,
-                                     problem.tau.reshape({-1}).to(at::kDouble),
-                                     at::zeros({g.ray_count()}, at::kDouble))
-                               .contiguous();
+  const at::Tensor tau_t = prepared(problem).tau.to(at::kDouble).contiguous();
   const double* tau = tau_t.data_ptr<double>();
   std::vector<double> filtered(static_cast<size_t>(g.ray_count()), 0.0);
 

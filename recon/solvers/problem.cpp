@@ -32,6 +32,20 @@ void validate_problem(const Problem& p) {
   }
 }
 
+Problem prepared(const Problem& problem) {
+  validate_problem(problem);
+  Problem p = problem;
+  p.weights = problem.weights.reshape({-1}).to(at::kFloat).contiguous();
+  const at::Tensor tau = problem.tau.reshape({-1}).to(at::kFloat);
+  p.tau = at::where(p.weights > 0, tau, at::zeros_like(tau)).contiguous();
+  return p;
+}
+
+std::pair<double, double> mu_range(const std::vector<double>& mu) {
+  const auto [lo, hi] = std::minmax_element(mu.begin(), mu.end());
+  return {*lo, *hi};
+}
+
 at::Tensor threshold_labels(const at::Tensor& mu_volume,
                             const std::vector<double>& mu) {
   std::vector<size_t> order(mu.size());

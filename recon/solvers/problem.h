@@ -3,6 +3,7 @@
 #pragma once
 
 #include <functional>
+#include <utility>
 #include <vector>
 
 #include <ATen/Tensor.h>
@@ -21,6 +22,14 @@ struct Problem {
 // Checks shapes, dtypes, finiteness of the weighted data and the material
 // list; throws std::invalid_argument naming the problem.
 void validate_problem(const Problem& problem);
+
+// A copy ready for the solvers: tau and weights flat, contiguous float32,
+// and the data of left-out rays (weight 0, possibly NaN) set to 0 so that
+// sums like A^T (w o e) stay finite. Validates first.
+Problem prepared(const Problem& problem);
+
+// The smallest and largest known attenuation (1/mm).
+std::pair<double, double> mu_range(const std::vector<double>& mu_per_mm);
 
 // Called after each iteration (1-based); return false to stop early.
 using ProgressCallback = std::function<bool(int iteration, int total)>;

@@ -1,36 +1,38 @@
 #include "recon/solvers/sirt_solver.h"
 
-#include <algorithm>
+#include <tuple>
 
 #include <ATen/ATen.h>
 
 namespace dxct::recon {
 
+SirtWeights sirt_weights(const Projector& a, const at::Tensor& weights,
+                         const at::Tensor& back_weights, const at::Tensor& mask) {
+  const auto& vol = a.volume();
+  const at::Tensor m = mask.defined() ? mask.reshape({vol.nz, vol.ny, vol.nx})
+                                      : at::ones({vol.nz, vol.ny, vol.nx}, weights.options());
+  const at::Tensor row_sum = a.forward(m).reshape({-1});
+  const at::Tensor col_sum = back_weights.reshape(m.sizes()) * m;
+  SirtWeights out;
+  out.row_inv = at::where(row_sum > 0, weights / row_sum.clamp_min(1e-30), at::zeros_like(row_sum));
+  out.col_inv = at::where(col_sum > 0, m / col_sum.clamp_min(1e-30), at::zeros_like(col_sum));
+  return out;
+}
+
 SirtSolver::SirtSolver(const Problem& problem, SirtOptions options)
-    : problem_(problem), options_(options) {
-  validate_problem(problem_);
+    : problem_(prepared(problem)), options_(options) {
   const Projector& a = *problem_.projector;
   const auto& vol = a.volume();
-  problem_.tau = problem_.tau.reshape({-1}).to(at::kFloat).contiguous();
-  problem_.weights = problem_.weights.reshape({-1}).to(at::kFloat).contiguous();
-  // Left-out rays carry no data; keep their tau finite so 0 * tau stays 0.
-  problem_.tau = at::where(problem_.weights > 0, problem_.tau, at::zeros_like(problem_.tau));
-  lo_ = *std::min_element(problem_.mu_per_mm.begin(), problem_.mu_per_mm.end());
-  hi_ = *std::max_element(problem_.mu_per_mm.begin(), problem_.mu_per_mm.end());
-  const at::Tensor ones = at::ones({vol.voxel_count()}, problem_.tau.options());
-  const at::Tensor row_sum = a.forward(ones).reshape({-1});
-  row_inv_ = at::where(row_sum > 0, problem_.weights / row_sum.clamp_min(1e-30),
-                       at::zeros_like(row_sum));
-  const at::Tensor col_sum = a.back(problem_.weights).reshape({-1});
-  col_inv_ = at::where(col_sum > 0, 1.0 / col_sum.clamp_min(1e-30), at::zeros_like(col_sum));
+  std::tie(lo_, hi_) = mu_range(problem_.mu_per_mm);
+  norm_ = sirt_weights(a, problem_.weights, a.back(problem_.weights));
   x_ = at::zeros({vol.nz, vol.ny, vol.nx}, problem_.tau.options());
   if (options_.clamp) x_.clamp_(lo_, hi_);
 }
 
 void SirtSolver::step() {
   const Projector& a = *problem_.projector;
-  const at::Tensor r = (problem_.tau - a.forward(x_).reshape({-1})) * row_inv_;
-  x_.add_(a.back(r).reshape(x_.sizes()) * col_inv_.reshape(x_.sizes()));
+  const at::Tensor r = (problem_.tau - a.forward(x_).reshape({-1})) * norm_.row_inv;
+  x_.add_(a.back(r).reshape(x_.sizes()) * norm_.col_inv);
   if (options_.clamp) x_.clamp_(lo_, hi_);
   ++done_;
 }

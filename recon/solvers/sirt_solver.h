@@ -12,6 +12,17 @@
 
 namespace dxct::recon {
 
+// SIRT's normalizations restricted to the voxels in mask (a 0/1 volume;
+// undefined: all voxels): row_inv = w / (A mask) and col_inv =
+// mask / (A^T w), 0 where a sum is 0. back_weights is A^T w (callers that
+// need it repeatedly compute it once).
+struct SirtWeights {
+  at::Tensor row_inv;  // [rays]
+  at::Tensor col_inv;  // [nz, ny, nx]
+};
+SirtWeights sirt_weights(const Projector& projector, const at::Tensor& weights,
+                         const at::Tensor& back_weights, const at::Tensor& mask = {});
+
 struct SirtOptions {
   int iterations = 200;
   bool clamp = true;  // to [mu_min, mu_max]
@@ -35,7 +46,8 @@ class SirtSolver {
  private:
   Problem problem_;
   SirtOptions options_;
-  at::Tensor x_, row_inv_, col_inv_;
+  at::Tensor x_;
+  SirtWeights norm_;
   double lo_, hi_;
   int done_ = 0;
 };

@@ -25,23 +25,6 @@ inline Neighbours neighbours(const Grid& s, int64_t idx) {
           {j > 0 ? idx - 1 : -1, i > 0 ? idx - s.nx : -1, k > 0 ? idx - plane : -1}};
 }
 
-// sqrt(sum_k sum_a diff^2 + eps^2) at voxel idx.
-template <class T>
-inline double norm_at(const T* th, const Grid& s, int64_t idx, double eps) {
-  const Neighbours nb = neighbours(s, idx);
-  const T* self = th + idx * s.m;
-  double sq = eps * eps;
-  for (int a = 0; a < 3; ++a) {
-    if (nb.fwd[a] < 0) continue;
-    const T* other = th + nb.fwd[a] * s.m;
-    for (int64_t c = 0; c < s.m; ++c) {
-      const double d = static_cast<double>(other[c]) - static_cast<double>(self[c]);
-      sq += d * d;
-    }
-  }
-  return std::sqrt(sq);
-}
-
 // Adds weight * dTV/dtheta_{idx, c} to out[c] for every channel, given
 // 1 / norm for every voxel.
 template <class T>

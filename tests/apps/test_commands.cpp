@@ -8,38 +8,14 @@
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
-#include "tests/support/temp_dir_test.h"
+#include "tests/apps/simulated_scan_test.h"
 
 namespace dxct::apps {
 namespace {
 
 namespace fs = std::filesystem;
 
-class Commands : public dxct::test_support::TempDirTest {
- protected:
-  fs::path make_scan(int dims, const std::string& geometry, std::optional<double> photons = {}) {
-    PhantomCommand p;
-    p.out = dir_ / "phantom";
-    p.size = dims == 2 ? 48 : 16;
-    p.dims = dims;
-    p.materials = 3;
-    p.geometry = geometry;
-    p.views = dims == 2 ? 24 : 16;
-    run_phantom(p);
-    SimulateCommand s;
-    s.like = p.out;
-    s.phantom = p.out / "labels.tif";
-    s.out = dir_ / "scan";
-    s.photons = photons;
-    run_simulate(s);
-    return s.out;
-  }
-
-  nlohmann::json read_json(const fs::path& path) {
-    std::ifstream in(path);
-    return nlohmann::json::parse(in);
-  }
-};
+using Commands = SimulatedScanTest;
 
 TEST_F(Commands, PhantomSimulateReconstruct2d) {
   const fs::path scan = make_scan(2, "parallel2d");

@@ -10,7 +10,7 @@
 
 #include "apps/dxct/commands.h"
 #include "storage/scan_folder.h"
-#include "tests/support/temp_dir_test.h"
+#include "tests/apps/simulated_scan_test.h"
 
 namespace dxct::apps {
 namespace {
@@ -59,31 +59,10 @@ class LiveServer {
   std::thread thread_;
 };
 
-class Live : public dxct::test_support::TempDirTest {
- protected:
-  fs::path make_scan(std::optional<double> photons) {
-    PhantomCommand p;
-    p.out = dir_ / "phantom";
-    p.size = 48;
-    p.materials = 3;
-    p.views = 24;
-    run_phantom(p);
-    SimulateCommand s;
-    s.like = p.out;
-    s.phantom = p.out / "labels.tif";
-    s.out = dir_ / "recorded";
-    s.photons = photons;
-    run_simulate(s);
-    return s.out;
-  }
-  static nlohmann::json read_json(const fs::path& path) {
-    std::ifstream in(path);
-    return nlohmann::json::parse(in);
-  }
-};
+using Live = SimulatedScanTest;
 
 TEST_F(Live, ReplayedIntensityScanIsRecordedAndReconstructed) {
-  const fs::path recorded = make_scan(5e4);
+  const fs::path recorded = make_scan(2, "parallel2d", 5e4, "recorded");
   fs::path config = dir_ / "config.json";
   std::ofstream(config) << R"({"categorical": {"iterations": 300}})";
 
@@ -115,7 +94,7 @@ TEST_F(Live, ReplayedIntensityScanIsRecordedAndReconstructed) {
 }
 
 TEST_F(Live, VirtualScannerStreamsAPhantom) {
-  make_scan(std::nullopt);  // writes the phantom and its template
+  make_scan(2, "parallel2d", std::nullopt, "recorded");  // writes the phantom and its template
   fs::path config = dir_ / "config.json";
   std::ofstream(config) << R"({"categorical": {"iterations": 200}})";
   LiveServer server(dir_ / "live", config);

@@ -73,7 +73,6 @@ TEST_P(EveryCombination, LowersTheLossAndStaysOnTheSimplex) {
     o.learning_rate /= 256.0;
   }
   CategoricalSolver solver(s.problem, o);
-  const double before = solver.label_residual();
   const double data_before = solver.step().data_loss;
   const auto r = solver.run();
   ASSERT_TRUE(r.finite);
@@ -91,7 +90,6 @@ TEST_P(EveryCombination, LowersTheLossAndStaysOnTheSimplex) {
   } else {
     EXPECT_LT(data_after, data_before);
   }
-  (void)before;
 }
 
 INSTANTIATE_TEST_SUITE_P(
