@@ -74,15 +74,11 @@ std::unique_ptr<Projector> make_projector(const ProjectionGeometry& geometry,
                                           const VolumeGeometry& volume,
                                           const ProjectorOptions& options) {
   ProjectorKind kind = options.kind;
+  // The solvers run on the CPU, so automatic picks a CPU projector; the
+  // CUDA one is asked for by name.
   if (kind == ProjectorKind::automatic) {
-    if (options.use_cuda && cuda_projector_available()) {
-      kind = ProjectorKind::cuda;
-    } else {
-      const double bytes =
-          16.0 * CpuMatrixProjector::estimate_nonzeros(geometry, volume);
-      kind = bytes <= options.matrix_budget_bytes ? ProjectorKind::matrix
-                                                  : ProjectorKind::ray;
-    }
+    const double bytes = 16.0 * CpuMatrixProjector::estimate_nonzeros(geometry, volume);
+    kind = bytes <= options.matrix_budget_bytes ? ProjectorKind::matrix : ProjectorKind::ray;
   }
   switch (kind) {
     case ProjectorKind::ray:

@@ -48,7 +48,7 @@ class Projector {
 };
 
 enum class ProjectorKind {
-  automatic,  // CUDA on a CUDA device; else the cached matrix when it fits
+  automatic,  // the cached matrix when it fits the budget, else ray (CPU)
   ray,        // matrix-free DDA on the CPU (any geometry)
   matrix,     // cached sparse system matrix on the CPU (best for 2D)
   cuda,       // matrix-free DDA on a CUDA device
@@ -58,7 +58,6 @@ ProjectorKind parse_projector_kind(const std::string& name);
 
 struct ProjectorOptions {
   ProjectorKind kind = ProjectorKind::automatic;
-  bool use_cuda = false;                      // with automatic
   double matrix_budget_bytes = 2.0e9;         // automatic picks matrix below
 };
 

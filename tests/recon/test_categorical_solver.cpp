@@ -11,6 +11,7 @@
 #include "recon/projector/kernel_geometry.h"
 #include "recon/projector/ray_tracing.h"
 #include "recon/solvers/sirt_solver.h"
+#include "tests/recon/disc_scene.h"
 
 namespace dxct::recon {
 namespace {
@@ -118,41 +119,21 @@ TEST(CategoricalGradient, MatchesListing1Cone3d) {
   expect_fast_gradient_matches_listing1(circular(GeometryType::cone3d, 5, 13, 11), vol(6, 7, 8), false);
 }
 
-// A small 2D scene: a disc of material 2 with an inner square of material 1.
-struct Scene {
-  ProjectionGeometry geometry;
-  VolumeGeometry volume;
-  std::vector<double> mu{0.0, 0.02, 0.04};
-  at::Tensor truth;  // [N] int64
-};
+using test_scenes::accuracy;
+using test_scenes::DiscScene;
 
-Scene small_scene(int views, int64_t n = 32) {
-  Scene s;
-  s.geometry = circular(GeometryType::parallel2d, views, 48);
-  s.volume = vol(1, n, n);
-  s.truth = at::zeros({n * n}, at::kLong);
-  auto t = s.truth.accessor<int64_t, 1>();
-  for (int64_t i = 0; i < n; ++i)
-    for (int64_t j = 0; j < n; ++j) {
-      const double x = j - (n - 1) / 2.0, y = (n - 1) / 2.0 - i;
-      if (x * x + y * y < 0.16 * n * n) t[i * n + j] = 2;
-      if (std::abs(x - 2) < 0.12 * n && std::abs(y + 1) < 0.1 * n) t[i * n + j] = 1;
-    }
-  return s;
+// The shared disc scene (32^2) seen by `views` views evenly over 360 degrees.
+DiscScene small_scene(int views) {
+  return test_scenes::make_disc_scene(test_scenes::arc_angles(views, 360.0), 32);
 }
 
 TEST(CategoricalSolver, ReconstructsASmallSceneAndStaysOnTheSimplex) {
-  Scene s = small_scene(12);
-  CpuRayProjector a(s.geometry, s.volume);
-  const at::Tensor mu = at::tensor(std::vector<float>{0.0f, 0.02f, 0.04f});
-  Problem p{&a, a.forward(mu.index_select(0, s.truth)).reshape({-1}), {}, s.mu};
-  p.weights = at::ones_like(p.tau);
+  DiscScene s = small_scene(12);
   CategoricalOptions o;
   o.iterations = 400;
-  CategoricalSolver solver(p, o);
+  CategoricalSolver solver(s.problem, o);
   const auto r = solver.run();
-  const double acc = (r.labels.reshape({-1}).to(at::kLong) == s.truth).to(at::kDouble).mean().item<double>();
-  EXPECT_GT(acc, 0.98);
+  EXPECT_GT(accuracy(r.labels, s.truth), 0.98);
   EXPECT_TRUE(r.finite);
   EXPECT_LT((r.theta.sum(1) - 1).abs().max().item<double>(), 1e-5);
   EXPECT_GE(r.theta.min().item<double>(), 0.0);
@@ -161,12 +142,12 @@ TEST(CategoricalSolver, ReconstructsASmallSceneAndStaysOnTheSimplex) {
 }
 
 TEST(CategoricalSolver, SurvivesMaskedRaysAndEmptyRays) {
-  Scene s = small_scene(5);
-  CpuRayProjector a(s.geometry, s.volume);
-  Problem p{&a, at::zeros({s.geometry.ray_count()}), at::ones({s.geometry.ray_count()}), s.mu};
+  DiscScene s = small_scene(5);
+  const int64_t rays = s.projector->geometry().ray_count();
+  Problem p{s.projector.get(), at::zeros({rays}), at::ones({rays}), s.problem.mu_per_mm};
   // Half the rays left out with NaN data: they must not matter.
-  p.weights.slice(0, 0, s.geometry.ray_count() / 2).fill_(0.0);
-  p.tau.slice(0, 0, s.geometry.ray_count() / 2).fill_(NAN);
+  p.weights.slice(0, 0, rays / 2).fill_(0.0);
+  p.tau.slice(0, 0, rays / 2).fill_(NAN);
   CategoricalOptions o;
   o.iterations = 50;
   const auto r = CategoricalSolver(p, o).run();
@@ -176,9 +157,9 @@ TEST(CategoricalSolver, SurvivesMaskedRaysAndEmptyRays) {
 }
 
 TEST(CategoricalSolver, RefusesDataWithoutAnyUsableRay) {
-  Scene s = small_scene(3);
-  CpuRayProjector a(s.geometry, s.volume);
-  Problem p{&a, at::zeros({s.geometry.ray_count()}), at::zeros({s.geometry.ray_count()}), s.mu};
+  DiscScene s = small_scene(3);
+  const int64_t rays = s.projector->geometry().ray_count();
+  Problem p{s.projector.get(), at::zeros({rays}), at::zeros({rays}), s.problem.mu_per_mm};
   EXPECT_THROW(CategoricalSolver(p, {}), std::invalid_argument);
 }
 
@@ -195,21 +176,16 @@ TEST(CategoricalSolver, OptionsAreCheckedWithAllowedValues) {
 }
 
 TEST(SirtSolver, ConvergesOnConsistentDataAndClamps) {
-  Scene s = small_scene(40);
-  CpuRayProjector a(s.geometry, s.volume);
-  const at::Tensor mu = at::tensor(std::vector<float>{0.0f, 0.02f, 0.04f});
-  Problem p{&a, a.forward(mu.index_select(0, s.truth)).reshape({-1}), {}, s.mu};
-  p.weights = at::ones_like(p.tau);
+  DiscScene s = small_scene(40);
   SirtOptions o;
   o.iterations = 300;
-  SirtSolver sirt(p, o);
+  SirtSolver sirt(s.problem, o);
   const double r0 = sirt.residual();
   const auto r = sirt.run();
   EXPECT_LT(r.residual, 0.05 * r0);
   EXPECT_GE(r.mu.min().item<double>(), 0.0);
   EXPECT_LE(r.mu.max().item<double>(), 0.04 + 1e-7);
-  const double acc = (r.labels.reshape({-1}).to(at::kLong) == s.truth).to(at::kDouble).mean().item<double>();
-  EXPECT_GT(acc, 0.9);
+  EXPECT_GT(accuracy(r.labels, s.truth), 0.9);
 }
 
 TEST(Thresholding, UsesMidpointsOfUnsortedMaterials) {
