@@ -11,7 +11,44 @@ namespace protocol = acquisition::protocol;
 using acquisition::tcp::ConnectionInfo;
 using acquisition::tcp::SinkResult;
 
-ScanStoreSink::ScanStoreSink(std::filesystem::path scan_folder) : folder_(std::move(scan_folder)) {}
+ScanStoreSink::ScanStoreSink(std::filesystem::path scan_folder, StoreListener* listener)
+    : folder_(std::move(scan_folder)), listener_(listener) {}
+
+void ScanStoreSink::open_store(const std::string& header_json) {
+  store_.emplace(folder_, header_json);
+  header_json_ = header_json;
+  ended_ = store_->ended();
+  if (!listener_) return;
+  listener_->on_recording(store_->header());
+  const auto now = Clock::now();
+  auto tell = [&](StoredKind kind, int64_t index, const cv::Mat& pixels, recon::ProjectionVector v) {
+    StoredFrame f;
+    f.kind = kind;
+    f.index = index;
+    f.vector = v;
+    f.pixels = pixels;
+    f.received = f.stored = now;
+    listener_->on_stored(std::move(f));
+  };
+  for (const auto& [index, pixels] : store_->darks()) tell(StoredKind::dark, index, pixels, {});
+  for (const auto& [index, pixels] : store_->flats()) tell(StoredKind::flat, index, pixels, {});
+  for (const auto& [index, vector] : store_->projections()) {
+    tell(StoredKind::projection, index, store_->read_projection(index), vector);
+  }
+  if (ended_) {
+    listener_->on_ended(store_->projection_count());
+    ended_cv_.notify_all();
+  }
+}
+
+bool ScanStoreSink::resume_existing() {
+  std::lock_guard<std::mutex> lock(mutex_);
+  if (store_) return true;
+  const auto header = storage::ScanStore::recorded_header(folder_);
+  if (!header) return false;
+  open_store(*header);
+  return true;
+}
 
 SinkResult ScanStoreSink::on_scan_header(const ConnectionInfo&, const protocol::ScanHeaderMessage& header) {
   std::lock_guard<std::mutex> lock(mutex_);
@@ -21,9 +58,7 @@ SinkResult ScanStoreSink::on_scan_header(const ConnectionInfo&, const protocol::
       if (nlohmann::json::parse(header.json) == nlohmann::json::parse(header_json_)) return SinkResult::stored();
       return SinkResult::refused("a different scan is already being recorded in '" + folder_.string() + "'");
     }
-    store_.emplace(folder_, header.json);
-    header_json_ = header.json;
-    ended_ = false;
+    open_store(header.json);
     return SinkResult::stored();
   } catch (const std::exception& e) {
     return SinkResult::refused(e.what());
@@ -31,18 +66,27 @@ SinkResult ScanStoreSink::on_scan_header(const ConnectionInfo&, const protocol::
 }
 
 SinkResult ScanStoreSink::on_frame(const ConnectionInfo&, const protocol::FrameMessage& frame) {
+  const auto received = Clock::now();
   std::lock_guard<std::mutex> lock(mutex_);
   if (!store_) return SinkResult::refused("a frame arrived before the scan header");
   try {
     const int type = frame.dtype == protocol::PixelType::uint16 ? CV_16U : CV_32F;
     cv::Mat pixels(static_cast<int>(frame.rows), static_cast<int>(frame.cols), type);
     std::memcpy(pixels.data, frame.pixels.data(), frame.pixels.size());
+    using Stored = storage::ScanStore::Stored;
+    StoredFrame stored;
+    stored.index = frame.index;
+    stored.pixels = pixels;
+    stored.received = received;
+    Stored what = Stored::duplicate;
     switch (frame.kind) {
       case protocol::FrameKind::dark:
-        store_->store_dark(frame.index, pixels);
+        stored.kind = StoredKind::dark;
+        what = store_->store_dark(frame.index, pixels);
         break;
       case protocol::FrameKind::flat:
-        store_->store_flat(frame.index, pixels);
+        stored.kind = StoredKind::flat;
+        what = store_->store_flat(frame.index, pixels);
         break;
       case protocol::FrameKind::projection: {
         std::optional<recon::ProjectionVector> vector;
@@ -51,10 +95,14 @@ SinkResult ScanStoreSink::on_frame(const ConnectionInfo&, const protocol::FrameM
           std::copy(frame.geometry_vector->begin(), frame.geometry_vector->end(), v.begin());
           vector = v;
         }
-        store_->store_projection(frame.index, frame.angle_rad, vector, pixels);
+        stored.kind = StoredKind::projection;
+        what = store_->store_projection(frame.index, frame.angle_rad, vector, pixels);
+        stored.vector = store_->projections().at(frame.index);
         break;
       }
     }
+    stored.stored = Clock::now();
+    if (listener_ && what == Stored::added) listener_->on_stored(std::move(stored));
     return SinkResult::stored();
   } catch (const std::exception& e) {
     return SinkResult::refused(e.what());
@@ -74,6 +122,13 @@ SinkResult ScanStoreSink::on_end_of_scan(const ConnectionInfo&, const protocol::
                                std::to_string(store_->flat_count()) + " are stored; resend the missing frames");
   }
   if (!store_->complete()) return SinkResult::refused("the recorded scan is incomplete (dark/flat frames missing)");
+  if (ended_) return SinkResult::stored();  // resent after a reconnect
+  try {
+    store_->mark_ended();
+  } catch (const std::exception& e) {
+    return SinkResult::refused(e.what());
+  }
+  if (listener_) listener_->on_ended(store_->projection_count());
   ended_ = true;
   ended_cv_.notify_all();
   return SinkResult::stored();

@@ -150,6 +150,32 @@ void ScanStore::resume() {
   };
   load("dark.tif", darks_);
   load("flat.tif", flats_);
+  ended_ = fs::exists(folder_ / "end.json");
+}
+
+cv::Mat ScanStore::read_projection(int64_t index) const {
+  if (projections_.count(index) == 0) {
+    throw ScanError("projection " + std::to_string(index) + " is not stored in '" + folder_.string() + "'");
+  }
+  auto pages = read_tiff_pages(folder_ / "projections" / frame_name(index));
+  if (pages.size() != 1) throw ScanError("projection file " + frame_name(index) + " must have one page");
+  return pages[0];
+}
+
+void ScanStore::mark_ended() {
+  if (ended_) return;
+  json end{{"projections", projection_count()}, {"darks", dark_count()}, {"flats", flat_count()}};
+  write_text_atomic(folder_ / "end.json", end.dump(2) + "\n");
+  ended_ = true;
+}
+
+std::optional<std::string> ScanStore::recorded_header(const fs::path& folder) {
+  const fs::path path = folder / "header.json";
+  if (!fs::exists(path)) return std::nullopt;
+  std::ifstream in(path);
+  std::stringstream text;
+  text << in.rdbuf();
+  return text.str();
 }
 
 void ScanStore::check_pixels(const cv::Mat& pixels, const char* what) const {

@@ -6,6 +6,7 @@
 //                              detector, volume, materials, data.kind)
 //   DIR/projections/NNNNNN.tif one single-page TIFF per projection (by index)
 //   DIR/dark.tif, DIR/flat.tif all dark / flat frames, one page each
+//   DIR/end.json               written when the scan has ended
 //   DIR/scan.json              rewritten after every stored projection: the
 //                              geometry vectors of the stored projections in
 //                              index order; a complete scan folder at every
@@ -59,6 +60,21 @@ class ScanStore {
   bool complete() const;
   const ScanHeader& header() const { return header_; }
 
+  // The recorded frames (a restarted pipeline feeds them in again).
+  const std::map<int64_t, cv::Mat>& darks() const { return darks_; }
+  const std::map<int64_t, cv::Mat>& flats() const { return flats_; }
+  const std::map<int64_t, recon::ProjectionVector>& projections() const { return projections_; }
+  // The stored pixels of projection `index` (as received); throws ScanError.
+  cv::Mat read_projection(int64_t index) const;
+
+  // The end of the scan, recorded in DIR/end.json (atomic) so that a restart
+  // knows the recording is complete even when no sender comes back.
+  void mark_ended();
+  bool ended() const { return ended_; }
+
+  // The header.json text of a recording in `folder`, if it holds one.
+  static std::optional<std::string> recorded_header(const std::filesystem::path& folder);
+
  private:
   void check_pixels(const cv::Mat& pixels, const char* what) const;
   void write_scan_json();
@@ -71,6 +87,7 @@ class ScanStore {
   ScanHeader header_;              // geometry.vectors = stored projections
   recon::CircularGeometry circular_;  // to expand angles
   bool has_circular_ = false;
+  bool ended_ = false;
   std::map<int64_t, recon::ProjectionVector> projections_;
   std::map<int64_t, cv::Mat> darks_, flats_;
 };

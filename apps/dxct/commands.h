@@ -57,10 +57,13 @@ struct ReconstructCommand {
 };
 void run_reconstruct(const ReconstructCommand& command);
 
-// dxct live: serve scans over TCP (docs/protocol.md), record each into
-// DIR/scan/ (a scan folder, every frame synced before it is acknowledged) and,
-// when a scan has ended, reconstruct it into DIR/final/. --once: exit after
-// the first scan's final result is written. SIGINT/SIGTERM stop cleanly.
+// dxct live: serve a scan over TCP (docs/protocol.md), record it into
+// DIR/scan/ (a scan folder, every frame synced before it is acknowledged),
+// refine the categorical reconstruction in rounds while it arrives
+// (DIR/rounds/NNNN/) and, when the scan has ended, write DIR/final/. A
+// restart on the same DIR resumes from the stored frames and the solver
+// checkpoint (DIR/checkpoint/). --once: exit after the final result is
+// written. SIGINT/SIGTERM stop cleanly.
 struct LiveCommand {
   std::string listen = "127.0.0.1:5530";  // HOST:PORT (port 0: any free port)
   std::filesystem::path out;
@@ -68,6 +71,7 @@ struct LiveCommand {
   bool once = false;
   bool progress = true;
   std::optional<double> timeout_s;  // give up when no scan has ended by then
+  std::optional<std::filesystem::path> truth;  // label TIFF: score every round
   std::function<void(uint16_t port)> on_listening;  // for tests and scripts
 };
 void run_live(const LiveCommand& command);

@@ -3,19 +3,127 @@
 #include <stdexcept>
 #include <thread>
 
+#include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
 
 #include "acquisition/tcp/tcp_server.h"
 #include "apps/dxct/commands.h"
+#include "apps/dxct/outputs.h"
+#include "apps/dxct/recon_config.h"
+#include "pipeline/live_pipeline.h"
 #include "pipeline/store_sink.h"
+#include "recon/metrics/metrics.h"
+#include "storage/atomic_file.h"
+#include "storage/tiff_io.h"
 
 namespace dxct::apps {
 
 namespace {
 
+namespace fs = std::filesystem;
+
 std::atomic<bool> g_stop{false};
 
 extern "C" void on_stop_signal(int) { g_stop = true; }
+
+// Restores the previous SIGINT/SIGTERM handlers when the command returns.
+class StopSignals {
+ public:
+  StopSignals() {
+    g_stop = false;
+    int_ = std::signal(SIGINT, on_stop_signal);
+    term_ = std::signal(SIGTERM, on_stop_signal);
+  }
+  ~StopSignals() {
+    std::signal(SIGINT, int_);
+    std::signal(SIGTERM, term_);
+  }
+
+ private:
+  void (*int_)(int) = SIG_DFL;
+  void (*term_)(int) = SIG_DFL;
+};
+
+std::string round_name(int round) { return fmt::format("{:04d}", round); }
+
+// Writes each round to DIR/rounds/NNNN/ and the final one also to DIR/final/:
+// labels.tif, confidence.tif (max_k theta, float32), PNG previews and
+// summary.json, every file atomic. Called on the recon thread.
+class RoundWriter {
+ public:
+  RoundWriter(fs::path out, std::optional<storage::LabelVolume> truth) : out_(std::move(out)), truth_(std::move(truth)) {}
+
+  void set_scan(const storage::ScanHeader& header) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    header_ = header;
+    if (truth_ && (truth_->nz != header.volume.nz || truth_->ny != header.volume.ny || truth_->nx != header.volume.nx)) {
+      spdlog::warn("--truth is {} x {} x {} but the scan's volume is {} x {} x {}; rounds are not scored",
+                   truth_->nz, truth_->ny, truth_->nx, header.volume.nz, header.volume.ny, header.volume.nx);
+      truth_.reset();
+    }
+  }
+
+  nlohmann::json write(const pipeline::RoundResult& r) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    const auto& v = header_->volume;
+    const int m = static_cast<int>(header_->materials.size());
+    nlohmann::json s{{"method", "categorical"},
+                     {"round", r.round},
+                     {"final", r.final},
+                     {"projections", r.projections},
+                     {"iterations", r.iterations},
+                     {"seconds", r.seconds},
+                     {"residual", r.residual},
+                     {"mean_confidence", r.mean_confidence},
+                     {"confident_fraction", r.confident_fraction},
+                     {"changed_voxels", r.changed_voxels},
+                     {"converged", r.finite && r.confident_fraction >= 0.9}};
+    if (truth_) {
+      const auto score = recon::score_segmentation(r.labels, truth_->labels, m);
+      s["accuracy"] = score.accuracy;
+      s["mean_iou"] = score.mean_iou;
+      s["rnmp"] = score.rnmp;
+    }
+    std::vector<fs::path> folders{out_ / "rounds" / round_name(r.round)};
+    if (r.final) folders.push_back(out_ / "final");
+    for (const auto& folder : folders) {
+      fs::create_directories(folder);
+      write_labels_tiff(folder / "labels.tif", r.labels, v);
+      std::vector<cv::Mat> pages;
+      for (int64_t k = 0; k < v.nz; ++k) {
+        pages.push_back(cv::Mat(static_cast<int>(v.ny), static_cast<int>(v.nx), CV_32F,
+                                const_cast<float*>(r.confidence.data()) + k * v.ny * v.nx)
+                            .clone());
+      }
+      storage::write_tiff_pages(folder / "confidence.tif", pages);
+      s["images"] = write_label_previews(folder, r.labels, v, m);
+      storage::write_text_atomic(folder / "summary.json", s.dump(2) + "\n");
+    }
+    return s;
+  }
+
+ private:
+  fs::path out_;
+  std::optional<storage::LabelVolume> truth_;
+  std::mutex mutex_;
+  std::optional<storage::ScanHeader> header_;
+};
+
+// Tells the round writer the scan's header before the pipeline sees it.
+class HeaderTap final : public pipeline::StoreListener {
+ public:
+  HeaderTap(pipeline::StoreListener& next, RoundWriter& writer) : next_(next), writer_(writer) {}
+  void on_recording(const storage::ScanHeader& header) override {
+    writer_.set_scan(header);
+    next_.on_recording(header);
+  }
+  void on_stored(pipeline::StoredFrame frame) override { next_.on_stored(std::move(frame)); }
+  void on_ended(int64_t projections) override { next_.on_ended(projections); }
+
+ private:
+  pipeline::StoreListener& next_;
+  RoundWriter& writer_;
+};
 
 }  // namespace
 
@@ -42,12 +150,33 @@ std::pair<std::string, uint16_t> parse_endpoint(const std::string& text, bool al
 void run_live(const LiveCommand& c) {
   const auto [host, port] = parse_endpoint(c.listen, true);
   if (c.out.empty()) throw std::invalid_argument("--out is required");
+  const ReconConfig config = c.config ? load_recon_config(*c.config) : ReconConfig{};
+  std::optional<storage::LabelVolume> truth;
+  if (c.truth) truth = storage::read_label_tiff(*c.truth);
   std::error_code ec;
-  std::filesystem::create_directories(c.out, ec);
-  if (ec) {
-    throw std::runtime_error("cannot create --out '" + c.out.string() + "': " + ec.message());
+  fs::create_directories(c.out, ec);
+  if (ec) throw std::runtime_error("cannot create --out '" + c.out.string() + "': " + ec.message());
+
+  pipeline::LivePipelineOptions po;
+  po.refiner.categorical = config.categorical;
+  po.refiner.round_iterations = config.live.round_iterations;
+  po.refiner.final_iterations = config.live.final_iterations;
+  po.refiner.projector.kind = recon::parse_projector_kind(config.projector);
+  po.refiner.checkpoint_dir = c.out / "checkpoint";
+  RoundWriter writer(c.out, std::move(truth));
+  pipeline::LivePipeline live_pipeline(po, [&](const pipeline::RoundResult& r) {
+    const auto s = writer.write(r);
+    spdlog::info("round {}{}: {} projections, {} iterations in {:.2f} s, {} labels changed, confidence {:.3f}{}",
+                 r.round, r.final ? " (final)" : "", r.projections, r.iterations, r.seconds,
+                 r.changed_voxels, r.mean_confidence,
+                 s.contains("accuracy") ? fmt::format(", accuracy {:.2f}%", 100 * s["accuracy"].get<double>()) : "");
+  });
+  HeaderTap tap(live_pipeline, writer);
+  pipeline::ScanStoreSink sink(c.out / "scan", &tap);
+  if (sink.resume_existing()) {
+    spdlog::info("resuming the recording in {} ({} projections stored)", (c.out / "scan").string(),
+                 sink.projections_stored());
   }
-  pipeline::ScanStoreSink sink(c.out / "scan");
   acquisition::tcp::TcpServerOptions options;
   options.host = host;
   options.port = port;
@@ -56,42 +185,34 @@ void run_live(const LiveCommand& c) {
   spdlog::info("listening on {}:{}; recording into {}", host, server.port(), (c.out / "scan").string());
   if (c.on_listening) c.on_listening(server.port());
 
-  g_stop = false;
-  auto previous_int = std::signal(SIGINT, on_stop_signal);
-  auto previous_term = std::signal(SIGTERM, on_stop_signal);
-  bool reconstructed = false;
+  StopSignals signals;
+  bool finished = false;
   const auto started = std::chrono::steady_clock::now();
+  auto shut_down = [&] {
+    server.stop();         // finishes the frame being written; no more acknowledgements
+    live_pipeline.stop();  // a running round returns early and is checkpointed
+  };
   try {
     while (!g_stop) {
-      if (!reconstructed && c.timeout_s &&
+      if (!finished && c.timeout_s &&
           std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count() > *c.timeout_s) {
         throw std::runtime_error("no scan ended within --timeout " + std::to_string(*c.timeout_s) +
                                  " s; what arrived is kept in " + (c.out / "scan").string());
       }
-      if (!reconstructed && sink.wait_for_end(std::chrono::milliseconds(200))) {
-        spdlog::info("scan ended with {} projections; reconstructing", sink.projections_stored());
-        ReconstructCommand rc;
-        rc.scan = c.out / "scan";
-        rc.out = c.out / "final";
-        rc.config = c.config;
-        rc.progress = c.progress;
-        run_reconstruct(rc);
-        reconstructed = true;
+      if (!finished && live_pipeline.wait_final(std::chrono::milliseconds(200))) {
+        finished = true;
+        spdlog::info("final result written to {}", (c.out / "final").string());
         if (c.once) break;
-      } else if (reconstructed) {
+      } else if (finished) {
         std::this_thread::sleep_for(std::chrono::milliseconds(200));
       }
     }
   } catch (...) {
-    server.stop();
-    std::signal(SIGINT, previous_int);
-    std::signal(SIGTERM, previous_term);
+    shut_down();
     throw;
   }
-  server.stop();
-  std::signal(SIGINT, previous_int);
-  std::signal(SIGTERM, previous_term);
-  if (g_stop) spdlog::info("stopped by signal");
+  shut_down();
+  if (g_stop) spdlog::info("stopped by signal; restart with the same --out to resume");
 }
 
 }  // namespace dxct::apps

@@ -57,11 +57,12 @@ int main(int argc, char** argv) {
   bool live_no_progress = false;
   auto* live = app.add_subcommand("live", "serve scans over TCP, record and reconstruct them");
   live->add_option("--listen", live_cmd.listen, "HOST:PORT to listen on (default 127.0.0.1:5530)");
-  live->add_option("--out", live_cmd.out, "output folder (scan/, final/)")->required();
+  live->add_option("--out", live_cmd.out, "output folder (scan/, rounds/, final/, checkpoint/)")->required();
   live->add_option("--config", live_cmd.config, "JSON config for the reconstruction");
   live->add_flag("--once", live_cmd.once, "exit after the first scan's final result is written");
   live->add_flag("--no-progress", live_no_progress, "no progress bar");
   live->add_option("--timeout", live_cmd.timeout_s, "seconds to wait for a scan to end (default: forever)");
+  live->add_option("--truth", live_cmd.truth, "uint8 label TIFF: score every round (accuracy in summary.json)");
 
   ReplayCommand replay_cmd;
   auto* replay = app.add_subcommand("replay", "send a recorded scan folder to a dxct live server");

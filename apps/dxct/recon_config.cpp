@@ -109,11 +109,18 @@ ReconConfig parse_recon_config(const json& j) {
                      .field("smoothing", d.smoothing)
                      .field("seed", d.seed);
                })
+      .section("live",
+               [&](Section& s) {
+                 s.field("round_iterations", c.live.round_iterations)
+                     .field("final_iterations", c.live.final_iterations);
+               })
       .finish();
   recon::parse_projector_kind(c.projector);
   c.categorical.validate();
   if (c.sirt.iterations < 0) throw std::invalid_argument("sirt.iterations must be >= 0");
   c.dart.validate();
+  if (c.live.round_iterations < 1) throw std::invalid_argument("live.round_iterations must be >= 1");
+  if (c.live.final_iterations < 0) throw std::invalid_argument("live.final_iterations must be >= 0");
   return c;
 }
 
@@ -159,7 +166,10 @@ json to_json(const ReconConfig& c) {
                 {"sirt_iterations", c.dart.sirt_iterations},
                 {"free_probability", c.dart.free_probability},
                 {"smoothing", c.dart.smoothing},
-                {"seed", c.dart.seed}}}};
+                {"seed", c.dart.seed}}},
+              {"live",
+               {{"round_iterations", c.live.round_iterations},
+                {"final_iterations", c.live.final_iterations}}}};
 }
 
 }  // namespace dxct::apps

@@ -9,7 +9,8 @@
 //                    "momentum", "init", "init_sirt_iterations", "seed" },
 //   "sirt": { "iterations" },
 //   "dart": { "sirt_start_iterations", "dart_iterations", "sirt_iterations",
-//             "free_probability", "smoothing", "seed" }
+//             "free_probability", "smoothing", "seed" },
+//   "live": { "round_iterations", "final_iterations" }   (dxct live)
 // }
 #pragma once
 
@@ -24,11 +25,19 @@
 
 namespace dxct::apps {
 
+// dxct live: solver steps per refinement round while the scan runs, and of
+// the final round after its end (both warm-started from the last round).
+struct LiveConfig {
+  int round_iterations = 100;
+  int final_iterations = 400;
+};
+
 struct ReconConfig {
   std::string projector = "auto";
   recon::CategoricalOptions categorical;
   recon::SirtOptions sirt;
   recon::DartOptions dart;
+  LiveConfig live;
 };
 
 ReconConfig parse_recon_config(const nlohmann::json& json);

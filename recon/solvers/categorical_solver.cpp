@@ -143,7 +143,9 @@ CategoricalSolver::CategoricalSolver(const Problem& problem, CategoricalOptions 
   if (problem_.mu_per_mm.size() > 64) throw std::invalid_argument("at most 64 materials");
   std::vector<float> mu_f(problem_.mu_per_mm.begin(), problem_.mu_per_mm.end());
   mu_ = at::tensor(mu_f, at::kFloat);
-  c_ = problem_.projector->back_squared(problem_.weights).reshape({-1}).contiguous();
+  c_ = problem_.squared_backprojection.defined()
+           ? problem_.squared_backprojection
+           : problem_.projector->back_squared(problem_.weights).reshape({-1}).contiguous();
   const auto [lo, hi] = mu_range(problem_.mu_per_mm);
   const double c_mean = c_.mean().item<double>();
   if (!(c_mean > 0)) {

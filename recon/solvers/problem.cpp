@@ -30,6 +30,10 @@ void validate_problem(const Problem& p) {
   if ((p.weights < 0).any().item<bool>() || !at::isfinite(p.weights).all().item<bool>()) {
     throw std::invalid_argument("weights must be finite and non-negative");
   }
+  if (p.squared_backprojection.defined() &&
+      p.squared_backprojection.numel() != p.projector->volume().voxel_count()) {
+    throw std::invalid_argument("the squared back projection must have one value per voxel");
+  }
 }
 
 Problem prepared(const Problem& problem) {
@@ -38,6 +42,9 @@ Problem prepared(const Problem& problem) {
   p.weights = problem.weights.reshape({-1}).to(at::kFloat).contiguous();
   const at::Tensor tau = problem.tau.reshape({-1}).to(at::kFloat);
   p.tau = at::where(p.weights > 0, tau, at::zeros_like(tau)).contiguous();
+  if (p.squared_backprojection.defined()) {
+    p.squared_backprojection = p.squared_backprojection.reshape({-1}).to(at::kFloat).contiguous();
+  }
   return p;
 }
 

@@ -17,6 +17,10 @@ struct Problem {
   at::Tensor tau;              // [rays] float32, optical depths
   at::Tensor weights;          // [rays] float32, w_r >= 0
   std::vector<double> mu_per_mm;  // known materials, label order
+  // Optional: c = (A o A)^T w ([voxels] float32), when the caller keeps it up
+  // to date (the live pipeline adds each frame's share as it arrives);
+  // otherwise the solvers compute it with one squared back projection.
+  at::Tensor squared_backprojection;
 };
 
 // Checks shapes, dtypes, finiteness of the weighted data and the material

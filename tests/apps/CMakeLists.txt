@@ -1,3 +1,6 @@
 dxct_add_test(dxct_apps_tests
   SOURCES test_recon_config.cpp test_commands.cpp test_live.cpp
   LIBS dxct_commands)
+# test_live.cpp runs the dxct binary as a child process (kill -9 and restart).
+add_dependencies(dxct_apps_tests dxct)
+target_compile_definitions(dxct_apps_tests PRIVATE DXCT_BINARY="$<TARGET_FILE:dxct>")

@@ -1,5 +1,13 @@
-// End to end over loopback: dxct live --once records a replayed scan and
-// reconstructs it as well as an offline run of the same scan.
+// End to end over loopback: dxct live --once records a replayed scan,
+// publishes refinement rounds while it arrives and reconstructs it as well as
+// an offline run of the same scan; a `dxct live` killed with SIGKILL mid-scan
+// and restarted on the same --out resumes and loses nothing.
+#include <netinet/in.h>
+#include <signal.h>
+#include <sys/socket.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
 #include <filesystem>
 #include <fstream>
 #include <future>
@@ -20,7 +28,8 @@ namespace fs = std::filesystem;
 // `dxct live --once` on an ephemeral loopback port in a thread of its own.
 class LiveServer {
  public:
-  LiveServer(const fs::path& out, const fs::path& config) {
+  LiveServer(const fs::path& out, const fs::path& config, std::optional<fs::path> truth = {}) {
+    command_.truth = truth;
     command_.listen = "127.0.0.1:0";
     command_.out = out;
     command_.once = true;
@@ -61,15 +70,23 @@ class LiveServer {
 
 using Live = SimulatedScanTest;
 
-TEST_F(Live, ReplayedIntensityScanIsRecordedAndReconstructed) {
+std::string round_folder(int round) {
+  char name[8];
+  std::snprintf(name, sizeof name, "%04d", round);
+  return name;
+}
+
+TEST_F(Live, ReplayedIntensityScanIsRecordedRefinedAndReconstructed) {
   const fs::path recorded = make_scan(2, "parallel2d", 5e4, "recorded");
   fs::path config = dir_ / "config.json";
-  std::ofstream(config) << R"({"categorical": {"iterations": 300}})";
+  std::ofstream(config) << R"({"categorical": {"iterations": 500},
+                               "live": {"round_iterations": 40, "final_iterations": 300}})";
 
-  LiveServer server(dir_ / "live", config);
+  LiveServer server(dir_ / "live", config, dir_ / "phantom" / "labels.tif");
   ReplayCommand replay;
   replay.scan = recorded;
   replay.to = server.endpoint();
+  replay.fps = 40;
   EXPECT_NO_THROW(run_replay(replay));
   server.join();
 
@@ -79,18 +96,35 @@ TEST_F(Live, ReplayedIntensityScanIsRecordedAndReconstructed) {
   ASSERT_EQ(stored.tau.size(), original.tau.size());
   for (size_t i = 0; i < stored.tau.size(); ++i) ASSERT_NEAR(stored.tau[i], original.tau[i], 1e-5);
 
+  // Interim rounds were published while the scan arrived, each a complete
+  // result, numbered from 0001, the last one the final.
+  std::vector<nlohmann::json> rounds;
+  for (int r = 1; fs::exists(dir_ / "live" / "rounds" / round_folder(r)); ++r) {
+    const fs::path folder = dir_ / "live" / "rounds" / round_folder(r);
+    ASSERT_TRUE(fs::exists(folder / "labels.tif"));
+    ASSERT_TRUE(fs::exists(folder / "confidence.tif"));
+    rounds.push_back(read_json(folder / "summary.json"));
+    EXPECT_EQ(rounds.back()["round"], r);
+    EXPECT_TRUE(rounds.back().contains("changed_voxels"));
+    EXPECT_TRUE(rounds.back().contains("residual"));
+    EXPECT_TRUE(rounds.back().contains("accuracy"));
+  }
+  ASSERT_GE(rounds.size(), 3u);
+  EXPECT_LT(rounds.front()["projections"].get<int>(), 24);
+  EXPECT_TRUE(rounds.back()["final"].get<bool>());
+  EXPECT_EQ(rounds.back()["projections"], 24);
+  const auto live_summary = read_json(dir_ / "live" / "final" / "summary.json");
+  EXPECT_EQ(live_summary, rounds.back());
+
   ReconstructCommand offline;
   offline.scan = recorded;
   offline.out = dir_ / "offline";
   offline.config = config;
   offline.progress = false;
   run_reconstruct(offline);
-  const auto live_summary = read_json(dir_ / "live" / "final" / "summary.json");
-  const auto offline_summary = read_json(dir_ / "offline" / "summary.json");
   ASSERT_TRUE(fs::exists(dir_ / "live" / "final" / "labels.tif"));
-  // No truth travels over the wire: compare the labels instead.
-  EXPECT_NEAR(live_summary["residual"].get<double>(), offline_summary["residual"].get<double>(),
-              1e-6 * (1 + offline_summary["residual"].get<double>()));
+  const auto offline_summary = read_json(dir_ / "offline" / "summary.json");
+  EXPECT_GE(live_summary["accuracy"].get<double>(), offline_summary["accuracy"].get<double>() - 0.005);
 }
 
 TEST_F(Live, VirtualScannerStreamsAPhantom) {
@@ -108,6 +142,150 @@ TEST_F(Live, VirtualScannerStreamsAPhantom) {
   server.join();
   EXPECT_EQ(storage::read_scan_folder(dir_ / "live" / "scan").header.geometry.projection_count(), 24);
   EXPECT_TRUE(fs::exists(dir_ / "live" / "final" / "labels.tif"));
+}
+
+// A free loopback port (bound once, then released for the child to take).
+uint16_t free_port() {
+  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  socklen_t len = sizeof a;
+  if (fd < 0 || ::bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0 ||
+      ::getsockname(fd, reinterpret_cast<sockaddr*>(&a), &len) != 0) {
+    throw std::runtime_error("cannot find a free port");
+  }
+  ::close(fd);
+  return ntohs(a.sin_port);
+}
+
+// `dxct live` as a child process, killable with SIGKILL.
+class LiveProcess {
+ public:
+  LiveProcess(const std::vector<std::string>& args, const fs::path& log) {
+    pid_ = ::fork();
+    if (pid_ == 0) {
+      std::FILE* f = std::freopen(log.c_str(), "w", stderr);
+      if (f == nullptr) ::_exit(126);
+      ::dup2(::fileno(stderr), STDOUT_FILENO);
+      std::vector<char*> argv{const_cast<char*>(DXCT_BINARY)};
+      for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+      argv.push_back(nullptr);
+      ::execv(DXCT_BINARY, argv.data());
+      ::_exit(127);
+    }
+  }
+  ~LiveProcess() {
+    if (pid_ > 0) kill_hard();
+  }
+  void kill_hard() {
+    ::kill(pid_, SIGKILL);
+    int status = 0;
+    ::waitpid(pid_, &status, 0);
+    pid_ = -1;
+  }
+  // The exit code, or -1 when it has not exited within the timeout.
+  int wait(std::chrono::seconds timeout) {
+    const auto until = std::chrono::steady_clock::now() + timeout;
+    while (std::chrono::steady_clock::now() < until) {
+      int status = 0;
+      if (::waitpid(pid_, &status, WNOHANG) == pid_) {
+        pid_ = -1;
+        return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
+    return -1;
+  }
+
+ private:
+  pid_t pid_ = -1;
+};
+
+std::string read_text(const fs::path& path) {
+  std::ifstream in(path);
+  return std::string(std::istreambuf_iterator<char>(in), {});
+}
+
+TEST_F(Live, KilledMidScanResumesFromTheCheckpointAndTheStoredFrames) {
+  const fs::path recorded = make_scan(2, "parallel2d", 5e4, "recorded");
+  const fs::path truth = dir_ / "phantom" / "labels.tif";
+  fs::path config = dir_ / "config.json";
+  std::ofstream(config) << R"({"live": {"round_iterations": 40, "final_iterations": 300}})";
+
+  // The reference: the same scan, uninterrupted.
+  {
+    LiveServer server(dir_ / "uninterrupted", config, truth);
+    ReplayCommand replay;
+    replay.scan = recorded;
+    replay.to = server.endpoint();
+    run_replay(replay);
+    server.join();
+  }
+  const double reference = read_json(dir_ / "uninterrupted" / "final" / "summary.json")["accuracy"];
+
+  const std::string endpoint = "127.0.0.1:" + std::to_string(free_port());
+  const fs::path out = dir_ / "live";
+  const std::vector<std::string> args{"live", "--listen", endpoint, "--out", out.string(), "--once",
+                                      "--no-progress", "--timeout", "120", "--config", config.string(),
+                                      "--truth", truth.string()};
+  auto first = std::make_unique<LiveProcess>(args, dir_ / "first.log");
+  std::exception_ptr replay_error;
+  std::thread sender([&] {
+    try {
+      ReplayCommand replay;
+      replay.scan = recorded;
+      replay.to = endpoint;
+      replay.fps = 8;
+      // The sender retries while the server is down (tcp_sender.h).
+      for (int attempt = 0; attempt < 50; ++attempt) {
+        try {
+          run_replay(replay);
+          return;
+        } catch (const std::exception&) {
+          if (attempt == 49) throw;
+          std::this_thread::sleep_for(std::chrono::milliseconds(200));
+        }
+      }
+    } catch (...) {
+      replay_error = std::current_exception();
+    }
+  });
+  // Kill it once it has stored some frames and checkpointed a round.
+  auto stored = [&] {
+    std::error_code ec;
+    int64_t n = 0;
+    for (fs::directory_iterator it(out / "scan" / "projections", ec), end; !ec && it != end; it.increment(ec)) ++n;
+    return n;
+  };
+  const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+  while ((stored() < 8 || !fs::exists(out / "checkpoint" / "checkpoint.json")) &&
+         std::chrono::steady_clock::now() < until) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  ASSERT_GE(stored(), 8) << read_text(dir_ / "first.log");
+  first->kill_hard();
+  const int64_t at_kill = stored();
+  ASSERT_LT(at_kill, 24) << "the scan finished before the kill; slow the replay down";
+
+  LiveProcess second(args, dir_ / "second.log");
+  EXPECT_EQ(second.wait(std::chrono::seconds(120)), 0) << read_text(dir_ / "second.log");
+  sender.join();
+  if (replay_error) std::rethrow_exception(replay_error);
+
+  const std::string log = read_text(dir_ / "second.log");
+  EXPECT_NE(log.find("resuming the recording"), std::string::npos) << log;
+  EXPECT_NE(log.find("resuming the refinement from the checkpoint"), std::string::npos) << log;
+  // Nothing was lost: the stored scan equals the original.
+  const storage::Scan original = storage::read_scan_folder(recorded);
+  const storage::Scan again = storage::read_scan_folder(out / "scan");
+  ASSERT_EQ(again.tau.size(), original.tau.size());
+  for (size_t i = 0; i < again.tau.size(); ++i) ASSERT_NEAR(again.tau[i], original.tau[i], 1e-5);
+  const auto summary = read_json(out / "final" / "summary.json");
+  EXPECT_EQ(summary["projections"], 24);
+  // Rounds depend on timing (how many frames each one takes in), so two
+  // runs differ a little even without a kill.
+  EXPECT_GE(summary["accuracy"].get<double>(), reference - 0.01);
 }
 
 TEST_F(Live, EndpointsAreChecked) {

@@ -1,0 +1,212 @@
+#include "pipeline/live_pipeline.h"
+
+#include <algorithm>
+#include <stdexcept>
+
+#include <spdlog/spdlog.h>
+#include <tbb/concurrent_queue.h>
+
+namespace dxct::pipeline {
+
+namespace {
+
+double ms_between(Clock::time_point a, Clock::time_point b) {
+  return std::chrono::duration<double, std::milli>(b - a).count();
+}
+
+}  // namespace
+
+struct LivePipeline::Item {
+  bool end = false;
+  StoredFrame frame;
+};
+
+struct LivePipeline::Queue {
+  tbb::concurrent_bounded_queue<Item> items;
+};
+
+LivePipeline::LivePipeline(LivePipelineOptions options, RoundHandler on_round, StatusHandler on_status)
+    : options_(std::move(options)),
+      on_round_(std::move(on_round)),
+      on_status_(std::move(on_status)),
+      queue_(std::make_unique<Queue>()) {
+  options_.refiner.validate();
+  if (options_.queue_capacity < 1) throw std::invalid_argument("the frame queue needs a capacity >= 1");
+  queue_->items.set_capacity(static_cast<std::ptrdiff_t>(options_.queue_capacity));
+}
+
+LivePipeline::~LivePipeline() { stop(); }
+
+void LivePipeline::on_recording(const storage::ScanHeader& header) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  if (refiner_) throw std::logic_error("the live pipeline serves one recording");
+  preprocessing::CorrectionOptions co;
+  co.saturation_counts = header.saturation_counts;
+  preprocessor_ = std::make_unique<ViewPreprocessor>(header.data_kind, header.geometry.rows,
+                                                     header.geometry.cols, co);
+  refiner_ = std::make_unique<LiveRefiner>(header, options_.refiner);
+  if (refiner_->load_checkpoint()) {
+    spdlog::info("resuming the refinement from the checkpoint of round {}", refiner_->rounds_done());
+    status_.rounds = refiner_->rounds_done();
+  }
+  preprocess_thread_ = std::thread([this] { preprocess_loop(); });
+  recon_thread_ = std::thread([this] { recon_loop(); });
+}
+
+void LivePipeline::on_stored(StoredFrame frame) {
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (!refiner_) throw std::logic_error("a frame was stored before the recording started");
+    switch (frame.kind) {
+      case StoredKind::dark:
+        ++status_.darks;
+        break;
+      case StoredKind::flat:
+        ++status_.flats;
+        break;
+      case StoredKind::projection:
+        ++status_.frames_stored;
+        break;
+    }
+    status_.store_ms = ms_between(frame.received, frame.stored);
+  }
+  publish_status();
+  Item item;
+  item.frame = std::move(frame);
+  if (!stopping_) queue_->items.push(std::move(item));  // blocks while full
+}
+
+void LivePipeline::on_ended(int64_t projections) {
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (!refiner_) throw std::logic_error("the scan ended before the recording started");
+    status_.scan_ended = true;
+    status_.frames_expected = projections;
+  }
+  publish_status();
+  Item item;
+  item.end = true;
+  if (!stopping_) queue_->items.push(std::move(item));
+}
+
+void LivePipeline::stop() {
+  stopping_ = true;
+  queue_->items.abort();
+  cv_.notify_all();
+  if (preprocess_thread_.joinable()) preprocess_thread_.join();
+  if (recon_thread_.joinable()) recon_thread_.join();
+}
+
+bool LivePipeline::wait_final(std::chrono::milliseconds timeout) {
+  std::unique_lock<std::mutex> lock(mutex_);
+  cv_.wait_for(lock, timeout, [&] { return status_.final_done || error_ != nullptr; });
+  if (error_) std::rethrow_exception(error_);
+  return status_.final_done;
+}
+
+PipelineStatus LivePipeline::status() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return status_;
+}
+
+void LivePipeline::fail(std::exception_ptr error) {
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (!error_) error_ = error;
+  }
+  stopping_ = true;
+  queue_->items.abort();
+  cv_.notify_all();
+}
+
+void LivePipeline::publish_status() {
+  if (!on_status_) return;
+  on_status_(status());
+}
+
+void LivePipeline::preprocess_loop() {
+  try {
+    while (!stopping_) {
+      Item item;
+      try {
+        queue_->items.pop(item);
+      } catch (const tbb::user_abort&) {
+        break;
+      }
+      if (item.end) {
+        std::lock_guard<std::mutex> lock(mutex_);
+        preprocessed_end_ = true;
+        cv_.notify_all();
+        continue;
+      }
+      const auto t0 = Clock::now();
+      std::vector<PreparedView> views = preprocessor_->take(item.frame);
+      int64_t invalid = 0, added = 0;
+      Clock::time_point oldest = Clock::time_point::max();
+      for (auto& v : views) {
+        invalid += v.invalid.total();
+        oldest = std::min(oldest, v.stored);
+        added += refiner_->add_view(std::move(v)) ? 1 : 0;
+      }
+      {
+        std::lock_guard<std::mutex> lock(mutex_);
+        if (added > 0 && !oldest_pending_) oldest_pending_ = oldest;
+        status_.views_prepared += added;
+        status_.invalid_pixels += invalid;
+        if (!views.empty()) status_.preprocess_ms = ms_between(t0, Clock::now());
+        cv_.notify_all();
+      }
+      if (!views.empty()) publish_status();
+    }
+  } catch (...) {
+    fail(std::current_exception());
+  }
+}
+
+void LivePipeline::recon_loop() {
+  try {
+    while (!stopping_) {
+      bool final = false;
+      {
+        std::unique_lock<std::mutex> lock(mutex_);
+        cv_.wait_for(lock, std::chrono::milliseconds(200), [&] {
+          return stopping_ || preprocessed_end_ || refiner_->pending_views() > 0;
+        });
+        if (stopping_) break;
+        final = preprocessed_end_;
+        if (!final && refiner_->pending_views() == 0) continue;
+      }
+      if (refiner_->view_count() == 0) {
+        if (final) throw std::runtime_error("the scan ended without a single projection");
+        continue;
+      }
+      {
+        std::lock_guard<std::mutex> lock(mutex_);
+        if (oldest_pending_) status_.queue_ms = ms_between(*oldest_pending_, Clock::now());
+        oldest_pending_.reset();
+      }
+      RoundResult r = refiner_->run_round(final, [this](int, int) { return !stopping_.load(); });
+      if (stopping_) r.final = false;  // cut short: not the final result
+      {
+        std::lock_guard<std::mutex> lock(mutex_);
+        status_.rounds = r.round;
+        status_.round_ms = 1000.0 * r.seconds;
+      }
+      on_round_(r);  // written before wait_final() can return
+      if (r.final) {
+        {
+          std::lock_guard<std::mutex> lock(mutex_);
+          status_.final_done = true;
+        }
+        publish_status();
+        cv_.notify_all();
+        break;
+      }
+      publish_status();
+    }
+  } catch (...) {
+    fail(std::current_exception());
+  }
+}
+
+}  // namespace dxct::pipeline

@@ -1,0 +1,189 @@
+#include "pipeline/live_refiner.h"
+
+#include <chrono>
+#include <fstream>
+#include <stdexcept>
+
+#include <ATen/ATen.h>
+#include <nlohmann/json.hpp>
+
+#include "storage/atomic_file.h"
+
+namespace dxct::pipeline {
+
+namespace fs = std::filesystem;
+
+struct LiveRefiner::View {
+  recon::ProjectionVector vector{};
+  at::Tensor tau, weights;  // [rows * cols] float32
+};
+
+void RefinerOptions::validate() const {
+  categorical.validate();
+  if (round_iterations < 1) throw std::invalid_argument("live.round_iterations must be >= 1");
+  if (final_iterations < 0) throw std::invalid_argument("live.final_iterations must be >= 0");
+}
+
+LiveRefiner::LiveRefiner(storage::ScanHeader header, RefinerOptions options)
+    : header_(std::move(header)), options_(std::move(options)) {
+  options_.validate();
+  header_.volume.validate();
+  if (header_.materials.size() < 2) throw std::invalid_argument("a scan needs at least two materials");
+  // Warm-started rounds need no SIRT start; the first round makes its own.
+  c_ = at::zeros({header_.volume.voxel_count()}, at::kFloat);
+}
+
+LiveRefiner::~LiveRefiner() = default;
+
+bool LiveRefiner::add_view(PreparedView view) {
+  const int64_t pixels = header_.geometry.rows * header_.geometry.cols;
+  if (static_cast<int64_t>(view.tau.size()) != pixels || static_cast<int64_t>(view.weights.size()) != pixels) {
+    throw std::invalid_argument("view " + std::to_string(view.index) + " has " +
+                                std::to_string(view.tau.size()) + " values, the detector " +
+                                std::to_string(pixels));
+  }
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (views_.count(view.index)) return false;
+  }
+  auto v = std::make_shared<View>();
+  v->vector = view.vector;
+  v->tau = at::from_blob(view.tau.data(), {pixels}, at::kFloat).clone();
+  v->weights = at::from_blob(view.weights.data(), {pixels}, at::kFloat).clone();
+  // This view's share of c = (A o A)^T w: one single-view back projection.
+  recon::ProjectionGeometry g;
+  g.type = header_.geometry.type;
+  g.rows = header_.geometry.rows;
+  g.cols = header_.geometry.cols;
+  g.vectors = {view.vector};
+  recon::ProjectorOptions po;
+  po.kind = recon::ProjectorKind::ray;
+  const at::Tensor share = recon::make_projector(g, header_.volume, po)->back_squared(v->weights).reshape({-1});
+  std::lock_guard<std::mutex> lock(mutex_);
+  if (views_.count(view.index)) return false;
+  views_.emplace(view.index, std::move(v));
+  c_.add_(share);
+  return true;
+}
+
+int64_t LiveRefiner::view_count() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return static_cast<int64_t>(views_.size());
+}
+
+int64_t LiveRefiner::pending_views() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return static_cast<int64_t>(views_.size()) - taken_;
+}
+
+RoundResult LiveRefiner::run_round(bool final, const recon::ProgressCallback& progress) {
+  const auto t0 = std::chrono::steady_clock::now();
+  std::vector<std::shared_ptr<const View>> views;
+  at::Tensor c;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    for (const auto& [index, v] : views_) views.push_back(v);
+    c = c_.clone();
+    taken_ = static_cast<int64_t>(views.size());
+  }
+  if (views.empty()) throw std::runtime_error("no projection has been received yet");
+
+  recon::ProjectionGeometry g;
+  g.type = header_.geometry.type;
+  g.rows = header_.geometry.rows;
+  g.cols = header_.geometry.cols;
+  std::vector<at::Tensor> taus, weights;
+  for (const auto& v : views) {
+    g.vectors.push_back(v->vector);
+    taus.push_back(v->tau);
+    weights.push_back(v->weights);
+  }
+  const auto projector = recon::make_projector(g, header_.volume, options_.projector);
+  recon::Problem problem;
+  problem.projector = projector.get();
+  problem.tau = at::cat(taus);
+  problem.weights = at::cat(weights);
+  problem.squared_backprojection = c;
+  for (const auto& m : header_.materials) problem.mu_per_mm.push_back(m.mu_per_mm);
+
+  recon::CategoricalOptions co = options_.categorical;
+  co.iterations = final ? options_.final_iterations : options_.round_iterations;
+  if (theta_.defined()) co.init = recon::InitKind::uniform;  // replaced by the warm start
+  recon::CategoricalSolver solver(problem, co);
+  if (theta_.defined()) solver.set_theta(theta_);
+  const recon::CategoricalResult r = solver.run(progress);
+  if (!r.finite) {
+    throw std::runtime_error("the categorical solver diverged (NaN/inf) in round " +
+                             std::to_string(rounds_ + 1) +
+                             "; lower categorical.learning_rate in the config");
+  }
+  theta_ = r.theta;
+  ++rounds_;
+
+  RoundResult out;
+  out.round = rounds_;
+  out.final = final;
+  out.projections = static_cast<int64_t>(views.size());
+  out.iterations = r.iterations;
+  out.residual = r.residual;
+  out.mean_confidence = r.mean_confidence;
+  out.confident_fraction = r.confident_fraction;
+  const at::Tensor labels = r.labels.reshape({-1}).contiguous();
+  out.labels.assign(labels.data_ptr<uint8_t>(), labels.data_ptr<uint8_t>() + labels.numel());
+  const at::Tensor conf = std::get<0>(r.theta.max(1)).contiguous();
+  out.confidence.assign(conf.data_ptr<float>(), conf.data_ptr<float>() + conf.numel());
+  if (last_labels_.size() == out.labels.size()) {
+    for (size_t i = 0; i < out.labels.size(); ++i) out.changed_voxels += out.labels[i] != last_labels_[i];
+  } else {
+    out.changed_voxels = static_cast<int64_t>(out.labels.size());
+  }
+  last_labels_ = out.labels;
+  if (!options_.checkpoint_dir.empty()) save_checkpoint(out.projections);
+  out.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return out;
+}
+
+void LiveRefiner::save_checkpoint(int64_t projections) const {
+  fs::create_directories(options_.checkpoint_dir);
+  const at::Tensor theta = theta_.contiguous();
+  storage::write_atomic(options_.checkpoint_dir / "theta.f32", [&](const fs::path& tmp) {
+    std::ofstream out(tmp, std::ios::binary);
+    out.write(reinterpret_cast<const char*>(theta.data_ptr<float>()),
+              static_cast<std::streamsize>(theta.numel() * sizeof(float)));
+    if (!out) throw std::runtime_error("cannot write " + tmp.string());
+  });
+  const nlohmann::json state{{"round", rounds_},
+                             {"projections", projections},
+                             {"voxels", theta.size(0)},
+                             {"materials", theta.size(1)}};
+  storage::write_text_atomic(options_.checkpoint_dir / "checkpoint.json", state.dump(2) + "\n");
+}
+
+bool LiveRefiner::load_checkpoint() {
+  if (options_.checkpoint_dir.empty()) return false;
+  const fs::path state_path = options_.checkpoint_dir / "checkpoint.json";
+  const fs::path theta_path = options_.checkpoint_dir / "theta.f32";
+  if (!fs::exists(state_path) || !fs::exists(theta_path)) return false;
+  nlohmann::json state;
+  try {
+    std::ifstream in(state_path);
+    state = nlohmann::json::parse(in);
+  } catch (const std::exception&) {
+    return false;  // written atomically, so only a foreign file gets here
+  }
+  const int64_t n = header_.volume.voxel_count();
+  const int64_t m = static_cast<int64_t>(header_.materials.size());
+  if (state.value("voxels", int64_t{-1}) != n || state.value("materials", int64_t{-1}) != m) return false;
+  if (static_cast<int64_t>(fs::file_size(theta_path)) != n * m * static_cast<int64_t>(sizeof(float))) return false;
+  at::Tensor theta = at::empty({n, m}, at::kFloat);
+  std::ifstream in(theta_path, std::ios::binary);
+  in.read(reinterpret_cast<char*>(theta.data_ptr<float>()), static_cast<std::streamsize>(n * m * sizeof(float)));
+  if (!in || !at::isfinite(theta).all().item<bool>()) return false;
+  theta_ = theta;
+  rounds_ = state.value("round", 0);
+  const at::Tensor labels = theta.argmax(1).to(at::kByte).contiguous();
+  last_labels_.assign(labels.data_ptr<uint8_t>(), labels.data_ptr<uint8_t>() + labels.numel());
+  return true;
+}
+
+}  // namespace dxct::pipeline

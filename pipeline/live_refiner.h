@@ -1,0 +1,98 @@
+// The recon stage of the live pipeline: refinement rounds of the categorical
+// solver over every view received so far, each warm-started from the last
+// round's Theta.
+//
+// Views come in one at a time from the preprocessing thread (add_view); each
+// adds its share (A_j o A_j)^T w_j to the squared-length back projection c,
+// so a round never recomputes c. A round takes the views present when it
+// starts (later ones wait for the next round: a reconstruction slower than
+// the scanner only makes rounds take in more views each), runs
+// round_iterations solver steps and reports labels, confidence max_k theta,
+// residual and the number of voxels whose label changed. The final round,
+// after the end of the scan, runs final_iterations steps.
+//
+// Checkpoints: after every round Theta and the round counter are written to
+// checkpoint_dir (theta.f32 + checkpoint.json, atomically); a restarted
+// pipeline loads them and continues from there instead of starting over.
+// Thread-safe: add_view from one thread while run_round runs on another.
+// Tests: tests/pipeline/test_live_refiner.cpp.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <vector>
+
+#include <ATen/Tensor.h>
+
+#include "pipeline/view_preprocessor.h"
+#include "recon/projector/projector.h"
+#include "recon/solvers/categorical_solver.h"
+#include "storage/scan_folder.h"
+
+namespace dxct::pipeline {
+
+struct RefinerOptions {
+  recon::CategoricalOptions categorical;  // its iterations are not used
+  int round_iterations = 100;
+  int final_iterations = 400;
+  recon::ProjectorOptions projector;
+  std::filesystem::path checkpoint_dir;  // empty: no checkpoints
+  void validate() const;                 // throws std::invalid_argument
+};
+
+struct RoundResult {
+  int round = 0;  // 1-based
+  bool final = false;
+  int64_t projections = 0;
+  int iterations = 0;
+  double residual = 0.0;  // sum_r w_r e_r^2 of the labels
+  double mean_confidence = 0.0;
+  double confident_fraction = 0.0;  // max_k theta > 0.99
+  int64_t changed_voxels = 0;       // against the previous round's labels
+  double seconds = 0.0;
+  bool finite = true;
+  std::vector<uint8_t> labels;    // [nz][ny][nx]
+  std::vector<float> confidence;  // max_k theta, same layout
+};
+
+class LiveRefiner {
+ public:
+  LiveRefiner(storage::ScanHeader header, RefinerOptions options);
+  ~LiveRefiner();
+
+  // Adds a view; false (and nothing changes) when its index is already in.
+  bool add_view(PreparedView view);
+  int64_t view_count() const;
+  // Views added since the last round started.
+  int64_t pending_views() const;
+
+  // One round over every view present now; final = the end-of-scan round.
+  // progress may stop the round early (false). Throws std::runtime_error when
+  // there is no view yet or the solver diverged.
+  RoundResult run_round(bool final, const recon::ProgressCallback& progress = {});
+
+  int rounds_done() const { return rounds_; }
+  // Loads checkpoint_dir when it holds a checkpoint of this volume and
+  // material count; true when one was loaded.
+  bool load_checkpoint();
+
+ private:
+  struct View;
+  void save_checkpoint(int64_t projections) const;
+
+  storage::ScanHeader header_;
+  RefinerOptions options_;
+  mutable std::mutex mutex_;
+  std::map<int64_t, std::shared_ptr<const View>> views_;
+  at::Tensor c_;  // [voxels] float32, sum of the views' (A_j o A_j)^T w_j
+  int64_t taken_ = 0;  // views present when the last round started
+  // Round state (the recon thread only).
+  at::Tensor theta_;  // [voxels, materials]
+  std::vector<uint8_t> last_labels_;
+  int rounds_ = 0;
+};
+
+}  // namespace dxct::pipeline

@@ -1,0 +1,91 @@
+#include "pipeline/view_preprocessor.h"
+
+#include <stdexcept>
+
+namespace dxct::pipeline {
+
+ViewPreprocessor::ViewPreprocessor(std::string data_kind, int64_t rows, int64_t cols,
+                                   preprocessing::CorrectionOptions options)
+    : data_kind_(std::move(data_kind)), rows_(rows), cols_(cols), options_(options) {
+  if (data_kind_ != "log" && data_kind_ != "intensity") {
+    throw std::invalid_argument("data kind must be log or intensity, not '" + data_kind_ + "'");
+  }
+}
+
+void ViewPreprocessor::add_to(std::map<int64_t, cv::Mat>& frames, const StoredFrame& frame) {
+  frames[frame.index] = frame.pixels;
+}
+
+std::vector<float> ViewPreprocessor::average(const std::map<int64_t, cv::Mat>& frames) {
+  std::vector<float> mean;
+  cv::Mat sum;
+  for (const auto& [index, pixels] : frames) {
+    cv::Mat f;
+    pixels.convertTo(f, CV_64F);
+    if (sum.empty()) {
+      sum = f;
+    } else {
+      sum += f;
+    }
+  }
+  if (sum.empty()) return mean;
+  cv::Mat m;
+  sum.convertTo(m, CV_32F, 1.0 / static_cast<double>(frames.size()));
+  m = m.reshape(1, 1);
+  mean.assign(m.ptr<float>(), m.ptr<float>() + m.total());
+  return mean;
+}
+
+bool ViewPreprocessor::calibrated() const {
+  return data_kind_ == "log" || (!dark_mean_.empty() && !flat_mean_.empty());
+}
+
+PreparedView ViewPreprocessor::prepare(const StoredFrame& frame) const {
+  PreparedView v;
+  v.index = frame.index;
+  v.vector = frame.vector;
+  v.stored = frame.stored;
+  const size_t n = static_cast<size_t>(rows_ * cols_);
+  if (frame.pixels.rows != rows_ || frame.pixels.cols != cols_) {
+    throw std::invalid_argument("projection " + std::to_string(frame.index) + " is " +
+                                std::to_string(frame.pixels.rows) + " x " +
+                                std::to_string(frame.pixels.cols) + ", the detector " +
+                                std::to_string(rows_) + " x " + std::to_string(cols_));
+  }
+  cv::Mat counts;
+  frame.pixels.convertTo(counts, CV_32F);
+  counts = counts.reshape(1, 1).clone();
+  v.tau.resize(n);
+  v.weights.resize(n);
+  if (data_kind_ == "log") {
+    v.invalid = preprocessing::mask_log(counts.ptr<float>(), n, v.tau.data(), v.weights.data());
+  } else {
+    v.invalid = preprocessing::correct_intensity(counts.ptr<float>(), dark_mean_.data(),
+                                                 flat_mean_.data(), n, v.tau.data(),
+                                                 v.weights.data(), options_);
+  }
+  return v;
+}
+
+std::vector<PreparedView> ViewPreprocessor::take(const StoredFrame& frame) {
+  std::vector<PreparedView> ready;
+  switch (frame.kind) {
+    case StoredKind::dark:
+      add_to(darks_, frame);
+      dark_mean_ = average(darks_);
+      break;
+    case StoredKind::flat:
+      add_to(flats_, frame);
+      flat_mean_ = average(flats_);
+      break;
+    case StoredKind::projection:
+      waiting_.push_back(frame);
+      break;
+  }
+  if (!calibrated()) return ready;
+  for (const auto& f : waiting_) ready.push_back(prepare(f));
+  waiting_.clear();
+  return ready;
+}
+
+}  // namespace dxct::pipeline

@@ -1,0 +1,57 @@
+// The preprocessing stage's per-frame work: dark/flat averaging, correction,
+// -log and invalid-pixel masking (preprocessing/flat_field.h), turning each
+// stored projection into one view of optical depths and weights.
+//
+// Intensity projections that arrive before any dark and flat frame wait in
+// the preprocessor until both exist. Dark and flat frames are averaged over
+// every frame received so far; a projection is corrected with the averages
+// of the moment it is taken in (scanners send calibration frames first).
+// Single-threaded: owned by the preprocessing thread.
+// Tests: tests/pipeline/test_view_preprocessor.cpp.
+#pragma once
+
+#include <cstdint>
+#include <map>
+#include <string>
+#include <vector>
+
+#include "pipeline/stored_frame.h"
+#include "preprocessing/flat_field.h"
+
+namespace dxct::pipeline {
+
+struct PreparedView {
+  int64_t index = 0;
+  recon::ProjectionVector vector{};
+  std::vector<float> tau;      // rows * cols optical depths
+  std::vector<float> weights;  // 0 marks an invalid pixel
+  preprocessing::InvalidPixelCounts invalid;
+  Clock::time_point stored{};
+};
+
+class ViewPreprocessor {
+ public:
+  // data_kind "log" or "intensity"; saturation as in the scan header.
+  ViewPreprocessor(std::string data_kind, int64_t rows, int64_t cols,
+                   preprocessing::CorrectionOptions options = {});
+
+  // Takes a frame in; returns the views that became ready (the projection
+  // itself, or projections that waited for calibration frames).
+  std::vector<PreparedView> take(const StoredFrame& frame);
+  size_t waiting() const { return waiting_.size(); }
+
+ private:
+  PreparedView prepare(const StoredFrame& frame) const;
+  bool calibrated() const;
+  static void add_to(std::map<int64_t, cv::Mat>& frames, const StoredFrame& frame);
+  static std::vector<float> average(const std::map<int64_t, cv::Mat>& frames);
+
+  std::string data_kind_;
+  int64_t rows_, cols_;
+  preprocessing::CorrectionOptions options_;
+  std::map<int64_t, cv::Mat> darks_, flats_;
+  std::vector<float> dark_mean_, flat_mean_;
+  std::vector<StoredFrame> waiting_;
+};
+
+}  // namespace dxct::pipeline

@@ -1,0 +1,126 @@
+#include "pipeline/live_pipeline.h"
+
+#include <mutex>
+#include <thread>
+
+#include <gtest/gtest.h>
+
+#include "tests/pipeline/live_scene.h"
+
+namespace dxct::pipeline {
+namespace {
+
+using namespace std::chrono_literals;
+using test_scenes::make_live_scene;
+
+StoredFrame as_frame(const PreparedView& v, int64_t rows, int64_t cols) {
+  StoredFrame f;
+  f.kind = StoredKind::projection;
+  f.index = v.index;
+  f.vector = v.vector;
+  f.pixels = cv::Mat(static_cast<int>(rows), static_cast<int>(cols), CV_32F,
+                     const_cast<float*>(v.tau.data()))
+                 .clone();
+  f.received = f.stored = Clock::now();
+  return f;
+}
+
+struct Rounds {
+  std::mutex mutex;
+  std::vector<RoundResult> all;
+  void add(const RoundResult& r) {
+    std::lock_guard<std::mutex> lock(mutex);
+    all.push_back(r);
+  }
+};
+
+LivePipelineOptions options(int round_iterations) {
+  LivePipelineOptions o;
+  o.refiner.round_iterations = round_iterations;
+  o.refiner.final_iterations = 300;
+  o.queue_capacity = 4;
+  return o;
+}
+
+TEST(LivePipeline, FramesFasterThanRoundsAreAllTakenIn) {
+  auto s = make_live_scene(24, 32);
+  Rounds rounds;
+  LivePipeline p(options(40), [&](const RoundResult& r) { rounds.add(r); });
+  p.on_recording(s.header);
+  // Frames arrive in reverse order and faster than the rounds run (the
+  // queue holds only 4); some arrive twice, as after a reconnect.
+  for (auto it = s.views.rbegin(); it != s.views.rend(); ++it) {
+    p.on_stored(as_frame(*it, 1, s.header.geometry.cols));
+  }
+  p.on_stored(as_frame(s.views[5], 1, s.header.geometry.cols));
+  p.on_ended(24);
+  ASSERT_TRUE(p.wait_final(60s));
+  p.stop();
+  ASSERT_FALSE(rounds.all.empty());
+  const RoundResult& last = rounds.all.back();
+  EXPECT_TRUE(last.final);
+  EXPECT_EQ(last.projections, 24);
+  EXPECT_GE(test_scenes::accuracy(last.labels, s.disc.truth), 0.99);
+  for (size_t k = 1; k < rounds.all.size(); ++k) {
+    EXPECT_EQ(rounds.all[k].round, rounds.all[k - 1].round + 1);
+    EXPECT_GE(rounds.all[k].projections, rounds.all[k - 1].projections);
+  }
+  const PipelineStatus st = p.status();
+  EXPECT_EQ(st.frames_stored, 25);  // one was a duplicate...
+  EXPECT_EQ(st.views_prepared, 24);  // ...and is taken in once
+  EXPECT_TRUE(st.final_done);
+  EXPECT_EQ(st.rounds, last.round);
+}
+
+TEST(LivePipeline, RoundsRunWhileTheScanIsStillComing) {
+  auto s = make_live_scene(24, 32);
+  Rounds rounds;
+  std::vector<PipelineStatus> statuses;
+  std::mutex status_mutex;
+  LivePipeline p(options(20), [&](const RoundResult& r) { rounds.add(r); },
+                 [&](const PipelineStatus& st) {
+                   std::lock_guard<std::mutex> lock(status_mutex);
+                   statuses.push_back(st);
+                 });
+  p.on_recording(s.header);
+  for (const auto& v : s.views) {
+    p.on_stored(as_frame(v, 1, s.header.geometry.cols));
+    std::this_thread::sleep_for(30ms);
+  }
+  p.on_ended(24);
+  ASSERT_TRUE(p.wait_final(60s));
+  // Interim rounds were published before the end, with fewer projections.
+  ASSERT_GE(rounds.all.size(), 3u);
+  EXPECT_LT(rounds.all.front().projections, 24);
+  EXPECT_FALSE(rounds.all.front().final);
+  std::lock_guard<std::mutex> lock(status_mutex);
+  ASSERT_FALSE(statuses.empty());
+  EXPECT_TRUE(statuses.back().final_done);
+  EXPECT_GT(statuses.back().round_ms, 0.0);
+}
+
+TEST(LivePipeline, StopEndsARunningRoundEarly) {
+  auto s = make_live_scene(24, 32);
+  Rounds rounds;
+  LivePipelineOptions o = options(1000000);  // a round that would run for hours
+  LivePipeline p(o, [&](const RoundResult& r) { rounds.add(r); });
+  p.on_recording(s.header);
+  for (const auto& v : s.views) p.on_stored(as_frame(v, 1, s.header.geometry.cols));
+  std::this_thread::sleep_for(300ms);
+  const auto t0 = Clock::now();
+  p.stop();
+  EXPECT_LT(std::chrono::duration<double>(Clock::now() - t0).count(), 5.0);
+  EXPECT_FALSE(p.wait_final(10ms));
+  for (const auto& r : rounds.all) EXPECT_FALSE(r.final);
+}
+
+TEST(LivePipeline, AnEmptyScanIsAnError) {
+  auto s = make_live_scene(4, 16);
+  LivePipeline p(options(10), [](const RoundResult&) {});
+  p.on_recording(s.header);
+  p.on_ended(0);
+  EXPECT_THROW(p.wait_final(10s), std::runtime_error);
+}
+
+}  // namespace
+}  // namespace dxct::pipeline

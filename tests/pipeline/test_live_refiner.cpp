@@ -1,0 +1,140 @@
+#include "pipeline/live_refiner.h"
+
+#include <ATen/ATen.h>
+#include <gtest/gtest.h>
+
+#include "tests/pipeline/live_scene.h"
+#include "tests/support/temp_dir_test.h"
+
+namespace dxct::pipeline {
+namespace {
+
+using test_scenes::accuracy;
+using test_scenes::make_live_scene;
+
+RefinerOptions fast_options() {
+  RefinerOptions o;
+  o.round_iterations = 60;
+  o.final_iterations = 300;
+  return o;
+}
+
+TEST(LiveRefiner, SquaredBackProjectionIsTheSumOfTheViews) {
+  auto s = make_live_scene(12, 24);
+  LiveRefiner refiner(s.header, fast_options());
+  for (auto& v : s.views) EXPECT_TRUE(refiner.add_view(v));
+  EXPECT_FALSE(refiner.add_view(s.views[3]));  // duplicates are ignored
+  EXPECT_EQ(refiner.view_count(), 12);
+  EXPECT_EQ(refiner.pending_views(), 12);
+  // A one-iteration round must see exactly the full scene's c: the same
+  // solver state as an offline solver built on the whole problem.
+  RefinerOptions o = fast_options();
+  o.round_iterations = 1;
+  LiveRefiner one(s.header, o);
+  for (auto& v : s.views) one.add_view(v);
+  const RoundResult live = one.run_round(false);
+  recon::CategoricalOptions co;
+  co.iterations = 1;
+  recon::CategoricalSolver offline(s.disc.problem, co);
+  const auto r = offline.run();
+  EXPECT_NEAR(live.residual, r.residual, 1e-4 * (1 + r.residual));
+  EXPECT_NEAR(live.mean_confidence, r.mean_confidence, 1e-5);
+  EXPECT_EQ(one.pending_views(), 0);
+}
+
+TEST(LiveRefiner, RoundsConvergeAsViewsArrive) {
+  auto s = make_live_scene(24, 32);
+  LiveRefiner refiner(s.header, fast_options());
+  EXPECT_THROW(refiner.run_round(false), std::runtime_error);  // nothing yet
+  std::vector<RoundResult> rounds;
+  for (size_t k = 0; k < s.views.size(); ++k) {
+    refiner.add_view(s.views[k]);
+    if (k % 6 == 5) rounds.push_back(refiner.run_round(false));
+  }
+  rounds.push_back(refiner.run_round(true));
+  ASSERT_EQ(rounds.size(), 5u);
+  EXPECT_EQ(rounds.front().projections, 6);
+  EXPECT_EQ(rounds.back().projections, 24);
+  EXPECT_TRUE(rounds.back().final);
+  EXPECT_EQ(rounds.back().iterations, 300);
+  EXPECT_EQ(rounds.front().changed_voxels, 32 * 32);  // nothing to compare with
+  EXPECT_LT(rounds.back().changed_voxels, rounds[1].changed_voxels + 1);
+  for (const auto& r : rounds) {
+    ASSERT_EQ(r.labels.size(), 32u * 32u);
+    ASSERT_EQ(r.confidence.size(), 32u * 32u);
+    for (float c : r.confidence) ASSERT_TRUE(c >= 1.0f / 3 - 1e-5f && c <= 1.0f + 1e-5f);
+  }
+  EXPECT_GE(accuracy(rounds.back().labels, s.disc.truth), 0.99);
+  EXPECT_GT(rounds.back().mean_confidence, 0.95);
+  // As good as an offline run with the same iterations in all.
+  recon::CategoricalOptions co;
+  co.iterations = 4 * 60 + 300;
+  const auto offline = recon::CategoricalSolver(s.disc.problem, co).run();
+  EXPECT_GE(accuracy(rounds.back().labels, s.disc.truth) + 0.005,
+            test_scenes::accuracy(std::vector<uint8_t>(offline.labels.data_ptr<uint8_t>(),
+                                                       offline.labels.data_ptr<uint8_t>() + offline.labels.numel()),
+                                  s.disc.truth));
+}
+
+class RefinerCheckpoint : public test_support::TempDirTest {};
+
+TEST_F(RefinerCheckpoint, ARestartContinuesFromTheLastRound) {
+  auto s = make_live_scene(16, 24);
+  RefinerOptions o = fast_options();
+  o.checkpoint_dir = dir_ / "checkpoint";
+  RoundResult before;
+  {
+    LiveRefiner refiner(s.header, o);
+    for (auto& v : s.views) refiner.add_view(v);
+    refiner.run_round(false);
+    before = refiner.run_round(false);
+  }
+  ASSERT_TRUE(std::filesystem::exists(dir_ / "checkpoint" / "theta.f32"));
+  LiveRefiner restarted(s.header, o);
+  ASSERT_TRUE(restarted.load_checkpoint());
+  EXPECT_EQ(restarted.rounds_done(), 2);
+  for (auto& v : s.views) restarted.add_view(v);
+  const RoundResult next = restarted.run_round(false);
+  EXPECT_EQ(next.round, 3);
+  // Warm: it starts where round 2 ended, so few labels change and the
+  // residual does not go up much.
+  EXPECT_LT(next.changed_voxels, 24 * 24 / 20);
+  EXPECT_LE(next.residual, before.residual * 1.05 + 1e-6);
+
+  // A checkpoint of another volume or material count is not used.
+  auto other = make_live_scene(16, 20);
+  LiveRefiner foreign(other.header, o);
+  EXPECT_FALSE(foreign.load_checkpoint());
+  std::filesystem::resize_file(dir_ / "checkpoint" / "theta.f32", 10);
+  LiveRefiner truncated(s.header, o);
+  EXPECT_FALSE(truncated.load_checkpoint());
+}
+
+TEST(LiveRefiner, RefusesBadViewsAndOptions) {
+  auto s = make_live_scene(4, 16);
+  LiveRefiner refiner(s.header, fast_options());
+  PreparedView v = s.views[0];
+  v.tau.pop_back();
+  EXPECT_THROW(refiner.add_view(v), std::invalid_argument);
+  RefinerOptions o = fast_options();
+  o.round_iterations = 0;
+  EXPECT_THROW(LiveRefiner(s.header, o), std::invalid_argument);
+}
+
+TEST(LiveRefiner, MaskedRaysAndAnAllAirStartStayFinite) {
+  auto s = make_live_scene(8, 16);
+  LiveRefiner refiner(s.header, fast_options());
+  for (auto& v : s.views) {
+    for (size_t i = 0; i < v.weights.size(); i += 3) {
+      v.weights[i] = 0.0f;
+      v.tau[i] = 0.0f;
+    }
+    refiner.add_view(v);
+  }
+  const RoundResult r = refiner.run_round(true);
+  EXPECT_TRUE(r.finite);
+  EXPECT_GE(accuracy(r.labels, s.disc.truth), 0.95);
+}
+
+}  // namespace
+}  // namespace dxct::pipeline

@@ -1,0 +1,76 @@
+#include "pipeline/view_preprocessor.h"
+
+#include <cmath>
+
+#include <gtest/gtest.h>
+
+namespace dxct::pipeline {
+namespace {
+
+StoredFrame frame(StoredKind kind, int64_t index, float value, int type = CV_16U) {
+  StoredFrame f;
+  f.kind = kind;
+  f.index = index;
+  cv::Mat(2, 3, CV_32F, cv::Scalar(value)).convertTo(f.pixels, type);
+  return f;
+}
+
+TEST(ViewPreprocessor, ProjectionsWaitForDarkAndFlat) {
+  ViewPreprocessor p("intensity", 2, 3);
+  EXPECT_TRUE(p.take(frame(StoredKind::projection, 0, 50)).empty());
+  EXPECT_TRUE(p.take(frame(StoredKind::projection, 1, 30)).empty());
+  EXPECT_TRUE(p.take(frame(StoredKind::dark, 0, 10)).empty());
+  EXPECT_EQ(p.waiting(), 2u);
+  const auto views = p.take(frame(StoredKind::flat, 0, 90));
+  ASSERT_EQ(views.size(), 2u);
+  EXPECT_EQ(p.waiting(), 0u);
+  EXPECT_EQ(views[0].index, 0);
+  EXPECT_NEAR(views[0].tau[4], -std::log(40.0 / 80.0), 1e-6);
+  EXPECT_NEAR(views[1].tau[0], -std::log(20.0 / 80.0), 1e-6);
+  EXPECT_FLOAT_EQ(views[1].weights[5], 1.0f);
+}
+
+TEST(ViewPreprocessor, AveragesCalibrationFrames) {
+  ViewPreprocessor p("intensity", 2, 3);
+  p.take(frame(StoredKind::dark, 0, 8));
+  p.take(frame(StoredKind::dark, 1, 12));
+  p.take(frame(StoredKind::flat, 0, 80));
+  p.take(frame(StoredKind::flat, 1, 100));
+  const auto views = p.take(frame(StoredKind::projection, 7, 50));
+  ASSERT_EQ(views.size(), 1u);
+  EXPECT_EQ(views[0].index, 7);
+  EXPECT_NEAR(views[0].tau[2], -std::log(40.0 / 80.0), 1e-6);
+}
+
+TEST(ViewPreprocessor, MasksInvalidPixels) {
+  ViewPreprocessor p("intensity", 2, 3);
+  p.take(frame(StoredKind::dark, 0, 10));
+  p.take(frame(StoredKind::flat, 0, 90));
+  StoredFrame f = frame(StoredKind::projection, 0, 50);
+  f.pixels.at<uint16_t>(0, 1) = 5;  // below the dark: no counts
+  const auto views = p.take(f);
+  ASSERT_EQ(views.size(), 1u);
+  EXPECT_EQ(views[0].invalid.non_positive, 1);
+  EXPECT_FLOAT_EQ(views[0].weights[1], 0.0f);
+  EXPECT_FLOAT_EQ(views[0].tau[1], 0.0f);
+}
+
+TEST(ViewPreprocessor, LogDataNeedsNoCalibration) {
+  ViewPreprocessor p("log", 2, 3);
+  StoredFrame f = frame(StoredKind::projection, 3, 0.5f, CV_32F);
+  f.pixels.at<float>(1, 2) = std::nanf("");
+  const auto views = p.take(f);
+  ASSERT_EQ(views.size(), 1u);
+  EXPECT_FLOAT_EQ(views[0].tau[0], 0.5f);
+  EXPECT_EQ(views[0].invalid.non_finite, 1);
+  EXPECT_FLOAT_EQ(views[0].weights[5], 0.0f);
+}
+
+TEST(ViewPreprocessor, RefusesWrongSizesAndKinds) {
+  EXPECT_THROW(ViewPreprocessor("counts", 2, 3), std::invalid_argument);
+  ViewPreprocessor p("log", 3, 3);
+  EXPECT_THROW(p.take(frame(StoredKind::projection, 0, 1.0f, CV_32F)), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace dxct::pipeline
