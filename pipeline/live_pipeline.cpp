@@ -43,8 +43,12 @@ void LivePipeline::on_recording(const storage::ScanHeader& header) {
   preprocessing::CorrectionOptions co;
   co.saturation_counts = header.saturation_counts;
   preprocessor_ = std::make_unique<ViewPreprocessor>(header.data_kind, header.geometry.rows,
-                                                     header.geometry.cols, co);
-  refiner_ = std::make_unique<LiveRefiner>(header, options_.refiner);
+                                                     header.geometry.cols, co, options_.window);
+  storage::ScanHeader windowed = header;
+  const auto size = preprocessing::windowed_size(options_.window, header.geometry.rows, header.geometry.cols);
+  windowed.geometry.rows = size.rows;
+  windowed.geometry.cols = size.cols;
+  refiner_ = std::make_unique<LiveRefiner>(windowed, options_.refiner);
   if (refiner_->load_checkpoint()) {
     spdlog::info("resuming the refinement from the checkpoint of round {}", refiner_->rounds_done());
     status_.rounds = refiner_->rounds_done();

@@ -46,6 +46,7 @@ struct PipelineStatus {
 
 struct LivePipelineOptions {
   RefinerOptions refiner;
+  preprocessing::DetectorWindow window;  // crop and binning of every view
   size_t queue_capacity = 256;
 };
 

@@ -5,8 +5,10 @@
 namespace dxct::pipeline {
 
 ViewPreprocessor::ViewPreprocessor(std::string data_kind, int64_t rows, int64_t cols,
-                                   preprocessing::CorrectionOptions options)
-    : data_kind_(std::move(data_kind)), rows_(rows), cols_(cols), options_(options) {
+                                   preprocessing::CorrectionOptions options,
+                                   preprocessing::DetectorWindow window)
+    : data_kind_(std::move(data_kind)), rows_(rows), cols_(cols), options_(options), window_(window) {
+  preprocessing::windowed_size(window_, rows_, cols_);  // throws when it does not fit
   if (data_kind_ != "log" && data_kind_ != "intensity") {
     throw std::invalid_argument("data kind must be log or intensity, not '" + data_kind_ + "'");
   }
@@ -63,6 +65,13 @@ PreparedView ViewPreprocessor::prepare(const StoredFrame& frame) const {
     v.invalid = preprocessing::correct_intensity(counts.ptr<float>(), dark_mean_.data(),
                                                  flat_mean_.data(), n, v.tau.data(),
                                                  v.weights.data(), options_);
+  }
+  if (!window_.is_identity()) {
+    std::vector<float> tau, weights;
+    preprocessing::apply_window(window_, rows_, cols_, v.tau, v.weights, tau, weights);
+    v.tau = std::move(tau);
+    v.weights = std::move(weights);
+    v.vector = preprocessing::windowed_vector(window_, rows_, cols_, v.vector);
   }
   return v;
 }

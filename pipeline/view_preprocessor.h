@@ -1,5 +1,6 @@
 // The preprocessing stage's per-frame work: dark/flat averaging, correction,
-// -log and invalid-pixel masking (preprocessing/flat_field.h), turning each
+// -log and invalid-pixel masking (preprocessing/flat_field.h), then the
+// optional crop and binning (preprocessing/detector_window.h), turning each
 // stored projection into one view of optical depths and weights.
 //
 // Intensity projections that arrive before any dark and flat frame wait in
@@ -16,6 +17,7 @@
 #include <vector>
 
 #include "pipeline/stored_frame.h"
+#include "preprocessing/detector_window.h"
 #include "preprocessing/flat_field.h"
 
 namespace dxct::pipeline {
@@ -23,7 +25,7 @@ namespace dxct::pipeline {
 struct PreparedView {
   int64_t index = 0;
   recon::ProjectionVector vector{};
-  std::vector<float> tau;      // rows * cols optical depths
+  std::vector<float> tau;      // rows * cols optical depths (after the window)
   std::vector<float> weights;  // 0 marks an invalid pixel
   preprocessing::InvalidPixelCounts invalid;
   Clock::time_point stored{};
@@ -32,8 +34,10 @@ struct PreparedView {
 class ViewPreprocessor {
  public:
   // data_kind "log" or "intensity"; saturation as in the scan header.
+  // rows x cols: the detector as received; the views have the window's size.
   ViewPreprocessor(std::string data_kind, int64_t rows, int64_t cols,
-                   preprocessing::CorrectionOptions options = {});
+                   preprocessing::CorrectionOptions options = {},
+                   preprocessing::DetectorWindow window = {});
 
   // Takes a frame in; returns the views that became ready (the projection
   // itself, or projections that waited for calibration frames).
@@ -49,6 +53,7 @@ class ViewPreprocessor {
   std::string data_kind_;
   int64_t rows_, cols_;
   preprocessing::CorrectionOptions options_;
+  preprocessing::DetectorWindow window_;
   std::map<int64_t, cv::Mat> darks_, flats_;
   std::vector<float> dark_mean_, flat_mean_;
   std::vector<StoredFrame> waiting_;

@@ -1,7 +1,9 @@
 # Geometry, materials and metrics: plain C++, shared by every module.
 add_library(dxct_geometry
   geometry/geometry.cpp
-  metrics/metrics.cpp)
+  metrics/metrics.cpp
+  metrics/mcc.cpp
+  priors/disc_support.cpp)
 target_include_directories(dxct_geometry PUBLIC ${PROJECT_SOURCE_DIR})
 
 # The recon core: projectors and solvers. Depends on libtorch and TBB only.
@@ -17,7 +19,9 @@ add_library(dxct_recon
   solvers/categorical_update.cpp
   solvers/categorical_solver.cpp
   solvers/fbp_solver.cpp
-  solvers/dart_solver.cpp)
+  solvers/dart_solver.cpp
+  projector/masked_projector.cpp
+  calibration/material_calibration.cpp)
 target_include_directories(dxct_recon PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(dxct_recon PUBLIC dxct_geometry ${TORCH_LIBRARIES} TBB::tbb)
 # sqrt without errno lets the element-wise kernels vectorize.

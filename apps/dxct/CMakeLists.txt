@@ -8,10 +8,14 @@ add_library(dxct_commands
   simulate_command.cpp
   reconstruct_command.cpp
   live_command.cpp
-  replay_command.cpp)
+  replay_command.cpp
+  import_command.cpp
+  calibrate_command.cpp
+  htc2022_scene.cpp
+  bench_htc2022_command.cpp)
 target_include_directories(dxct_commands PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(dxct_commands PUBLIC dxct_recon dxct_storage dxct_simulation
-  dxct_pipeline dxct_replay
+  dxct_pipeline dxct_replay dxct_import dxct_web
   dxct_common ${OpenCV_LIBS} nlohmann_json::nlohmann_json spdlog::spdlog)
 
 add_executable(dxct main.cpp)

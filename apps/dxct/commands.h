@@ -72,6 +72,8 @@ struct LiveCommand {
   bool progress = true;
   std::optional<double> timeout_s;  // give up when no scan has ended by then
   std::optional<std::filesystem::path> truth;  // label TIFF: score every round
+  std::optional<std::string> monitor;          // HOST:PORT of the web monitor
+  std::function<void(uint16_t port)> on_monitor_listening;  // for tests
   std::function<void(uint16_t port)> on_listening;  // for tests and scripts
 };
 void run_live(const LiveCommand& command);

@@ -15,6 +15,7 @@
 #include "recon/metrics/metrics.h"
 #include "storage/atomic_file.h"
 #include "storage/tiff_io.h"
+#include "web/monitor_server.h"
 
 namespace dxct::apps {
 
@@ -62,6 +63,8 @@ class RoundWriter {
       truth_.reset();
     }
   }
+
+  const storage::ScanHeader& header() const { return *header_; }
 
   nlohmann::json write(const pipeline::RoundResult& r) {
     std::lock_guard<std::mutex> lock(mutex_);
@@ -125,6 +128,38 @@ class HeaderTap final : public pipeline::StoreListener {
   RoundWriter& writer_;
 };
 
+web::MonitorRound to_monitor(const pipeline::RoundResult& r, const nlohmann::json& summary,
+                             const recon::VolumeGeometry& v, int materials) {
+  web::MonitorRound m;
+  m.round = r.round;
+  m.final = r.final;
+  m.projections = r.projections;
+  m.iterations = r.iterations;
+  m.residual = r.residual;
+  m.mean_confidence = r.mean_confidence;
+  m.changed_voxels = r.changed_voxels;
+  if (summary.contains("accuracy")) m.accuracy = summary["accuracy"].get<double>();
+  m.seconds = r.seconds;
+  m.shape = {v.nz, v.ny, v.nx};
+  m.materials = materials;
+  m.labels = r.labels;
+  return m;
+}
+
+web::MonitorStatus to_monitor(const pipeline::PipelineStatus& s) {
+  web::MonitorStatus m;
+  m.frames_received = s.frames_stored;
+  m.frames_expected = s.frames_expected;
+  m.darks = s.darks;
+  m.flats = s.flats;
+  m.scan_ended = s.scan_ended;
+  m.store_ms = s.store_ms;
+  m.preprocess_ms = s.preprocess_ms;
+  m.queue_ms = s.queue_ms;
+  m.round_ms = s.round_ms;
+  return m;
+}
+
 }  // namespace
 
 std::pair<std::string, uint16_t> parse_endpoint(const std::string& text, bool allow_port_zero) {
@@ -163,14 +198,33 @@ void run_live(const LiveCommand& c) {
   po.refiner.final_iterations = config.live.final_iterations;
   po.refiner.projector.kind = recon::parse_projector_kind(config.projector);
   po.refiner.checkpoint_dir = c.out / "checkpoint";
+  po.window = config.window;
   RoundWriter writer(c.out, std::move(truth));
+  std::unique_ptr<web::MonitorServer> monitor;
+  if (c.monitor) {
+    const auto [monitor_host, monitor_port] = parse_endpoint(*c.monitor, true);
+    web::MonitorOptions mo;
+    mo.host = monitor_host;
+    mo.port = monitor_port;
+    monitor = std::make_unique<web::MonitorServer>(mo);
+    monitor->start();
+    spdlog::info("monitor on http://{}:{}/", monitor_host, monitor->port());
+    if (c.on_monitor_listening) c.on_monitor_listening(monitor->port());
+  }
+  auto on_status = [&](const pipeline::PipelineStatus& s) {
+    if (monitor) monitor->publish_status(to_monitor(s));
+  };
   pipeline::LivePipeline live_pipeline(po, [&](const pipeline::RoundResult& r) {
     const auto s = writer.write(r);
+    if (monitor) {
+      const auto& h = writer.header();
+      monitor->publish_round(to_monitor(r, s, h.volume, static_cast<int>(h.materials.size())));
+    }
     spdlog::info("round {}{}: {} projections, {} iterations in {:.2f} s, {} labels changed, confidence {:.3f}{}",
                  r.round, r.final ? " (final)" : "", r.projections, r.iterations, r.seconds,
                  r.changed_voxels, r.mean_confidence,
                  s.contains("accuracy") ? fmt::format(", accuracy {:.2f}%", 100 * s["accuracy"].get<double>()) : "");
-  });
+  }, on_status);
   HeaderTap tap(live_pipeline, writer);
   pipeline::ScanStoreSink sink(c.out / "scan", &tap);
   if (sink.resume_existing()) {
@@ -191,6 +245,7 @@ void run_live(const LiveCommand& c) {
   auto shut_down = [&] {
     server.stop();         // finishes the frame being written; no more acknowledgements
     live_pipeline.stop();  // a running round returns early and is checkpointed
+    if (monitor) monitor->stop();
   };
   try {
     while (!g_stop) {

@@ -1,5 +1,5 @@
 // dxct: discrete X-ray CT reconstruction. Subcommands: phantom, simulate,
-// reconstruct, live, replay, scanner. Errors print one line naming the problem and exit with 2.
+// reconstruct, live, replay, scanner, import. Errors print one line naming the problem and exit with 2.
 #include <exception>
 #include <iostream>
 
@@ -7,6 +7,7 @@
 #include <spdlog/spdlog.h>
 
 #include "apps/dxct/commands.h"
+#include "apps/dxct/real_data_commands.h"
 
 int main(int argc, char** argv) {
   using namespace dxct::apps;
@@ -63,6 +64,7 @@ int main(int argc, char** argv) {
   live->add_flag("--no-progress", live_no_progress, "no progress bar");
   live->add_option("--timeout", live_cmd.timeout_s, "seconds to wait for a scan to end (default: forever)");
   live->add_option("--truth", live_cmd.truth, "uint8 label TIFF: score every round (accuracy in summary.json)");
+  live->add_option("--monitor", live_cmd.monitor, "HOST:PORT of the web monitor (docs/monitor.md)");
 
   ReplayCommand replay_cmd;
   auto* replay = app.add_subcommand("replay", "send a recorded scan folder to a dxct live server");
@@ -79,6 +81,46 @@ int main(int argc, char** argv) {
   scanner->add_option("--photons", scanner_cmd.photons, "photons per detector pixel (Poisson noise)");
   scanner->add_option("--seed", scanner_cmd.seed, "noise seed");
 
+  ImportHtc2022Command import_htc;
+  auto* import_cmd = app.add_subcommand("import", "import measured data as a scan folder");
+  import_cmd->require_subcommand(1);
+  auto* import_htc2022 =
+      import_cmd->add_subcommand("htc2022", "HTC2022 .mat (CtDataFull / CtDataLimited) as a scan folder");
+  import_htc2022->add_option("file", import_htc.input, "htc2022_*_full.mat or *_limited.mat")->required();
+  import_htc2022->add_option("--out", import_htc.out, "scan folder to write")->required();
+  import_htc2022->add_option("--truth", import_htc.truth, "segmentation .mat (default: found by name)");
+  import_htc2022->add_flag("--no-truth", import_htc.no_truth, "do not look for a segmentation");
+  import_htc2022->add_option("--materials", import_htc.materials,
+                             "materials JSON (default: built in = configs/materials/htc2022.json)");
+  import_htc2022->add_flag("--beam-hardening", import_htc.beam_hardening,
+                           "apply the materials file's beam-hardening linearization");
+  import_htc2022->add_option("--volume", import_htc.volume_size, "grid size (default 512, the official grid)");
+
+  CalibrateCommand calibrate_cmd;
+  auto* calibrate = app.add_subcommand("calibrate", "fit each material's mu to scans with a known segmentation");
+  calibrate->add_option("scans", calibrate_cmd.scans, "scan folders with truth")->required();
+  calibrate->add_option("--out", calibrate_cmd.out, "materials JSON to write")->required();
+  calibrate->add_option("--beam-hardening", calibrate_cmd.beam_hardening_degree,
+                        "also fit a beam-hardening polynomial of this degree");
+  calibrate->add_flag("--fit-all", calibrate_cmd.fit_all, "also fit label 0 (default: held)");
+  calibrate->add_option("--projector", calibrate_cmd.projector, "auto, ray, matrix, cuda");
+
+  BenchHtc2022Command bench_htc;
+  auto* bench_htc2022 = app.add_subcommand("bench-htc2022", "the HTC2022 limited-angle benchmark (MCC)");
+  bench_htc2022->add_option("data", bench_htc.data, "folder with the HTC2022 .mat files (training/, test/)")->required();
+  bench_htc2022->add_option("--out", bench_htc.out, "output folder (results.csv, results.md, images/)")->required();
+  bench_htc2022->add_option("--scene", bench_htc.scene, "scene config (default: built in = configs/htc2022.json)");
+  bench_htc2022->add_option("--materials", bench_htc.materials, "materials JSON (default: built in)");
+  bench_htc2022->add_option("--arcs", bench_htc.arcs, "arcs in degrees (default 90 80 70 60 50 40 30)");
+  bench_htc2022->add_option("--starts", bench_htc.starts, "start angles in degrees (default 0 90 180 270)");
+  bench_htc2022->add_option("--objects", bench_htc.objects, "object ids (default: all found)");
+  bench_htc2022->add_flag("--quick", bench_htc.quick, "ta tb tc td at 90 60 30 degrees from 0, no test objects");
+  bench_htc2022->add_flag("--no-test", bench_htc.no_test, "skip the test objects");
+  bench_htc2022->add_option("--method", bench_htc.method, "categorical (default), sirt, dart, fbp");
+  bench_htc2022->add_option("--iterations", bench_htc.iterations, "iterations (overrides the scene)");
+  bench_htc2022->add_option("--beam-hardening", bench_htc.beam_hardening, "true/false (overrides the scene)");
+  bench_htc2022->add_option("--support", bench_htc.support, "true/false (overrides the scene)");
+
   CLI11_PARSE(app, argc, argv);
   spdlog::set_level(verbose ? spdlog::level::debug : spdlog::level::info);
   spdlog::set_pattern("%^[%l]%$ %v");
@@ -90,6 +132,9 @@ int main(int argc, char** argv) {
       run_live(live_cmd);
     }
     if (*replay) run_replay(replay_cmd);
+    if (*import_htc2022) run_import_htc2022(import_htc);
+    if (*calibrate) run_calibrate(calibrate_cmd);
+    if (*bench_htc2022) run_bench_htc2022(bench_htc);
     if (*scanner) run_scanner(scanner_cmd);
     if (*reconstruct) {
       rc.progress = !no_progress;

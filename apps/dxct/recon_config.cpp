@@ -114,11 +114,24 @@ ReconConfig parse_recon_config(const json& j) {
                  s.field("round_iterations", c.live.round_iterations)
                      .field("final_iterations", c.live.final_iterations);
                })
+      .section("preprocessing",
+               [&](Section& s) {
+                 std::vector<int64_t> crop{0, 0, 0, 0};
+                 s.field("crop", crop).field("bin", c.window.bin);
+                 if (crop.size() != 4) {
+                   throw std::invalid_argument("preprocessing.crop must be [row0, col0, rows, cols]");
+                 }
+                 c.window.row0 = crop[0];
+                 c.window.col0 = crop[1];
+                 c.window.rows = crop[2];
+                 c.window.cols = crop[3];
+               })
       .finish();
   recon::parse_projector_kind(c.projector);
   c.categorical.validate();
   if (c.sirt.iterations < 0) throw std::invalid_argument("sirt.iterations must be >= 0");
   c.dart.validate();
+  if (c.window.bin < 1 || c.window.bin > 64) throw std::invalid_argument("preprocessing.bin must be in [1, 64]");
   if (c.live.round_iterations < 1) throw std::invalid_argument("live.round_iterations must be >= 1");
   if (c.live.final_iterations < 0) throw std::invalid_argument("live.final_iterations must be >= 0");
   return c;
@@ -169,7 +182,10 @@ json to_json(const ReconConfig& c) {
                 {"seed", c.dart.seed}}},
               {"live",
                {{"round_iterations", c.live.round_iterations},
-                {"final_iterations", c.live.final_iterations}}}};
+                {"final_iterations", c.live.final_iterations}}},
+              {"preprocessing",
+               {{"crop", {c.window.row0, c.window.col0, c.window.rows, c.window.cols}},
+                {"bin", c.window.bin}}}};
 }
 
 }  // namespace dxct::apps

@@ -10,7 +10,10 @@
 //   "sirt": { "iterations" },
 //   "dart": { "sirt_start_iterations", "dart_iterations", "sirt_iterations",
 //             "free_probability", "smoothing", "seed" },
-//   "live": { "round_iterations", "final_iterations" }   (dxct live)
+//   "live": { "round_iterations", "final_iterations" },  (dxct live)
+//   "preprocessing": { "crop": [row0, col0, rows, cols], "bin" }
+//                   (detector window, preprocessing/detector_window.h;
+//                    rows/cols 0: to the edge; 2D: row0 0, rows 0)
 // }
 #pragma once
 
@@ -19,6 +22,7 @@
 
 #include <nlohmann/json_fwd.hpp>
 
+#include "preprocessing/detector_window.h"
 #include "recon/solvers/categorical_solver.h"
 #include "recon/solvers/dart_solver.h"
 #include "recon/solvers/sirt_solver.h"
@@ -38,6 +42,7 @@ struct ReconConfig {
   recon::SirtOptions sirt;
   recon::DartOptions dart;
   LiveConfig live;
+  preprocessing::DetectorWindow window;
 };
 
 ReconConfig parse_recon_config(const nlohmann::json& json);

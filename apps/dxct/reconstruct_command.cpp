@@ -44,6 +44,27 @@ double residual_of(const recon::Problem& p, const at::Tensor& labels) {
   return (p.weights * e * e).sum().item<double>();
 }
 
+// The config's detector crop and binning, view by view, as dxct live does.
+void apply_window(storage::Scan& scan, const preprocessing::DetectorWindow& window) {
+  auto& g = scan.header.geometry;
+  const auto size = preprocessing::windowed_size(window, g.rows, g.cols);
+  const size_t in = static_cast<size_t>(g.rows * g.cols);
+  std::vector<float> tau, weights, view_tau, view_weights, t, w;
+  for (int64_t k = 0; k < g.projection_count(); ++k) {
+    view_tau.assign(scan.tau.begin() + k * in, scan.tau.begin() + (k + 1) * in);
+    view_weights.assign(scan.weights.begin() + k * in, scan.weights.begin() + (k + 1) * in);
+    preprocessing::apply_window(window, g.rows, g.cols, view_tau, view_weights, t, w);
+    tau.insert(tau.end(), t.begin(), t.end());
+    weights.insert(weights.end(), w.begin(), w.end());
+    auto& v = g.vectors[static_cast<size_t>(k)];
+    v = preprocessing::windowed_vector(window, g.rows, g.cols, v);
+  }
+  scan.tau = std::move(tau);
+  scan.weights = std::move(weights);
+  g.rows = size.rows;
+  g.cols = size.cols;
+}
+
 }  // namespace
 
 void run_reconstruct(const ReconstructCommand& c) {
@@ -61,7 +82,8 @@ void run_reconstruct(const ReconstructCommand& c) {
     config.dart.dart_iterations = *c.iterations;
   }
 
-  const storage::Scan scan = storage::read_scan_folder(c.scan);
+  storage::Scan scan = storage::read_scan_folder(c.scan);
+  if (!config.window.is_identity()) apply_window(scan, config.window);
   const auto& h = scan.header;
   if (scan.invalid.total() > 0) {
     spdlog::warn("{} of {} detector pixels are invalid and left out of the loss ({} NaN/inf, {} "

@@ -1,6 +1,11 @@
 dxct_add_test(dxct_apps_tests
-  SOURCES test_recon_config.cpp test_commands.cpp test_live.cpp
+  SOURCES test_recon_config.cpp test_commands.cpp test_live.cpp test_live_monitor.cpp
   LIBS dxct_commands)
 # test_live.cpp runs the dxct binary as a child process (kill -9 and restart).
 add_dependencies(dxct_apps_tests dxct)
 target_compile_definitions(dxct_apps_tests PRIVATE DXCT_BINARY="$<TARGET_FILE:dxct>")
+# Measured data (issue 5): import htc2022, calibrate, bench-htc2022 on
+# synthetic .mat files written with libmatio.
+dxct_add_test(dxct_real_data_apps_tests
+  SOURCES test_real_data_commands.cpp
+  LIBS dxct_commands PkgConfig::MATIO)

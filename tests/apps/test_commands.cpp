@@ -70,6 +70,55 @@ TEST_F(Commands, ConeBeam3dWritesThreeSlices) {
     EXPECT_TRUE(fs::exists(r.out / f)) << f;
 }
 
+TEST_F(Commands, CroppedAndBinnedDetector) {
+  // A fan-beam detector three times finer than the voxels (216 pixels of
+  // 0.5 mm): binned by 3 and cropped to the object's shadow it is as good as
+  // a native 1.5 mm detector. Coarse features: a binned pixel averages the
+  // line integrals over its width, which the centre-ray model matches only
+  // away from edges.
+  PhantomCommand p;
+  p.out = dir_ / "phantom";
+  p.size = 48;
+  p.materials = 3;
+  p.geometry = "fan2d";
+  p.views = 24;
+  p.detector_cols = 216;
+  p.feature_scale = 4;
+  run_phantom(p);
+  auto tmpl = read_json(p.out / "scan.json");
+  for (auto& v : tmpl["geometry"]["vectors"]) {
+    v[4] = v[4].get<double>() / 3;
+    v[5] = v[5].get<double>() / 3;
+  }
+  std::ofstream(p.out / "scan.json") << tmpl.dump();
+  SimulateCommand sim;
+  sim.like = p.out;
+  sim.phantom = p.out / "labels.tif";
+  sim.out = dir_ / "scan";
+  run_simulate(sim);
+
+  const fs::path config = dir_ / "window.json";
+  std::ofstream(config) << R"({"preprocessing": {"crop": [0, 30, 0, 156], "bin": 3}})";
+  ReconstructCommand r;
+  r.scan = sim.out;
+  r.out = dir_ / "out";
+  r.config = config;
+  r.iterations = 400;
+  r.progress = false;
+  run_reconstruct(r);
+  EXPECT_GT(read_json(r.out / "summary.json")["accuracy"].get<double>(), 0.98);
+
+  std::ofstream(config) << R"({"preprocessing": {"crop": [0, 100, 0, 130]}})";
+  r.out = dir_ / "refused";
+  try {
+    run_reconstruct(r);
+    ADD_FAILURE() << "a crop wider than the detector was accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("preprocessing.crop"), std::string::npos) << e.what();
+  }
+  EXPECT_FALSE(fs::exists(r.out));
+}
+
 TEST_F(Commands, BadInputWritesNothing) {
   ReconstructCommand r;
   r.scan = dir_ / "missing";

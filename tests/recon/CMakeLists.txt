@@ -5,3 +5,8 @@ dxct_add_test(dxct_recon_tests
           test_differentiable_projection.cpp test_categorical_variants.cpp
           test_numerical_stability.cpp test_dart_solver.cpp
   LIBS dxct_recon)
+# Measured-data support (issue 5): MCC, disc support, masked projector,
+# material calibration.
+dxct_add_test(dxct_real_data_recon_tests
+  SOURCES test_mcc.cpp test_disc_support.cpp test_masked_projector.cpp test_material_calibration.cpp
+  LIBS dxct_recon)

@@ -1,0 +1,195 @@
+#include "apps/dxct/htc2022_scene.h"
+
+#include <chrono>
+#include <cmath>
+#include <fstream>
+#include <stdexcept>
+
+#include <ATen/ATen.h>
+#include <nlohmann/json.hpp>
+#include <spdlog/spdlog.h>
+
+#include "preprocessing/beam_hardening.h"
+#include "recon/projector/masked_projector.h"
+#include "recon/projector/projector.h"
+#include "recon/solvers/categorical_solver.h"
+#include "recon/solvers/dart_solver.h"
+#include "recon/solvers/fbp_solver.h"
+#include "recon/solvers/sirt_solver.h"
+
+namespace dxct::apps {
+
+namespace {
+
+using nlohmann::json;
+using Clock = std::chrono::steady_clock;
+
+template <class T>
+void read_key(const json& object, const char* where, const char* key, T& out) {
+  if (!object.contains(key)) return;
+  try {
+    out = object.at(key).get<T>();
+  } catch (const json::exception&) {
+    throw std::invalid_argument(std::string("scene key '") + where + key + "' has the wrong type");
+  }
+}
+
+void refuse_unknown(const json& object, const char* where, std::initializer_list<const char*> allowed) {
+  for (const auto& item : object.items()) {
+    bool ok = false;
+    std::string list;
+    for (const char* a : allowed) {
+      ok = ok || item.key() == a;
+      list += (list.empty() ? "" : ", ") + std::string(a);
+    }
+    if (!ok) {
+      throw std::invalid_argument(std::string("unknown scene key '") + where + item.key() +
+                                  "'; allowed keys: " + list);
+    }
+  }
+}
+
+}  // namespace
+
+ReconConfig htc2022_recon_defaults() {
+  ReconConfig c;
+  c.categorical.iterations = 300;
+  c.categorical.tv_weight = 0.05;
+  return c;
+}
+
+Htc2022Scene parse_htc2022_scene(const json& j) {
+  if (!j.is_object()) throw std::invalid_argument("the scene config must be a JSON object");
+  refuse_unknown(j, "", {"comment", "recon", "support", "beam_hardening"});
+  Htc2022Scene s;
+  // A "recon" section is a whole reconstruct config: the keys it leaves out
+  // take configs/default.json's values.
+  if (j.contains("recon")) s.recon = parse_recon_config(j["recon"]);
+  if (j.contains("support")) {
+    const json& p = j["support"];
+    if (!p.is_object()) throw std::invalid_argument("scene key 'support' must be an object");
+    refuse_unknown(p, "support.", {"enabled", "edge_tau", "margin_mm"});
+    read_key(p, "support.", "enabled", s.support);
+    read_key(p, "support.", "edge_tau", s.disc.edge_tau);
+    read_key(p, "support.", "margin_mm", s.support_margin_mm);
+    if (!(s.disc.edge_tau > 0)) throw std::invalid_argument("support.edge_tau must be > 0");
+    if (!std::isfinite(s.support_margin_mm)) throw std::invalid_argument("support.margin_mm must be finite");
+  }
+  read_key(j, "", "beam_hardening", s.beam_hardening);
+  return s;
+}
+
+Htc2022Scene load_htc2022_scene(const std::filesystem::path& path) {
+  std::ifstream in(path);
+  if (!in) throw std::invalid_argument("cannot open scene config '" + path.string() + "'");
+  json j;
+  try {
+    in >> j;
+    return parse_htc2022_scene(j);
+  } catch (const json::exception& e) {
+    throw std::invalid_argument("scene config '" + path.string() + "' is not valid JSON: " + e.what());
+  } catch (const std::invalid_argument& e) {
+    throw std::invalid_argument("scene config '" + path.string() + "': " + e.what());
+  }
+}
+
+json to_json(const Htc2022Scene& s) {
+  return json{{"recon", to_json(s.recon)},
+              {"support",
+               {{"enabled", s.support}, {"edge_tau", s.disc.edge_tau}, {"margin_mm", s.support_margin_mm}}},
+              {"beam_hardening", s.beam_hardening}};
+}
+
+std::vector<int64_t> arc_indices(const std::vector<double>& angles_deg, double start_deg, double arc_deg) {
+  std::vector<int64_t> out;
+  for (size_t i = 0; i < angles_deg.size(); ++i) {
+    if (angles_deg[i] >= start_deg - 1e-6 && angles_deg[i] <= start_deg + arc_deg + 1e-6) {
+      out.push_back(static_cast<int64_t>(i));
+    }
+  }
+  return out;
+}
+
+Htc2022Run reconstruct_htc2022(const storage::Htc2022Sinogram& data, const std::vector<int64_t>& indices,
+                               const storage::MaterialFile& materials, const Htc2022Scene& scene,
+                               const std::string& method, int64_t volume_size) {
+  if (indices.empty()) throw std::invalid_argument("no projections selected");
+  if (method != "categorical" && method != "sirt" && method != "dart" && method != "fbp") {
+    throw std::invalid_argument("unknown method '" + method + "'; use one of: categorical, sirt, dart, fbp");
+  }
+  if (scene.beam_hardening && materials.beam_hardening.empty()) {
+    throw std::invalid_argument("the scene asks for beam_hardening but the materials file has no "
+                                "beam_hardening.coefficients");
+  }
+  const auto t0 = Clock::now();
+  const storage::ScanHeader full = storage::htc2022_scan_header(data, materials.materials, volume_size);
+  const recon::ProjectionGeometry geometry = full.geometry.subset(indices);
+  const int64_t cols = data.detectors;
+  std::vector<float> tau(indices.size() * cols), weights(tau.size(), 1.0f);
+  for (size_t p = 0; p < indices.size(); ++p) {
+    for (int64_t j = 0; j < cols; ++j) {
+      const double v = data.sinogram[indices[p] * cols + j];
+      tau[p * cols + j] = static_cast<float>(v);
+      if (!std::isfinite(v)) weights[p * cols + j] = 0.0f;
+    }
+  }
+  if (scene.beam_hardening) preprocessing::linearize_beam_hardening(tau.data(), tau.size(), materials.beam_hardening);
+
+  recon::ProjectorOptions po;
+  po.kind = recon::parse_projector_kind(scene.recon.projector);
+  std::unique_ptr<recon::Projector> projector = recon::make_projector(geometry, full.volume, po);
+  Htc2022Run run;
+  std::vector<uint8_t> mask;
+  if (scene.support) {
+    std::vector<float> masked_tau = tau;
+    for (size_t i = 0; i < tau.size(); ++i) {
+      if (!(weights[i] > 0)) masked_tau[i] = 0.0f;
+    }
+    run.disc = recon::fit_disc_support(geometry, masked_tau, scene.disc);
+    mask = recon::disc_mask(full.volume, *run.disc, scene.support_margin_mm);
+    const at::Tensor m =
+        at::from_blob(mask.data(), {static_cast<int64_t>(mask.size())}, at::kByte).to(at::kFloat);
+    projector = std::make_unique<recon::MaskedProjector>(std::move(projector), m);
+    spdlog::debug("disc support: centre ({:.3f}, {:.3f}) mm, radius {:.3f} mm, {} edges, rms {:.3f} mm",
+                  run.disc->cx_mm, run.disc->cy_mm, run.disc->radius_mm, run.disc->edges, run.disc->rms_mm);
+  }
+  recon::Problem problem;
+  problem.projector = projector.get();
+  problem.tau = at::from_blob(tau.data(), {static_cast<int64_t>(tau.size())}, at::kFloat).clone();
+  problem.weights = at::from_blob(weights.data(), {static_cast<int64_t>(weights.size())}, at::kFloat).clone();
+  for (const auto& m : materials.materials) problem.mu_per_mm.push_back(m.mu_per_mm);
+  problem = recon::prepared(problem);
+
+  at::Tensor labels;
+  if (method == "categorical") {
+    recon::CategoricalSolver solver(problem, scene.recon.categorical);
+    const auto r = solver.run();
+    if (!r.finite) throw std::runtime_error("the categorical solver diverged (NaN/inf)");
+    labels = r.labels;
+    run.iterations = r.iterations;
+    run.mean_confidence = r.mean_confidence;
+  } else if (method == "sirt") {
+    recon::SirtSolver sirt(problem, scene.recon.sirt);
+    const auto r = sirt.run();
+    labels = r.labels;
+    run.iterations = r.iterations;
+  } else if (method == "dart") {
+    const auto r = recon::reconstruct_dart(problem, scene.recon.dart);
+    labels = r.labels;
+    run.iterations = r.iterations;
+  } else {
+    labels = recon::reconstruct_fbp(problem).labels;
+    run.iterations = 1;
+  }
+  const at::Tensor l = labels.to(at::kByte).contiguous().reshape({-1});
+  run.labels.assign(l.data_ptr<uint8_t>(), l.data_ptr<uint8_t>() + l.numel());
+  if (!mask.empty()) {
+    for (size_t i = 0; i < mask.size(); ++i) {
+      if (!mask[i]) run.labels[i] = 0;
+    }
+  }
+  run.seconds = std::chrono::duration<double>(Clock::now() - t0).count();
+  return run;
+}
+
+}  // namespace dxct::apps

@@ -1,0 +1,63 @@
+// The dxct commands for measured data (issue 5): import, calibrate and the
+// HTC2022 benchmark, callable in-process like those in commands.h. Each
+// throws std::exception with a message that names the problem.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <optional>
+#include <string>
+#include <vector>
+
+namespace dxct::apps {
+
+// dxct import htc2022 FILE.mat --out SCAN: a challenge sinogram
+// (CtDataFull / CtDataLimited) as a scan folder (docs/htc2022.md).
+struct ImportHtc2022Command {
+  std::filesystem::path input;
+  std::filesystem::path out;
+  std::optional<std::filesystem::path> truth;      // default: found by name
+  bool no_truth = false;                           // do not look for one
+  std::optional<std::filesystem::path> materials;  // default: built in
+  bool beam_hardening = false;
+  int64_t volume_size = 512;
+};
+void run_import_htc2022(const ImportHtc2022Command& command);
+
+// dxct calibrate SCAN... --out FILE.json: each material's mu by least
+// squares from scans with a known segmentation (truth), optionally a
+// beam-hardening polynomial fitted to the same scans (docs/calibration.md).
+struct CalibrateCommand {
+  std::vector<std::filesystem::path> scans;
+  std::filesystem::path out;
+  std::optional<int> beam_hardening_degree;  // fit tau_lin = sum c_k tau^k
+  bool fit_all = false;  // also fit label 0 (default: held at its given mu)
+  std::string projector = "auto";
+};
+void run_calibrate(const CalibrateCommand& command);
+
+// dxct bench-htc2022 DIR --out OUT: the HTC2022 limited-angle benchmark.
+// Training objects (htc2022_<id>_full.mat with their official
+// segmentations): the full 721-view sinogram subsampled to each arc (0.5
+// degree steps) from each start angle; test objects (htc2022_<id>_limited.mat):
+// their official limited sinograms. Scores MCC against the official
+// segmentation; writes OUT/results.csv, OUT/results.md and
+// OUT/images/<object>_<arc>_<start>.png (segmentation | truth | errors).
+struct BenchHtc2022Command {
+  std::filesystem::path data;  // a folder with training/ and test/, or the files
+  std::filesystem::path out;
+  std::optional<std::filesystem::path> scene;      // default: built in (configs/htc2022.json)
+  std::optional<std::filesystem::path> materials;  // default: built in
+  std::vector<double> arcs;    // default 90 80 70 60 50 40 30 (quick: 90 60 30)
+  std::vector<double> starts;  // default 0 90 180 270 (quick: 0)
+  std::vector<std::string> objects;  // default every object found (quick: ta tb tc td)
+  bool quick = false;
+  bool no_test = false;  // skip the test objects' limited sinograms
+  std::string method = "categorical";
+  std::optional<int> iterations;
+  std::optional<bool> beam_hardening;  // overrides the scene
+  std::optional<bool> support;         // overrides the scene
+};
+void run_bench_htc2022(const BenchHtc2022Command& command);
+
+}  // namespace dxct::apps

@@ -1,0 +1,117 @@
+#include "preprocessing/detector_window.h"
+
+#include <stdexcept>
+#include <string>
+
+#include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
+
+namespace dxct::preprocessing {
+
+namespace {
+
+struct Axis {
+  int64_t start = 0, kept = 0, binned = 0;
+};
+
+Axis axis_of(int64_t start, int64_t length, int bin, int64_t size, const char* name) {
+  if (start < 0 || length < 0) {
+    throw std::invalid_argument(std::string("preprocessing.crop ") + name + " start and length must be >= 0");
+  }
+  if (start >= size) {
+    throw std::invalid_argument(std::string("preprocessing.crop starts at ") + name + " " + std::to_string(start) +
+                                " but the detector has " + std::to_string(size) + " " + name);
+  }
+  Axis a;
+  a.start = start;
+  a.kept = length == 0 ? size - start : length;
+  if (start + a.kept > size) {
+    throw std::invalid_argument(std::string("preprocessing.crop ") + name + " " + std::to_string(a.kept) + " at " +
+                                std::to_string(start) + " exceeds the detector's " + std::to_string(size) + " " +
+                                name);
+  }
+  a.binned = a.kept / bin;
+  if (a.binned < 1) {
+    throw std::invalid_argument(std::string("preprocessing.bin ") + std::to_string(bin) + " is larger than the " +
+                                std::to_string(a.kept) + " kept " + name);
+  }
+  return a;
+}
+
+struct Axes {
+  Axis row, col;
+  int row_bin = 1, col_bin = 1;
+};
+
+Axes axes_of(const DetectorWindow& w, int64_t rows, int64_t cols) {
+  if (w.bin < 1 || w.bin > 64) throw std::invalid_argument("preprocessing.bin must be in [1, 64]");
+  Axes a;
+  a.col_bin = w.bin;
+  a.row_bin = rows == 1 ? 1 : w.bin;
+  if (rows == 1 && (w.row0 != 0 || (w.rows != 0 && w.rows != 1))) {
+    throw std::invalid_argument("a 2D detector has one row: crop only columns (row0 0, rows 0)");
+  }
+  a.row = axis_of(w.row0, w.rows, a.row_bin, rows, "rows");
+  a.col = axis_of(w.col0, w.cols, a.col_bin, cols, "columns");
+  return a;
+}
+
+}  // namespace
+
+WindowedDetector windowed_size(const DetectorWindow& window, int64_t rows, int64_t cols) {
+  const Axes a = axes_of(window, rows, cols);
+  return {a.row.binned, a.col.binned};
+}
+
+void apply_window(const DetectorWindow& window, int64_t rows, int64_t cols, const std::vector<float>& tau,
+                  const std::vector<float>& weights, std::vector<float>& tau_out,
+                  std::vector<float>& weights_out) {
+  const Axes a = axes_of(window, rows, cols);
+  if (static_cast<int64_t>(tau.size()) != rows * cols || weights.size() != tau.size()) {
+    throw std::invalid_argument("a view must have rows x cols values and as many weights");
+  }
+  const cv::Mat t(static_cast<int>(rows), static_cast<int>(cols), CV_32F, const_cast<float*>(tau.data()));
+  const cv::Mat w(static_cast<int>(rows), static_cast<int>(cols), CV_32F, const_cast<float*>(weights.data()));
+  const cv::Rect roi(static_cast<int>(a.col.start), static_cast<int>(a.row.start),
+                     static_cast<int>(a.col.binned * a.col_bin), static_cast<int>(a.row.binned * a.row_bin));
+  cv::Mat wt = t(roi).mul(w(roi));
+  cv::Mat wk = w(roi).clone();
+  const cv::Size binned(static_cast<int>(a.col.binned), static_cast<int>(a.row.binned));
+  if (a.col_bin > 1 || a.row_bin > 1) {
+    // INTER_AREA with an integer factor is the exact block mean.
+    cv::resize(wt, wt, binned, 0, 0, cv::INTER_AREA);
+    cv::resize(wk, wk, binned, 0, 0, cv::INTER_AREA);
+  }
+  tau_out.assign(static_cast<size_t>(binned.area()), 0.0f);
+  weights_out.assign(tau_out.size(), 0.0f);
+  for (int i = 0; i < binned.height; ++i)
+    for (int j = 0; j < binned.width; ++j) {
+      const float wsum = wk.at<float>(i, j);
+      const size_t k = static_cast<size_t>(i) * binned.width + j;
+      if (wsum > 0) {
+        tau_out[k] = wt.at<float>(i, j) / wsum;
+        weights_out[k] = wsum;
+      }
+    }
+}
+
+recon::ProjectionVector windowed_vector(const DetectorWindow& window, int64_t rows, int64_t cols,
+                                        const recon::ProjectionVector& v) {
+  const Axes a = axes_of(window, rows, cols);
+  // Old pixel index (fractional) of the new grid's centre, relative to the
+  // old centre.
+  auto shift = [](const Axis& x, int bin, int64_t size) {
+    return static_cast<double>(x.start) + 0.5 * static_cast<double>(x.binned * bin - 1) -
+           0.5 * static_cast<double>(size - 1);
+  };
+  const double du = shift(a.col, a.col_bin, cols), dv = shift(a.row, a.row_bin, rows);
+  recon::ProjectionVector out = v;
+  for (int d = 0; d < 3; ++d) {
+    out[3 + d] = v[3 + d] + du * v[6 + d] + dv * v[9 + d];
+    out[6 + d] = v[6 + d] * a.col_bin;
+    out[9 + d] = v[9 + d] * a.row_bin;
+  }
+  return out;
+}
+
+}  // namespace dxct::preprocessing

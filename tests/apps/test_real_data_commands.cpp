@@ -1,0 +1,243 @@
+// import htc2022, calibrate and bench-htc2022 end to end, in-process, on a
+// small synthetic challenge folder written with libmatio in the challenge's
+// layout (no file from outside the repository): a disc with two holes whose
+// sinogram our projector renders in the importer's geometry, stored
+// column-major as MATLAB does; plus negative optical depths and unevenly
+// spaced angles.
+#include <cmath>
+#include <cstdlib>
+#include <fstream>
+#include <sstream>
+
+#include <ATen/ATen.h>
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+#include "apps/dxct/commands.h"
+#include "apps/dxct/htc2022_scene.h"
+#include "apps/dxct/real_data_commands.h"
+#include "recon/metrics/mcc.h"
+#include "recon/projector/projector.h"
+#include "storage/scan_folder.h"
+#include "tests/support/htc2022_mat_writer.h"
+#include "tests/support/temp_dir_test.h"
+
+namespace dxct::apps {
+namespace {
+
+namespace fs = std::filesystem;
+using test_support::HtcMat;
+
+constexpr int64_t kN = 40;     // grid
+constexpr int64_t kDet = 48;   // detector bins (covers the grid)
+constexpr double kMu = 0.0327;
+
+std::vector<uint8_t> phantom() {
+  std::vector<uint8_t> l(kN * kN, 0);
+  for (int64_t i = 0; i < kN; ++i)
+    for (int64_t j = 0; j < kN; ++j) {
+      const double x = j - (kN - 1) / 2.0, y = (kN - 1) / 2.0 - i;
+      if (x * x + y * y < 17.0 * 17.0) l[i * kN + j] = 1;
+      if (std::hypot(x - 6, y - 5) < 4.5) l[i * kN + j] = 0;   // upper right hole
+      if (std::abs(x + 7) < 3 && std::abs(y + 4) < 6) l[i * kN + j] = 0;  // lower left slot
+    }
+  return l;
+}
+
+// Renders the phantom in the geometry the importer derives from `m`.
+std::vector<double> render(const HtcMat& m, const std::vector<double>& angles, const std::vector<uint8_t>& labels,
+                           double air_offset) {
+  storage::Htc2022Sinogram d;
+  d.angles = static_cast<int64_t>(angles.size());
+  d.detectors = kDet;
+  d.angles_deg = angles;
+  d.source_origin_mm = m.parameters.at("distanceSourceOrigin").row_major[0];
+  d.source_detector_mm = m.parameters.at("distanceSourceDetector").row_major[0];
+  d.magnification = m.parameters.at("geometricMagnification").row_major[0];
+  d.effective_pixel_mm = m.parameters.at("effectivePixelSizePost").row_major[0];
+  const auto h = storage::htc2022_scan_header(d, storage::htc2022_builtin_materials().materials, kN);
+  const auto p = recon::make_projector(h.geometry, h.volume);
+  std::vector<float> x(labels.size());
+  for (size_t i = 0; i < x.size(); ++i) x[i] = labels[i] ? static_cast<float>(kMu) : 0.0f;
+  const at::Tensor tau = p->forward(at::tensor(x)).reshape({-1}).contiguous();
+  std::vector<double> out(tau.numel());
+  for (int64_t i = 0; i < tau.numel(); ++i) {
+    const double t = tau[i].item<float>();
+    out[i] = t > 0 ? t : air_offset;  // the real data dips below 0 next to the object
+  }
+  return out;
+}
+
+class RealDataCommands : public test_support::TempDirTest {
+ protected:
+  void SetUp() override {
+    TempDirTest::SetUp();
+    fs::create_directories(dir_ / "training");
+    fs::create_directories(dir_ / "test");
+    labels_ = phantom();
+    for (double a = 0; a <= 360 + 1e-9; a += 2) full_angles_.push_back(a);
+    HtcMat full = HtcMat::valid(static_cast<int64_t>(full_angles_.size()), kDet, full_angles_);
+    full.top["sinogram"] = test_support::MatValue::matrix(full_angles_.size(), kDet,
+                                                          render(full, full_angles_, labels_, -0.004));
+    full.write(dir_ / "training" / "htc2022_syn_full.mat");
+    test_support::write_mat_labels(dir_ / "training" / "htc2022_syn_full_recon_fbp_seg.mat", "reconFullFbpSeg",
+                                   kN, kN, labels_);
+    std::vector<double> limited;
+    for (double a = 10; a <= 70 + 1e-9; a += 2) limited.push_back(a);
+    HtcMat lim = HtcMat::valid(static_cast<int64_t>(limited.size()), kDet, limited);
+    lim.struct_name = "CtDataLimited";
+    lim.top["sinogram"] = test_support::MatValue::matrix(limited.size(), kDet, render(lim, limited, labels_, -0.004));
+    lim.write(dir_ / "test" / "htc2022_01x_limited.mat");
+    test_support::write_mat_labels(dir_ / "test" / "htc2022_01x_recon_fbp_seg.mat", "reconFullFbpSeg", kN, kN,
+                                   labels_);
+  }
+
+  static nlohmann::json read_json(const fs::path& path) {
+    std::ifstream in(path);
+    return nlohmann::json::parse(in);
+  }
+
+  std::vector<uint8_t> labels_;
+  std::vector<double> full_angles_;
+};
+
+TEST_F(RealDataCommands, ImportThenFbpMatchesTheSegmentation) {
+  ImportHtc2022Command imp;
+  imp.input = dir_ / "training" / "htc2022_syn_full.mat";
+  imp.out = dir_ / "scan";
+  imp.volume_size = kN;
+  run_import_htc2022(imp);
+  const storage::Scan scan = storage::read_scan_folder(imp.out);
+  EXPECT_EQ(scan.truth, labels_);  // found by name, rows and columns as MATLAB's
+  EXPECT_EQ(scan.header.geometry.projection_count(), static_cast<int64_t>(full_angles_.size()));
+  ReconstructCommand r;
+  r.scan = imp.out;
+  r.out = dir_ / "fbp";
+  r.method = "fbp";
+  r.progress = false;
+  run_reconstruct(r);
+  EXPECT_GT(read_json(r.out / "summary.json")["accuracy"].get<double>(), 0.95);
+  // Negative optical depths through the categorical solver: finite, accurate.
+  r.out = dir_ / "cat";
+  r.method = "categorical";
+  r.iterations = 150;
+  run_reconstruct(r);
+  EXPECT_GT(read_json(r.out / "summary.json")["accuracy"].get<double>(), 0.97);
+
+  imp.out = dir_ / "bad";
+  imp.input = dir_ / "missing.mat";
+  EXPECT_ANY_THROW(run_import_htc2022(imp));
+  EXPECT_FALSE(fs::exists(imp.out / "scan.json"));
+}
+
+TEST_F(RealDataCommands, CalibrateRecoversMuAndALinearBeam) {
+  ImportHtc2022Command imp;
+  imp.input = dir_ / "training" / "htc2022_syn_full.mat";
+  imp.out = dir_ / "scan";
+  imp.volume_size = kN;
+  run_import_htc2022(imp);
+  CalibrateCommand cal;
+  cal.scans = {imp.out};
+  cal.out = dir_ / "materials.json";
+  cal.beam_hardening_degree = 2;
+  run_calibrate(cal);
+  const auto file = storage::read_material_file(cal.out);
+  EXPECT_DOUBLE_EQ(file.materials[0].mu_per_mm, 0.0);
+  EXPECT_NEAR(file.materials[1].mu_per_mm, kMu, 0.002 * kMu);
+  ASSERT_EQ(file.beam_hardening.size(), 2u);
+  // The synthetic beam is linear: the polynomial is close to the identity
+  // over the data's range (tau up to about 0.16).
+  for (const double t : {0.05, 0.1, 0.15}) {
+    EXPECT_NEAR(file.beam_hardening[0] * t + file.beam_hardening[1] * t * t, t, 0.02 * t);
+  }
+  // Importing with the calibrated file and its linearization.
+  imp.out = dir_ / "scan_bh";
+  imp.materials = cal.out;
+  imp.beam_hardening = true;
+  run_import_htc2022(imp);
+  EXPECT_NEAR(storage::read_scan_folder(imp.out).header.materials[1].mu_per_mm, kMu, 0.002 * kMu);
+  // A scan without truth cannot calibrate.
+  imp.out = dir_ / "no_truth";
+  imp.no_truth = true;
+  run_import_htc2022(imp);
+  cal.scans = {imp.out};
+  EXPECT_THROW(run_calibrate(cal), std::invalid_argument);
+}
+
+TEST_F(RealDataCommands, BenchScoresTrainingArcsAndTestObjects) {
+  BenchHtc2022Command b;
+  b.data = dir_;
+  b.out = dir_ / "bench";
+  b.arcs = {90};
+  b.starts = {0, 180};
+  b.iterations = 150;
+  b.beam_hardening = false;  // the synthetic beam is monochromatic
+  run_bench_htc2022(b);
+  std::ifstream csv(b.out / "results.csv");
+  std::string header, line;
+  std::getline(csv, header);
+  EXPECT_EQ(header.rfind("object,set,arc_deg,start_deg,views,method,mcc", 0), 0u);
+  int rows = 0;
+  while (std::getline(csv, line)) {
+    ++rows;
+    std::stringstream s(line);
+    std::vector<std::string> cells;
+    for (std::string c; std::getline(s, c, ',');) cells.push_back(c);
+    ASSERT_GE(cells.size(), 7u);
+    EXPECT_GT(std::stod(cells[6]), 0.8) << line;
+    if (cells[0] == "01x") {
+      EXPECT_EQ(cells[1], "test");
+      EXPECT_EQ(cells[2], "60.0");  // the official limited arc, 10..70
+      EXPECT_EQ(cells[4], "31");
+    } else {
+      EXPECT_EQ(cells[4], "46");  // 0.. 90 in 2 degree steps
+    }
+  }
+  EXPECT_EQ(rows, 3);
+  EXPECT_TRUE(fs::exists(b.out / "results.md"));
+  EXPECT_TRUE(fs::exists(b.out / "images" / "syn_090_000.png"));
+  EXPECT_TRUE(fs::exists(b.out / "images" / "syn_090_180.png"));
+  EXPECT_TRUE(fs::exists(b.out / "images" / "01x_060_010.png"));
+
+  b.objects = {"nope"};
+  EXPECT_THROW(run_bench_htc2022(b), std::invalid_argument);
+}
+
+TEST_F(RealDataCommands, UnevenAnglesAndNegativeDepths) {
+  const std::vector<double> angles{0, 3, 4, 11, 30, 31, 32, 47, 60, 75, 88, 90, 91.5, 140, 200, 201, 290};
+  HtcMat m = HtcMat::valid(static_cast<int64_t>(angles.size()), kDet, angles);
+  auto sino = render(m, angles, labels_, -0.01);
+  m.top["sinogram"] = test_support::MatValue::matrix(angles.size(), kDet, sino);
+  m.write(dir_ / "uneven.mat");
+  const auto data = storage::read_htc2022_sinogram(dir_ / "uneven.mat");
+  std::vector<int64_t> all(angles.size());
+  for (size_t i = 0; i < all.size(); ++i) all[i] = static_cast<int64_t>(i);
+  Htc2022Scene scene;
+  scene.recon.categorical.iterations = 100;
+  scene.beam_hardening = false;
+  for (const std::string method : {"categorical", "sirt", "fbp"}) {
+    const auto run = reconstruct_htc2022(data, all, storage::htc2022_builtin_materials(), scene, method, kN);
+    ASSERT_EQ(run.labels.size(), labels_.size());
+    EXPECT_TRUE(std::isfinite(recon::matthews_correlation(run.labels, labels_))) << method;
+    if (method == "categorical") {
+      EXPECT_GT(recon::matthews_correlation(run.labels, labels_), 0.8);
+      ASSERT_TRUE(run.disc.has_value());
+      EXPECT_NEAR(run.disc->radius_mm, 17.0 * data.effective_pixel_mm, 2 * data.effective_pixel_mm);
+    }
+  }
+  EXPECT_EQ(arc_indices(angles, 30, 2), (std::vector<int64_t>{4, 5, 6}));
+}
+
+TEST_F(RealDataCommands, SceneConfigShippedEqualsBuiltIn) {
+  const char* source = std::getenv("DXCT_SOURCE_DIR");
+  ASSERT_NE(source, nullptr);
+  const Htc2022Scene shipped = load_htc2022_scene(fs::path(source) / "configs/htc2022.json");
+  EXPECT_EQ(to_json(shipped), to_json(Htc2022Scene{}));
+  EXPECT_THROW(parse_htc2022_scene(nlohmann::json{{"suport", {}}}), std::invalid_argument);
+  EXPECT_THROW(parse_htc2022_scene(nlohmann::json{{"support", {{"edge_tau", -1}}}}), std::invalid_argument);
+  EXPECT_THROW(parse_htc2022_scene(nlohmann::json{{"recon", {{"categorical", {{"tv_weight", "x"}}}}}}),
+               std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace dxct::apps

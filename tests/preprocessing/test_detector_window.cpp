@@ -1,0 +1,98 @@
+#include "preprocessing/detector_window.h"
+
+#include <cmath>
+
+#include <gtest/gtest.h>
+
+namespace dxct::preprocessing {
+namespace {
+
+using recon::ProjectionVector;
+
+// Centre of detector pixel (i, j) per the scan format's convention.
+std::array<double, 3> pixel_centre(const ProjectionVector& v, int64_t rows, int64_t cols, double i, double j) {
+  std::array<double, 3> p{};
+  for (int d = 0; d < 3; ++d) {
+    p[d] = v[3 + d] + (j - 0.5 * (cols - 1)) * v[6 + d] + (i - 0.5 * (rows - 1)) * v[9 + d];
+  }
+  return p;
+}
+
+const ProjectionVector kCone{0, -100, 0, 3, 50, -2, 0.9, 0.1, 0, 0, 0.2, 1.1};
+
+TEST(DetectorWindow, WindowedPixelsSitAtTheCentreOfTheirBlocks) {
+  DetectorWindow w;
+  w.row0 = 1;
+  w.col0 = 3;
+  w.rows = 7;   // 3 blocks of 2, one row dropped
+  w.cols = 10;  // 5 blocks
+  w.bin = 2;
+  const auto size = windowed_size(w, 12, 16);
+  EXPECT_EQ(size.rows, 3);
+  EXPECT_EQ(size.cols, 5);
+  const ProjectionVector nv = windowed_vector(w, 12, 16, kCone);
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 5; ++j) {
+      const auto now = pixel_centre(nv, 3, 5, i, j);
+      const auto block = pixel_centre(kCone, 12, 16, 1 + 2 * i + 0.5, 3 + 2 * j + 0.5);
+      for (int d = 0; d < 3; ++d) EXPECT_NEAR(now[d], block[d], 1e-12);
+    }
+}
+
+TEST(DetectorWindow, BinningAveragesValidPixels) {
+  DetectorWindow w;
+  w.bin = 2;
+  const std::vector<float> tau{1, 3, 5, 7, 2, 4};
+  const std::vector<float> weights{1, 1, 1, 0, 0, 0};
+  std::vector<float> t, wt;
+  apply_window(w, 1, 6, tau, weights, t, wt);
+  ASSERT_EQ(t.size(), 3u);
+  EXPECT_FLOAT_EQ(t[0], 2.0f);
+  EXPECT_FLOAT_EQ(wt[0], 1.0f);
+  EXPECT_FLOAT_EQ(t[1], 5.0f);  // only the valid pixel counts...
+  EXPECT_FLOAT_EQ(wt[1], 0.5f);  // ...with half the weight
+  EXPECT_FLOAT_EQ(t[2], 0.0f);  // nothing valid: left out
+  EXPECT_FLOAT_EQ(wt[2], 0.0f);
+}
+
+TEST(DetectorWindow, CropKeepsValuesAndRays) {
+  DetectorWindow w;
+  w.col0 = 2;
+  w.cols = 3;
+  std::vector<float> tau(8), weights(8, 1.0f), t, wt;
+  for (int j = 0; j < 8; ++j) tau[j] = static_cast<float>(j);
+  apply_window(w, 1, 8, tau, weights, t, wt);
+  EXPECT_EQ(t, (std::vector<float>{2, 3, 4}));
+  const ProjectionVector fan{0, -50, 0, 0, 30, 0, 1.5, 0, 0, 0, 0, 1};  // a fan2d vector
+  const ProjectionVector nv = windowed_vector(w, 1, 8, fan);
+  for (int j = 0; j < 3; ++j) {
+    const auto now = pixel_centre(nv, 1, 3, 0, j), old = pixel_centre(fan, 1, 8, 0, 2 + j);
+    for (int d = 0; d < 3; ++d) EXPECT_NEAR(now[d], old[d], 1e-12);
+  }
+  EXPECT_TRUE(DetectorWindow{}.is_identity());
+  EXPECT_FALSE(w.is_identity());
+}
+
+TEST(DetectorWindow, RefusesWindowsThatDoNotFit) {
+  DetectorWindow w;
+  w.col0 = 10;
+  w.cols = 600;
+  EXPECT_THROW(windowed_size(w, 1, 560), std::invalid_argument);
+  w = {};
+  w.col0 = 560;
+  EXPECT_THROW(windowed_size(w, 1, 560), std::invalid_argument);
+  w = {};
+  w.bin = 8;
+  EXPECT_THROW(windowed_size(w, 1, 7), std::invalid_argument);
+  w = {};
+  w.rows = 2;
+  EXPECT_THROW(windowed_size(w, 1, 7), std::invalid_argument);
+  w = {};
+  w.bin = 0;
+  EXPECT_THROW(windowed_size(w, 4, 4), std::invalid_argument);
+  std::vector<float> t, wt;
+  EXPECT_THROW(apply_window(DetectorWindow{}, 2, 2, {1, 2, 3}, {1, 1, 1}, t, wt), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace dxct::preprocessing
