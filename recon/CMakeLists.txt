@@ -20,6 +20,12 @@ add_library(dxct_recon
   solvers/categorical_solver.cpp
   solvers/fbp_solver.cpp
   solvers/dart_solver.cpp
+  solvers/baseline_support.cpp
+  solvers/tvr_dart_solver.cpp
+  solvers/continuous_rounding_solver.cpp
+  solvers/entropy_relaxation_solver.cpp
+  solvers/gumbel_softmax_solver.cpp
+  solvers/continuous_multilabeling_solver.cpp
   projector/masked_projector.cpp
   calibration/material_calibration.cpp)
 target_include_directories(dxct_recon PUBLIC ${PROJECT_SOURCE_DIR})

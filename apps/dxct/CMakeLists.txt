@@ -6,6 +6,11 @@ add_library(dxct_commands
   progress_bar.cpp
   phantom_command.cpp
   simulate_command.cpp
+  methods.cpp
+  bench_scenes.cpp
+  plots.cpp
+  bench_command.cpp
+  tune_command.cpp
   reconstruct_command.cpp
   live_command.cpp
   replay_command.cpp

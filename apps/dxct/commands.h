@@ -10,6 +10,7 @@
 #include <optional>
 #include <string>
 #include <utility>
+#include <vector>
 
 namespace dxct::apps {
 
@@ -101,6 +102,49 @@ struct ScannerCommand {
   uint64_t seed = 0;
 };
 void run_scanner(const ScannerCommand& command);
+
+// dxct bench: the paper's comparisons on simulated scenes at CPU scale
+// (docs/bench.md): Fig. 7 (accuracy against projections for full360,
+// limited120, limited90 and poisson, 2D and 3D), Fig. 11 (accuracy against
+// time, 120 degrees), Fig. 4j (the formulations), Fig. 5 (simplex strategies
+// x optimizers against iteration). Writes DIR/results.csv (scenario, method,
+// n_proj, accuracy, mean_iou, seconds, ...), DIR/results.md, PNG plots and
+// DIR/convergence.csv. --quick: smaller grids and fewer counts (minutes).
+struct BenchCommand {
+  std::filesystem::path out;
+  bool quick = false;
+  std::vector<std::string> figures{"7", "11", "4", "5"};
+  std::vector<std::string> methods{"categorical", "sirt", "dart"};
+  std::vector<int> dims{2, 3};
+  std::optional<std::filesystem::path> config;
+  uint64_t seed = 101;  // phantom seed (the defaults were tuned on others)
+  // Overrides of the plan (--quick or full): grid sizes and projection counts.
+  std::optional<int64_t> size_2d, size_3d;
+  std::vector<int> views_2d, views_3d;
+  std::optional<int> fig5_iterations;
+  std::string command_line;  // recorded in results.md
+};
+void run_bench(const BenchCommand& command);
+
+// dxct tune: random search (log-uniform where a parameter spans decades)
+// with successive halving (a quarter, half, then the full iteration budget;
+// the better half survives each stage) over one method's hyperparameters, on
+// limited-angle phantoms with seeds other than the bench's. Writes the best
+// config (every section, ready for --config) to --out.
+struct TuneCommand {
+  std::string method = "categorical";
+  std::filesystem::path out;
+  std::optional<std::filesystem::path> config;  // the base (default: built in)
+  std::optional<std::filesystem::path> log;     // every evaluation, JSON
+  std::string scenario = "limited120";
+  int64_t size = 96;
+  int materials = 6;
+  int views = 45;
+  std::vector<uint64_t> seeds{1, 2};
+  int candidates = 12;
+  uint64_t search_seed = 0;
+};
+void run_tune(const TuneCommand& command);
 
 // "host:port" -> (host, port); throws std::invalid_argument naming the format.
 std::pair<std::string, uint16_t> parse_endpoint(const std::string& text, bool allow_port_zero);

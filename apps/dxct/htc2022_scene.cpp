@@ -54,13 +54,14 @@ void refuse_unknown(const json& object, const char* where, std::initializer_list
 ReconConfig htc2022_recon_defaults() {
   ReconConfig c;
   c.categorical.iterations = 300;
-  c.categorical.tv_weight = 0.05;
+  c.categorical.tv_weight = 4.0;
+  c.categorical.learning_rate = 0.2;
   return c;
 }
 
 Htc2022Scene parse_htc2022_scene(const json& j) {
   if (!j.is_object()) throw std::invalid_argument("the scene config must be a JSON object");
-  refuse_unknown(j, "", {"comment", "recon", "support", "beam_hardening"});
+  refuse_unknown(j, "", {"comment", "recon", "support", "beam_hardening", "init", "init_fill"});
   Htc2022Scene s;
   // A "recon" section is a whole reconstruct config: the keys it leaves out
   // take configs/default.json's values.
@@ -76,6 +77,15 @@ Htc2022Scene parse_htc2022_scene(const json& j) {
     if (!std::isfinite(s.support_margin_mm)) throw std::invalid_argument("support.margin_mm must be finite");
   }
   read_key(j, "", "beam_hardening", s.beam_hardening);
+  read_key(j, "", "init", s.init);
+  read_key(j, "", "init_fill", s.init_fill);
+  if (s.init != "sirt" && s.init != "support") {
+    throw std::invalid_argument("unknown scene init '" + s.init + "'; use one of: sirt, support");
+  }
+  if (s.init == "support" && !s.support) {
+    throw std::invalid_argument("scene init 'support' needs support.enabled");
+  }
+  if (!(s.init_fill >= 0 && s.init_fill <= 1)) throw std::invalid_argument("init_fill must be in [0, 1]");
   return s;
 }
 
@@ -97,7 +107,9 @@ json to_json(const Htc2022Scene& s) {
   return json{{"recon", to_json(s.recon)},
               {"support",
                {{"enabled", s.support}, {"edge_tau", s.disc.edge_tau}, {"margin_mm", s.support_margin_mm}}},
-              {"beam_hardening", s.beam_hardening}};
+              {"beam_hardening", s.beam_hardening},
+              {"init", s.init},
+              {"init_fill", s.init_fill}};
 }
 
 std::vector<int64_t> arc_indices(const std::vector<double>& angles_deg, double start_deg, double arc_deg) {
@@ -162,7 +174,22 @@ Htc2022Run reconstruct_htc2022(const storage::Htc2022Sinogram& data, const std::
 
   at::Tensor labels;
   if (method == "categorical") {
-    recon::CategoricalSolver solver(problem, scene.recon.categorical);
+    recon::CategoricalOptions options = scene.recon.categorical;
+    // init "support" without a support (--support false) falls back to the
+    // solver's own start.
+    const bool fill_support = scene.init == "support" && !mask.empty();
+    if (fill_support) options.init = recon::InitKind::uniform;  // replaced below
+    recon::CategoricalSolver solver(problem, options);
+    if (fill_support) {
+      const int64_t m = static_cast<int64_t>(problem.mu_per_mm.size());
+      at::Tensor theta = at::zeros({static_cast<int64_t>(mask.size()), m}, at::kFloat);
+      const at::Tensor inside =
+          at::from_blob(mask.data(), {static_cast<int64_t>(mask.size())}, at::kByte).to(at::kBool);
+      theta.select(1, 0).fill_(1.0f);
+      theta.index_put_({inside, 0}, static_cast<float>(1.0 - scene.init_fill));
+      theta.index_put_({inside, m - 1}, static_cast<float>(scene.init_fill));
+      solver.set_theta(theta);
+    }
     const auto r = solver.run();
     if (!r.finite) throw std::runtime_error("the categorical solver diverged (NaN/inf)");
     labels = r.labels;

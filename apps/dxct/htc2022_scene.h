@@ -8,8 +8,11 @@
 //   "support": { "enabled": true,  fit the disc outline to the data and fix
 //                "edge_tau": 0.05, the voxels outside it (plus margin_mm)
 //                "margin_mm": 0.5 }  to air (recon/priors/disc_support.h)
-//   "beam_hardening": true         linearize tau with the materials file's
+//   "beam_hardening": true,        linearize tau with the materials file's
 //                                  polynomial (preprocessing/beam_hardening.h)
+//   "init": "sirt" | "support",    categorical start: the solver's own (SIRT,
+//   "init_fill": 0.5               per recon) or theta(last material) =
+//                                  init_fill inside the support, air outside
 // }
 // Every key is optional; unknown keys are refused.
 #pragma once
@@ -36,8 +39,10 @@ struct Htc2022Scene {
   ReconConfig recon = htc2022_recon_defaults();
   bool support = true;
   recon::DiscFitOptions disc;
-  double support_margin_mm = 0.5;
+  double support_margin_mm = 0.0;
   bool beam_hardening = true;
+  std::string init = "support";  // or "sirt"
+  double init_fill = 1.0;
 };
 
 Htc2022Scene parse_htc2022_scene(const nlohmann::json& json);

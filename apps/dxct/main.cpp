@@ -121,6 +121,35 @@ int main(int argc, char** argv) {
   bench_htc2022->add_option("--beam-hardening", bench_htc.beam_hardening, "true/false (overrides the scene)");
   bench_htc2022->add_option("--support", bench_htc.support, "true/false (overrides the scene)");
 
+  BenchCommand bench_cmd;
+  auto* bench = app.add_subcommand("bench", "the paper's comparisons on simulated scenes (docs/bench.md)");
+  bench->add_option("--out", bench_cmd.out, "output folder (results.csv, results.md, PNG plots)")->required();
+  bench->add_flag("--quick", bench_cmd.quick, "smaller grids and fewer projection counts (minutes)");
+  bench->add_option("--figure", bench_cmd.figures, "figures to make: 4, 5, 7, 11 (default all)");
+  bench->add_option("--methods", bench_cmd.methods, "methods of Fig. 7 and 11 (default categorical sirt dart)");
+  bench->add_option("--dims", bench_cmd.dims, "2 and/or 3 (default both)");
+  bench->add_option("--config", bench_cmd.config, "JSON config for every method (default: configs/default.json)");
+  bench->add_option("--seed", bench_cmd.seed, "phantom seed");
+  bench->add_option("--size", bench_cmd.size_2d, "2D grid size (overrides the plan)");
+  bench->add_option("--size-3d", bench_cmd.size_3d, "3D grid size (overrides the plan)");
+  bench->add_option("--views", bench_cmd.views_2d, "2D projection counts (overrides the plan)");
+  bench->add_option("--views-3d", bench_cmd.views_3d, "3D projection counts (overrides the plan)");
+  bench->add_option("--fig5-iterations", bench_cmd.fig5_iterations, "iterations of Fig. 5");
+
+  TuneCommand tune_cmd;
+  auto* tune = app.add_subcommand("tune", "search a method's hyperparameters on limited-angle phantoms");
+  tune->add_option("--method", tune_cmd.method, "categorical (default), dart, sirt");
+  tune->add_option("--out", tune_cmd.out, "config JSON to write (e.g. configs/tuned.json)")->required();
+  tune->add_option("--config", tune_cmd.config, "base config (default: built in)");
+  tune->add_option("--log", tune_cmd.log, "write every evaluation to this JSON file");
+  tune->add_option("--scenario", tune_cmd.scenario, "full360, limited120 (default), limited90, poisson");
+  tune->add_option("--size", tune_cmd.size, "2D grid size (default 96)");
+  tune->add_option("--materials", tune_cmd.materials, "materials of the phantoms (default 6)");
+  tune->add_option("--views", tune_cmd.views, "projections (default 45)");
+  tune->add_option("--seeds", tune_cmd.seeds, "phantom seeds (default 1 2)");
+  tune->add_option("--candidates", tune_cmd.candidates, "random candidates of the first stage (default 12)");
+  tune->add_option("--search-seed", tune_cmd.search_seed, "seed of the random search");
+
   CLI11_PARSE(app, argc, argv);
   spdlog::set_level(verbose ? spdlog::level::debug : spdlog::level::info);
   spdlog::set_pattern("%^[%l]%$ %v");
@@ -132,6 +161,11 @@ int main(int argc, char** argv) {
       run_live(live_cmd);
     }
     if (*replay) run_replay(replay_cmd);
+    if (*tune) run_tune(tune_cmd);
+    if (*bench) {
+      for (int i = 0; i < argc; ++i) bench_cmd.command_line += (i ? " " : "") + std::string(i ? argv[i] : "dxct");
+      run_bench(bench_cmd);
+    }
     if (*import_htc2022) run_import_htc2022(import_htc);
     if (*calibrate) run_calibrate(calibrate_cmd);
     if (*bench_htc2022) run_bench_htc2022(bench_htc);

@@ -96,7 +96,8 @@ ReconConfig parse_recon_config(const json& j) {
                      .choice("gradient", o.gradient, recon::parse_gradient)
                      .choice("simplex", o.simplex, recon::parse_simplex_method)
                      .choice("optimizer", o.optimizer, recon::parse_optimizer)
-                     .choice("init", o.init, recon::parse_init);
+                     .choice("init", o.init, recon::parse_init)
+                     .choice("normalization", o.normalization, recon::parse_normalization);
                })
       .section("sirt", [&](Section& s) { s.field("iterations", c.sirt.iterations); })
       .section("dart",
@@ -171,6 +172,7 @@ json to_json(const ReconConfig& c) {
                 {"momentum", o.momentum},
                 {"init", recon::to_string(o.init)},
                 {"init_sirt_iterations", o.init_sirt_iterations},
+                {"normalization", recon::to_string(o.normalization)},
                 {"seed", o.seed}}},
               {"sirt", {{"iterations", c.sirt.iterations}}},
               {"dart",

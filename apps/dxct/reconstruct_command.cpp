@@ -7,15 +7,12 @@
 #include <spdlog/spdlog.h>
 
 #include "apps/dxct/commands.h"
+#include "apps/dxct/methods.h"
 #include "apps/dxct/outputs.h"
 #include "apps/dxct/progress_bar.h"
 #include "apps/dxct/recon_config.h"
 #include "recon/metrics/metrics.h"
 #include "recon/projector/projector.h"
-#include "recon/solvers/categorical_solver.h"
-#include "recon/solvers/dart_solver.h"
-#include "recon/solvers/fbp_solver.h"
-#include "recon/solvers/sirt_solver.h"
 #include "storage/atomic_file.h"
 #include "storage/scan_folder.h"
 
@@ -71,15 +68,10 @@ void run_reconstruct(const ReconstructCommand& c) {
   ReconConfig config = c.config ? load_recon_config(*c.config) : ReconConfig{};
   if (c.projector) config.projector = *c.projector;
   const recon::ProjectorKind projector_kind = recon::parse_projector_kind(config.projector);
-  if (c.method != "categorical" && c.method != "sirt" && c.method != "fbp" && c.method != "dart") {
-    throw std::invalid_argument("unknown method '" + c.method +
-                                "'; use one of: categorical, sirt, dart, fbp");
-  }
+  check_method_name(c.method);
   if (c.iterations) {
     if (*c.iterations < 0) throw std::invalid_argument("--iterations must be >= 0");
-    config.categorical.iterations = *c.iterations;
-    config.sirt.iterations = *c.iterations;
-    config.dart.dart_iterations = *c.iterations;
+    if (c.method != "fbp") set_method_iterations(config, c.method, *c.iterations);
   }
 
   storage::Scan scan = storage::read_scan_folder(c.scan);
@@ -116,48 +108,16 @@ void run_reconstruct(const ReconstructCommand& c) {
   const auto t0 = Clock::now();
   {
     ProgressBar bar(c.method, c.progress);
-    auto progress = [&](int done, int total) {
+    const MethodRun run = run_method(c.method, problem, config, [&](int done, int total) {
       bar.update(done, total);
       return true;
-    };
-    if (c.method == "categorical") {
-      recon::CategoricalSolver solver(problem, config.categorical);
-      const auto r = solver.run(progress);
-      labels = r.labels;
-      iterations = r.iterations;
-      summary["loss"] = r.loss_history.empty() ? 0.0 : r.loss_history.back();
-      summary["mean_confidence"] = r.mean_confidence;
-      summary["confident_fraction"] = r.confident_fraction;
-      summary["data_scale"] = solver.data_scale();
-      // Converged: finite, and the distribution has concentrated (at least
-      // 90% of the voxels with max_k theta > 0.99).
-      summary["converged"] = r.finite && r.confident_fraction >= 0.9;
-      summary["config"] = to_json(config);
-      if (!r.finite) {
-        throw std::runtime_error("the categorical solver diverged (NaN/inf) after " +
-                                 std::to_string(r.iterations) +
-                                 " iterations; lower categorical.learning_rate in the config");
-      }
-      if (r.confident_fraction < 0.9) {
-        spdlog::warn("not converged: only {:.1f}% of voxels have max theta > 0.99 (mean {:.3f}); "
-                     "run more --iterations, or the data may fit several segmentations equally",
-                     100 * r.confident_fraction, r.mean_confidence);
-      }
-    } else if (c.method == "sirt") {
-      recon::SirtSolver sirt(problem, config.sirt);
-      const auto r = sirt.run(progress);
-      labels = r.labels;
-      iterations = r.iterations;
-      summary["config"] = {{"sirt", {{"iterations", config.sirt.iterations}}}};
-    } else if (c.method == "dart") {
-      const auto r = recon::reconstruct_dart(problem, config.dart, progress);
-      labels = r.labels;
-      iterations = r.iterations;
-      summary["config"] = to_json(config)["dart"];
-    } else {
-      labels = recon::reconstruct_fbp(problem).labels;
-      iterations = 1;
-    }
+    });
+    labels = run.labels;
+    iterations = run.iterations;
+    summary.update(run.details);
+    if (c.method == "categorical") summary["config"] = to_json(config);
+    if (c.method == "sirt") summary["config"] = {{"sirt", {{"iterations", config.sirt.iterations}}}};
+    if (c.method == "dart") summary["config"] = to_json(config)["dart"];
   }
   const double seconds = std::chrono::duration<double>(Clock::now() - t0).count();
   summary["iterations"] = iterations;

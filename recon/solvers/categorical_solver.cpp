@@ -55,6 +55,8 @@ const std::vector<std::pair<const char*, OptimizerKind>> kOptimizers = {
     {"momentum", OptimizerKind::momentum}};
 const std::vector<std::pair<const char*, InitKind>> kInits = {
     {"sirt", InitKind::sirt}, {"uniform", InitKind::uniform}};
+const std::vector<std::pair<const char*, DataNormalization>> kNormalizations = {
+    {"range", DataNormalization::range}, {"gap", DataNormalization::gap}};
 
 }  // namespace
 
@@ -70,6 +72,20 @@ std::string to_string(Surrogate v) { return enum_name(v, kSurrogates); }
 std::string to_string(SimplexMethod v) { return enum_name(v, kSimplex); }
 std::string to_string(OptimizerKind v) { return enum_name(v, kOptimizers); }
 std::string to_string(InitKind v) { return enum_name(v, kInits); }
+DataNormalization parse_normalization(const std::string& n) {
+  return parse_enum(n, "normalization", kNormalizations);
+}
+std::string to_string(DataNormalization v) { return enum_name(v, kNormalizations); }
+
+double normalization_gap(const std::vector<double>& mu, DataNormalization normalization) {
+  const auto [lo, hi] = mu_range(mu);
+  if (normalization == DataNormalization::range) return hi - lo;
+  std::vector<double> sorted = mu;
+  std::sort(sorted.begin(), sorted.end());
+  double gap = hi - lo;
+  for (size_t k = 1; k < sorted.size(); ++k) gap = std::min(gap, sorted[k] - sorted[k - 1]);
+  return gap;
+}
 
 void CategoricalOptions::validate() const {
   auto positive = [](double v, const char* name) {
@@ -146,14 +162,14 @@ CategoricalSolver::CategoricalSolver(const Problem& problem, CategoricalOptions 
   c_ = problem_.squared_backprojection.defined()
            ? problem_.squared_backprojection
            : problem_.projector->back_squared(problem_.weights).reshape({-1}).contiguous();
-  const auto [lo, hi] = mu_range(problem_.mu_per_mm);
+  const double gap = normalization_gap(problem_.mu_per_mm, options_.normalization);
   const double c_mean = c_.mean().item<double>();
   if (!(c_mean > 0)) {
     throw std::invalid_argument(
         "no ray with a non-zero weight crosses the volume; check the geometry "
         "and the data (every pixel may be masked as invalid)");
   }
-  scale_ = 1.0 / (c_mean * (hi - lo) * (hi - lo));
+  scale_ = 1.0 / (c_mean * gap * gap);
   // TV per axis: a 3D grid has three difference directions to a 2D grid's
   // two, so the weight is scaled by 2 / (number of axes longer than 1).
   const auto& vol = problem_.projector->volume();

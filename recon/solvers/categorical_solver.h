@@ -53,12 +53,21 @@ enum class SimplexMethod { modified_natural, natural, projected, softmax };
 enum class GradientKind { ideal, surrogate };
 enum class OptimizerKind { adam, sgd, momentum };
 enum class InitKind { sirt, uniform };
+// The data term's normalization s = 1 / (mean_i c_i * gap^2): gap = the
+// attenuation range (range) or the smallest gap between two materials (gap,
+// the cost of one voxel changing to its nearest other material, so that one
+// TV weight means the same whatever the number of materials).
+enum class DataNormalization { range, gap };
 
 // Parsers name the allowed values in their error messages.
 Surrogate parse_surrogate(const std::string& name);
 SimplexMethod parse_simplex_method(const std::string& name);
 OptimizerKind parse_optimizer(const std::string& name);
 InitKind parse_init(const std::string& name);
+DataNormalization parse_normalization(const std::string& name);
+std::string to_string(DataNormalization value);
+// The gap of the normalization (1/mm).
+double normalization_gap(const std::vector<double>& mu_per_mm, DataNormalization normalization);
 GradientKind parse_gradient(const std::string& name);
 std::string to_string(GradientKind value);
 std::string to_string(Surrogate value);
@@ -78,6 +87,7 @@ struct CategoricalOptions {
   double tv_epsilon = 1e-3;
   InitKind init = InitKind::sirt;
   int init_sirt_iterations = 50;
+  DataNormalization normalization = DataNormalization::range;
   uint64_t seed = 0;  // sample surrogate
   void validate() const;  // throws std::invalid_argument
 };

@@ -1,0 +1,393 @@
+// dxct bench: the paper's comparisons at CPU scale (docs/bench.md).
+#include <chrono>
+#include <cmath>
+#include <functional>
+#include <map>
+#include <set>
+#include <sstream>
+
+#include <ATen/ATen.h>
+#include <spdlog/spdlog.h>
+
+#include "apps/dxct/bench_scenes.h"
+#include "apps/dxct/commands.h"
+#include "apps/dxct/methods.h"
+#include "apps/dxct/plots.h"
+#include "apps/dxct/recon_config.h"
+#include "recon/metrics/metrics.h"
+#include "recon/solvers/categorical_solver.h"
+#include "storage/atomic_file.h"
+
+namespace dxct::apps {
+
+namespace {
+
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+
+// The sizes of one run of the bench (--quick or full).
+struct BenchPlan {
+  int64_t size_2d = 256;
+  int64_t size_3d = 48;
+  double feature_scale_3d = 2.67;
+  std::vector<int> views_2d{10, 20, 30, 45, 60, 90};
+  std::vector<int> views_3d{12, 24, 48};
+  int fig11_views = 45;
+  std::map<std::string, std::vector<int>> fig11_budgets{
+      {"categorical", {100, 300, 1000, 2000}}, {"sirt", {20, 50, 200, 1000}}, {"dart", {5, 10, 25, 50}}};
+  int64_t size_fig4 = 128;
+  std::vector<int> views_fig4{10, 15, 25, 40, 60};
+  int64_t size_fig5 = 128;
+  int fig5_views = 32;
+  int fig5_iterations = 1000;
+  int fig5_every = 20;
+};
+
+BenchPlan quick_or_full(bool quick) {
+  BenchPlan p;
+  if (!quick) return p;
+  p.size_2d = 96;
+  p.size_3d = 24;
+  p.feature_scale_3d = 4.0;
+  p.views_2d = {15, 45};
+  p.views_3d = {12, 24};
+  p.fig11_views = 30;
+  p.fig11_budgets = {{"categorical", {100, 500, 2000}}, {"sirt", {20, 200, 1000}}, {"dart", {5, 20, 50}}};
+  p.size_fig4 = 64;
+  p.views_fig4 = {10, 25};
+  p.size_fig5 = 64;
+  p.fig5_iterations = 300;
+  p.fig5_every = 20;
+  return p;
+}
+
+BenchPlan plan_for(const BenchCommand& c) {
+  BenchPlan p = quick_or_full(c.quick);
+  if (c.size_2d) {
+    if (*c.size_2d < 8) throw std::invalid_argument("--size must be >= 8");
+    p.size_2d = p.size_fig4 = p.size_fig5 = *c.size_2d;
+  }
+  if (c.size_3d) {
+    if (*c.size_3d < 8) throw std::invalid_argument("--size-3d must be >= 8");
+    p.size_3d = *c.size_3d;
+  }
+  for (int v : c.views_2d) {
+    if (v < 1) throw std::invalid_argument("--views must be >= 1");
+  }
+  for (int v : c.views_3d) {
+    if (v < 1) throw std::invalid_argument("--views-3d must be >= 1");
+  }
+  if (!c.views_2d.empty()) {
+    p.views_2d = p.views_fig4 = c.views_2d;
+    p.fig11_views = p.fig5_views = c.views_2d.back();
+  }
+  if (!c.views_3d.empty()) p.views_3d = c.views_3d;
+  if (c.fig5_iterations) {
+    if (*c.fig5_iterations < 1) throw std::invalid_argument("--fig5-iterations must be >= 1");
+    p.fig5_iterations = *c.fig5_iterations;
+    p.fig5_every = std::max(1, p.fig5_iterations / 50);
+  }
+  return p;
+}
+
+struct Row {
+  std::string figure, scenario, method;
+  int n_proj = 0;
+  double accuracy = 0, mean_iou = 0, seconds = 0;
+  int iterations = 0, dims = 2;
+  int64_t size = 0;
+  uint64_t seed = 0;
+};
+
+// results.csv, rewritten (atomically) after every run so that an
+// interrupted bench keeps what it measured.
+class ResultsTable {
+ public:
+  explicit ResultsTable(fs::path out) : out_(std::move(out)) {}
+  void add(Row row) {
+    rows_.push_back(std::move(row));
+    std::ostringstream csv;
+    csv << "scenario,method,n_proj,accuracy,mean_iou,seconds,iterations,figure,dims,size,seed\n";
+    for (const auto& r : rows_) {
+      csv << r.scenario << ',' << r.method << ',' << r.n_proj << ',' << r.accuracy << ',' << r.mean_iou << ','
+          << r.seconds << ',' << r.iterations << ',' << r.figure << ',' << r.dims << ',' << r.size << ','
+          << r.seed << '\n';
+    }
+    storage::write_text_atomic(out_ / "results.csv", csv.str());
+  }
+  const std::vector<Row>& rows() const { return rows_; }
+
+ private:
+  fs::path out_;
+  std::vector<Row> rows_;
+};
+
+std::vector<uint8_t> to_vector(const at::Tensor& labels) {
+  const at::Tensor l = labels.to(at::kByte).contiguous().reshape({-1});
+  return std::vector<uint8_t>(l.data_ptr<uint8_t>(), l.data_ptr<uint8_t>() + l.numel());
+}
+
+using Runner = std::function<MethodRun(const recon::Problem&)>;
+
+Row run_one(const std::string& figure, const BenchScene& scene, const BuiltScene& built,
+            const std::string& method, const Runner& runner) {
+  const auto t0 = Clock::now();
+  const MethodRun run = runner(built.problem);
+  Row row;
+  row.seconds = std::chrono::duration<double>(Clock::now() - t0).count();
+  const auto score = recon::score_segmentation(to_vector(run.labels), built.truth, scene.materials);
+  row.figure = figure;
+  row.scenario = scenario_label(scene.scenario, scene.dims);
+  row.method = method;
+  row.n_proj = scene.n_proj;
+  row.accuracy = score.accuracy;
+  row.mean_iou = score.mean_iou;
+  row.iterations = run.iterations;
+  row.dims = scene.dims;
+  row.size = scene.size;
+  row.seed = scene.seed;
+  spdlog::info("{} {} {} views: {} accuracy {:.2f}%, mean IoU {:.4f}, {:.2f} s", figure, row.scenario,
+               row.n_proj, method, 100 * row.accuracy, row.mean_iou, row.seconds);
+  return row;
+}
+
+Runner named(const std::string& method, const ReconConfig& config) {
+  return [method, config](const recon::Problem& p) { return run_method(method, p, config); };
+}
+
+// Plots of one figure: accuracy (or IoU) against x per method, per scenario.
+void plot_rows(const fs::path& path, const std::vector<Row>& rows, const std::string& figure,
+               const std::string& scenario, bool x_is_seconds, bool iou, const std::string& title) {
+  std::map<std::string, PlotSeries> by_method;
+  std::vector<std::string> order;
+  for (const auto& r : rows) {
+    if (r.figure != figure || r.scenario != scenario) continue;
+    if (!by_method.count(r.method)) order.push_back(r.method);
+    auto& s = by_method[r.method];
+    s.name = r.method;
+    s.x.push_back(x_is_seconds ? std::max(r.seconds, 1e-3) : r.n_proj);
+    s.y.push_back(100 * (iou ? r.mean_iou : r.accuracy));
+  }
+  if (order.empty()) return;
+  std::vector<PlotSeries> series;
+  for (const auto& m : order) series.push_back(by_method[m]);
+  PlotOptions o;
+  o.title = title;
+  o.x_label = x_is_seconds ? "seconds" : "projections";
+  o.y_label = iou ? "mean IoU (%)" : "accuracy (%)";
+  o.log_x = x_is_seconds;
+  write_line_plot(path, series, o);
+}
+
+void figure7(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& config, ResultsTable& table) {
+  for (int dims : c.dims) {
+    for (const auto& scenario : bench_scenarios()) {
+      for (int views : dims == 2 ? plan.views_2d : plan.views_3d) {
+        BenchScene s;
+        s.scenario = scenario;
+        s.dims = dims;
+        s.size = dims == 2 ? plan.size_2d : plan.size_3d;
+        s.materials = dims == 2 ? 6 : 7;
+        s.feature_scale = dims == 2 ? 1.0 : plan.feature_scale_3d;
+        s.n_proj = views;
+        s.seed = c.seed;
+        const BuiltScene built = build_bench_scene(s);
+        for (const auto& m : c.methods) table.add(run_one("fig7", s, built, m, named(m, config)));
+      }
+      const std::string label = scenario_label(scenario, dims);
+      plot_rows(c.out / ("fig7_" + label + ".png"), table.rows(), "fig7", label, false, false,
+                "Fig. 7 " + label + ": accuracy against projections");
+    }
+  }
+}
+
+void figure11(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& config, ResultsTable& table) {
+  for (int dims : c.dims) {
+    BenchScene s;
+    s.scenario = "limited120";
+    s.dims = dims;
+    s.size = dims == 2 ? plan.size_2d : plan.size_3d;
+    s.materials = dims == 2 ? 6 : 7;
+    s.feature_scale = dims == 2 ? 1.0 : plan.feature_scale_3d;
+    s.n_proj = dims == 2 ? plan.fig11_views : plan.views_3d.back();
+    s.seed = c.seed;
+    const BuiltScene built = build_bench_scene(s);
+    for (const auto& m : c.methods) {
+      const auto budgets = plan.fig11_budgets.find(m);
+      if (budgets == plan.fig11_budgets.end()) continue;
+      for (int iterations : budgets->second) {
+        ReconConfig cfg = config;
+        set_method_iterations(cfg, m, iterations);
+        table.add(run_one("fig11", s, built, m, named(m, cfg)));
+      }
+    }
+    const std::string label = scenario_label("limited120", dims);
+    plot_rows(c.out / ("fig11_" + label + ".png"), table.rows(), "fig11", label, true, false,
+              "Fig. 11 " + label + " (" + std::to_string(s.n_proj) + " views): accuracy against time");
+  }
+}
+
+// Fig. 4j: the formulations of the design space on a 5-material 2D phantom.
+void figure4(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& config, ResultsTable& table) {
+  std::vector<std::pair<std::string, Runner>> formulations;
+  auto variant = [&](const std::string& name, recon::Surrogate surrogate, recon::GradientKind gradient) {
+    ReconConfig cfg = config;
+    cfg.categorical.surrogate = surrogate;
+    cfg.categorical.gradient = gradient;
+    formulations.emplace_back(name, named("categorical", cfg));
+  };
+  variant("mode", recon::Surrogate::mode, recon::GradientKind::ideal);
+  variant("sample", recon::Surrogate::sample, recon::GradientKind::ideal);
+  variant("expectation-surrogate", recon::Surrogate::expectation, recon::GradientKind::surrogate);
+  variant("expectation-ideal", recon::Surrogate::expectation, recon::GradientKind::ideal);
+  for (int views : plan.views_fig4) {
+    BenchScene s;
+    s.scenario = "full360";
+    s.size = plan.size_fig4;
+    s.materials = 5;
+    s.n_proj = views;
+    s.seed = c.seed;
+    const BuiltScene built = build_bench_scene(s);
+    for (const auto& [name, runner] : formulations) table.add(run_one("fig4", s, built, name, runner));
+  }
+  plot_rows(c.out / "fig4j_accuracy.png", table.rows(), "fig4", "full360-2d", false, false,
+            "Fig. 4j: accuracy against projections (5 materials)");
+  plot_rows(c.out / "fig4j_iou.png", table.rows(), "fig4", "full360-2d", false, true,
+            "Fig. 4j: mean IoU against projections (5 materials)");
+}
+
+// Fig. 5: loss and accuracy against iteration, 4 simplex strategies x 3
+// optimizers, written to convergence.csv.
+void figure5(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& config) {
+  BenchScene s;
+  s.scenario = "full360";
+  s.size = plan.size_fig5;
+  s.materials = 5;
+  s.n_proj = plan.fig5_views;
+  s.seed = c.seed;
+  const BuiltScene built = build_bench_scene(s);
+  std::ostringstream csv;
+  csv << "simplex,optimizer,iteration,loss,accuracy,seconds\n";
+  std::vector<PlotSeries> loss_series, accuracy_series;
+  for (auto simplex : {recon::SimplexMethod::modified_natural, recon::SimplexMethod::natural,
+                       recon::SimplexMethod::projected, recon::SimplexMethod::softmax}) {
+    for (auto optimizer : {recon::OptimizerKind::sgd, recon::OptimizerKind::momentum, recon::OptimizerKind::adam}) {
+      recon::CategoricalOptions o = config.categorical;
+      o.simplex = simplex;
+      o.optimizer = optimizer;
+      o.iterations = plan.fig5_iterations;
+      const std::string name = recon::to_string(simplex) + " + " + recon::to_string(optimizer);
+      PlotSeries loss{name, {}, {}}, acc{name, {}, {}};
+      const auto t0 = Clock::now();
+      recon::CategoricalSolver solver(built.problem, o);
+      for (int it = 1; it <= plan.fig5_iterations; ++it) {
+        const recon::CategoricalStep st = solver.step();
+        if (it % plan.fig5_every != 0 && it != 1) continue;
+        const double total = st.data_loss + o.tv_weight * st.tv;
+        const auto score = recon::score_segmentation(to_vector(solver.labels()), built.truth, s.materials);
+        const double seconds = std::chrono::duration<double>(Clock::now() - t0).count();
+        csv << recon::to_string(simplex) << ',' << recon::to_string(optimizer) << ',' << it << ',' << total << ','
+            << score.accuracy << ',' << seconds << '\n';
+        loss.x.push_back(it);
+        loss.y.push_back(std::log10(std::max(total, 1e-12)));
+        acc.x.push_back(it);
+        acc.y.push_back(100 * score.accuracy);
+      }
+      spdlog::info("fig5 {}: loss {:.4g}, accuracy {:.2f}%", name, std::pow(10.0, loss.y.back()), acc.y.back());
+      loss_series.push_back(loss);
+      accuracy_series.push_back(acc);
+    }
+  }
+  storage::write_text_atomic(c.out / "convergence.csv", csv.str());
+  PlotOptions o;
+  o.x_label = "iteration";
+  o.title = "Fig. 5: loss against iteration (" + std::to_string(s.n_proj) + " views)";
+  o.y_label = "log10 loss";
+  write_line_plot(c.out / "fig5_loss.png", loss_series, o);
+  o.title = "Fig. 5: accuracy against iteration (" + std::to_string(s.n_proj) + " views)";
+  o.y_label = "accuracy (%)";
+  write_line_plot(c.out / "fig5_accuracy.png", accuracy_series, o);
+}
+
+std::string fmt_pct(double v) {
+  char buf[16];
+  std::snprintf(buf, sizeof buf, "%.2f", 100 * v);
+  return buf;
+}
+
+// results.md: one table per figure and scenario (accuracy %, methods as
+// columns, projections as rows), then the times.
+void write_markdown(const fs::path& path, const std::vector<Row>& rows, const std::string& command_line) {
+  std::ostringstream md;
+  md << "# dxct bench results\n\nMade by `" << command_line << "`. Accuracy in % of voxels; seconds are wall time"
+     << " on this machine.\n";
+  std::vector<std::pair<std::string, std::string>> groups;
+  for (const auto& r : rows) {
+    const auto key = std::make_pair(r.figure, r.scenario);
+    if (std::find(groups.begin(), groups.end(), key) == groups.end()) groups.push_back(key);
+  }
+  for (const auto& [figure, scenario] : groups) {
+    std::vector<std::string> methods;
+    std::vector<int> xs;
+    std::map<std::pair<int, std::string>, const Row*> cell;
+    const bool by_iterations = figure == "fig11";
+    for (const auto& r : rows) {
+      if (r.figure != figure || r.scenario != scenario) continue;
+      if (std::find(methods.begin(), methods.end(), r.method) == methods.end()) methods.push_back(r.method);
+      const int x = by_iterations ? r.iterations : r.n_proj;
+      if (std::find(xs.begin(), xs.end(), x) == xs.end()) xs.push_back(x);
+      cell[{x, r.method}] = &r;
+    }
+    md << "\n## " << figure << " " << scenario << "\n\n| " << (by_iterations ? "iterations" : "projections");
+    for (const auto& m : methods) md << " | " << m;
+    md << " |\n|---";
+    for (size_t k = 0; k < methods.size(); ++k) md << "|---";
+    md << "|\n";
+    for (int x : xs) {
+      md << "| " << x;
+      for (const auto& m : methods) {
+        const auto it = cell.find({x, m});
+        if (it == cell.end()) {
+          md << " | ";
+        } else {
+          char t[32];
+          std::snprintf(t, sizeof t, " (%.1f s)", it->second->seconds);
+          md << " | " << fmt_pct(it->second->accuracy) << t;
+        }
+      }
+      md << " |\n";
+    }
+  }
+  storage::write_text_atomic(path, md.str());
+}
+
+}  // namespace
+
+void run_bench(const BenchCommand& c) {
+  if (c.out.empty()) throw std::invalid_argument("--out is required");
+  const std::set<std::string> known{"4", "5", "7", "11"};
+  for (const auto& f : c.figures) {
+    if (!known.count(f)) throw std::invalid_argument("unknown --figure '" + f + "'; use 4, 5, 7 or 11");
+  }
+  for (const auto& m : c.methods) check_method_name(m);
+  for (int d : c.dims) {
+    if (d != 2 && d != 3) throw std::invalid_argument("--dims takes 2 and/or 3");
+  }
+  const ReconConfig config = c.config ? load_recon_config(*c.config) : ReconConfig{};
+  const BenchPlan plan = plan_for(c);
+  std::error_code ec;
+  fs::create_directories(c.out, ec);
+  if (ec) throw std::runtime_error("cannot create --out '" + c.out.string() + "': " + ec.message());
+  const auto t0 = Clock::now();
+  ResultsTable table(c.out);
+  auto wants = [&](const char* f) { return std::find(c.figures.begin(), c.figures.end(), f) != c.figures.end(); };
+  if (wants("7")) figure7(plan, c, config, table);
+  if (wants("11")) figure11(plan, c, config, table);
+  if (wants("4")) figure4(plan, c, config, table);
+  if (wants("5")) figure5(plan, c, config);
+  write_markdown(c.out / "results.md", table.rows(), c.command_line.empty() ? "dxct bench" : c.command_line);
+  spdlog::info("bench finished in {:.1f} s; wrote {}", std::chrono::duration<double>(Clock::now() - t0).count(),
+               (c.out / "results.csv").string());
+}
+
+}  // namespace dxct::apps

@@ -1,0 +1,76 @@
+#include "apps/dxct/methods.h"
+
+#include <stdexcept>
+
+#include <ATen/ATen.h>
+#include <spdlog/spdlog.h>
+
+#include "recon/solvers/categorical_solver.h"
+#include "recon/solvers/dart_solver.h"
+#include "recon/solvers/fbp_solver.h"
+#include "recon/solvers/sirt_solver.h"
+
+namespace dxct::apps {
+
+std::vector<std::string> method_names() { return {"categorical", "sirt", "dart", "fbp"}; }
+
+void check_method_name(const std::string& name) {
+  std::string list;
+  for (const auto& m : method_names()) {
+    if (m == name) return;
+    list += (list.empty() ? "" : ", ") + m;
+  }
+  throw std::invalid_argument("unknown method '" + name + "'; use one of: " + list);
+}
+
+void set_method_iterations(ReconConfig& config, const std::string& name, int iterations) {
+  if (iterations < 0) throw std::invalid_argument("iterations must be >= 0");
+  check_method_name(name);
+  if (name == "categorical") config.categorical.iterations = iterations;
+  if (name == "sirt") config.sirt.iterations = iterations;
+  if (name == "dart") config.dart.dart_iterations = iterations;
+}
+
+MethodRun run_method(const std::string& name, const recon::Problem& problem, const ReconConfig& config,
+                     const recon::ProgressCallback& progress) {
+  check_method_name(name);
+  MethodRun out;
+  if (name == "categorical") {
+    recon::CategoricalSolver solver(problem, config.categorical);
+    const auto r = solver.run(progress);
+    if (!r.finite) {
+      throw std::runtime_error("the categorical solver diverged (NaN/inf) after " +
+                               std::to_string(r.iterations) +
+                               " iterations; lower categorical.learning_rate in the config");
+    }
+    out.labels = r.labels;
+    out.iterations = r.iterations;
+    out.details["loss"] = r.loss_history.empty() ? 0.0 : r.loss_history.back();
+    out.details["mean_confidence"] = r.mean_confidence;
+    out.details["confident_fraction"] = r.confident_fraction;
+    out.details["data_scale"] = solver.data_scale();
+    // Converged: the distribution has concentrated (at least 90% of the
+    // voxels with max_k theta > 0.99).
+    out.details["converged"] = r.confident_fraction >= 0.9;
+    if (r.confident_fraction < 0.9) {
+      spdlog::warn("not converged: only {:.1f}% of voxels have max theta > 0.99 (mean {:.3f}); "
+                   "run more iterations, or the data may fit several segmentations equally",
+                   100 * r.confident_fraction, r.mean_confidence);
+    }
+  } else if (name == "sirt") {
+    recon::SirtSolver sirt(problem, config.sirt);
+    const auto r = sirt.run(progress);
+    out.labels = r.labels;
+    out.iterations = r.iterations;
+  } else if (name == "dart") {
+    const auto r = recon::reconstruct_dart(problem, config.dart, progress);
+    out.labels = r.labels;
+    out.iterations = r.iterations;
+  } else {
+    out.labels = recon::reconstruct_fbp(problem).labels;
+    out.iterations = 1;
+  }
+  return out;
+}
+
+}  // namespace dxct::apps

@@ -1,0 +1,39 @@
+// The reconstruction methods by name, on one Problem, with the settings of a
+// ReconConfig: what `dxct reconstruct --method` and `dxct bench` run.
+//   categorical  the paper's method (recon/solvers/categorical_solver.h)
+//   sirt         SIRT, then thresholding at the midpoints between the mu
+//   dart         DART (recon/solvers/dart_solver.h)
+//   fbp          filtered back projection (FDK-style for fan/cone), thresholded
+// Throws std::invalid_argument for an unknown name (listing the known ones)
+// and std::runtime_error when a solver diverged.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include <ATen/Tensor.h>
+#include <nlohmann/json.hpp>
+
+#include "apps/dxct/recon_config.h"
+#include "recon/solvers/problem.h"
+
+namespace dxct::apps {
+
+struct MethodRun {
+  at::Tensor labels;  // [nz, ny, nx] uint8
+  int iterations = 0;
+  nlohmann::json details;  // method-specific numbers for summary.json
+};
+
+std::vector<std::string> method_names();
+void check_method_name(const std::string& name);
+
+// problem must be recon::prepared.
+MethodRun run_method(const std::string& name, const recon::Problem& problem, const ReconConfig& config,
+                     const recon::ProgressCallback& progress = {});
+
+// Sets the iteration count of `name` in config (categorical iterations, SIRT
+// iterations, DART iterations).
+void set_method_iterations(ReconConfig& config, const std::string& name, int iterations);
+
+}  // namespace dxct::apps

@@ -1,0 +1,132 @@
+// dxct tune: random search with successive halving over one method's
+// hyperparameters on limited-angle phantoms (docs/bench.md, "Fair tuning").
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <fstream>
+#include <random>
+
+#include <ATen/ATen.h>
+#include <spdlog/spdlog.h>
+
+#include "apps/dxct/bench_scenes.h"
+#include "apps/dxct/commands.h"
+#include "apps/dxct/methods.h"
+#include "apps/dxct/recon_config.h"
+#include "recon/metrics/metrics.h"
+#include "storage/atomic_file.h"
+
+namespace dxct::apps {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+// One point of the search space, applied to a config.
+struct Candidate {
+  ReconConfig config;
+  nlohmann::json values;  // what was sampled, for the log and the output
+  double score = 0.0;
+};
+
+double log_uniform(std::mt19937_64& rng, double lo, double hi) {
+  std::uniform_real_distribution<double> u(std::log(lo), std::log(hi));
+  return std::exp(u(rng));
+}
+
+Candidate sample(const std::string& method, const ReconConfig& base, std::mt19937_64& rng) {
+  Candidate c;
+  c.config = base;
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  if (method == "categorical") {
+    auto& o = c.config.categorical;
+    o.tv_weight = log_uniform(rng, 0.002, 2.0);
+    o.learning_rate = log_uniform(rng, 0.005, 0.08);
+    c.values = {{"tv_weight", o.tv_weight}, {"learning_rate", o.learning_rate}};
+  } else if (method == "dart") {
+    auto& d = c.config.dart;
+    d.free_probability = 0.02 + 0.48 * u(rng);
+    d.smoothing = 0.5 * u(rng);
+    d.sirt_iterations = std::uniform_int_distribution<int>(2, 12)(rng);
+    c.values = {{"free_probability", d.free_probability}, {"smoothing", d.smoothing},
+                {"sirt_iterations", d.sirt_iterations}};
+  } else if (method == "sirt") {
+    c.config.sirt.iterations = static_cast<int>(std::lround(log_uniform(rng, 20, 3000)));
+    c.values = {{"iterations", c.config.sirt.iterations}};
+  } else {
+    throw std::invalid_argument("dxct tune has no search space for '" + method +
+                                "'; use categorical, dart or sirt");
+  }
+  return c;
+}
+
+std::vector<uint8_t> to_vector(const at::Tensor& labels) {
+  const at::Tensor l = labels.to(at::kByte).contiguous().reshape({-1});
+  return std::vector<uint8_t>(l.data_ptr<uint8_t>(), l.data_ptr<uint8_t>() + l.numel());
+}
+
+}  // namespace
+
+void run_tune(const TuneCommand& c) {
+  if (c.out.empty()) throw std::invalid_argument("--out is required");
+  check_method_name(c.method);
+  if (c.candidates < 2) throw std::invalid_argument("--candidates must be >= 2");
+  if (c.seeds.empty()) throw std::invalid_argument("--seeds needs at least one phantom seed");
+  if (c.size < 16) throw std::invalid_argument("--size must be >= 16");
+  const ReconConfig base = c.config ? load_recon_config(*c.config) : ReconConfig{};
+  // The tuning scenes: limited-angle phantoms, as the paper tuned every
+  // method; seeds other than the bench's (101).
+  std::vector<BuiltScene> scenes;
+  std::vector<BenchScene> specs;
+  for (uint64_t seed : c.seeds) {
+    BenchScene s;
+    s.scenario = c.scenario;
+    s.size = c.size;
+    s.materials = c.materials;
+    s.n_proj = c.views;
+    s.seed = seed;
+    specs.push_back(s);
+    scenes.push_back(build_bench_scene(s));
+  }
+  std::mt19937_64 rng(c.search_seed);
+  std::vector<Candidate> pool;
+  for (int k = 0; k < c.candidates; ++k) pool.push_back(sample(c.method, base, rng));
+
+  // Successive halving: every survivor at a quarter, half, then the full
+  // iteration budget; the better half goes on.
+  const int full = c.method == "categorical" ? base.categorical.iterations
+                   : c.method == "dart"      ? base.dart.dart_iterations
+                                             : 0;
+  std::vector<double> fractions{0.25, 0.5, 1.0};
+  const auto t0 = Clock::now();
+  nlohmann::json log = nlohmann::json::array();
+  for (size_t stage = 0; stage < fractions.size() && !pool.empty(); ++stage) {
+    for (auto& cand : pool) {
+      ReconConfig cfg = cand.config;
+      if (full > 0) set_method_iterations(cfg, c.method, std::max(1, static_cast<int>(full * fractions[stage])));
+      double sum = 0.0;
+      for (size_t k = 0; k < scenes.size(); ++k) {
+        const MethodRun run = run_method(c.method, scenes[k].problem, cfg);
+        sum += recon::score_segmentation(to_vector(run.labels), scenes[k].truth, specs[k].materials).accuracy;
+      }
+      cand.score = sum / static_cast<double>(scenes.size());
+      log.push_back({{"stage", stage}, {"values", cand.values}, {"accuracy", cand.score}});
+      spdlog::info("tune {} stage {}: {} -> mean accuracy {:.2f}%", c.method, stage, cand.values.dump(),
+                   100 * cand.score);
+    }
+    std::sort(pool.begin(), pool.end(), [](const Candidate& a, const Candidate& b) { return a.score > b.score; });
+    if (stage + 1 < fractions.size()) pool.resize(std::max<size_t>(1, pool.size() / 2));
+  }
+  const Candidate& best = pool.front();
+  nlohmann::json out = to_json(best.config);
+  out["comment"] = "written by dxct tune --method " + c.method + " (" + c.scenario + ", " +
+                   std::to_string(c.size) + "^2, " + std::to_string(c.views) + " views, " +
+                   std::to_string(c.seeds.size()) + " seed(s)); mean accuracy " +
+                   std::to_string(100 * best.score) + "%";
+  storage::write_text_atomic(c.out, out.dump(2) + "\n");
+  if (c.log) storage::write_text_atomic(*c.log, log.dump(2) + "\n");
+  spdlog::info("best {}: {} (mean accuracy {:.2f}%) after {:.0f} s; wrote {}", c.method, best.values.dump(),
+               100 * best.score, std::chrono::duration<double>(Clock::now() - t0).count(), c.out.string());
+}
+
+}  // namespace dxct::apps

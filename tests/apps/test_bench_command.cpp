@@ -1,0 +1,113 @@
+// dxct bench on tiny grids: every figure's files, the results.csv columns
+// other programs read, and the ranking the paper reports on an easy case.
+#include <fstream>
+#include <sstream>
+
+#include <gtest/gtest.h>
+
+#include "apps/dxct/commands.h"
+#include "tests/support/temp_dir_test.h"
+
+namespace dxct::apps {
+namespace {
+
+namespace fs = std::filesystem;
+
+class Bench : public test_support::TempDirTest {
+ protected:
+  BenchCommand tiny() {
+    BenchCommand c;
+    c.out = dir_ / "bench";
+    c.size_2d = 32;
+    c.size_3d = 16;
+    c.views_2d = {48};
+    c.views_3d = {12};
+    c.fig5_iterations = 40;
+    return c;
+  }
+  static std::vector<std::vector<std::string>> read_csv(const fs::path& path) {
+    std::ifstream in(path);
+    std::vector<std::vector<std::string>> rows;
+    for (std::string line; std::getline(in, line);) {
+      std::vector<std::string> cells;
+      std::stringstream ss(line);
+      for (std::string cell; std::getline(ss, cell, ',');) cells.push_back(cell);
+      rows.push_back(cells);
+    }
+    return rows;
+  }
+};
+
+TEST_F(Bench, Figure7WritesResultsForEveryScenarioAndMethod) {
+  BenchCommand c = tiny();
+  c.figures = {"7"};
+  c.methods = {"categorical", "sirt"};
+  // The phantoms' finest features are one voxel wide on a 32^2 grid, where
+  // the shipped TV weight (tuned on 128^2 and up) erases them.
+  c.config = dir_ / "config.json";
+  std::ofstream(*c.config) << R"({"categorical": {"tv_weight": 0.01}})";
+  run_bench(c);
+  const auto rows = read_csv(c.out / "results.csv");
+  ASSERT_FALSE(rows.empty());
+  const std::vector<std::string> first{"scenario", "method", "n_proj", "accuracy", "mean_iou", "seconds"};
+  ASSERT_GE(rows[0].size(), first.size());
+  for (size_t k = 0; k < first.size(); ++k) EXPECT_EQ(rows[0][k], first[k]);
+  ASSERT_EQ(rows.size(), 1u + 2 * 4 * 2);  // header + {2D, 3D} x 4 scenarios x 2 methods
+  std::map<std::string, double> accuracy;
+  for (size_t r = 1; r < rows.size(); ++r) {
+    const double a = std::stod(rows[r][3]), iou = std::stod(rows[r][4]);
+    EXPECT_GE(a, 0.0);
+    EXPECT_LE(a, 1.0);
+    EXPECT_LE(iou, 1.0);
+    EXPECT_GT(std::stod(rows[r][5]), 0.0);
+    accuracy[rows[r][0] + "/" + rows[r][1]] = a;
+  }
+  for (const char* s : {"full360-2d", "limited120-2d", "limited90-2d", "poisson-2d", "full360-3d",
+                        "limited120-3d", "limited90-3d", "poisson-3d"}) {
+    EXPECT_TRUE(accuracy.count(std::string(s) + "/categorical")) << s;
+    EXPECT_TRUE(fs::exists(c.out / ("fig7_" + std::string(s) + ".png"))) << s;
+  }
+  EXPECT_GT(accuracy["full360-2d/categorical"], accuracy["full360-2d/sirt"]);
+  EXPECT_GT(accuracy["full360-2d/categorical"], 0.93);
+  EXPECT_TRUE(fs::exists(c.out / "results.md"));
+}
+
+TEST_F(Bench, Figures11And4And5) {
+  BenchCommand c = tiny();
+  c.figures = {"11", "4", "5"};
+  c.dims = {2};
+  run_bench(c);
+  const auto rows = read_csv(c.out / "results.csv");
+  int fig11 = 0, fig4 = 0;
+  for (const auto& r : rows) {
+    fig11 += r.size() > 7 && r[7] == "fig11";
+    fig4 += r.size() > 7 && r[7] == "fig4";
+  }
+  EXPECT_EQ(fig11, 4 + 4 + 4);  // three methods at four budgets each
+  EXPECT_EQ(fig4, 4);           // four formulations at one count
+  for (const char* f : {"fig11_limited120-2d.png", "fig4j_accuracy.png", "fig4j_iou.png", "fig5_loss.png",
+                        "fig5_accuracy.png", "convergence.csv"}) {
+    EXPECT_TRUE(fs::exists(c.out / f)) << f;
+  }
+  // 4 simplex strategies x 3 optimizers, each from iteration 1.
+  const auto conv = read_csv(c.out / "convergence.csv");
+  int starts = 0;
+  for (const auto& r : conv) starts += r.size() > 2 && r[2] == "1";
+  EXPECT_EQ(starts, 12);
+}
+
+TEST_F(Bench, BadOptionsAreRefusedBeforeAnythingRuns) {
+  BenchCommand c = tiny();
+  c.figures = {"8"};
+  EXPECT_THROW(run_bench(c), std::invalid_argument);
+  c = tiny();
+  c.methods = {"magic"};
+  EXPECT_THROW(run_bench(c), std::invalid_argument);
+  c = tiny();
+  c.dims = {4};
+  EXPECT_THROW(run_bench(c), std::invalid_argument);
+  EXPECT_FALSE(fs::exists(c.out));
+}
+
+}  // namespace
+}  // namespace dxct::apps

@@ -1,0 +1,64 @@
+// dxct tune on a tiny search: the best candidate is written as a config that
+// dxct reconstruct/bench read back, and it is the best one evaluated.
+#include <fstream>
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+#include "apps/dxct/commands.h"
+#include "apps/dxct/recon_config.h"
+#include "tests/support/temp_dir_test.h"
+
+namespace dxct::apps {
+namespace {
+
+namespace fs = std::filesystem;
+using Tune = test_support::TempDirTest;
+
+TEST_F(Tune, WritesTheBestCandidateAsAConfig) {
+  std::ofstream(dir_ / "base.json") << R"({"categorical": {"iterations": 200}})";
+  TuneCommand t;
+  t.method = "categorical";
+  t.out = dir_ / "tuned.json";
+  t.log = dir_ / "log.json";
+  t.config = dir_ / "base.json";
+  t.size = 24;
+  t.views = 30;
+  t.materials = 3;
+  t.seeds = {1};
+  t.candidates = 4;
+  run_tune(t);
+  const ReconConfig tuned = load_recon_config(t.out);
+  std::ifstream in(dir_ / "log.json");
+  const auto log = nlohmann::json::parse(in);
+  // 4 candidates, then 2, then 1.
+  ASSERT_EQ(log.size(), 7u);
+  double best_final = -1;
+  for (const auto& e : log) {
+    if (e["stage"] == 2) best_final = e["accuracy"];
+  }
+  EXPECT_GT(best_final, 0.5);
+  // The written config is the final stage's candidate, on top of the base.
+  EXPECT_EQ(tuned.categorical.iterations, 200);
+  bool found = false;
+  for (const auto& e : log) {
+    if (e["stage"] == 2) found = std::abs(e["values"]["tv_weight"].get<double>() - tuned.categorical.tv_weight) < 1e-12;
+  }
+  EXPECT_TRUE(found);
+}
+
+TEST_F(Tune, RefusesWhatItCannotSearch) {
+  TuneCommand t;
+  t.out = dir_ / "x.json";
+  t.method = "fbp";
+  EXPECT_THROW(run_tune(t), std::invalid_argument);
+  t.method = "nope";
+  EXPECT_THROW(run_tune(t), std::invalid_argument);
+  t.method = "sirt";
+  t.candidates = 1;
+  EXPECT_THROW(run_tune(t), std::invalid_argument);
+  EXPECT_FALSE(fs::exists(t.out));
+}
+
+}  // namespace
+}  // namespace dxct::apps

@@ -1,0 +1,173 @@
+#include "recon/solvers/tvr_dart_solver.h"
+
+#include <cmath>
+#include <cstdlib>
+#include <iostream>
+#include <string>
+
+#include <ATen/ATen.h>
+#include <gtest/gtest.h>
+
+#include "recon/solvers/sirt_solver.h"
+#include "tests/recon/disc_scene.h"
+
+namespace dxct::recon {
+namespace {
+
+using test_scenes::accuracy;
+using test_scenes::DiscScene;
+using test_scenes::golden_angles;
+using test_scenes::make_disc_scene;
+
+bool verbose() { return std::getenv("DXCT_TEST_VERBOSE") != nullptr; }
+
+void expect_sane(const TvrDartResult& r) {
+  EXPECT_TRUE(r.finite);
+  EXPECT_TRUE(at::isfinite(r.mu).all().item<bool>());
+  for (double l : r.loss_history) ASSERT_TRUE(std::isfinite(l));
+  for (double g : r.gray_levels_per_mm) ASSERT_TRUE(std::isfinite(g));
+}
+
+TEST(TvrDart, SegmentsTheDiscSceneAndLowersItsObjective) {
+  DiscScene s = make_disc_scene(golden_angles(25), 32, {0.0, 0.02, 0.04}, true);
+  TvrDartOptions o;
+  o.iterations = 200;
+  const TvrDartResult r = reconstruct_tvr_dart(s.problem, o);
+  expect_sane(r);
+  const double acc = accuracy(r.labels, s.truth);
+  const double sirt = accuracy(SirtSolver(s.problem, {}).run().labels, s.truth);
+  if (verbose()) std::cout << "tvr-dart " << acc << " sirt " << sirt << " it " << r.iterations << "\n";
+  EXPECT_GE(acc, 0.97);
+  EXPECT_GE(acc, sirt);
+  ASSERT_GE(r.loss_history.size(), 2u);
+  EXPECT_LT(r.loss_history.back(), r.loss_history.front());
+  EXPECT_GT(r.iterations, 0);
+  EXPECT_LE(r.iterations, o.iterations);
+  // Known gray levels are returned unchanged.
+  EXPECT_NEAR(r.gray_levels_per_mm[1], 0.02, 1e-7);
+}
+
+TEST(TvrDart, BeatsSirtOnALimitedArc) {
+  // 12 views over 120 degrees: SIRT + thresholding 97.7%, TVR-DART 100%
+  // (measured; K 2-8 and tv_weight 0.003-0.03 all reach 100% here).
+  DiscScene s = make_disc_scene(test_scenes::arc_angles(12, 120), 32, {0.0, 0.02, 0.04}, true);
+  const double sirt = accuracy(SirtSolver(s.problem, {}).run().labels, s.truth);
+  TvrDartOptions o;
+  o.iterations = 300;
+  const TvrDartResult r = reconstruct_tvr_dart(s.problem, o);
+  expect_sane(r);
+  const double acc = accuracy(r.labels, s.truth);
+  if (verbose()) std::cout << "120 deg tvr-dart " << acc << " sirt " << sirt << "\n";
+  EXPECT_GE(acc, 0.99);
+  EXPECT_GT(acc, sirt);
+}
+
+TEST(TvrDart, EstimatesTheGrayLevelsFromAPerturbedStart) {
+  DiscScene s = make_disc_scene(golden_angles(25), 32, {0.0, 0.02, 0.04}, true);
+  TvrDartOptions o;
+  o.estimate_gray_levels = true;
+  o.estimation_iterations = 200;
+  o.iterations = 50;
+  o.initial_gray_levels = {0.001, 0.0215, 0.037};
+  const TvrDartResult r = reconstruct_tvr_dart(s.problem, o);
+  expect_sane(r);
+  if (verbose()) {
+    std::cout << "gray levels " << r.gray_levels_per_mm[0] << " " << r.gray_levels_per_mm[1] << " "
+              << r.gray_levels_per_mm[2] << " acc " << accuracy(r.labels, s.truth) << "\n";
+  }
+  EXPECT_NEAR(r.gray_levels_per_mm[0], 0.0, 0.0008);   // 2% of the range
+  EXPECT_NEAR(r.gray_levels_per_mm[1], 0.02, 0.0006);  // 3%
+  EXPECT_NEAR(r.gray_levels_per_mm[2], 0.04, 0.0012);  // 3%
+  EXPECT_GE(accuracy(r.labels, s.truth), 0.95);
+}
+
+TEST(TvrDart, HardCasesStayFinite) {
+  TvrDartOptions o;
+  o.iterations = 100;
+  o.sirt_start_iterations = 50;
+  {  // Every ray masked: a clear error, not garbage.
+    DiscScene s = make_disc_scene(golden_angles(8), 16, {0.0, 0.02, 0.04}, true);
+    s.problem.weights.zero_();
+    try {
+      reconstruct_tvr_dart(s.problem, o);
+      ADD_FAILURE() << "expected std::invalid_argument";
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find("masked"), std::string::npos) << e.what();
+    }
+  }
+  {  // 5 views.
+    DiscScene s = make_disc_scene(test_scenes::arc_angles(5, 180), 24, {0.0, 0.02, 0.04}, true);
+    const TvrDartResult r = reconstruct_tvr_dart(s.problem, o);
+    expect_sane(r);
+    if (verbose()) std::cout << "5 views " << accuracy(r.labels, s.truth) << "\n";
+    EXPECT_GT(accuracy(r.labels, s.truth), 0.7);
+  }
+  {  // Materials 1% apart, also with gray-level estimation.
+    DiscScene s = make_disc_scene(test_scenes::arc_angles(20, 180), 24, {0.0, 0.0200, 0.0202}, true);
+    const TvrDartResult r = reconstruct_tvr_dart(s.problem, o);
+    expect_sane(r);
+    TvrDartOptions e = o;
+    e.estimate_gray_levels = true;
+    e.estimation_iterations = 50;
+    const TvrDartResult re = reconstruct_tvr_dart(s.problem, e);
+    expect_sane(re);
+    if (verbose()) {
+      std::cout << "1% apart " << accuracy(r.labels, s.truth) << " est "
+                << accuracy(re.labels, s.truth) << "\n";
+    }
+    EXPECT_GT(accuracy(r.labels, s.truth), 0.6);
+  }
+}
+
+TEST(TvrDart, ProgressStopsEarly) {
+  DiscScene s = make_disc_scene(golden_angles(10), 16, {0.0, 0.02, 0.04}, true);
+  TvrDartOptions o;
+  o.iterations = 500;
+  o.sirt_start_iterations = 20;
+  int calls = 0;
+  const TvrDartResult r = reconstruct_tvr_dart(s.problem, o, [&](int, int) { return ++calls < 2; });
+  EXPECT_EQ(calls, 2);
+  EXPECT_LE(r.iterations, 20);
+  EXPECT_EQ(r.labels.sizes(), (std::vector<int64_t>{1, 16, 16}));
+}
+
+TEST(TvrDart, ValidateNamesTheBadOption) {
+  auto expect_bad = [](TvrDartOptions o, const std::string& name) {
+    try {
+      o.validate();
+      ADD_FAILURE() << "expected a failure for " << name;
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find(name), std::string::npos) << e.what();
+    }
+  };
+  TvrDartOptions o;
+  EXPECT_NO_THROW(o.validate());
+  o.sharpness = 0;
+  expect_bad(o, "sharpness");
+  o = {};
+  o.tv_weight = -1;
+  expect_bad(o, "tv_weight");
+  o = {};
+  o.huber_epsilon = 0;
+  expect_bad(o, "huber_epsilon");
+  o = {};
+  o.history_size = 0;
+  expect_bad(o, "history_size");
+  o = {};
+  o.iterations = -1;
+  expect_bad(o, "iterations");
+  o = {};
+  o.sirt_start_iterations = -1;
+  expect_bad(o, "sirt_start_iterations");
+  o = {};
+  o.estimate_gray_levels = true;
+  o.estimation_iterations = 0;
+  expect_bad(o, "estimation_iterations");
+  DiscScene s = make_disc_scene(golden_angles(4), 8, {0.0, 0.02, 0.04}, true);
+  o = {};
+  o.initial_gray_levels = {0.0, 0.02};
+  EXPECT_THROW(reconstruct_tvr_dart(s.problem, o), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace dxct::recon
