@@ -92,14 +92,19 @@ AdamLoopResult adam_loop(at::Tensor& param,
   AdamLoopResult r;
   param = param.detach().to(at::kFloat).contiguous().clone().set_requires_grad(true);
   torch::optim::Adam adam(std::vector<at::Tensor>{param}, torch::optim::AdamOptions(o.learning_rate));
+  at::Tensor last_good = param.detach().clone();
   for (int it = 0; it < o.iterations; ++it) {
     adam.zero_grad();
     const at::Tensor loss = objective(param, it);
     const double value = loss.item<double>();
     if (!std::isfinite(value)) {
+      // Return the last state whose objective was finite.
       r.finite = false;
+      at::NoGradGuard no_grad;
+      param.copy_(last_good);
       break;
     }
+    last_good.copy_(param.detach());
     r.losses.push_back(value);
     loss.backward();
     adam.step();

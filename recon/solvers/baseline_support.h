@@ -65,7 +65,8 @@ struct AdamLoopResult {
 // Minimizes objective(param, iteration) (a scalar with autograd; iteration is
 // 0-based) with Adam over param ([any], float32, updated in place); after each
 // step project(param) runs without autograd (may be empty). Stops early when
-// progress returns false or the objective is not finite.
+// progress returns false or the objective is not finite (param is then the
+// last state with a finite objective).
 AdamLoopResult adam_loop(at::Tensor& param,
                          const std::function<at::Tensor(const at::Tensor&, int)>& objective,
                          const std::function<void(at::Tensor&)>& project,

@@ -290,6 +290,55 @@ TEST_F(Live, KilledMidScanResumesFromTheCheckpointAndTheStoredFrames) {
   EXPECT_GE(summary["accuracy"].get<double>(), reference - 0.01);
 }
 
+TEST_F(Live, AFullDiskIsRefusedWithTheReasonAndNothingUnstoredIsAcknowledged) {
+  // A file-size limit of 1 KiB (ulimit -f, inherited by the child) makes the
+  // first calibration frame's file too large to write, as a full disk would.
+  const fs::path recorded = make_scan(3, "cone3d", 5e4, "recorded");
+  const std::string endpoint = "127.0.0.1:" + std::to_string(free_port());
+  const fs::path out = dir_ / "live";
+  const std::string shell = "trap '' XFSZ; ulimit -f 1; exec '" + std::string(DXCT_BINARY) +
+                            "' live --listen " + endpoint + " --out '" + out.string() +
+                            "' --no-progress --timeout 60";
+  pid_t pid = ::fork();
+  if (pid == 0) {
+    std::FILE* f = std::freopen("/dev/null", "w", stderr);
+    (void)f;
+    ::execl("/bin/sh", "sh", "-c", shell.c_str(), static_cast<char*>(nullptr));
+    ::_exit(127);
+  }
+  ReplayCommand replay;
+  replay.scan = recorded;
+  replay.to = endpoint;
+  std::string error;
+  for (int attempt = 0; attempt < 50 && error.empty(); ++attempt) {
+    try {
+      run_replay(replay);
+      break;
+    } catch (const std::exception& e) {
+      error = e.what();
+      if (error.find("cannot write") == std::string::npos) {
+        error.clear();  // not listening yet
+        std::this_thread::sleep_for(std::chrono::milliseconds(100));
+      }
+    }
+  }
+  ::kill(pid, SIGKILL);
+  int status = 0;
+  ::waitpid(pid, &status, 0);
+  // The sender hears why, naming the file and the likely cause.
+  EXPECT_NE(error.find("cannot write"), std::string::npos) << error;
+  EXPECT_NE(error.find("dark.tif"), std::string::npos) << error;
+  EXPECT_NE(error.find("disk full"), std::string::npos) << error;
+  EXPECT_NE(error.find("1 of 20 messages acknowledged"), std::string::npos) << error;
+  // Nothing but the header got stored, and no half-written file is left.
+  EXPECT_TRUE(fs::exists(out / "scan" / "header.json"));
+  EXPECT_FALSE(fs::exists(out / "scan" / "dark.tif"));
+  EXPECT_FALSE(fs::exists(out / "scan" / "scan.json"));
+  for (const auto& e : fs::recursive_directory_iterator(out / "scan")) {
+    EXPECT_EQ(e.path().filename().string().find(".tmp"), std::string::npos) << e.path();
+  }
+}
+
 TEST_F(Live, EndpointsAreChecked) {
   EXPECT_THROW(parse_endpoint("localhost", true), std::invalid_argument);
   EXPECT_THROW(parse_endpoint("127.0.0.1:99999", true), std::invalid_argument);

@@ -19,6 +19,14 @@ TEST(ReconConfig, ShippedDefaultEqualsBuiltInDefaults) {
   EXPECT_EQ(to_json(shipped), to_json(ReconConfig{}));
 }
 
+TEST(ReconConfig, ShippedTunedConfigIsReadable) {
+  // configs/tuned.json: what dxct tune wrote for each method (docs/bench.md).
+  const ReconConfig tuned = load_recon_config(source_dir() / "configs/tuned.json");
+  EXPECT_NE(tuned.categorical.tv_weight, ReconConfig{}.categorical.tv_weight);
+  EXPECT_NE(tuned.sirt.iterations, ReconConfig{}.sirt.iterations);
+  EXPECT_NE(tuned.dart.free_probability, ReconConfig{}.dart.free_probability);
+}
+
 TEST(ReconConfig, UnknownKeysAndValuesAreRefusedWithTheAllowedOnes) {
   try {
     parse_recon_config(nlohmann::json{{"categorical", {{"tv_wieght", 1.0}}}});

@@ -282,5 +282,42 @@ TEST(DesignSpaceBaselines, TotalVariationMatchesItsDefinition) {
   EXPECT_NEAR(baselines::huber_tv(f * 1e-5, v, 1e-4).item<double>(), 4 * 1e-10 / 2e-4, 1e-9);
 }
 
+TEST(DesignSpaceBaselines, DataLossGradientIsTheBackProjection) {
+  // d/dx s sum_r w_r (A x - tau)_r^2 = 2 s A^T (w o e), through autograd.
+  DiscScene s = make_disc_scene(golden_angles(6), 12, {0.0, 0.02, 0.04}, true);
+  s.problem.weights = at::rand_like(s.problem.weights);
+  const baselines::DataTerm d = baselines::make_data_term(s.problem);
+  at::Tensor x = (0.04 * at::rand({144}, at::kFloat)).set_requires_grad(true);
+  const at::Tensor loss = baselines::data_loss(d, x);
+  loss.backward();
+  const at::Tensor e = s.projector->forward(x.detach()).reshape({-1}) - d.problem.tau;
+  const at::Tensor expected = 2.0 * d.scale * s.projector->back(d.problem.weights * e).reshape({-1});
+  EXPECT_LT((x.grad() - expected).abs().max().item<double>(),
+            1e-4 * expected.abs().max().item<double>());
+  EXPECT_NEAR(loss.item<double>(), d.scale * baselines::residual(d, x), 1e-4 * loss.item<double>());
+}
+
+TEST(DesignSpaceBaselines, AdamLoopStopsAtANonFiniteObjective) {
+  at::Tensor p = at::zeros({3}, at::kFloat);
+  at::Tensor kept;
+  baselines::AdamLoopOptions o;
+  o.iterations = 10;
+  o.learning_rate = 0.1;
+  const auto r = baselines::adam_loop(
+      p,
+      [&](const at::Tensor& x, int it) {
+        if (it == 2) kept = x.detach().clone();  // the last finite state
+        if (it == 3) return (x * NAN).sum();
+        return ((x - 1) * (x - 1)).sum();
+      },
+      {}, o, {});
+  EXPECT_FALSE(r.finite);
+  EXPECT_EQ(r.iterations, 3);
+  EXPECT_EQ(r.losses.size(), 3u);
+  EXPECT_TRUE(at::isfinite(p).all().item<bool>());
+  EXPECT_TRUE(at::allclose(p, kept));
+  EXPECT_LT(r.losses.back(), r.losses.front());
+}
+
 }  // namespace
 }  // namespace dxct::recon

@@ -1,0 +1,39 @@
+#!/usr/bin/env bash
+# The live pipeline end to end on a simulated scan: `dxct live` refines while
+# `dxct replay` streams 60 views at 20 frames/s; then the same scan offline.
+# Prints the last rounds, the final result and the offline result.
+#   scripts/live_demo.sh [DXCT] [WORKDIR]
+set -euo pipefail
+DXCT=${1:-build/apps/dxct/dxct}
+WORK=${2:-$(mktemp -d)}
+PORT=${PORT:-5611}
+mkdir -p "$WORK"
+"$DXCT" phantom --out "$WORK/phantom" --size 128 --materials 5 --views 60 --seed 201 >/dev/null 2>&1
+"$DXCT" simulate --like "$WORK/phantom" --phantom "$WORK/phantom/labels.tif" --out "$WORK/scan" \
+  --photons 50000 >/dev/null 2>&1
+rm -rf "$WORK/live"
+"$DXCT" live --listen 127.0.0.1:$PORT --out "$WORK/live" --once --no-progress --timeout 300 \
+  --truth "$WORK/phantom/labels.tif" > "$WORK/live.log" 2>&1 &
+LIVE=$!
+sleep 1
+"$DXCT" replay "$WORK/scan" --to 127.0.0.1:$PORT --fps 20 > "$WORK/replay.log" 2>&1
+END=$(date +%s.%N)
+wait $LIVE
+DONE=$(date -r "$WORK/live/final/summary.json" +%s.%N)
+grep -E "round [0-9]+" "$WORK/live.log" | tail -4 | sed 's/^\[info\] /  /'
+python3 - "$WORK" "$END" "$DONE" <<'PY'
+import json, sys
+work, end, done = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
+s = json.load(open(f"{work}/live/final/summary.json"))
+print(f"live final: {100*s['accuracy']:.2f}% after round {s['round']}, "
+      f"written {max(0.0, done-end):.2f} s after the last frame was acknowledged")
+PY
+/usr/bin/time -f "%e" -o "$WORK/offline.time" "$DXCT" reconstruct "$WORK/scan" --out "$WORK/offline" \
+  --no-progress > "$WORK/offline.log" 2>&1
+python3 - "$WORK" <<'PY'
+import json, sys
+work = sys.argv[1]
+s = json.load(open(f"{work}/offline/summary.json"))
+t = open(f"{work}/offline.time").read().strip()
+print(f"offline (dxct reconstruct, {s['iterations']} iterations): {100*s['accuracy']:.2f}% in {t} s")
+PY
