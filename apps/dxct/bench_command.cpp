@@ -34,7 +34,8 @@ struct BenchPlan {
   std::vector<int> views_3d{12, 24, 48};
   int fig11_views = 45;
   std::map<std::string, std::vector<int>> fig11_budgets{
-      {"categorical", {100, 300, 1000, 2000}}, {"sirt", {20, 50, 200, 1000}}, {"dart", {5, 10, 25, 50}}};
+      {"categorical", {100, 300, 1000, 2000}}, {"sirt", {20, 50, 200, 1000}}, {"dart", {5, 10, 25, 50}},
+      {"tvr-dart", {30, 100, 300, 1000}}};
   int64_t size_fig4 = 128;
   std::vector<int> views_fig4{10, 15, 25, 40, 60};
   int64_t size_fig5 = 128;
@@ -52,7 +53,8 @@ BenchPlan quick_or_full(bool quick) {
   p.views_2d = {15, 45};
   p.views_3d = {12, 24};
   p.fig11_views = 30;
-  p.fig11_budgets = {{"categorical", {100, 500, 2000}}, {"sirt", {20, 200, 1000}}, {"dart", {5, 20, 50}}};
+  p.fig11_budgets = {{"categorical", {100, 500, 2000}}, {"sirt", {20, 200, 1000}}, {"dart", {5, 20, 50}},
+                     {"tvr-dart", {30, 300, 1000}}};
   p.size_fig4 = 64;
   p.views_fig4 = {10, 25};
   p.size_fig5 = 64;
@@ -230,6 +232,9 @@ void figure11(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& c
 // Fig. 4j: the formulations of the design space on a 5-material 2D phantom.
 void figure4(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& config, ResultsTable& table) {
   std::vector<std::pair<std::string, Runner>> formulations;
+  for (const char* baseline : {"continuous-rounding", "entropy-relaxation", "gumbel-softmax", "multilabeling"}) {
+    formulations.emplace_back(baseline, named(baseline, config));
+  }
   auto variant = [&](const std::string& name, recon::Surrogate surrogate, recon::GradientKind gradient) {
     ReconConfig cfg = config;
     cfg.categorical.surrogate = surrogate;

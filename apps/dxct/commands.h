@@ -114,7 +114,7 @@ struct BenchCommand {
   std::filesystem::path out;
   bool quick = false;
   std::vector<std::string> figures{"7", "11", "4", "5"};
-  std::vector<std::string> methods{"categorical", "sirt", "dart"};
+  std::vector<std::string> methods{"categorical", "sirt", "dart", "tvr-dart"};
   std::vector<int> dims{2, 3};
   std::optional<std::filesystem::path> config;
   uint64_t seed = 101;  // phantom seed (the defaults were tuned on others)
@@ -145,6 +145,10 @@ struct TuneCommand {
   uint64_t search_seed = 0;
 };
 void run_tune(const TuneCommand& command);
+
+// dxct config: the effective reconstruction config (the built-in defaults,
+// or --config F with every key filled in) as indented JSON.
+std::string effective_config_text(const std::optional<std::filesystem::path>& config);
 
 // "host:port" -> (host, port); throws std::invalid_argument naming the format.
 std::pair<std::string, uint16_t> parse_endpoint(const std::string& text, bool allow_port_zero);

@@ -48,7 +48,9 @@ int main(int argc, char** argv) {
   auto* reconstruct = app.add_subcommand("reconstruct", "reconstruct a scan folder");
   reconstruct->add_option("scan", rc.scan, "scan folder")->required();
   reconstruct->add_option("--out", rc.out, "output folder")->required();
-  reconstruct->add_option("--method", rc.method, "categorical (default), sirt, fbp");
+  reconstruct->add_option("--method", rc.method,
+                          "categorical (default), sirt, dart, tvr-dart, fbp, continuous-rounding, "
+                          "entropy-relaxation, gumbel-softmax, multilabeling");
   reconstruct->add_option("--iterations", rc.iterations, "iterations (overrides the config)");
   reconstruct->add_option("--config", rc.config, "JSON config (see configs/default.json)");
   reconstruct->add_option("--projector", rc.projector, "auto, ray, matrix, cuda");
@@ -126,7 +128,7 @@ int main(int argc, char** argv) {
   bench->add_option("--out", bench_cmd.out, "output folder (results.csv, results.md, PNG plots)")->required();
   bench->add_flag("--quick", bench_cmd.quick, "smaller grids and fewer projection counts (minutes)");
   bench->add_option("--figure", bench_cmd.figures, "figures to make: 4, 5, 7, 11 (default all)");
-  bench->add_option("--methods", bench_cmd.methods, "methods of Fig. 7 and 11 (default categorical sirt dart)");
+  bench->add_option("--methods", bench_cmd.methods, "methods of Fig. 7 and 11 (default categorical sirt dart tvr-dart)");
   bench->add_option("--dims", bench_cmd.dims, "2 and/or 3 (default both)");
   bench->add_option("--config", bench_cmd.config, "JSON config for every method (default: configs/default.json)");
   bench->add_option("--seed", bench_cmd.seed, "phantom seed");
@@ -150,6 +152,10 @@ int main(int argc, char** argv) {
   tune->add_option("--candidates", tune_cmd.candidates, "random candidates of the first stage (default 12)");
   tune->add_option("--search-seed", tune_cmd.search_seed, "seed of the random search");
 
+  std::optional<std::filesystem::path> config_file;
+  auto* config_cmd = app.add_subcommand("config", "print the effective reconstruction config as JSON");
+  config_cmd->add_option("--config", config_file, "a config to read (default: the built-in defaults)");
+
   CLI11_PARSE(app, argc, argv);
   spdlog::set_level(verbose ? spdlog::level::debug : spdlog::level::info);
   spdlog::set_pattern("%^[%l]%$ %v");
@@ -162,6 +168,7 @@ int main(int argc, char** argv) {
     }
     if (*replay) run_replay(replay_cmd);
     if (*tune) run_tune(tune_cmd);
+    if (*config_cmd) std::cout << effective_config_text(config_file);
     if (*bench) {
       for (int i = 0; i < argc; ++i) bench_cmd.command_line += (i ? " " : "") + std::string(i ? argv[i] : "dxct");
       run_bench(bench_cmd);

@@ -6,13 +6,21 @@
 #include <spdlog/spdlog.h>
 
 #include "recon/solvers/categorical_solver.h"
+#include "recon/solvers/continuous_multilabeling_solver.h"
+#include "recon/solvers/continuous_rounding_solver.h"
 #include "recon/solvers/dart_solver.h"
+#include "recon/solvers/entropy_relaxation_solver.h"
 #include "recon/solvers/fbp_solver.h"
+#include "recon/solvers/gumbel_softmax_solver.h"
 #include "recon/solvers/sirt_solver.h"
+#include "recon/solvers/tvr_dart_solver.h"
 
 namespace dxct::apps {
 
-std::vector<std::string> method_names() { return {"categorical", "sirt", "dart", "fbp"}; }
+std::vector<std::string> method_names() {
+  return {"categorical",         "sirt",          "dart",           "tvr-dart",    "fbp",
+          "continuous-rounding", "entropy-relaxation", "gumbel-softmax", "multilabeling"};
+}
 
 void check_method_name(const std::string& name) {
   std::string list;
@@ -29,7 +37,29 @@ void set_method_iterations(ReconConfig& config, const std::string& name, int ite
   if (name == "categorical") config.categorical.iterations = iterations;
   if (name == "sirt") config.sirt.iterations = iterations;
   if (name == "dart") config.dart.dart_iterations = iterations;
+  if (name == "tvr-dart") config.tvr_dart.iterations = iterations;
+  if (name == "continuous-rounding") config.continuous_rounding.iterations = iterations;
+  if (name == "entropy-relaxation") config.entropy_relaxation.iterations = iterations;
+  if (name == "gumbel-softmax") config.gumbel_softmax.iterations = iterations;
+  if (name == "multilabeling") config.multilabeling.iterations = iterations;
 }
+
+namespace {
+
+// The baselines' results share these fields.
+template <class Result>
+MethodRun from_result(const Result& r, const char* name) {
+  if (!r.finite) {
+    throw std::runtime_error(std::string("the ") + name + " solver diverged (NaN/inf); lower its step size");
+  }
+  MethodRun out;
+  out.labels = r.labels;
+  out.iterations = r.iterations;
+  if (!r.loss_history.empty()) out.details["loss"] = r.loss_history.back();
+  return out;
+}
+
+}  // namespace
 
 MethodRun run_method(const std::string& name, const recon::Problem& problem, const ReconConfig& config,
                      const recon::ProgressCallback& progress) {
@@ -66,6 +96,23 @@ MethodRun run_method(const std::string& name, const recon::Problem& problem, con
     const auto r = recon::reconstruct_dart(problem, config.dart, progress);
     out.labels = r.labels;
     out.iterations = r.iterations;
+  } else if (name == "tvr-dart") {
+    const auto r = recon::reconstruct_tvr_dart(problem, config.tvr_dart, progress);
+    out = from_result(r, "TVR-DART");
+    std::vector<double> levels(r.gray_levels_per_mm.begin(), r.gray_levels_per_mm.end());
+    out.details["gray_levels_per_mm"] = levels;
+  } else if (name == "continuous-rounding") {
+    out = from_result(recon::reconstruct_continuous_rounding(problem, config.continuous_rounding, progress),
+                      "continuous-rounding");
+  } else if (name == "entropy-relaxation") {
+    out = from_result(recon::reconstruct_entropy_relaxation(problem, config.entropy_relaxation, progress),
+                      "entropy-relaxation");
+  } else if (name == "gumbel-softmax") {
+    out = from_result(recon::reconstruct_gumbel_softmax(problem, config.gumbel_softmax, progress),
+                      "gumbel-softmax");
+  } else if (name == "multilabeling") {
+    out = from_result(recon::reconstruct_continuous_multilabeling(problem, config.multilabeling, progress),
+                      "multilabeling");
   } else {
     out.labels = recon::reconstruct_fbp(problem).labels;
     out.iterations = 1;

@@ -3,7 +3,10 @@
 //   categorical  the paper's method (recon/solvers/categorical_solver.h)
 //   sirt         SIRT, then thresholding at the midpoints between the mu
 //   dart         DART (recon/solvers/dart_solver.h)
+//   tvr-dart     TVR-DART (recon/solvers/tvr_dart_solver.h)
 //   fbp          filtered back projection (FDK-style for fan/cone), thresholded
+//   continuous-rounding, entropy-relaxation, gumbel-softmax, multilabeling:
+//                the design-space baselines of the paper's Fig. 4 (b)-(e)
 // Throws std::invalid_argument for an unknown name (listing the known ones)
 // and std::runtime_error when a solver diverged.
 #pragma once

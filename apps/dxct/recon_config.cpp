@@ -1,5 +1,7 @@
 #include "apps/dxct/recon_config.h"
 
+#include "apps/dxct/commands.h"
+
 #include <fstream>
 #include <set>
 #include <stdexcept>
@@ -110,6 +112,34 @@ ReconConfig parse_recon_config(const json& j) {
                      .field("smoothing", d.smoothing)
                      .field("seed", d.seed);
                })
+      .section("tvr_dart",
+               [&](Section& s) {
+                 auto& t = c.tvr_dart;
+                 s.field("sharpness", t.sharpness)
+                     .field("tv_weight", t.tv_weight)
+                     .field("huber_epsilon", t.huber_epsilon)
+                     .field("iterations", t.iterations)
+                     .field("sirt_start_iterations", t.sirt_start_iterations)
+                     .field("estimate_gray_levels", t.estimate_gray_levels);
+               })
+      .section("continuous_rounding",
+               [&](Section& s) {
+                 s.field("iterations", c.continuous_rounding.iterations)
+                     .field("tv_weight", c.continuous_rounding.tv_weight);
+               })
+      .section("entropy_relaxation",
+               [&](Section& s) {
+                 s.field("iterations", c.entropy_relaxation.iterations)
+                     .field("tv_weight", c.entropy_relaxation.tv_weight);
+               })
+      .section("gumbel_softmax",
+               [&](Section& s) {
+                 s.field("iterations", c.gumbel_softmax.iterations).field("tv_weight", c.gumbel_softmax.tv_weight);
+               })
+      .section("multilabeling",
+               [&](Section& s) {
+                 s.field("iterations", c.multilabeling.iterations).field("tv_weight", c.multilabeling.tv_weight);
+               })
       .section("live",
                [&](Section& s) {
                  s.field("round_iterations", c.live.round_iterations)
@@ -132,6 +162,11 @@ ReconConfig parse_recon_config(const json& j) {
   c.categorical.validate();
   if (c.sirt.iterations < 0) throw std::invalid_argument("sirt.iterations must be >= 0");
   c.dart.validate();
+  c.tvr_dart.validate();
+  c.continuous_rounding.validate();
+  c.entropy_relaxation.validate();
+  c.gumbel_softmax.validate();
+  c.multilabeling.validate();
   if (c.window.bin < 1 || c.window.bin > 64) throw std::invalid_argument("preprocessing.bin must be in [1, 64]");
   if (c.live.round_iterations < 1) throw std::invalid_argument("live.round_iterations must be >= 1");
   if (c.live.final_iterations < 0) throw std::invalid_argument("live.final_iterations must be >= 0");
@@ -182,12 +217,31 @@ json to_json(const ReconConfig& c) {
                 {"free_probability", c.dart.free_probability},
                 {"smoothing", c.dart.smoothing},
                 {"seed", c.dart.seed}}},
+              {"tvr_dart",
+               {{"sharpness", c.tvr_dart.sharpness},
+                {"tv_weight", c.tvr_dart.tv_weight},
+                {"huber_epsilon", c.tvr_dart.huber_epsilon},
+                {"iterations", c.tvr_dart.iterations},
+                {"sirt_start_iterations", c.tvr_dart.sirt_start_iterations},
+                {"estimate_gray_levels", c.tvr_dart.estimate_gray_levels}}},
+              {"continuous_rounding",
+               {{"iterations", c.continuous_rounding.iterations}, {"tv_weight", c.continuous_rounding.tv_weight}}},
+              {"entropy_relaxation",
+               {{"iterations", c.entropy_relaxation.iterations}, {"tv_weight", c.entropy_relaxation.tv_weight}}},
+              {"gumbel_softmax",
+               {{"iterations", c.gumbel_softmax.iterations}, {"tv_weight", c.gumbel_softmax.tv_weight}}},
+              {"multilabeling",
+               {{"iterations", c.multilabeling.iterations}, {"tv_weight", c.multilabeling.tv_weight}}},
               {"live",
                {{"round_iterations", c.live.round_iterations},
                 {"final_iterations", c.live.final_iterations}}},
               {"preprocessing",
                {{"crop", {c.window.row0, c.window.col0, c.window.rows, c.window.cols}},
                 {"bin", c.window.bin}}}};
+}
+
+std::string effective_config_text(const std::optional<std::filesystem::path>& config) {
+  return to_json(config ? load_recon_config(*config) : ReconConfig{}).dump(2) + "\n";
 }
 
 }  // namespace dxct::apps

@@ -10,6 +10,10 @@
 //   "sirt": { "iterations" },
 //   "dart": { "sirt_start_iterations", "dart_iterations", "sirt_iterations",
 //             "free_probability", "smoothing", "seed" },
+//   "tvr_dart": { "sharpness", "tv_weight", "huber_epsilon", "iterations",
+//                 "sirt_start_iterations", "estimate_gray_levels" },
+//   "continuous_rounding" | "entropy_relaxation" | "gumbel_softmax" |
+//   "multilabeling": { "iterations", "tv_weight" },
 //   "live": { "round_iterations", "final_iterations" },  (dxct live)
 //   "preprocessing": { "crop": [row0, col0, rows, cols], "bin" }
 //                   (detector window, preprocessing/detector_window.h;
@@ -24,7 +28,12 @@
 
 #include "preprocessing/detector_window.h"
 #include "recon/solvers/categorical_solver.h"
+#include "recon/solvers/continuous_multilabeling_solver.h"
+#include "recon/solvers/continuous_rounding_solver.h"
 #include "recon/solvers/dart_solver.h"
+#include "recon/solvers/entropy_relaxation_solver.h"
+#include "recon/solvers/gumbel_softmax_solver.h"
+#include "recon/solvers/tvr_dart_solver.h"
 #include "recon/solvers/sirt_solver.h"
 
 namespace dxct::apps {
@@ -43,6 +52,13 @@ struct ReconConfig {
   recon::DartOptions dart;
   LiveConfig live;
   preprocessing::DetectorWindow window;
+  recon::TvrDartOptions tvr_dart;
+  // The design-space baselines of the paper's Fig. 4 (iterations and
+  // tv_weight configurable; the rest as their headers say).
+  recon::ContinuousRoundingOptions continuous_rounding;
+  recon::EntropyRelaxationOptions entropy_relaxation;
+  recon::GumbelSoftmaxOptions gumbel_softmax;
+  recon::ContinuousMultilabelingOptions multilabeling;
 };
 
 ReconConfig parse_recon_config(const nlohmann::json& json);

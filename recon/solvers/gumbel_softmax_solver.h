@@ -25,7 +25,7 @@ struct GumbelSoftmaxOptions {
   int iterations = 1000;
   double temperature_start = 1.0;
   double temperature_end = 0.05;
-  double tv_weight = 0.03;      // relative to the normalized data term
+  double tv_weight = 0.05;      // relative to the normalized data term
   double tv_epsilon = 1e-3;
   int init_sirt_iterations = 50;
   uint64_t seed = 0;

@@ -83,8 +83,8 @@ TEST_F(Bench, Figures11And4And5) {
     fig11 += r.size() > 7 && r[7] == "fig11";
     fig4 += r.size() > 7 && r[7] == "fig4";
   }
-  EXPECT_EQ(fig11, 4 + 4 + 4);  // three methods at four budgets each
-  EXPECT_EQ(fig4, 4);           // four formulations at one count
+  EXPECT_EQ(fig11, 4 * 4);  // four methods at four budgets each
+  EXPECT_EQ(fig4, 8);       // four baselines and four categorical variants at one count
   for (const char* f : {"fig11_limited120-2d.png", "fig4j_accuracy.png", "fig4j_iou.png", "fig5_loss.png",
                         "fig5_accuracy.png", "convergence.csv"}) {
     EXPECT_TRUE(fs::exists(c.out / f)) << f;
