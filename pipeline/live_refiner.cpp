@@ -1,6 +1,8 @@
 #include "pipeline/live_refiner.h"
 
+#include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <fstream>
 #include <stdexcept>
 
@@ -15,6 +17,7 @@ namespace fs = std::filesystem;
 
 struct LiveRefiner::View {
   recon::ProjectionVector vector{};
+  std::chrono::steady_clock::time_point stored{};
   at::Tensor tau, weights;  // [rows * cols] float32
 };
 
@@ -48,6 +51,7 @@ bool LiveRefiner::add_view(PreparedView view) {
   }
   auto v = std::make_shared<View>();
   v->vector = view.vector;
+  v->stored = view.stored;
   v->tau = at::from_blob(view.tau.data(), {pixels}, at::kFloat).clone();
   v->weights = at::from_blob(view.weights.data(), {pixels}, at::kFloat).clone();
   // This view's share of c = (A o A)^T w: one single-view back projection.
@@ -86,6 +90,15 @@ RoundResult LiveRefiner::run_round(bool final, const recon::ProgressCallback& pr
     c = c_.clone();
     taken_ = static_cast<int64_t>(views.size());
   }
+  // The views this round takes in for the first time: stored after the
+  // previous round started (views are kept by index, so by stored time).
+  std::chrono::steady_clock::time_point oldest_new = std::chrono::steady_clock::time_point::max();
+  for (const auto& v : views) {
+    if (v->stored > last_round_start_ || rounds_ == 0) oldest_new = std::min(oldest_new, v->stored);
+  }
+  last_round_start_ = t0;
+  const int64_t new_views = static_cast<int64_t>(views.size()) - views_in_last_round_;
+  views_in_last_round_ = static_cast<int64_t>(views.size());
   if (views.empty()) throw std::runtime_error("no projection has been received yet");
 
   recon::ProjectionGeometry g;
@@ -110,7 +123,16 @@ RoundResult LiveRefiner::run_round(bool final, const recon::ProgressCallback& pr
   co.iterations = final ? options_.final_iterations : options_.round_iterations;
   if (theta_.defined()) co.init = recon::InitKind::uniform;  // replaced by the warm start
   recon::CategoricalSolver solver(problem, co);
-  if (theta_.defined()) solver.set_theta(theta_);
+  if (theta_.defined()) {
+    // The evidence changed by the share of views that are new: soften the
+    // warm start by as much (towards uniform), so that voxels made
+    // confident by the first few views can still move. A round that adds
+    // one view to many keeps its state almost as it was.
+    const double share = static_cast<double>(new_views) / static_cast<double>(views.size());
+    const double fresh = std::min(0.5, share);
+    const double m = static_cast<double>(header_.materials.size());
+    solver.set_theta(theta_ * (1.0 - fresh) + fresh / m);
+  }
   const recon::CategoricalResult r = solver.run(progress);
   if (!r.finite) {
     throw std::runtime_error("the categorical solver diverged (NaN/inf) in round " +
@@ -138,8 +160,23 @@ RoundResult LiveRefiner::run_round(bool final, const recon::ProgressCallback& pr
     out.changed_voxels = static_cast<int64_t>(out.labels.size());
   }
   last_labels_ = out.labels;
+  out.uncertain_voxels = static_cast<int64_t>(
+      std::llround((1.0 - r.confident_fraction) * static_cast<double>(out.labels.size())));
+  history_.push_back({out.changed_voxels, out.uncertain_voxels, out.projections});
+  if (history_.size() > static_cast<size_t>(kStableRounds)) history_.erase(history_.begin());
+  const double n = static_cast<double>(out.labels.size());
+  out.stable = history_.size() == static_cast<size_t>(kStableRounds) &&
+               std::all_of(history_.begin(), history_.end(), [&](const History& h) {
+                 return static_cast<double>(h.changed) <= 1e-3 * n && static_cast<double>(h.uncertain) <= 5e-3 * n;
+               });
+  if (out.stable) out.stable_since_projections = history_.front().projections;
   if (!options_.checkpoint_dir.empty()) save_checkpoint(out.projections);
-  out.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  const auto t1 = std::chrono::steady_clock::now();
+  out.seconds = std::chrono::duration<double>(t1 - t0).count();
+  if (oldest_new != std::chrono::steady_clock::time_point::max() &&
+      oldest_new.time_since_epoch().count() != 0) {
+    out.latency_s = std::chrono::duration<double>(t1 - oldest_new).count();
+  }
   return out;
 }
 

@@ -7,7 +7,8 @@
 // so a round never recomputes c. A round takes the views present when it
 // starts (later ones wait for the next round: a reconstruction slower than
 // the scanner only makes rounds take in more views each), runs
-// round_iterations solver steps and reports labels, confidence max_k theta,
+// round_iterations solver steps (from the last Theta softened towards
+// uniform by the share of views that are new) and reports labels, confidence max_k theta,
 // residual and the number of voxels whose label changed. The final round,
 // after the end of the scan, runs final_iterations steps.
 //
@@ -18,6 +19,7 @@
 // Tests: tests/pipeline/test_live_refiner.cpp.
 #pragma once
 
+#include <chrono>
 #include <cstdint>
 #include <filesystem>
 #include <map>
@@ -33,6 +35,8 @@
 #include "storage/scan_folder.h"
 
 namespace dxct::pipeline {
+
+constexpr int kStableRounds = 3;
 
 struct RefinerOptions {
   recon::CategoricalOptions categorical;  // its iterations are not used
@@ -53,6 +57,18 @@ struct RoundResult {
   double confident_fraction = 0.0;  // max_k theta > 0.99
   int64_t changed_voxels = 0;       // against the previous round's labels
   double seconds = 0.0;
+  // The longest wait of the views this round took in first: seconds from
+  // the moment such a view was stored to the end of this round.
+  double latency_s = 0.0;
+  // How many voxels could still change: max_k theta < 0.99.
+  int64_t uncertain_voxels = 0;
+  // The segmentation has stopped changing with more views: for the last
+  // kStableRounds rounds (this one included) at most 0.1% of the voxels
+  // changed label and at most 0.5% are uncertain. stable_since_projections:
+  // the projection count of the first of those rounds (0 while not stable),
+  // the point after which more views did not change the result.
+  bool stable = false;
+  int64_t stable_since_projections = 0;
   bool finite = true;
   std::vector<uint8_t> labels;    // [nz][ny][nx]
   std::vector<float> confidence;  // max_k theta, same layout
@@ -93,6 +109,13 @@ class LiveRefiner {
   at::Tensor theta_;  // [voxels, materials]
   std::vector<uint8_t> last_labels_;
   int rounds_ = 0;
+  // (changed, uncertain, projections) of the recent rounds, newest last.
+  struct History {
+    int64_t changed, uncertain, projections;
+  };
+  std::vector<History> history_;
+  std::chrono::steady_clock::time_point last_round_start_{};
+  int64_t views_in_last_round_ = 0;
 };
 
 }  // namespace dxct::pipeline

@@ -37,6 +37,10 @@ struct MonitorRound {
   double residual = 0.0;          // sum_r w_r e_r^2 of the round's labels
   double mean_confidence = 0.0;   // mean_i max_k theta_ik
   int64_t changed_voxels = 0;     // labels different from the previous round
+  int64_t uncertain_voxels = 0;   // max_k theta < 0.99: could still change
+  bool stable = false;            // more views stopped changing the labels...
+  int64_t stable_since_projections = 0;  // ...after this many projections
+  double latency_s = 0.0;         // stored -> published, worst new view
   std::optional<double> accuracy; // when the scan has a truth
   double seconds = 0.0;           // wall time of the round
   std::array<int64_t, 3> shape{1, 1, 1};  // nz, ny, nx

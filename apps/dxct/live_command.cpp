@@ -80,6 +80,10 @@ class RoundWriter {
                      {"mean_confidence", r.mean_confidence},
                      {"confident_fraction", r.confident_fraction},
                      {"changed_voxels", r.changed_voxels},
+                     {"uncertain_voxels", r.uncertain_voxels},
+                     {"stable", r.stable},
+                     {"stable_since_projections", r.stable_since_projections},
+                     {"latency_s", r.latency_s},
                      {"converged", r.finite && r.confident_fraction >= 0.9}};
     if (truth_) {
       const auto score = recon::score_segmentation(r.labels, truth_->labels, m);
@@ -138,6 +142,10 @@ web::MonitorRound to_monitor(const pipeline::RoundResult& r, const nlohmann::jso
   m.residual = r.residual;
   m.mean_confidence = r.mean_confidence;
   m.changed_voxels = r.changed_voxels;
+  m.uncertain_voxels = r.uncertain_voxels;
+  m.stable = r.stable;
+  m.stable_since_projections = r.stable_since_projections;
+  m.latency_s = r.latency_s;
   if (summary.contains("accuracy")) m.accuracy = summary["accuracy"].get<double>();
   m.seconds = r.seconds;
   m.shape = {v.nz, v.ny, v.nx};
@@ -220,9 +228,11 @@ void run_live(const LiveCommand& c) {
       const auto& h = writer.header();
       monitor->publish_round(to_monitor(r, s, h.volume, static_cast<int>(h.materials.size())));
     }
-    spdlog::info("round {}{}: {} projections, {} iterations in {:.2f} s, {} labels changed, confidence {:.3f}{}",
+    spdlog::info("round {}{}: {} projections, {} iterations in {:.2f} s, {} labels changed, {} uncertain, "
+                 "confidence {:.3f}{}{}",
                  r.round, r.final ? " (final)" : "", r.projections, r.iterations, r.seconds,
-                 r.changed_voxels, r.mean_confidence,
+                 r.changed_voxels, r.uncertain_voxels, r.mean_confidence,
+                 r.stable ? fmt::format(", stable since {} projections", r.stable_since_projections) : "",
                  s.contains("accuracy") ? fmt::format(", accuracy {:.2f}%", 100 * s["accuracy"].get<double>()) : "");
   }, on_status);
   HeaderTap tap(live_pipeline, writer);

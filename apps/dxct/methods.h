@@ -25,7 +25,7 @@ namespace dxct::apps {
 struct MethodRun {
   at::Tensor labels;  // [nz, ny, nx] uint8
   int iterations = 0;
-  nlohmann::json details;  // method-specific numbers for summary.json
+  nlohmann::json details = nlohmann::json::object();  // method-specific numbers for summary.json
 };
 
 std::vector<std::string> method_names();

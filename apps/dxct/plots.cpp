@@ -17,7 +17,7 @@ namespace {
 
 const cv::Scalar kColours[] = {{180, 119, 31}, {14, 127, 255}, {44, 160, 44},   {40, 39, 214},
                                {189, 103, 148}, {75, 86, 140}, {194, 119, 227}, {127, 127, 127},
-                               {34, 189, 188},  {207, 190, 23}};
+                               {34, 189, 188},  {207, 190, 23}, {0, 0, 0},     {120, 200, 255}};
 
 std::string tick_text(double v) {
   char buf[32];
@@ -52,7 +52,7 @@ void write_line_plot(const std::filesystem::path& path, const std::vector<PlotSe
   if (x1 - x0 < 1e-12) x0 -= 0.5, x1 += 0.5;
   if (y1 - y0 < 1e-12) y0 -= 0.5, y1 += 0.5;
 
-  const int width = 900, height = 560, left = 80, right = 220, top = 50, bottom = 70;
+  const int width = 1000, height = 560, left = 80, right = 300, top = 50, bottom = 70;
   cv::Mat img(height, width, CV_8UC3, cv::Scalar(255, 255, 255));
   const int pw = width - left - right, ph = height - top - bottom;
   auto px = [&](double x) { return left + static_cast<int>(std::lround((x - x0) / (x1 - x0) * pw)); };
@@ -89,7 +89,7 @@ void write_line_plot(const std::filesystem::path& path, const std::vector<PlotSe
     for (const auto& p : pts) cv::circle(img, p, 4, colour, cv::FILLED, cv::LINE_AA);
     const int ly = top + 20 + 24 * static_cast<int>(k);
     cv::line(img, {left + pw + 15, ly - 5}, {left + pw + 40, ly - 5}, colour, 3);
-    cv::putText(img, s.name, {left + pw + 48, ly}, font, 0.5, black, 1, cv::LINE_AA);
+    cv::putText(img, s.name, {left + pw + 48, ly}, font, 0.45, black, 1, cv::LINE_AA);
   }
   storage::write_atomic(path, [&](const std::filesystem::path& tmp) {
     std::vector<uchar> png;

@@ -80,7 +80,7 @@ TEST_F(Live, ReplayedIntensityScanIsRecordedRefinedAndReconstructed) {
   const fs::path recorded = make_scan(2, "parallel2d", 5e4, "recorded");
   fs::path config = dir_ / "config.json";
   std::ofstream(config) << R"({"categorical": {"iterations": 500},
-                               "live": {"round_iterations": 40, "final_iterations": 300}})";
+                               "live": {"round_iterations": 40, "final_iterations": 1000}})";
 
   LiveServer server(dir_ / "live", config, dir_ / "phantom" / "labels.tif");
   ReplayCommand replay;
@@ -213,7 +213,7 @@ TEST_F(Live, KilledMidScanResumesFromTheCheckpointAndTheStoredFrames) {
   const fs::path recorded = make_scan(2, "parallel2d", 5e4, "recorded");
   const fs::path truth = dir_ / "phantom" / "labels.tif";
   fs::path config = dir_ / "config.json";
-  std::ofstream(config) << R"({"live": {"round_iterations": 40, "final_iterations": 300}})";
+  std::ofstream(config) << R"({"live": {"round_iterations": 40, "final_iterations": 1000}})";
 
   // The reference: the same scan, uninterrupted.
   {

@@ -76,6 +76,35 @@ TEST(LiveRefiner, RoundsConvergeAsViewsArrive) {
                                   s.disc.truth));
 }
 
+TEST(LiveRefiner, StableMeansMoreViewsDoNotChangeTheSegmentation) {
+  // One view at a time, a round after each: the first round flagged stable
+  // comes well before the last view, and its segmentation is (nearly) the
+  // one that all views give.
+  auto s = make_live_scene(60, 32);
+  LiveRefiner refiner(s.header, fast_options());
+  std::vector<uint8_t> at_stop;
+  int64_t stop_views = 0, stable_since = 0;
+  for (auto& v : s.views) {
+    refiner.add_view(v);
+    const RoundResult r = refiner.run_round(false);
+    EXPECT_LE(r.uncertain_voxels, 32 * 32);
+    if (r.stable && at_stop.empty()) {
+      at_stop = r.labels;
+      stop_views = r.projections;
+      stable_since = r.stable_since_projections;
+    }
+  }
+  const RoundResult last = refiner.run_round(true);
+  ASSERT_FALSE(at_stop.empty()) << "never stable";
+  EXPECT_LT(stop_views, 45);
+  EXPECT_EQ(stable_since, stop_views - kStableRounds + 1);
+  EXPECT_TRUE(last.stable);
+  int64_t differ = 0;
+  for (size_t i = 0; i < at_stop.size(); ++i) differ += at_stop[i] != last.labels[i];
+  EXPECT_LE(differ, 32 * 32 / 200) << "stable at " << stop_views << " views";
+  EXPECT_GE(accuracy(at_stop, s.disc.truth), accuracy(last.labels, s.disc.truth) - 0.005);
+}
+
 class RefinerCheckpoint : public test_support::TempDirTest {};
 
 TEST_F(RefinerCheckpoint, ARestartContinuesFromTheLastRound) {
