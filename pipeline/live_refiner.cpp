@@ -167,7 +167,7 @@ RoundResult LiveRefiner::run_round(bool final, const recon::ProgressCallback& pr
   const double n = static_cast<double>(out.labels.size());
   out.stable = history_.size() == static_cast<size_t>(kStableRounds) &&
                std::all_of(history_.begin(), history_.end(), [&](const History& h) {
-                 return static_cast<double>(h.changed) <= 1e-3 * n && static_cast<double>(h.uncertain) <= 5e-3 * n;
+                 return static_cast<double>(h.changed) <= 2e-3 * n;
                });
   if (out.stable) out.stable_since_projections = history_.front().projections;
   if (!options_.checkpoint_dir.empty()) save_checkpoint(out.projections);

@@ -63,8 +63,9 @@ struct RoundResult {
   // How many voxels could still change: max_k theta < 0.99.
   int64_t uncertain_voxels = 0;
   // The segmentation has stopped changing with more views: for the last
-  // kStableRounds rounds (this one included) at most 0.1% of the voxels
-  // changed label and at most 0.5% are uncertain. stable_since_projections:
+  // kStableRounds rounds (this one included) at most 0.2% of the voxels
+  // changed label (noisy data leave boundary voxels uncertain, so the
+  // uncertain count is reported, not required to vanish). stable_since_projections:
   // the projection count of the first of those rounds (0 while not stable),
   // the point after which more views did not change the result.
   bool stable = false;
