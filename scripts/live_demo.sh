@@ -1,14 +1,18 @@
 #!/usr/bin/env bash
 # The live pipeline end to end on a simulated scan: `dxct live` refines while
 # `dxct replay` streams 60 views at 20 frames/s; then the same scan offline.
-# Prints the last rounds, the final result and the offline result.
+# Prints the last rounds, the final result, the longest frame-to-round wait
+# and the offline result. SIZE, VIEWS and FPS override 128, 60 and 20.
 #   scripts/live_demo.sh [DXCT] [WORKDIR]
 set -euo pipefail
 DXCT=${1:-build/apps/dxct/dxct}
 WORK=${2:-$(mktemp -d)}
 PORT=${PORT:-5611}
+SIZE=${SIZE:-128}
+VIEWS=${VIEWS:-60}
+FPS=${FPS:-20}
 mkdir -p "$WORK"
-"$DXCT" phantom --out "$WORK/phantom" --size 128 --materials 5 --views 60 --seed 201 >/dev/null 2>&1
+"$DXCT" phantom --out "$WORK/phantom" --size "$SIZE" --materials 5 --views "$VIEWS" --seed 201 >/dev/null 2>&1
 "$DXCT" simulate --like "$WORK/phantom" --phantom "$WORK/phantom/labels.tif" --out "$WORK/scan" \
   --photons 50000 >/dev/null 2>&1
 rm -rf "$WORK/live"
@@ -16,7 +20,7 @@ rm -rf "$WORK/live"
   --truth "$WORK/phantom/labels.tif" > "$WORK/live.log" 2>&1 &
 LIVE=$!
 sleep 1
-"$DXCT" replay "$WORK/scan" --to 127.0.0.1:$PORT --fps 20 > "$WORK/replay.log" 2>&1
+"$DXCT" replay "$WORK/scan" --to 127.0.0.1:$PORT --fps "$FPS" > "$WORK/replay.log" 2>&1
 END=$(date +%s.%N)
 wait $LIVE
 DONE=$(date -r "$WORK/live/final/summary.json" +%s.%N)
@@ -27,6 +31,12 @@ work, end, done = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
 s = json.load(open(f"{work}/live/final/summary.json"))
 print(f"live final: {100*s['accuracy']:.2f}% after round {s['round']}, "
       f"written {max(0.0, done-end):.2f} s after the last frame was acknowledged")
+import glob
+rounds = [json.load(open(f)) for f in sorted(glob.glob(f"{work}/live/rounds/*/summary.json"))]
+during = [r for r in rounds if not r["final"]]
+if during:
+    print(f"longest frame-to-round wait during the scan: {max(r['latency_s'] for r in during):.2f} s "
+          f"over {len(during)} rounds")
 PY
 /usr/bin/time -f "%e" -o "$WORK/offline.time" "$DXCT" reconstruct "$WORK/scan" --out "$WORK/offline" \
   --no-progress > "$WORK/offline.log" 2>&1
