@@ -2,7 +2,8 @@
 # The live pipeline end to end on a simulated scan: `dxct live` refines while
 # `dxct replay` streams 60 views at 20 frames/s; then the same scan offline.
 # Prints the last rounds, the final result, the longest frame-to-round wait
-# and the offline result. SIZE, VIEWS and FPS override 128, 60 and 20.
+# and the offline result. SIZE, VIEWS and FPS override 128, 60 and 20;
+# CONFIG names a config for dxct live (e.g. fewer round iterations).
 #   scripts/live_demo.sh [DXCT] [WORKDIR]
 set -euo pipefail
 DXCT=${1:-build/apps/dxct/dxct}
@@ -11,13 +12,15 @@ PORT=${PORT:-5611}
 SIZE=${SIZE:-128}
 VIEWS=${VIEWS:-60}
 FPS=${FPS:-20}
+LIVE_CONFIG=()
+if [ -n "${CONFIG:-}" ]; then LIVE_CONFIG=(--config "$CONFIG"); fi
 mkdir -p "$WORK"
 "$DXCT" phantom --out "$WORK/phantom" --size "$SIZE" --materials 5 --views "$VIEWS" --seed 201 >/dev/null 2>&1
 "$DXCT" simulate --like "$WORK/phantom" --phantom "$WORK/phantom/labels.tif" --out "$WORK/scan" \
   --photons 50000 >/dev/null 2>&1
 rm -rf "$WORK/live"
 "$DXCT" live --listen 127.0.0.1:$PORT --out "$WORK/live" --once --no-progress --timeout 300 \
-  --truth "$WORK/phantom/labels.tif" > "$WORK/live.log" 2>&1 &
+  --truth "$WORK/phantom/labels.tif" "${LIVE_CONFIG[@]}" > "$WORK/live.log" 2>&1 &
 LIVE=$!
 sleep 1
 "$DXCT" replay "$WORK/scan" --to 127.0.0.1:$PORT --fps "$FPS" > "$WORK/replay.log" 2>&1
