@@ -77,6 +77,17 @@ class Section {
   std::set<std::string> allowed_;
 };
 
+// The keys of the design-space baselines' sections.
+template <class Options>
+auto iterations_and_tv(Options& o) {
+  return [&o](Section& s) { s.field("iterations", o.iterations).field("tv_weight", o.tv_weight); };
+}
+
+template <class Options>
+json iterations_and_tv_json(const Options& o) {
+  return {{"iterations", o.iterations}, {"tv_weight", o.tv_weight}};
+}
+
 }  // namespace
 
 ReconConfig parse_recon_config(const json& j) {
@@ -122,24 +133,10 @@ ReconConfig parse_recon_config(const json& j) {
                      .field("sirt_start_iterations", t.sirt_start_iterations)
                      .field("estimate_gray_levels", t.estimate_gray_levels);
                })
-      .section("continuous_rounding",
-               [&](Section& s) {
-                 s.field("iterations", c.continuous_rounding.iterations)
-                     .field("tv_weight", c.continuous_rounding.tv_weight);
-               })
-      .section("entropy_relaxation",
-               [&](Section& s) {
-                 s.field("iterations", c.entropy_relaxation.iterations)
-                     .field("tv_weight", c.entropy_relaxation.tv_weight);
-               })
-      .section("gumbel_softmax",
-               [&](Section& s) {
-                 s.field("iterations", c.gumbel_softmax.iterations).field("tv_weight", c.gumbel_softmax.tv_weight);
-               })
-      .section("multilabeling",
-               [&](Section& s) {
-                 s.field("iterations", c.multilabeling.iterations).field("tv_weight", c.multilabeling.tv_weight);
-               })
+      .section("continuous_rounding", iterations_and_tv(c.continuous_rounding))
+      .section("entropy_relaxation", iterations_and_tv(c.entropy_relaxation))
+      .section("gumbel_softmax", iterations_and_tv(c.gumbel_softmax))
+      .section("multilabeling", iterations_and_tv(c.multilabeling))
       .section("live",
                [&](Section& s) {
                  s.field("round_iterations", c.live.round_iterations)
@@ -224,14 +221,10 @@ json to_json(const ReconConfig& c) {
                 {"iterations", c.tvr_dart.iterations},
                 {"sirt_start_iterations", c.tvr_dart.sirt_start_iterations},
                 {"estimate_gray_levels", c.tvr_dart.estimate_gray_levels}}},
-              {"continuous_rounding",
-               {{"iterations", c.continuous_rounding.iterations}, {"tv_weight", c.continuous_rounding.tv_weight}}},
-              {"entropy_relaxation",
-               {{"iterations", c.entropy_relaxation.iterations}, {"tv_weight", c.entropy_relaxation.tv_weight}}},
-              {"gumbel_softmax",
-               {{"iterations", c.gumbel_softmax.iterations}, {"tv_weight", c.gumbel_softmax.tv_weight}}},
-              {"multilabeling",
-               {{"iterations", c.multilabeling.iterations}, {"tv_weight", c.multilabeling.tv_weight}}},
+              {"continuous_rounding", iterations_and_tv_json(c.continuous_rounding)},
+              {"entropy_relaxation", iterations_and_tv_json(c.entropy_relaxation)},
+              {"gumbel_softmax", iterations_and_tv_json(c.gumbel_softmax)},
+              {"multilabeling", iterations_and_tv_json(c.multilabeling)},
               {"live",
                {{"round_iterations", c.live.round_iterations},
                 {"final_iterations", c.live.final_iterations}}},
