@@ -530,6 +530,7 @@ class Session : public std::enable_shared_from_this<Session> {
     discard();
   }
 
+  // Reads and drops input until the peer closes or errs (then closes).
   void discard() {
     stream_.async_read_some(asio::buffer(discard_),
                             [self = shared_from_this()](const error_code& ec, size_t) {
@@ -551,18 +552,7 @@ class Session : public std::enable_shared_from_this<Session> {
     server_.add_stream(shared_from_this());
     write_next();
     // Reading only notices the browser going away; input is discarded.
-    watch_peer();
-  }
-
-  void watch_peer() {
-    stream_.async_read_some(asio::buffer(discard_),
-                            [self = shared_from_this()](const error_code& ec, size_t) {
-                              if (self->closed_) return;
-                              if (ec)
-                                self->close_now();
-                              else
-                                self->watch_peer();
-                            });
+    discard();
   }
 
   void write_next() {

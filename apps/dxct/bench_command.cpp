@@ -124,11 +124,6 @@ class ResultsTable {
   std::vector<Row> rows_;
 };
 
-std::vector<uint8_t> to_vector(const at::Tensor& labels) {
-  const at::Tensor l = labels.to(at::kByte).contiguous().reshape({-1});
-  return std::vector<uint8_t>(l.data_ptr<uint8_t>(), l.data_ptr<uint8_t>() + l.numel());
-}
-
 using Runner = std::function<MethodRun(const recon::Problem&)>;
 
 Row run_one(const std::string& figure, const BenchScene& scene, const BuiltScene& built,
@@ -137,7 +132,7 @@ Row run_one(const std::string& figure, const BenchScene& scene, const BuiltScene
   const MethodRun run = runner(built.problem);
   Row row;
   row.seconds = std::chrono::duration<double>(Clock::now() - t0).count();
-  const auto score = recon::score_segmentation(to_vector(run.labels), built.truth, scene.materials);
+  const auto score = recon::score_segmentation(labels_vector(run.labels), built.truth, scene.materials);
   row.figure = figure;
   row.scenario = scenario_label(scene.scenario, scene.dims);
   row.method = method;
@@ -181,18 +176,25 @@ void plot_rows(const fs::path& path, const std::vector<Row>& rows, const std::st
   write_line_plot(path, series, o);
 }
 
+// The Fig. 7 / Fig. 11 scenes: 2D with 6 materials, 3D with 7 and coarser
+// features (small grids).
+BenchScene fig7_scene(const BenchPlan& plan, const std::string& scenario, int dims, int views, uint64_t seed) {
+  BenchScene s;
+  s.scenario = scenario;
+  s.dims = dims;
+  s.size = dims == 2 ? plan.size_2d : plan.size_3d;
+  s.materials = dims == 2 ? 6 : 7;
+  s.feature_scale = dims == 2 ? 1.0 : plan.feature_scale_3d;
+  s.n_proj = views;
+  s.seed = seed;
+  return s;
+}
+
 void figure7(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& config, ResultsTable& table) {
   for (int dims : c.dims) {
     for (const auto& scenario : bench_scenarios()) {
       for (int views : dims == 2 ? plan.views_2d : plan.views_3d) {
-        BenchScene s;
-        s.scenario = scenario;
-        s.dims = dims;
-        s.size = dims == 2 ? plan.size_2d : plan.size_3d;
-        s.materials = dims == 2 ? 6 : 7;
-        s.feature_scale = dims == 2 ? 1.0 : plan.feature_scale_3d;
-        s.n_proj = views;
-        s.seed = c.seed;
+        const BenchScene s = fig7_scene(plan, scenario, dims, views, c.seed);
         const BuiltScene built = build_bench_scene(s);
         for (const auto& m : c.methods) table.add(run_one("fig7", s, built, m, named(m, config)));
       }
@@ -205,14 +207,8 @@ void figure7(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& co
 
 void figure11(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& config, ResultsTable& table) {
   for (int dims : c.dims) {
-    BenchScene s;
-    s.scenario = "limited120";
-    s.dims = dims;
-    s.size = dims == 2 ? plan.size_2d : plan.size_3d;
-    s.materials = dims == 2 ? 6 : 7;
-    s.feature_scale = dims == 2 ? 1.0 : plan.feature_scale_3d;
-    s.n_proj = dims == 2 ? plan.fig11_views : plan.views_3d.back();
-    s.seed = c.seed;
+    const BenchScene s =
+        fig7_scene(plan, "limited120", dims, dims == 2 ? plan.fig11_views : plan.views_3d.back(), c.seed);
     const BuiltScene built = build_bench_scene(s);
     for (const auto& m : c.methods) {
       const auto budgets = plan.fig11_budgets.find(m);
@@ -289,7 +285,7 @@ void figure5(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& co
         const recon::CategoricalStep st = solver.step();
         if (it % plan.fig5_every != 0 && it != 1) continue;
         const double total = st.data_loss + o.tv_weight * st.tv;
-        const auto score = recon::score_segmentation(to_vector(solver.labels()), built.truth, s.materials);
+        const auto score = recon::score_segmentation(labels_vector(solver.labels()), built.truth, s.materials);
         const double seconds = std::chrono::duration<double>(Clock::now() - t0).count();
         csv << recon::to_string(simplex) << ',' << recon::to_string(optimizer) << ',' << it << ',' << total << ','
             << score.accuracy << ',' << seconds << '\n';

@@ -22,6 +22,11 @@ std::vector<std::string> method_names() {
           "continuous-rounding", "entropy-relaxation", "gumbel-softmax", "multilabeling"};
 }
 
+std::vector<uint8_t> labels_vector(const at::Tensor& labels) {
+  const at::Tensor l = labels.to(at::kByte).contiguous().reshape({-1});
+  return std::vector<uint8_t>(l.data_ptr<uint8_t>(), l.data_ptr<uint8_t>() + l.numel());
+}
+
 void check_method_name(const std::string& name) {
   std::string list;
   for (const auto& m : method_names()) {

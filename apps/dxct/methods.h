@@ -11,6 +11,7 @@
 // and std::runtime_error when a solver diverged.
 #pragma once
 
+#include <cstdint>
 #include <string>
 #include <vector>
 
@@ -29,6 +30,9 @@ struct MethodRun {
 };
 
 std::vector<std::string> method_names();
+
+// uint8 labels (any shape) as a flat vector, for scoring and writing.
+std::vector<uint8_t> labels_vector(const at::Tensor& labels);
 void check_method_name(const std::string& name);
 
 // problem must be recon::prepared.

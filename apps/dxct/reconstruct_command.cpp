@@ -28,11 +28,6 @@ at::Tensor to_tensor(const std::vector<float>& values) {
       .clone();
 }
 
-std::vector<uint8_t> to_vector(const at::Tensor& labels) {
-  const at::Tensor l = labels.to(at::kByte).contiguous().reshape({-1});
-  return std::vector<uint8_t>(l.data_ptr<uint8_t>(), l.data_ptr<uint8_t>() + l.numel());
-}
-
 // p must be recon::prepared (left-out rays have tau 0).
 double residual_of(const recon::Problem& p, const at::Tensor& labels) {
   std::vector<float> mu(p.mu_per_mm.begin(), p.mu_per_mm.end());
@@ -129,7 +124,7 @@ void run_reconstruct(const ReconstructCommand& c) {
   summary["residual"] = residual;
   summary["relative_residual"] = data_norm > 0 ? std::sqrt(residual / data_norm) : 0.0;
 
-  const std::vector<uint8_t> out_labels = to_vector(labels);
+  const std::vector<uint8_t> out_labels = labels_vector(labels);
   if (!scan.truth.empty()) {
     const auto s = recon::score_segmentation(out_labels, scan.truth, static_cast<int>(h.materials.size()));
     summary["accuracy"] = s.accuracy;

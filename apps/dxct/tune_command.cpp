@@ -60,11 +60,6 @@ Candidate sample(const std::string& method, const ReconConfig& base, std::mt1993
   return c;
 }
 
-std::vector<uint8_t> to_vector(const at::Tensor& labels) {
-  const at::Tensor l = labels.to(at::kByte).contiguous().reshape({-1});
-  return std::vector<uint8_t>(l.data_ptr<uint8_t>(), l.data_ptr<uint8_t>() + l.numel());
-}
-
 }  // namespace
 
 void run_tune(const TuneCommand& c) {
@@ -107,7 +102,7 @@ void run_tune(const TuneCommand& c) {
       double sum = 0.0;
       for (size_t k = 0; k < scenes.size(); ++k) {
         const MethodRun run = run_method(c.method, scenes[k].problem, cfg);
-        sum += recon::score_segmentation(to_vector(run.labels), scenes[k].truth, specs[k].materials).accuracy;
+        sum += recon::score_segmentation(labels_vector(run.labels), scenes[k].truth, specs[k].materials).accuracy;
       }
       cand.score = sum / static_cast<double>(scenes.size());
       log.push_back({{"stage", stage}, {"values", cand.values}, {"accuracy", cand.score}});
