@@ -213,19 +213,21 @@ TEST_F(Live, KilledMidScanResumesFromTheCheckpointAndTheStoredFrames) {
   const fs::path recorded = make_scan(2, "parallel2d", 5e4, "recorded");
   const fs::path truth = dir_ / "phantom" / "labels.tif";
   fs::path config = dir_ / "config.json";
-  std::ofstream(config) << R"({"live": {"round_iterations": 40, "final_iterations": 1000}})";
+  std::ofstream(config) << R"({"categorical": {"iterations": 1000},
+                               "live": {"round_iterations": 40, "final_iterations": 1000}})";
 
-  // The reference: the same scan, uninterrupted, streamed at the same pace.
-  {
-    LiveServer server(dir_ / "uninterrupted", config, truth);
-    ReplayCommand replay;
-    replay.scan = recorded;
-    replay.to = server.endpoint();
-    replay.fps = 8;
-    run_replay(replay);
-    server.join();
-  }
-  const double reference = read_json(dir_ / "uninterrupted" / "final" / "summary.json")["accuracy"];
+  // The reference: the offline reconstruction of the same scan with as
+  // many iterations as the final round. (Not an uninterrupted live run: the
+  // rounds depend on timing, and on this small noisy scene ten different
+  // batchings of the views ended between 96.2% and 100%, all at or above
+  // the offline 95.9%, which starts cold.)
+  ReconstructCommand offline;
+  offline.scan = recorded;
+  offline.out = dir_ / "offline";
+  offline.config = config;
+  offline.progress = false;
+  run_reconstruct(offline);
+  const double reference = read_json(dir_ / "offline" / "summary.json")["accuracy"];
 
   const std::string endpoint = "127.0.0.1:" + std::to_string(free_port());
   const fs::path out = dir_ / "live";
@@ -286,12 +288,7 @@ TEST_F(Live, KilledMidScanResumesFromTheCheckpointAndTheStoredFrames) {
   for (size_t i = 0; i < again.tau.size(); ++i) ASSERT_NEAR(again.tau[i], original.tau[i], 1e-5);
   const auto summary = read_json(out / "final" / "summary.json");
   EXPECT_EQ(summary["projections"], 24);
-  // Rounds depend on timing (how many frames each one takes in, and the
-  // restart re-feeds the stored frames at once), so on this small
-  // noisy scene two runs differ by up to a point or two even without a kill
-  // (46 of 2304 voxels); scripts/live_demo.sh shows live and offline within
-  // 0.05 points on 128^2.
-  EXPECT_GE(summary["accuracy"].get<double>(), reference - 0.02);
+  EXPECT_GE(summary["accuracy"].get<double>(), reference - 0.01);
 }
 
 TEST_F(Live, AFullDiskIsRefusedWithTheReasonAndNothingUnstoredIsAcknowledged) {
