@@ -12,6 +12,7 @@
 #include <benchmark/benchmark.h>
 
 #include "recon/projector/projector.h"
+#include "recon/projector/view_rows_projector.h"
 #include "recon/solvers/categorical_solver.h"
 #include "recon/solvers/sirt_solver.h"
 
@@ -24,7 +25,8 @@ struct Scene {
   Problem problem;
 };
 
-Scene make_scene(bool three_d, ProjectorKind kind) {
+// view_rows: the live pipeline's projector over rows traced per view.
+Scene make_scene(bool three_d, ProjectorKind kind, bool view_rows = false) {
   CircularGeometry c;
   VolumeGeometry v;
   if (!three_d) {
@@ -44,7 +46,7 @@ Scene make_scene(bool three_d, ProjectorKind kind) {
   Scene s;
   ProjectorOptions o;
   o.kind = kind;
-  s.projector = make_projector(expand(c), v, o);
+  s.projector = view_rows ? make_view_rows_projector(expand(c), v) : make_projector(expand(c), v, o);
   // A disc / cylinder of two materials in air.
   at::Tensor x = at::zeros({v.nz, v.ny, v.nx});
   const at::Tensor yy = at::linspace(-1, 1, v.ny).reshape({1, v.ny, 1});
@@ -75,6 +77,15 @@ void BM_CategoricalStep2d(benchmark::State& state) {
   state.SetLabel(s.projector->name());
 }
 
+void BM_CategoricalStep2dViewRows(benchmark::State& state) {
+  Scene s = make_scene(false, ProjectorKind::matrix, true);
+  CategoricalOptions o;
+  o.init = InitKind::uniform;
+  CategoricalSolver solver(s.problem, o);
+  for (auto _ : state) solver.step();
+  state.SetLabel(s.projector->name());
+}
+
 void BM_ForwardBack2dRay(benchmark::State& state) {
   Scene s = make_scene(false, ProjectorKind::ray);
   const at::Tensor x = at::rand({256 * 256});
@@ -98,8 +109,16 @@ void BM_CategoricalStep3dCone(benchmark::State& state) {
   state.SetLabel(s.projector->name());
 }
 
+// Building the cached matrix of the reference scan (what a live round
+// would pay if it rebuilt the matrix of all views so far).
+void BM_MatrixBuild2d(benchmark::State& state) {
+  for (auto _ : state) benchmark::DoNotOptimize(make_scene(false, ProjectorKind::matrix));
+}
+
+BENCHMARK(BM_MatrixBuild2d)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_SirtStep2d)->Unit(benchmark::kMillisecond)->MinTime(2.0);
 BENCHMARK(BM_CategoricalStep2d)->Unit(benchmark::kMillisecond)->MinTime(2.0);
+BENCHMARK(BM_CategoricalStep2dViewRows)->Unit(benchmark::kMillisecond)->MinTime(2.0);
 BENCHMARK(BM_ForwardBack2dRay)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_SirtStep3dCone)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_CategoricalStep3dCone)->Unit(benchmark::kMillisecond);

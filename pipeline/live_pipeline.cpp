@@ -6,6 +6,8 @@
 #include <spdlog/spdlog.h>
 #include <tbb/concurrent_queue.h>
 
+#include "storage/scan_store.h"
+
 namespace dxct::pipeline {
 
 namespace {
@@ -75,9 +77,22 @@ void LivePipeline::on_stored(StoredFrame frame) {
     status_.store_ms = ms_between(frame.received, frame.stored);
   }
   publish_status();
+  if (stopping_) return;
   Item item;
   item.frame = std::move(frame);
-  if (!stopping_) queue_->items.push(std::move(item));  // blocks while full
+  // A projection never holds back the sender (and so the scanner): when the
+  // queue is full it is deferred, without its pixels, and read back from its
+  // file once the queue has drained. Calibration frames (few, first) and
+  // frames without a file wait for room.
+  if (item.frame.kind != StoredKind::projection || item.frame.file.empty()) {
+    queue_->items.push(std::move(item));  // blocks while full
+    return;
+  }
+  if (queue_->items.try_push(item)) return;
+  item.frame.pixels.release();
+  std::lock_guard<std::mutex> lock(mutex_);
+  deferred_.push_back(std::move(item.frame));
+  ++status_.frames_deferred;
 }
 
 void LivePipeline::on_ended(int64_t projections) {
@@ -128,19 +143,45 @@ void LivePipeline::publish_status() {
   on_status_(status());
 }
 
+std::optional<StoredFrame> LivePipeline::take_deferred() {
+  std::lock_guard<std::mutex> lock(mutex_);
+  if (deferred_.empty()) return std::nullopt;
+  StoredFrame f = std::move(deferred_.front());
+  deferred_.pop_front();
+  return f;
+}
+
 void LivePipeline::preprocess_loop() {
   try {
+    bool end_seen = false;  // the end waits for the deferred frames
     while (!stopping_) {
+      // Queued frames first; when the queue is empty, the deferred ones
+      // (read back from the store), then the end.
       Item item;
-      try {
-        queue_->items.pop(item);
-      } catch (const tbb::user_abort&) {
-        break;
+      bool have = queue_->items.try_pop(item);
+      if (!have) {
+        if (auto deferred = take_deferred()) {
+          item.frame = std::move(*deferred);
+          item.frame.pixels = storage::ScanStore::read_projection_file(item.frame.file);
+          have = true;
+        } else if (end_seen) {
+          end_seen = false;
+          std::lock_guard<std::mutex> lock(mutex_);
+          preprocessed_end_ = true;
+          refiner_->end_of_scan();
+          cv_.notify_all();
+          continue;
+        }
+      }
+      if (!have) {
+        try {
+          queue_->items.pop(item);  // a deferral needs a full queue, so none is missed
+        } catch (const tbb::user_abort&) {
+          break;
+        }
       }
       if (item.end) {
-        std::lock_guard<std::mutex> lock(mutex_);
-        preprocessed_end_ = true;
-        cv_.notify_all();
+        end_seen = true;
         continue;
       }
       const auto t0 = Clock::now();
@@ -177,7 +218,10 @@ void LivePipeline::recon_loop() {
           return stopping_ || preprocessed_end_ || refiner_->pending_views() > 0;
         });
         if (stopping_) break;
-        final = preprocessed_end_;
+        // Views still waiting at the end of the scan get an ordinary round
+        // first (cut short after round_seconds), so that they are published
+        // as soon as the others; then the final round.
+        final = preprocessed_end_ && refiner_->pending_views() == 0;
         if (!final && refiner_->pending_views() == 0) continue;
       }
       if (refiner_->view_count() == 0) {

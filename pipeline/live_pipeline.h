@@ -5,8 +5,10 @@
 //     <-- recon thread: refinement rounds, then the final round
 //
 // The storage stage (ScanStoreSink) calls the StoreListener methods after
-// each frame is on disk; push blocks while the queue is full, which holds
-// back the acknowledgement and so the sender, never drops a frame. Rounds
+// each frame is on disk. A projection that finds the queue full is deferred
+// (its pixels dropped, its file kept) and read back from the store when the
+// queue has drained, so a slow reconstruction never holds back the sender
+// and never drops a frame; calibration frames wait for room. Rounds
 // run back to back while new views arrive; each takes every view present
 // when it starts. After the end of the scan and once every frame before it
 // has been preprocessed, the final round runs and the pipeline is done.
@@ -18,6 +20,7 @@
 
 #include <atomic>
 #include <condition_variable>
+#include <deque>
 #include <functional>
 #include <memory>
 #include <mutex>
@@ -34,6 +37,7 @@ struct PipelineStatus {
   int64_t frames_expected = 0;  // announced by the end of scan, else 0
   int64_t darks = 0, flats = 0;
   int64_t views_prepared = 0;
+  int64_t frames_deferred = 0;  // queue full: read back from the store later
   int64_t invalid_pixels = 0;
   bool scan_ended = false;
   bool final_done = false;
@@ -75,6 +79,7 @@ class LivePipeline final : public StoreListener {
   void preprocess_loop();
   void recon_loop();
   void fail(std::exception_ptr error);
+  std::optional<StoredFrame> take_deferred();
   void publish_status();
 
   LivePipelineOptions options_;
@@ -93,6 +98,7 @@ class LivePipeline final : public StoreListener {
   bool preprocessed_end_ = false;  // every frame before the end is a view
   std::optional<Clock::time_point> oldest_pending_;  // stored time of the oldest view not in a round
   std::exception_ptr error_;
+  std::deque<StoredFrame> deferred_;  // projections that found the queue full
 };
 
 }  // namespace dxct::pipeline

@@ -9,6 +9,7 @@
 #include <ATen/ATen.h>
 #include <nlohmann/json.hpp>
 
+#include "recon/projector/view_rows_projector.h"
 #include "storage/atomic_file.h"
 
 namespace dxct::pipeline {
@@ -19,12 +20,14 @@ struct LiveRefiner::View {
   recon::ProjectionVector vector{};
   std::chrono::steady_clock::time_point stored{};
   at::Tensor tau, weights;  // [rows * cols] float32
+  std::shared_ptr<const recon::MatrixRows> rows;  // null when not kept
 };
 
 void RefinerOptions::validate() const {
   categorical.validate();
   if (round_iterations < 1) throw std::invalid_argument("live.round_iterations must be >= 1");
   if (final_iterations < 0) throw std::invalid_argument("live.final_iterations must be >= 0");
+  if (!(round_seconds >= 0)) throw std::invalid_argument("live.round_seconds must be >= 0 (0: no limit)");
 }
 
 LiveRefiner::LiveRefiner(storage::ScanHeader header, RefinerOptions options)
@@ -34,6 +37,8 @@ LiveRefiner::LiveRefiner(storage::ScanHeader header, RefinerOptions options)
   if (header_.materials.size() < 2) throw std::invalid_argument("a scan needs at least two materials");
   // Warm-started rounds need no SIRT start; the first round makes its own.
   c_ = at::zeros({header_.volume.voxel_count()}, at::kFloat);
+  keep_rows_ = options_.projector.kind == recon::ProjectorKind::automatic ||
+               options_.projector.kind == recon::ProjectorKind::matrix;
 }
 
 LiveRefiner::~LiveRefiner() = default;
@@ -54,20 +59,51 @@ bool LiveRefiner::add_view(PreparedView view) {
   v->stored = view.stored;
   v->tau = at::from_blob(view.tau.data(), {pixels}, at::kFloat).clone();
   v->weights = at::from_blob(view.weights.data(), {pixels}, at::kFloat).clone();
-  // This view's share of c = (A o A)^T w: one single-view back projection.
+  // This view's share of c = (A o A)^T w: one single-view back projection,
+  // with its matrix rows when they are kept.
   recon::ProjectionGeometry g;
   g.type = header_.geometry.type;
   g.rows = header_.geometry.rows;
   g.cols = header_.geometry.cols;
   g.vectors = {view.vector};
-  recon::ProjectorOptions po;
-  po.kind = recon::ProjectorKind::ray;
-  const at::Tensor share = recon::make_projector(g, header_.volume, po)->back_squared(v->weights).reshape({-1});
+  bool keep;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    keep = keep_rows_;
+  }
+  at::Tensor share;
+  if (keep) {
+    v->rows = recon::trace_view_rows(g, 0, header_.volume);
+    share = recon::ViewRowsProjector(g, header_.volume, {v->rows}).back_squared(v->weights).reshape({-1});
+  } else {
+    recon::ProjectorOptions po;
+    po.kind = recon::ProjectorKind::ray;
+    share = recon::make_projector(g, header_.volume, po)->back_squared(v->weights).reshape({-1});
+  }
   std::lock_guard<std::mutex> lock(mutex_);
   if (views_.count(view.index)) return false;
+  if (v->rows) {
+    rows_bytes_ += v->rows->bytes();
+    if (options_.projector.kind == recon::ProjectorKind::automatic &&
+        rows_bytes_ > options_.projector.matrix_budget_bytes) {
+      // Over the budget: the rounds project matrix-free from now on.
+      keep_rows_ = false;
+      v->rows.reset();
+      for (auto& [index, other] : views_) {
+        auto plain = std::make_shared<View>(*other);
+        plain->rows.reset();
+        other = std::move(plain);
+      }
+    }
+  }
   views_.emplace(view.index, std::move(v));
   c_.add_(share);
   return true;
+}
+
+bool LiveRefiner::keeps_matrix_rows() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return keep_rows_;
 }
 
 int64_t LiveRefiner::view_count() const {
@@ -111,7 +147,18 @@ RoundResult LiveRefiner::run_round(bool final, const recon::ProgressCallback& pr
     taus.push_back(v->tau);
     weights.push_back(v->weights);
   }
-  const auto projector = recon::make_projector(g, header_.volume, options_.projector);
+  std::vector<std::shared_ptr<const recon::MatrixRows>> rows;
+  for (const auto& v : views) {
+    if (v->rows) rows.push_back(v->rows);
+  }
+  std::unique_ptr<recon::Projector> projector;
+  if (rows.size() == views.size()) {
+    projector = std::make_unique<recon::ViewRowsProjector>(g, header_.volume, std::move(rows));
+  } else {
+    recon::ProjectorOptions po = options_.projector;
+    if (po.kind == recon::ProjectorKind::automatic) po.kind = recon::ProjectorKind::ray;  // over the budget
+    projector = recon::make_projector(g, header_.volume, po);
+  }
   recon::Problem problem;
   problem.projector = projector.get();
   problem.tau = at::cat(taus);
@@ -133,7 +180,15 @@ RoundResult LiveRefiner::run_round(bool final, const recon::ProgressCallback& pr
     const double m = static_cast<double>(header_.materials.size());
     solver.set_theta(theta_ * (1.0 - fresh) + fresh / m);
   }
-  const recon::CategoricalResult r = solver.run(progress);
+  // Cut a round short when it has run round_seconds and new views (or the
+  // final round) wait.
+  const bool may_cut = !final && options_.round_seconds > 0;
+  const recon::CategoricalResult r = solver.run([&](int it, int of) {
+    if (progress && !progress(it, of)) return false;
+    return !(may_cut && std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() >
+                            options_.round_seconds &&
+             (scan_ended_ || pending_views() > 0));
+  });
   if (!r.finite) {
     throw std::runtime_error("the categorical solver diverged (NaN/inf) in round " +
                              std::to_string(rounds_ + 1) +

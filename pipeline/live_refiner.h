@@ -4,10 +4,13 @@
 //
 // Views come in one at a time from the preprocessing thread (add_view); each
 // adds its share (A_j o A_j)^T w_j to the squared-length back projection c,
-// so a round never recomputes c. A round takes the views present when it
+// so a round never recomputes c, and its rows of the system matrix are
+// traced once (recon/projector/view_rows_projector.h), so a round never
+// rebuilds the matrix. A round takes the views present when it
 // starts (later ones wait for the next round: a reconstruction slower than
 // the scanner only makes rounds take in more views each), runs
-// round_iterations solver steps (from the last Theta softened towards
+// round_iterations solver steps, or fewer when round_seconds have passed and
+// new views wait (from the last Theta softened towards
 // uniform by the share of views that are new) and reports labels, confidence max_k theta,
 // residual and the number of voxels whose label changed. The final round,
 // after the end of the scan, runs final_iterations steps.
@@ -19,6 +22,7 @@
 // Tests: tests/pipeline/test_live_refiner.cpp.
 #pragma once
 
+#include <atomic>
 #include <chrono>
 #include <cstdint>
 #include <filesystem>
@@ -30,6 +34,7 @@
 #include <ATen/Tensor.h>
 
 #include "pipeline/view_preprocessor.h"
+#include "recon/projector/matrix_rows.h"
 #include "recon/projector/projector.h"
 #include "recon/solvers/categorical_solver.h"
 #include "storage/scan_folder.h"
@@ -42,6 +47,11 @@ struct RefinerOptions {
   recon::CategoricalOptions categorical;  // its iterations are not used
   int round_iterations = 100;
   int final_iterations = 400;
+  // A round that has run this long while new views wait (or after the end
+  // of the scan, when the final round waits) ends early, so that they are
+  // taken in soon (the latency target); 0: rounds always run all
+  // round_iterations steps. The final round is never cut.
+  double round_seconds = 0.4;
   recon::ProjectorOptions projector;
   std::filesystem::path checkpoint_dir;  // empty: no checkpoints
   void validate() const;                 // throws std::invalid_argument
@@ -91,7 +101,12 @@ class LiveRefiner {
   // there is no view yet or the solver diverged.
   RoundResult run_round(bool final, const recon::ProgressCallback& progress = {});
 
+  // No more views will come: rounds past round_seconds end for the final one.
+  void end_of_scan() { scan_ended_ = true; }
+
   int rounds_done() const { return rounds_; }
+  // Whether the views' matrix rows are kept (false once over the budget).
+  bool keeps_matrix_rows() const;
   // Loads checkpoint_dir when it holds a checkpoint of this volume and
   // material count; true when one was loaded.
   bool load_checkpoint();
@@ -105,6 +120,12 @@ class LiveRefiner {
   mutable std::mutex mutex_;
   std::map<int64_t, std::shared_ptr<const View>> views_;
   at::Tensor c_;  // [voxels] float32, sum of the views' (A_j o A_j)^T w_j
+  // Each view's matrix rows are traced once, when it arrives, while they fit
+  // projector.matrix_budget_bytes (and the projector is automatic or
+  // matrix); a round then assembles its projector from them for free.
+  bool keep_rows_ = false;
+  std::atomic<bool> scan_ended_{false};
+  double rows_bytes_ = 0.0;
   int64_t taken_ = 0;  // views present when the last round started
   // Round state (the recon thread only).
   at::Tensor theta_;  // [voxels, materials]

@@ -27,6 +27,7 @@ void ScanStoreSink::open_store(const std::string& header_json) {
     f.index = index;
     f.vector = v;
     f.pixels = pixels;
+    if (kind == StoredKind::projection) f.file = store_->projection_file(index);
     f.received = f.stored = now;
     listener_->on_stored(std::move(f));
   };
@@ -98,6 +99,7 @@ SinkResult ScanStoreSink::on_frame(const ConnectionInfo&, const protocol::FrameM
         stored.kind = StoredKind::projection;
         what = store_->store_projection(frame.index, frame.angle_rad, vector, pixels);
         stored.vector = store_->projections().at(frame.index);
+        stored.file = store_->projection_file(frame.index);
         break;
       }
     }

@@ -1,10 +1,11 @@
 // What the storage stage hands on once a frame is on disk: the pixels as
-// received, the projection's geometry vector and when it was received and
-// stored (for the stage latencies the monitor shows).
+// received, the projection's geometry vector, its file and when it was
+// received and stored (for the stage latencies the monitor shows).
 #pragma once
 
 #include <chrono>
 #include <cstdint>
+#include <filesystem>
 
 #include <opencv2/core.hpp>
 
@@ -21,6 +22,7 @@ struct StoredFrame {
   int64_t index = 0;
   recon::ProjectionVector vector{};  // projections only
   cv::Mat pixels;                    // [rows x cols] CV_16U or CV_32F, as received
+  std::filesystem::path file;        // projections: the stored file (to read back)
   Clock::time_point received{}, stored{};
 };
 

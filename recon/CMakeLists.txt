@@ -11,6 +11,8 @@ add_library(dxct_recon
   projector/projector.cpp
   projector/cpu_ray_projector.cpp
   projector/cpu_matrix_projector.cpp
+  projector/matrix_rows.cpp
+  projector/view_rows_projector.cpp
   projector/differentiable_projection.cpp
   solvers/problem.cpp
   solvers/simplex.cpp

@@ -40,6 +40,23 @@ during = [r for r in rounds if not r["final"]]
 if during:
     print(f"longest frame-to-round wait during the scan: {max(r['latency_s'] for r in during):.2f} s "
           f"over {len(during)} rounds")
+# Arrival to publication, from the files: frame k was stored (synced,
+# then acknowledged) at its file's mtime; the first round folder whose
+# summary.json counts more than k projections published it (frames arrive
+# in order here).
+import os
+frames = sorted(glob.glob(f"{work}/live/scan/projections/*.tif"))
+published = [(r["projections"], os.path.getmtime(f"{work}/live/rounds/{r['round']:04d}/summary.json"))
+             for r in rounds]
+waits = []
+for k, f in enumerate(frames):
+    first = next((t for n, t in published if n > k), None)
+    if first is not None:
+        waits.append(first - os.path.getmtime(f))
+if waits:
+    waits.sort()
+    print(f"frame stored -> first round including it published: median {waits[len(waits)//2]:.2f} s, "
+          f"max {waits[-1]:.2f} s over {len(waits)} frames")
 PY
 /usr/bin/time -f "%e" -o "$WORK/offline.time" "$DXCT" reconstruct "$WORK/scan" --out "$WORK/offline" \
   --no-progress > "$WORK/offline.log" 2>&1

@@ -157,8 +157,14 @@ cv::Mat ScanStore::read_projection(int64_t index) const {
   if (projections_.count(index) == 0) {
     throw ScanError("projection " + std::to_string(index) + " is not stored in '" + folder_.string() + "'");
   }
-  auto pages = read_tiff_pages(folder_ / "projections" / frame_name(index));
-  if (pages.size() != 1) throw ScanError("projection file " + frame_name(index) + " must have one page");
+  return read_projection_file(projection_file(index));
+}
+
+fs::path ScanStore::projection_file(int64_t index) const { return folder_ / "projections" / frame_name(index); }
+
+cv::Mat ScanStore::read_projection_file(const fs::path& file) {
+  auto pages = read_tiff_pages(file);
+  if (pages.size() != 1) throw ScanError("projection file '" + file.string() + "' must have one page");
   return pages[0];
 }
 

@@ -66,6 +66,10 @@ class ScanStore {
   const std::map<int64_t, recon::ProjectionVector>& projections() const { return projections_; }
   // The stored pixels of projection `index` (as received); throws ScanError.
   cv::Mat read_projection(int64_t index) const;
+  // Where projection `index` is (or will be) stored, and reading such a file
+  // (any thread: the file is complete once stored).
+  std::filesystem::path projection_file(int64_t index) const;
+  static cv::Mat read_projection_file(const std::filesystem::path& file);
 
   // The end of the scan, recorded in DIR/end.json (atomic) so that a restart
   // knows the recording is complete even when no sender comes back.

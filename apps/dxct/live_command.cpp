@@ -204,6 +204,7 @@ void run_live(const LiveCommand& c) {
   po.refiner.categorical = config.categorical;
   po.refiner.round_iterations = config.live.round_iterations;
   po.refiner.final_iterations = config.live.final_iterations;
+  po.refiner.round_seconds = config.live.round_seconds;
   po.refiner.projector.kind = recon::parse_projector_kind(config.projector);
   po.refiner.checkpoint_dir = c.out / "checkpoint";
   po.window = config.window;

@@ -140,7 +140,8 @@ ReconConfig parse_recon_config(const json& j) {
       .section("live",
                [&](Section& s) {
                  s.field("round_iterations", c.live.round_iterations)
-                     .field("final_iterations", c.live.final_iterations);
+                     .field("final_iterations", c.live.final_iterations)
+                     .field("round_seconds", c.live.round_seconds);
                })
       .section("preprocessing",
                [&](Section& s) {
@@ -167,6 +168,9 @@ ReconConfig parse_recon_config(const json& j) {
   if (c.window.bin < 1 || c.window.bin > 64) throw std::invalid_argument("preprocessing.bin must be in [1, 64]");
   if (c.live.round_iterations < 1) throw std::invalid_argument("live.round_iterations must be >= 1");
   if (c.live.final_iterations < 0) throw std::invalid_argument("live.final_iterations must be >= 0");
+  if (!(c.live.round_seconds >= 0)) {
+    throw std::invalid_argument("live.round_seconds must be >= 0 (0: rounds are never cut short)");
+  }
   return c;
 }
 
@@ -227,7 +231,8 @@ json to_json(const ReconConfig& c) {
               {"multilabeling", iterations_and_tv_json(c.multilabeling)},
               {"live",
                {{"round_iterations", c.live.round_iterations},
-                {"final_iterations", c.live.final_iterations}}},
+                {"final_iterations", c.live.final_iterations},
+                {"round_seconds", c.live.round_seconds}}},
               {"preprocessing",
                {{"crop", {c.window.row0, c.window.col0, c.window.rows, c.window.cols}},
                 {"bin", c.window.bin}}}};

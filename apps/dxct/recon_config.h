@@ -14,7 +14,7 @@
 //                 "sirt_start_iterations", "estimate_gray_levels" },
 //   "continuous_rounding" | "entropy_relaxation" | "gumbel_softmax" |
 //   "multilabeling": { "iterations", "tv_weight" },
-//   "live": { "round_iterations", "final_iterations" },  (dxct live)
+//   "live": { "round_iterations", "final_iterations", "round_seconds" },  (dxct live)
 //   "preprocessing": { "crop": [row0, col0, rows, cols], "bin" }
 //                   (detector window, preprocessing/detector_window.h;
 //                    rows/cols 0: to the edge; 2D: row0 0, rows 0)
@@ -39,10 +39,12 @@
 namespace dxct::apps {
 
 // dxct live: solver steps per refinement round while the scan runs, and of
-// the final round after its end (both warm-started from the last round).
+// the final round after its end (both warm-started from the last round);
+// a round that has run round_seconds while new views wait ends early (0: never).
 struct LiveConfig {
   int round_iterations = 100;
   int final_iterations = 400;
+  double round_seconds = 0.4;
 };
 
 struct ReconConfig {

@@ -1,14 +1,12 @@
 #include "recon/projector/cpu_matrix_projector.h"
 
-#include <limits>
 #include <stdexcept>
 
 #include <ATen/ATen.h>
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 
-#include "recon/projector/kernel_geometry.h"
-#include "recon/projector/ray_tracing.h"
+#include "recon/projector/matrix_rows.h"
 
 namespace dxct::recon {
 
@@ -19,57 +17,18 @@ constexpr size_t kVoxelGrain = 256;
 
 double CpuMatrixProjector::estimate_nonzeros(const ProjectionGeometry& geometry,
                                              const VolumeGeometry& volume) {
-  return static_cast<double>(geometry.ray_count()) *
-         static_cast<double>(volume.nx + volume.ny + volume.nz);
+  return estimate_matrix_nonzeros(geometry, volume);
 }
 
 CpuMatrixProjector::CpuMatrixProjector(const ProjectionGeometry& geometry,
                                        const VolumeGeometry& volume)
     : Projector(geometry, volume) {
-  if (volume.voxel_count() > std::numeric_limits<int32_t>::max() ||
-      geometry.ray_count() > std::numeric_limits<int32_t>::max()) {
-    throw std::invalid_argument(
-        "the cached matrix projector indexes with 32 bits; use the 'ray' "
-        "projector for this size");
-  }
-  const kernel::GridDesc grid = grid_desc(volume);
-  const auto projections = projection_descs(geometry);
-  const bool parallel = is_parallel(geometry.type);
+  MatrixRows m = trace_matrix_rows(geometry, volume);
+  row_start_ = std::move(m.start);
+  columns_ = std::move(m.columns);
+  values_ = std::move(m.values);
   const int64_t rays = geometry.ray_count();
-  const int64_t per_proj = geometry.rows * geometry.cols;
-  const int64_t rows = geometry.rows, cols = geometry.cols;
-  auto ray_of = [&](int64_t r) {
-    const int64_t p = r / per_proj, rc = r % per_proj;
-    return kernel::make_ray(projections[p], parallel, rc / cols, rc % cols,
-                            rows, cols);
-  };
-
-  // Pass 1: nonzeros per ray; pass 2: fill.
-  row_start_.assign(static_cast<size_t>(rays) + 1, 0);
-  tbb::parallel_for(tbb::blocked_range<int64_t>(0, rays, kRayGrain),
-                    [&](const tbb::blocked_range<int64_t>& range) {
-                      for (int64_t r = range.begin(); r != range.end(); ++r) {
-                        int64_t count = 0;
-                        kernel::trace(grid, ray_of(r),
-                                      [&](int64_t, double) { ++count; });
-                        row_start_[r + 1] = count;
-                      }
-                    });
-  for (int64_t r = 0; r < rays; ++r) row_start_[r + 1] += row_start_[r];
   const int64_t nnz = row_start_[rays];
-  columns_.resize(static_cast<size_t>(nnz));
-  values_.resize(static_cast<size_t>(nnz));
-  tbb::parallel_for(tbb::blocked_range<int64_t>(0, rays, kRayGrain),
-                    [&](const tbb::blocked_range<int64_t>& range) {
-                      for (int64_t r = range.begin(); r != range.end(); ++r) {
-                        int64_t k = row_start_[r];
-                        kernel::trace(grid, ray_of(r), [&](int64_t i, double len) {
-                          columns_[k] = static_cast<int32_t>(i);
-                          values_[k] = static_cast<float>(len);
-                          ++k;
-                        });
-                      }
-                    });
 
   // Transpose by counting sort (rays stay in increasing order per voxel).
   const int64_t n = volume.voxel_count();

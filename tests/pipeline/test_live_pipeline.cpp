@@ -1,11 +1,14 @@
 #include "pipeline/live_pipeline.h"
 
+#include <future>
 #include <mutex>
 #include <thread>
 
 #include <gtest/gtest.h>
 
+#include "storage/tiff_io.h"
 #include "tests/pipeline/live_scene.h"
+#include "tests/support/temp_dir_test.h"
 
 namespace dxct::pipeline {
 namespace {
@@ -70,6 +73,73 @@ TEST(LivePipeline, FramesFasterThanRoundsAreAllTakenIn) {
   EXPECT_EQ(st.views_prepared, 24);  // ...and is taken in once
   EXPECT_TRUE(st.final_done);
   EXPECT_EQ(st.rounds, last.round);
+}
+
+class LivePipelineStore : public test_support::TempDirTest {};
+
+TEST_F(LivePipelineStore, AFullQueueDefersFramesToTheStoreInsteadOfHoldingBackTheSender) {
+  auto s = make_live_scene(24, 32);
+  Rounds rounds;
+  LivePipelineOptions o = options(40);
+  o.queue_capacity = 1;
+  // The pipeline's own threads wait in the status handler until every frame
+  // has been handed on: a preprocessing stage stuck on its first view.
+  std::promise<void> open;
+  std::shared_future<void> gate = open.get_future().share();
+  const auto sender = std::this_thread::get_id();
+  LivePipeline p(o, [&](const RoundResult& r) { rounds.add(r); },
+                 [&](const PipelineStatus&) {
+                   if (std::this_thread::get_id() != sender) gate.wait();
+                 });
+  p.on_recording(s.header);
+  std::vector<StoredFrame> frames;
+  for (const auto& v : s.views) {
+    frames.push_back(as_frame(v, 1, s.header.geometry.cols));
+    frames.back().file = dir_ / ("p" + std::to_string(v.index) + ".tif");
+    storage::write_tiff_pages(frames.back().file, {frames.back().pixels});
+  }
+  // on_stored returns at once even though nothing moves downstream.
+  for (auto& f : frames) p.on_stored(std::move(f));
+  EXPECT_GE(p.status().frames_deferred, 24 - 2);  // one in the stage, one queued
+  open.set_value();
+  p.on_ended(24);
+  ASSERT_TRUE(p.wait_final(60s));
+  p.stop();
+  const PipelineStatus st = p.status();
+  EXPECT_GT(st.frames_deferred, 0);
+  EXPECT_EQ(st.views_prepared, 24);
+  const RoundResult& last = rounds.all.back();
+  EXPECT_TRUE(last.final);
+  EXPECT_EQ(last.projections, 24);  // the end waited for the deferred frames
+  EXPECT_GE(test_scenes::accuracy(last.labels, s.disc.truth), 0.99);
+}
+
+TEST_F(LivePipelineStore, ADeferredFrameWhoseFileIsGoneStopsThePipelineWithTheReason) {
+  auto s = make_live_scene(8, 16);
+  LivePipelineOptions o = options(40);
+  o.queue_capacity = 1;
+  std::promise<void> open;
+  std::shared_future<void> gate = open.get_future().share();
+  const auto sender = std::this_thread::get_id();
+  LivePipeline p(o, [](const RoundResult&) {}, [&](const PipelineStatus&) {
+    if (std::this_thread::get_id() != sender) gate.wait();
+  });
+  p.on_recording(s.header);
+  for (const auto& v : s.views) {
+    StoredFrame f = as_frame(v, 1, s.header.geometry.cols);
+    f.file = dir_ / "missing.tif";
+    p.on_stored(std::move(f));
+  }
+  ASSERT_GT(p.status().frames_deferred, 0);
+  open.set_value();
+  p.on_ended(8);
+  try {
+    p.wait_final(60s);
+    ADD_FAILURE() << "no error for a missing file";
+  } catch (const std::exception& e) {
+    EXPECT_NE(std::string(e.what()).find("missing.tif"), std::string::npos) << e.what();
+  }
+  p.stop();
 }
 
 TEST(LivePipeline, RoundsRunWhileTheScanIsStillComing) {

@@ -3,6 +3,7 @@
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
 
+#include "recon/projector/view_rows_projector.h"
 #include "tests/pipeline/live_scene.h"
 #include "tests/support/temp_dir_test.h"
 
@@ -148,6 +149,63 @@ TEST(LiveRefiner, RefusesBadViewsAndOptions) {
   RefinerOptions o = fast_options();
   o.round_iterations = 0;
   EXPECT_THROW(LiveRefiner(s.header, o), std::invalid_argument);
+  o = fast_options();
+  o.round_seconds = -1;
+  EXPECT_THROW(LiveRefiner(s.header, o), std::invalid_argument);
+}
+
+TEST(LiveRefiner, ARoundPastItsTimeEndsWhenNewViewsWaitButTheFinalRoundRunsInFull) {
+  auto s = make_live_scene(8, 16);
+  RefinerOptions o = fast_options();
+  o.round_seconds = 1e-9;
+  LiveRefiner refiner(s.header, o);
+  for (int k = 0; k < 5; ++k) refiner.add_view(s.views[k]);
+  EXPECT_EQ(refiner.run_round(false).iterations, 60);  // nothing waits
+  // A view arrives during the third step: the round ends after it.
+  const RoundResult cut = refiner.run_round(false, [&](int it, int) {
+    if (it == 3) refiner.add_view(s.views[5]);
+    return true;
+  });
+  EXPECT_EQ(cut.iterations, 3);
+  EXPECT_EQ(cut.projections, 5);
+  EXPECT_EQ(refiner.pending_views(), 1);
+  // After the end of the scan the last ordinary round makes way for the final one.
+  refiner.end_of_scan();
+  EXPECT_EQ(refiner.run_round(false).iterations, 1);
+  const RoundResult final = refiner.run_round(true, [&](int it, int) {
+    if (it == 3) refiner.add_view(s.views[6]);
+    return true;
+  });
+  EXPECT_EQ(final.iterations, 300);
+}
+
+TEST(LiveRefiner, OverTheMatrixBudgetRoundsProjectMatrixFreeWithTheSameResult) {
+  auto s = make_live_scene(10, 24);
+  RefinerOptions kept = fast_options();
+  RefinerOptions over = fast_options();
+  // Room for the rows of four views.
+  const auto one = recon::trace_view_rows(s.header.geometry, 0, s.header.volume);
+  over.projector.matrix_budget_bytes = 4.5 * one->bytes();
+  LiveRefiner a(s.header, kept), b(s.header, over);
+  std::vector<RoundResult> ra, rb;
+  for (size_t k = 0; k < s.views.size(); ++k) {
+    a.add_view(s.views[k]);
+    b.add_view(s.views[k]);
+    if (k == 1 || k == 6) {  // before and after b gives up its rows
+      EXPECT_EQ(b.keeps_matrix_rows(), k == 1);
+      EXPECT_TRUE(a.keeps_matrix_rows());
+      ra.push_back(a.run_round(false));
+      rb.push_back(b.run_round(false));
+    }
+  }
+  ra.push_back(a.run_round(true));
+  rb.push_back(b.run_round(true));
+  for (size_t r = 0; r < ra.size(); ++r) {
+    EXPECT_NEAR(ra[r].residual, rb[r].residual, 1e-3 * (1 + ra[r].residual)) << "round " << r;
+    int64_t differ = 0;
+    for (size_t i = 0; i < ra[r].labels.size(); ++i) differ += ra[r].labels[i] != rb[r].labels[i];
+    EXPECT_LE(differ, 2) << "round " << r;
+  }
 }
 
 TEST(LiveRefiner, MaskedRaysAndAnAllAirStartStayFinite) {

@@ -9,6 +9,7 @@
 #include "recon/projector/cpu_matrix_projector.h"
 #include "recon/projector/cpu_ray_projector.h"
 #include "recon/projector/kernel_geometry.h"
+#include "recon/projector/view_rows_projector.h"
 #include "recon/projector/projector.h"
 
 namespace dxct::recon {
@@ -65,6 +66,7 @@ std::vector<std::unique_ptr<Projector>> projectors_for(const Case& c) {
   std::vector<std::unique_ptr<Projector>> out;
   out.push_back(std::make_unique<CpuRayProjector>(c.geometry, c.volume));
   out.push_back(std::make_unique<CpuMatrixProjector>(c.geometry, c.volume));
+  out.push_back(make_view_rows_projector(c.geometry, c.volume));
   if (cuda_projector_available()) {
     ProjectorOptions o;
     o.kind = ProjectorKind::cuda;
@@ -80,7 +82,7 @@ at::TensorOptions opts_for(const Projector& p, at::ScalarType t) {
 
 // The cached matrix stores lengths in float32 (relative error ~6e-8).
 double length_tolerance(const Projector& p) {
-  return p.name() == "cpu-matrix" ? 1e-6 : 1e-9;
+  return p.name() == "cpu-matrix" || p.name() == "cpu-view-rows" ? 1e-6 : 1e-9;
 }
 
 // Intersection length of a ray with one axis-aligned box, by the slab method.
@@ -207,7 +209,7 @@ TEST(Projector, MatchesNaiveReferenceForEveryGeometry) {
       auto y = p->forward(x.to(o.device())).cpu().reshape({-1});
       auto b = p->back(w.to(o.device())).cpu().reshape({-1});
       auto sq = p->back_squared(w.to(o.device())).cpu().reshape({-1});
-      const double tol = p->name() == "cpu-matrix" ? 1e-5 : 1e-9;  // float storage
+      const double tol = p->name() == "cpu-matrix" || p->name() == "cpu-view-rows" ? 1e-5 : 1e-9;  // float storage
       for (int64_t r = 0; r < m; ++r)
         ASSERT_NEAR(y[r].item<double>(), y_ref[r], tol * (1 + std::abs(y_ref[r])))
             << c.name << " " << p->name() << " ray " << r;
@@ -305,6 +307,38 @@ TEST(Projector, FactoryPicksMatrixWhenItFitsAndRayOtherwise) {
   o.matrix_budget_bytes = 1.0;
   EXPECT_EQ(make_projector(c.geometry, c.volume, o)->name(), "cpu-ray");
   EXPECT_THROW(parse_projector_kind("gpu"), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace dxct::recon
+
+namespace dxct::recon {
+namespace {
+
+TEST(ViewRowsProjector, AgreesWithTheMatrixBitForBitAcrossRuns) {
+  // Many views, so that the back projection splits them into chunks.
+  const Case c{"fan2d", circular(GeometryType::fan2d, 37, 29), volume2d(21, 19, 0.8)};
+  const auto rows = make_view_rows_projector(c.geometry, c.volume);
+  const CpuMatrixProjector matrix(c.geometry, c.volume);
+  const at::Tensor x = at::rand({c.volume.voxel_count()}, at::kDouble);
+  const at::Tensor y = at::rand({c.geometry.ray_count()}, at::kDouble);
+  EXPECT_TRUE(at::allclose(rows->forward(x), matrix.forward(x), 1e-12, 1e-12));
+  EXPECT_TRUE(at::allclose(rows->back(y), matrix.back(y), 1e-10, 1e-10));
+  EXPECT_TRUE(at::allclose(rows->back_squared(y), matrix.back_squared(y), 1e-10, 1e-10));
+  EXPECT_TRUE(at::equal(rows->back(y), rows->back(y)));  // a fixed summation order
+}
+
+TEST(ViewRowsProjector, RefusesRowsThatDoNotFitTheGeometry) {
+  const Case c{"parallel2d", circular(GeometryType::parallel2d, 3, 11), volume2d(8, 8)};
+  std::vector<std::shared_ptr<const MatrixRows>> views;
+  for (int64_t p = 0; p < 3; ++p) views.push_back(trace_view_rows(c.geometry, p, c.volume));
+  auto two = views;
+  two.pop_back();
+  EXPECT_THROW(ViewRowsProjector(c.geometry, c.volume, two), std::invalid_argument);
+  const Case wide{"parallel2d", circular(GeometryType::parallel2d, 1, 13), volume2d(8, 8)};
+  views[1] = trace_view_rows(wide.geometry, 0, wide.volume);
+  EXPECT_THROW(ViewRowsProjector(c.geometry, c.volume, views), std::invalid_argument);
+  EXPECT_THROW(trace_view_rows(c.geometry, 3, c.volume), std::invalid_argument);
 }
 
 }  // namespace
