@@ -53,7 +53,7 @@ endif()
 
 add_subdirectory(recon)
 if(NOT DXCT_RECON_ONLY)
-  find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
+  find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs ml)
   find_package(nlohmann_json 3 REQUIRED)
   find_package(CLI11 REQUIRED)
   find_package(spdlog REQUIRED)

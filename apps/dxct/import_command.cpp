@@ -2,6 +2,7 @@
 
 #include "apps/dxct/real_data_commands.h"
 #include "storage/import/htc2022_import.h"
+#include "storage/import/nexus_import.h"
 
 namespace dxct::apps {
 
@@ -28,6 +29,28 @@ void run_import_htc2022(const ImportHtc2022Command& c) {
   } else {
     spdlog::info("no official segmentation found next to the input (give one with --truth)");
   }
+  spdlog::info("wrote {}", (c.out / "scan.json").string());
+}
+
+void run_import_nexus(const ImportNexusCommand& c) {
+  storage::NexusImportOptions o;
+  o.input = c.input;
+  o.out = c.out;
+  o.frame = c.frame;
+  o.materials = c.materials;
+  o.reference = c.reference;
+  o.volume_size = c.volume_size;
+  o.voxel_mm = c.voxel_mm;
+  const auto r = storage::import_nexus(o);
+  const auto& h = r.header;
+  spdlog::info("{}: frame {} of {}, {} {} projections of {} detector bins, volume {} x {} of {:.5f} mm, {} materials",
+               c.input.string(), c.frame, r.channels, h.geometry.projection_count(),
+               recon::to_string(h.geometry.type), h.geometry.cols, h.volume.ny, h.volume.nx, h.volume.vx_mm,
+               h.materials.size());
+  if (r.negative_values > 0) {
+    spdlog::info("{} optical depths below 0 (noise around the empty beam) kept as they are", r.negative_values);
+  }
+  if (c.reference) spdlog::info("reference: {} (grid, reference.tif, truth.tif at the mu midpoints)", c.reference->string());
   spdlog::info("wrote {}", (c.out / "scan.json").string());
 }
 

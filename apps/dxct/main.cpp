@@ -1,5 +1,6 @@
 // dxct: discrete X-ray CT reconstruction. Subcommands: phantom, simulate,
-// reconstruct, live, replay, scanner, import. Errors print one line naming the problem and exit with 2.
+// reconstruct, live, replay, scanner, import, calibrate(-image), bench, tune.
+// Errors print one line naming the problem and exit with 2.
 #include <exception>
 #include <iostream>
 
@@ -98,6 +99,29 @@ int main(int argc, char** argv) {
                            "apply the materials file's beam-hardening linearization");
   import_htc2022->add_option("--volume", import_htc.volume_size, "grid size (default 512, the official grid)");
 
+  ImportNexusCommand import_nx;
+  auto* import_nexus =
+      import_cmd->add_subcommand("nexus", "CIL NeXus/HDF5 acquisition (e.g. the FIPS gel phantom) as a scan folder");
+  import_nexus->add_option("file", import_nx.input, "a CIL NEXUSDataWriter .nxs file (data_72.nxs)")->required();
+  import_nexus->add_option("--out", import_nx.out, "scan folder to write")->required();
+  import_nexus->add_option("--frame", import_nx.frame, "channel (time frame) to import (default 0)");
+  import_nexus->add_option("--materials", import_nx.materials,
+                           "materials JSON (default: built in = configs/materials/gel_phantom.json)");
+  import_nexus->add_option("--reference", import_nx.reference,
+                           "a CIL reconstruction .nxs (FBP_pre_scan.nxs): its grid, reference.tif, truth.tif");
+  import_nexus->add_option("--volume", import_nx.volume_size, "grid size without --reference (default 256)");
+  import_nexus->add_option("--voxel-mm", import_nx.voxel_mm,
+                           "voxel size without --reference (default: pixel size / magnification)");
+
+  CalibrateImageCommand calibrate_image_cmd;
+  auto* calibrate_image = app.add_subcommand(
+      "calibrate-image", "estimate materials' mu from a dense reconstruction (Gaussian mixture of its values)");
+  calibrate_image->add_option("image", calibrate_image_cmd.image, "a CIL ImageData .nxs (FBP_pre_scan.nxs)")->required();
+  calibrate_image->add_option("--names", calibrate_image_cmd.names, "material names in increasing mu")->required();
+  calibrate_image->add_option("--out", calibrate_image_cmd.out, "materials JSON to write")->required();
+  calibrate_image->add_option("--radius-mm", calibrate_image_cmd.radius_mm,
+                              "use only pixels within this radius of the centre");
+
   CalibrateCommand calibrate_cmd;
   auto* calibrate = app.add_subcommand("calibrate", "fit each material's mu to scans with a known segmentation");
   calibrate->add_option("scans", calibrate_cmd.scans, "scan folders with truth")->required();
@@ -174,6 +198,8 @@ int main(int argc, char** argv) {
       run_bench(bench_cmd);
     }
     if (*import_htc2022) run_import_htc2022(import_htc);
+    if (*import_nexus) run_import_nexus(import_nx);
+    if (*calibrate_image) run_calibrate_image(calibrate_image_cmd);
     if (*calibrate) run_calibrate(calibrate_cmd);
     if (*bench_htc2022) run_bench_htc2022(bench_htc);
     if (*scanner) run_scanner(scanner_cmd);

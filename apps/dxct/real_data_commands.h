@@ -24,6 +24,34 @@ struct ImportHtc2022Command {
 };
 void run_import_htc2022(const ImportHtc2022Command& command);
 
+// dxct import nexus FILE.nxs --out SCAN: one frame (channel) of a CIL
+// NEXUSDataWriter acquisition (the FIPS gel phantom) as a scan folder
+// (docs/gel_phantom.md). With --reference (a CIL reconstruction such as
+// FBP_pre_scan.nxs) the volume takes its grid and truth.tif is the
+// reference thresholded at the materials' midpoints.
+struct ImportNexusCommand {
+  std::filesystem::path input;
+  std::filesystem::path out;
+  int64_t frame = 0;
+  std::optional<std::filesystem::path> materials;  // default: built in
+  std::optional<std::filesystem::path> reference;
+  int64_t volume_size = 256;
+  std::optional<double> voxel_mm;  // default: pixel size / magnification
+};
+void run_import_nexus(const ImportNexusCommand& command);
+
+// dxct calibrate-image IMAGE.nxs --names a,b,c --out FILE.json: each
+// material's mu as the mean of one component of a Gaussian mixture fitted
+// (OpenCV's EM) to the values of a dense reconstruction inside a centred
+// disc; also reports the BIC of 1..5 components (docs/gel_phantom.md).
+struct CalibrateImageCommand {
+  std::filesystem::path image;  // a CIL ImageData .nxs (FBP_pre_scan.nxs)
+  std::vector<std::string> names;  // one per component, in increasing mu
+  std::filesystem::path out;
+  std::optional<double> radius_mm;  // default: the whole image
+};
+void run_calibrate_image(const CalibrateImageCommand& command);
+
 // dxct calibrate SCAN... --out FILE.json: each material's mu by least
 // squares from scans with a known segmentation (truth), optionally a
 // beam-hardening polynomial fitted to the same scans (docs/calibration.md).

@@ -9,3 +9,7 @@ target_compile_definitions(dxct_apps_tests PRIVATE DXCT_BINARY="$<TARGET_FILE:dx
 dxct_add_test(dxct_real_data_apps_tests
   SOURCES test_real_data_commands.cpp
   LIBS dxct_commands PkgConfig::MATIO)
+# calibrate-image's Gaussian mixture (OpenCV EM) on synthetic values.
+dxct_add_test(dxct_value_mixture_tests
+  SOURCES test_value_mixture.cpp
+  LIBS dxct_commands)

@@ -5,3 +5,7 @@ dxct_add_test(dxct_storage_tests
 dxct_add_test(dxct_import_tests
   SOURCES test_htc2022_import.cpp
   LIBS dxct_import PkgConfig::MATIO)
+# The CIL NeXus importer; the tests write their .nxs files with libhdf5.
+dxct_add_test(dxct_nexus_import_tests
+  SOURCES test_nexus_import.cpp
+  LIBS dxct_import PkgConfig::HDF5)

@@ -1,0 +1,333 @@
+// The CIL NeXus (HDF5) reader and importer on small synthetic files that the
+// tests write with libhdf5 in NEXUSDataWriter's layout, and on files with a
+// dataset or attribute missing or malformed.
+#include "storage/import/nexus_import.h"
+
+#include <hdf5.h>
+
+#include <cmath>
+#include <fstream>
+#include <map>
+#include <set>
+
+#include <gtest/gtest.h>
+
+#include "storage/scan_folder.h"
+#include "storage/tiff_io.h"
+#include "tests/support/temp_dir_test.h"
+
+namespace dxct::storage {
+namespace {
+
+namespace fs = std::filesystem;
+
+// A CIL 2D cone-beam acquisition (or reconstruction) file. Every dataset and
+// attribute can be left out (`skip`) to test the refusals.
+struct NexusFile {
+  int64_t channels = 3, angles = 4, detectors = 6;
+  std::vector<float> angles_rad{0.0f, 0.5f, 1.0f, 2.0f};
+  std::array<float, 2> source{0.0f, 100.0f}, detector{0.0f, -200.0f}, direction{1.0f, 0.0f}, axis{0.0f, 0.0f};
+  float pixel = 0.4f;
+  std::map<std::string, std::string> strings{{"data_type", "AcquisitionData"}, {"dimension", "2D"},
+                                             {"geometry", "cone"}, {"dim0", "channel"},
+                                             {"dim1", "angle"}, {"dim2", "horizontal"},
+                                             {"panel_origin", "bottom-left"}};
+  std::set<std::string> skip;
+  std::string angle_unit = "radian";
+
+  // data[c][a][d] = 100 c + 10 a + d
+  static float value(int64_t c, int64_t a, int64_t d) { return static_cast<float>(100 * c + 10 * a + d); }
+
+  void write(const fs::path& path) const {
+    const hid_t f = H5Fcreate(path.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT);
+    const hid_t lcpl = H5Pcreate(H5P_LINK_CREATE);
+    H5Pset_create_intermediate_group(lcpl, 1);
+    if (!skip.count("data")) {
+      std::vector<float> data;
+      for (int64_t c = 0; c < channels; ++c)
+        for (int64_t a = 0; a < angles; ++a)
+          for (int64_t d = 0; d < detectors; ++d) data.push_back(value(c, a, d));
+      const hsize_t dims[3] = {static_cast<hsize_t>(channels), static_cast<hsize_t>(angles),
+                               static_cast<hsize_t>(detectors)};
+      const hid_t ds = dataset(f, lcpl, "entry1/tomo_entry/data/data", 3, dims, data.data());
+      for (const auto& [k, v] : strings) {
+        if (!skip.count(k)) string_attribute(ds, k, v);
+      }
+      if (!skip.count("num_pixels_h")) number_attribute(ds, "num_pixels_h", static_cast<double>(detectors), H5T_NATIVE_INT64);
+      if (!skip.count("pixel_size_h")) number_attribute(ds, "pixel_size_h", pixel, H5T_NATIVE_FLOAT);
+      if (!skip.count("num_channels")) number_attribute(ds, "num_channels", static_cast<double>(channels), H5T_NATIVE_INT64);
+      H5Dclose(ds);
+    }
+    if (!skip.count("angles")) {
+      const hsize_t n = angles_rad.size();
+      const hid_t ds = dataset(f, lcpl, "entry1/tomo_entry/config/angles", 1, &n, angles_rad.data());
+      string_attribute(ds, "angle_unit", angle_unit);
+      number_attribute(ds, "initial_angle", 0.0, H5T_NATIVE_FLOAT);
+      H5Dclose(ds);
+    }
+    xy(f, lcpl, "entry1/tomo_entry/config/source/position", source);
+    xy(f, lcpl, "entry1/tomo_entry/config/detector/position", detector);
+    xy(f, lcpl, "entry1/tomo_entry/config/detector/direction_x", direction);
+    xy(f, lcpl, "entry1/tomo_entry/config/rotation_axis/position", axis);
+    H5Pclose(lcpl);
+    H5Fclose(f);
+  }
+
+  hid_t dataset(hid_t f, hid_t lcpl, const std::string& path, int rank, const hsize_t* dims, const float* v) const {
+    const hid_t space = H5Screate_simple(rank, dims, nullptr);
+    const hid_t ds = H5Dcreate2(f, path.c_str(), H5T_IEEE_F32LE, space, lcpl, H5P_DEFAULT, H5P_DEFAULT);
+    H5Dwrite(ds, H5T_NATIVE_FLOAT, H5S_ALL, H5S_ALL, H5P_DEFAULT, v);
+    H5Sclose(space);
+    return ds;
+  }
+  void xy(hid_t f, hid_t lcpl, const std::string& path, const std::array<float, 2>& v) const {
+    if (skip.count(path.substr(path.find("config/") + 7))) return;
+    const hsize_t n = 2;
+    H5Dclose(dataset(f, lcpl, path, 1, &n, v.data()));
+  }
+  // h5py's way: variable-length UTF-8 strings.
+  static void string_attribute(hid_t obj, const std::string& name, const std::string& value) {
+    const hid_t type = H5Tcopy(H5T_C_S1);
+    H5Tset_size(type, H5T_VARIABLE);
+    H5Tset_cset(type, H5T_CSET_UTF8);
+    const hid_t space = H5Screate(H5S_SCALAR);
+    const hid_t a = H5Acreate2(obj, name.c_str(), type, space, H5P_DEFAULT, H5P_DEFAULT);
+    const char* p = value.c_str();
+    H5Awrite(a, type, &p);
+    H5Aclose(a);
+    H5Sclose(space);
+    H5Tclose(type);
+  }
+  static void number_attribute(hid_t obj, const std::string& name, double value, hid_t file_type) {
+    const hid_t space = H5Screate(H5S_SCALAR);
+    const hid_t a = H5Acreate2(obj, name.c_str(), file_type, space, H5P_DEFAULT, H5P_DEFAULT);
+    H5Awrite(a, H5T_NATIVE_DOUBLE, &value);
+    H5Aclose(a);
+    H5Sclose(space);
+  }
+};
+
+// A CIL ImageData reconstruction [ny][nx] with value(i, j) = i + 0.01 j.
+void write_image(const fs::path& path, int64_t ny, int64_t nx, double voxel) {
+  const hid_t f = H5Fcreate(path.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT);
+  const hid_t lcpl = H5Pcreate(H5P_LINK_CREATE);
+  H5Pset_create_intermediate_group(lcpl, 1);
+  std::vector<float> v;
+  for (int64_t i = 0; i < ny; ++i)
+    for (int64_t j = 0; j < nx; ++j) v.push_back(static_cast<float>(i + 0.01 * j));
+  const hsize_t dims[2] = {static_cast<hsize_t>(ny), static_cast<hsize_t>(nx)};
+  NexusFile writer;
+  const hid_t ds = writer.dataset(f, lcpl, "entry1/tomo_entry/data/data", 2, dims, v.data());
+  NexusFile::string_attribute(ds, "data_type", "ImageData");
+  NexusFile::string_attribute(ds, "dim0", "horizontal_y");
+  NexusFile::string_attribute(ds, "dim1", "horizontal_x");
+  NexusFile::number_attribute(ds, "voxel_num_x", static_cast<double>(nx), H5T_NATIVE_INT64);
+  NexusFile::number_attribute(ds, "voxel_num_y", static_cast<double>(ny), H5T_NATIVE_INT64);
+  NexusFile::number_attribute(ds, "voxel_size_x", voxel, H5T_NATIVE_FLOAT);
+  NexusFile::number_attribute(ds, "voxel_size_y", voxel, H5T_NATIVE_FLOAT);
+  NexusFile::number_attribute(ds, "center_x", 0, H5T_NATIVE_INT64);
+  NexusFile::number_attribute(ds, "center_y", 0, H5T_NATIVE_INT64);
+  H5Dclose(ds);
+  H5Pclose(lcpl);
+  H5Fclose(f);
+}
+
+class NexusImport : public test_support::TempDirTest {
+ protected:
+  std::string error_of(const NexusFile& file, int64_t frame = 0) {
+    const fs::path p = dir_ / "bad.nxs";
+    file.write(p);
+    try {
+      read_nexus_acquisition(p, frame);
+    } catch (const ImportError& e) {
+      return e.what();
+    }
+    ADD_FAILURE() << "no ImportError";
+    return "";
+  }
+};
+
+TEST_F(NexusImport, ReadsTheRequestedFrameAndGeometry) {
+  const fs::path p = dir_ / "scan.nxs";
+  NexusFile().write(p);
+  const auto d = read_nexus_acquisition(p, 2);
+  EXPECT_EQ(d.geometry, "cone");
+  EXPECT_EQ(d.channels, 3);
+  ASSERT_EQ(d.angles, 4);
+  ASSERT_EQ(d.detectors, 6);
+  for (int64_t a = 0; a < 4; ++a)
+    for (int64_t j = 0; j < 6; ++j) EXPECT_EQ(d.data[a * 6 + j], NexusFile::value(2, a, j));
+  ASSERT_EQ(d.angles_rad.size(), 4u);
+  EXPECT_NEAR(d.angles_rad[3], 2.0, 1e-6);
+  EXPECT_FLOAT_EQ(d.source_position_mm[1], 100.0f);
+  EXPECT_FLOAT_EQ(d.detector_position_mm[1], -200.0f);
+  EXPECT_NEAR(d.pixel_size_mm, 0.4, 1e-6);
+  EXPECT_NEAR(nexus_magnification(d), 3.0, 1e-9);
+}
+
+TEST_F(NexusImport, DegreesAreConverted) {
+  NexusFile f;
+  f.angle_unit = "degree";
+  f.angles_rad = {0, 90, 180, 270};
+  const fs::path p = dir_ / "deg.nxs";
+  f.write(p);
+  EXPECT_NEAR(read_nexus_acquisition(p).angles_rad[1], M_PI / 2, 1e-9);
+}
+
+// CIL's file (source at +y, detector at -y, bottom-left origin, direction
+// (1, 0)) is dxct's circular fan geometry: source (sin a, -cos a) SO,
+// detector (-sin a, cos a) OD, u = (cos a, sin a) du.
+TEST_F(NexusImport, GeometryIsCilsAstraConversion) {
+  const fs::path p = dir_ / "scan.nxs";
+  NexusFile().write(p);
+  const auto g = nexus_projection_geometry(read_nexus_acquisition(p));
+  ASSERT_EQ(g.type, recon::GeometryType::fan2d);
+  ASSERT_EQ(g.projection_count(), 4);
+  for (int i = 0; i < 4; ++i) {
+    const double a = NexusFile().angles_rad[i];
+    const auto& v = g.vectors[i];
+    EXPECT_NEAR(v[0], 100 * std::sin(a), 1e-4);
+    EXPECT_NEAR(v[1], -100 * std::cos(a), 1e-4);
+    EXPECT_NEAR(v[3], -200 * std::sin(a), 1e-4);
+    EXPECT_NEAR(v[4], 200 * std::cos(a), 1e-4);
+    EXPECT_NEAR(v[6], 0.4 * std::cos(a), 1e-6);
+    EXPECT_NEAR(v[7], 0.4 * std::sin(a), 1e-6);
+  }
+}
+
+TEST_F(NexusImport, PanelOriginOnTheRightReversesTheDetector) {
+  NexusFile f;
+  f.strings["panel_origin"] = "bottom-right";
+  const fs::path p = dir_ / "right.nxs";
+  f.write(p);
+  const auto g = nexus_projection_geometry(read_nexus_acquisition(p));
+  EXPECT_NEAR(g.vectors[0][6], -0.4, 1e-6);
+}
+
+TEST_F(NexusImport, OffsetRotationAxisIsTheOrigin) {
+  NexusFile f;
+  f.axis = {2.0f, 1.0f};
+  f.source = {2.0f, 101.0f};
+  f.detector = {2.0f, -199.0f};
+  const fs::path p = dir_ / "axis.nxs";
+  f.write(p);
+  const auto g = nexus_projection_geometry(read_nexus_acquisition(p));
+  EXPECT_NEAR(g.vectors[0][0], 0.0, 1e-5);
+  EXPECT_NEAR(g.vectors[0][1], -100.0, 1e-4);
+  EXPECT_NEAR(g.vectors[0][4], 200.0, 1e-4);
+}
+
+TEST_F(NexusImport, ImportWritesAScanFolderOnTheReferenceGrid) {
+  const fs::path p = dir_ / "scan.nxs", ref = dir_ / "fbp.nxs", mat = dir_ / "m.json";
+  NexusFile().write(p);
+  write_image(ref, 5, 4, 0.25);
+  {
+    std::ofstream(mat) << R"({"materials": [{"name": "air", "mu_per_mm": 0}, {"name": "x", "mu_per_mm": 2}]})";
+  }
+  NexusImportOptions o;
+  o.input = p;
+  o.out = dir_ / "out";
+  o.frame = 1;
+  o.materials = mat;
+  o.reference = ref;
+  import_nexus(o);
+  const Scan s = read_scan_folder(o.out);
+  EXPECT_EQ(s.header.geometry.type, recon::GeometryType::fan2d);
+  EXPECT_EQ(s.header.geometry.cols, 6);
+  ASSERT_EQ(s.header.geometry.projection_count(), 4);
+  EXPECT_NEAR(s.header.geometry.vectors[2][0], 100 * std::sin(1.0), 1e-4);
+  EXPECT_EQ(s.header.volume.ny, 5);
+  EXPECT_EQ(s.header.volume.nx, 4);
+  EXPECT_NEAR(s.header.volume.vx_mm, 0.25, 1e-7);
+  ASSERT_EQ(s.tau.size(), 24u);
+  for (int64_t a = 0; a < 4; ++a)
+    for (int64_t j = 0; j < 6; ++j) EXPECT_EQ(s.tau[a * 6 + j], NexusFile::value(1, a, j));
+  // The reference is i + 0.01 j, the midpoint 1: row 0 is air, the rest x.
+  ASSERT_EQ(s.truth.size(), 20u);
+  for (int64_t i = 0; i < 5; ++i)
+    for (int64_t j = 0; j < 4; ++j) EXPECT_EQ(s.truth[i * 4 + j], i == 0 ? 0 : 1) << i << ", " << j;
+  const auto pages = read_tiff_pages(o.out / "reference.tif");
+  ASSERT_EQ(pages.size(), 1u);
+  EXPECT_FLOAT_EQ(pages[0].at<float>(3, 2), 3.02f);
+}
+
+TEST_F(NexusImport, DefaultVoxelIsPixelOverMagnification) {
+  const fs::path p = dir_ / "scan.nxs", mat = dir_ / "m.json";
+  NexusFile().write(p);
+  {
+    std::ofstream(mat) << R"({"materials": [{"name": "air", "mu_per_mm": 0}, {"name": "x", "mu_per_mm": 2}]})";
+  }
+  NexusImportOptions o;
+  o.input = p;
+  o.out = dir_ / "out";
+  o.materials = mat;
+  o.volume_size = 8;
+  const auto r = import_nexus(o);
+  EXPECT_EQ(r.header.volume.nx, 8);
+  EXPECT_NEAR(r.header.volume.vx_mm, 0.4 / 3, 1e-7);
+}
+
+TEST_F(NexusImport, RefusesAMissingDatasetNamingIt) {
+  for (const std::string name : {"angles", "source/position", "detector/position", "rotation_axis/position"}) {
+    NexusFile f;
+    f.skip.insert(name);
+    const std::string e = error_of(f);
+    EXPECT_NE(e.find("missing dataset entry1/tomo_entry/config/" + name), std::string::npos) << e;
+    EXPECT_NE(e.find("bad.nxs"), std::string::npos) << e;
+  }
+  NexusFile f;
+  f.skip.insert("data");
+  EXPECT_NE(error_of(f).find("missing dataset entry1/tomo_entry/data/data"), std::string::npos);
+}
+
+TEST_F(NexusImport, RefusesAMissingAttributeNamingIt) {
+  for (const std::string name : {"data_type", "dimension", "geometry", "pixel_size_h", "num_pixels_h", "dim1"}) {
+    NexusFile f;
+    f.skip.insert(name);
+    const std::string e = error_of(f);
+    EXPECT_NE(e.find("missing attribute entry1/tomo_entry/data/data@" + name), std::string::npos) << e;
+  }
+}
+
+TEST_F(NexusImport, RefusesMalformedValues) {
+  NexusFile wrong_angles;
+  wrong_angles.angles_rad = {0.0f, 1.0f};
+  EXPECT_NE(error_of(wrong_angles).find("config/angles must be a vector of 4 angles"), std::string::npos);
+  NexusFile three_d;
+  three_d.strings["dimension"] = "3D";
+  EXPECT_NE(error_of(three_d).find("only 2D"), std::string::npos);
+  NexusFile order;
+  order.strings["dim1"] = "horizontal";
+  order.strings["dim2"] = "angle";
+  EXPECT_NE(error_of(order).find("expected (channel, angle, horizontal)"), std::string::npos);
+  NexusFile geometry;
+  geometry.strings["geometry"] = "helical";
+  EXPECT_NE(error_of(geometry).find("use one of: cone, parallel"), std::string::npos);
+  NexusFile pixel;
+  pixel.pixel = -1.0f;
+  EXPECT_NE(error_of(pixel).find("pixel_size_h must be > 0"), std::string::npos);
+  EXPECT_NE(error_of(NexusFile(), 3).find("frame 3 does not exist"), std::string::npos);
+  NexusFile image;
+  image.strings["data_type"] = "ImageData";
+  EXPECT_NE(error_of(image).find("expected 'AcquisitionData'"), std::string::npos);
+}
+
+TEST_F(NexusImport, RefusesAFileThatIsNotHdf5) {
+  const fs::path p = dir_ / "text.nxs";
+  std::ofstream(p) << "not hdf5";
+  try {
+    read_nexus_acquisition(p);
+    FAIL() << "no ImportError";
+  } catch (const ImportError& e) {
+    EXPECT_NE(std::string(e.what()).find("is not an HDF5"), std::string::npos) << e.what();
+  }
+}
+
+TEST(NexusSegmentation, ThresholdsAtMidpoints) {
+  const std::vector<recon::Material> m{{"a", 0.0}, {"b", 1.0}, {"c", 3.0}};
+  EXPECT_EQ(segment_at_midpoints({-1.0f, 0.4f, 0.6f, 1.9f, 2.1f, 9.0f}, m),
+            (std::vector<uint8_t>{0, 0, 1, 1, 2, 2}));
+}
+
+}  // namespace
+}  // namespace dxct::storage
