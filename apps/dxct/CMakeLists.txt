@@ -18,6 +18,7 @@ add_library(dxct_commands
   calibrate_command.cpp
   value_mixture.cpp
   calibrate_image_command.cpp
+  montage_command.cpp
   htc2022_scene.cpp
   bench_htc2022_command.cpp)
 target_include_directories(dxct_commands PUBLIC ${PROJECT_SOURCE_DIR})

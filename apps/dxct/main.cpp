@@ -122,6 +122,13 @@ int main(int argc, char** argv) {
   calibrate_image->add_option("--radius-mm", calibrate_image_cmd.radius_mm,
                               "use only pixels within this radius of the centre");
 
+  MontageCommand montage_cmd;
+  auto* montage = app.add_subcommand("montage", "images side by side (label TIFFs in colour, float TIFFs in grey)");
+  montage->add_option("images", montage_cmd.inputs, "label TIFF, float TIFF or PNG files")->required();
+  montage->add_option("--out", montage_cmd.out, "PNG to write")->required();
+  montage->add_option("--titles", montage_cmd.titles, "one title per image");
+  montage->add_option("--materials", montage_cmd.materials, "material count for the label palette (default 3)");
+
   CalibrateCommand calibrate_cmd;
   auto* calibrate = app.add_subcommand("calibrate", "fit each material's mu to scans with a known segmentation");
   calibrate->add_option("scans", calibrate_cmd.scans, "scan folders with truth")->required();
@@ -200,6 +207,7 @@ int main(int argc, char** argv) {
     if (*import_htc2022) run_import_htc2022(import_htc);
     if (*import_nexus) run_import_nexus(import_nx);
     if (*calibrate_image) run_calibrate_image(calibrate_image_cmd);
+    if (*montage) run_montage(montage_cmd);
     if (*calibrate) run_calibrate(calibrate_cmd);
     if (*bench_htc2022) run_bench_htc2022(bench_htc);
     if (*scanner) run_scanner(scanner_cmd);

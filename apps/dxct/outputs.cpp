@@ -8,9 +8,7 @@
 
 namespace dxct::apps {
 
-namespace {
-
-cv::Mat colourize(const cv::Mat& labels, int material_count) {
+cv::Mat colourize_labels(const cv::Mat& labels, int material_count) {
   // A qualitative palette (BGR); label 0 (background) is black.
   static const cv::Vec3b kPalette[] = {
       {0, 0, 0},       {180, 119, 31}, {14, 127, 255}, {44, 160, 44},  {40, 39, 214},
@@ -27,6 +25,8 @@ cv::Mat colourize(const cv::Mat& labels, int material_count) {
   if (scale > 1) cv::resize(out, out, cv::Size(), scale, scale, cv::INTER_NEAREST);
   return out;
 }
+
+namespace {
 
 void write_png(const std::filesystem::path& path, const cv::Mat& image) {
   storage::write_atomic(path, [&](const std::filesystem::path& tmp) {
@@ -49,7 +49,7 @@ std::vector<std::string> write_label_previews(const std::filesystem::path& folde
     cv::Mat m(static_cast<int>(v.ny), static_cast<int>(v.nx), CV_8U);
     for (int64_t i = 0; i < v.ny; ++i)
       for (int64_t j = 0; j < v.nx; ++j) m.at<uint8_t>(i, j) = at(0, i, j);
-    write_png(folder / "labels.png", colourize(m, material_count));
+    write_png(folder / "labels.png", colourize_labels(m, material_count));
     return {"labels.png"};
   }
   cv::Mat axial(v.ny, v.nx, CV_8U), coronal(v.nz, v.nx, CV_8U), sagittal(v.nz, v.ny, CV_8U);
@@ -60,9 +60,9 @@ std::vector<std::string> write_label_previews(const std::filesystem::path& folde
     for (int64_t j = 0; j < v.nx; ++j) coronal.at<uint8_t>(v.nz - 1 - k, j) = at(k, v.ny / 2, j);
     for (int64_t i = 0; i < v.ny; ++i) sagittal.at<uint8_t>(v.nz - 1 - k, i) = at(k, i, v.nx / 2);
   }
-  write_png(folder / "labels_axial.png", colourize(axial, material_count));
-  write_png(folder / "labels_coronal.png", colourize(coronal, material_count));
-  write_png(folder / "labels_sagittal.png", colourize(sagittal, material_count));
+  write_png(folder / "labels_axial.png", colourize_labels(axial, material_count));
+  write_png(folder / "labels_coronal.png", colourize_labels(coronal, material_count));
+  write_png(folder / "labels_sagittal.png", colourize_labels(sagittal, material_count));
   return {"labels_axial.png", "labels_coronal.png", "labels_sagittal.png"};
 }
 

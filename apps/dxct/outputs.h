@@ -6,9 +6,15 @@
 #include <filesystem>
 #include <vector>
 
+#include <opencv2/core.hpp>
+
 #include "recon/geometry/geometry.h"
 
 namespace dxct::apps {
+
+// A label image ([rows x cols] CV_8U) in the preview palette (label 0
+// black), enlarged by an integer factor to about 256 pixels.
+cv::Mat colourize_labels(const cv::Mat& labels, int material_count);
 
 void write_labels_tiff(const std::filesystem::path& path, const std::vector<uint8_t>& labels,
                        const recon::VolumeGeometry& volume);

@@ -52,6 +52,18 @@ struct CalibrateImageCommand {
 };
 void run_calibrate_image(const CalibrateImageCommand& command);
 
+// dxct montage --out FIG.png IMAGE...: panels side by side for figures
+// (docs/gel_phantom.md): a uint8 TIFF is drawn as labels in the preview
+// palette, a float TIFF in grey (0.5-99.5% quantile window), a PNG as it is;
+// optional titles above the panels.
+struct MontageCommand {
+  std::vector<std::filesystem::path> inputs;
+  std::filesystem::path out;
+  std::vector<std::string> titles;  // empty or one per input
+  int materials = 3;                // for the label palette
+};
+void run_montage(const MontageCommand& command);
+
 // dxct calibrate SCAN... --out FILE.json: each material's mu by least
 // squares from scans with a known segmentation (truth), optionally a
 // beam-hardening polynomial fitted to the same scans (docs/calibration.md).

@@ -6,6 +6,7 @@
 #include <hdf5.h>
 
 #include <cmath>
+#include <cstdlib>
 #include <fstream>
 #include <map>
 #include <set>
@@ -320,6 +321,18 @@ TEST_F(NexusImport, RefusesAFileThatIsNotHdf5) {
     FAIL() << "no ImportError";
   } catch (const ImportError& e) {
     EXPECT_NE(std::string(e.what()).find("is not an HDF5"), std::string::npos) << e.what();
+  }
+}
+
+TEST(NexusMaterials, BuiltInEqualsTheShippedFile) {
+  const char* source = std::getenv("DXCT_SOURCE_DIR");
+  ASSERT_NE(source, nullptr);
+  const auto shipped = read_material_file(fs::path(source) / "configs/materials/gel_phantom.json");
+  const auto builtin = gel_phantom_builtin_materials();
+  ASSERT_EQ(shipped.materials.size(), builtin.materials.size());
+  for (size_t k = 0; k < builtin.materials.size(); ++k) {
+    EXPECT_EQ(shipped.materials[k].name, builtin.materials[k].name);
+    EXPECT_DOUBLE_EQ(shipped.materials[k].mu_per_mm, builtin.materials[k].mu_per_mm);
   }
 }
 
