@@ -1,9 +1,15 @@
 // Live ingest throughput: a TcpSender streams 1024 x 1024 uint16 frames over
 // loopback to a TcpServer whose sink records them in a ScanStore (each frame
 // a TIFF, written atomically and synced before its ACK). Prints MB/s of
-// pixel data acknowledged and checks that every frame was stored.
+// pixel data acknowledged and checks that every frame was stored. With
+// --pipeline the live pipeline is attached as in `dxct live` (dark/flat,
+// -log and refinement rounds of a 64^3 volume behind the store): it cannot
+// keep up with 1024^2 frames, and the frames it defers to the store are
+// counted.
 //
-//   build/bench/dxct_ingest_bench [FRAMES] [FOLDER]
+//   build/bench/dxct_ingest_bench [FRAMES] [FOLDER] [--pipeline]
+#include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cstdio>
 #include <cstring>
@@ -14,15 +20,19 @@
 
 #include "acquisition/tcp/tcp_sender.h"
 #include "acquisition/tcp/tcp_server.h"
+#include "pipeline/live_pipeline.h"
 #include "pipeline/store_sink.h"
 
 namespace protocol = dxct::acquisition::protocol;
 
 int main(int argc, char** argv) {
-  const int frames = argc > 1 ? std::stoi(argv[1]) : 200;
+  std::vector<std::string> args(argv + 1, argv + argc);
+  const bool with_pipeline = std::find(args.begin(), args.end(), "--pipeline") != args.end();
+  args.erase(std::remove(args.begin(), args.end(), "--pipeline"), args.end());
+  const int frames = args.size() > 0 ? std::stoi(args[0]) : 200;
   const std::filesystem::path folder =
-      argc > 2 ? std::filesystem::path(argv[2])
-               : std::filesystem::temp_directory_path() / "dxct_ingest_bench";
+      args.size() > 1 ? std::filesystem::path(args[1])
+                      : std::filesystem::temp_directory_path() / "dxct_ingest_bench";
   std::filesystem::remove_all(folder);
   const int n = 1024;
   const nlohmann::json header{
@@ -31,7 +41,7 @@ int main(int argc, char** argv) {
         {"detector", {{"rows", n}, {"cols", n}, {"spacing_mm", 0.2}}},
         {"source_origin_mm", 500.0},
         {"origin_detector_mm", 300.0}}},
-      {"volume", {{"shape", {256, 256, 256}}, {"voxel_mm", 0.25}}},
+      {"volume", {{"shape", {64, 64, 64}}, {"voxel_mm", 1.0}}},
       {"materials", {{{"name", "air"}, {"mu_per_mm", 0.0}}, {{"name", "al"}, {"mu_per_mm", 0.05}}}},
       {"data", {{"kind", "intensity"}}}};
   std::vector<protocol::Message> messages{protocol::ScanHeaderMessage{header.dump()}};
@@ -54,7 +64,14 @@ int main(int argc, char** argv) {
   for (int p = 0; p < frames; ++p) messages.push_back(frame(protocol::FrameKind::projection, p, 20000));
   messages.push_back(protocol::EndOfScanMessage{static_cast<uint32_t>(frames), 1, 1});
 
-  dxct::pipeline::ScanStoreSink sink(folder / "scan");
+  dxct::pipeline::LivePipelineOptions po;
+  po.refiner.round_iterations = 5;
+  std::atomic<int> rounds{0};
+  std::unique_ptr<dxct::pipeline::LivePipeline> pipeline;
+  if (with_pipeline) {
+    pipeline = std::make_unique<dxct::pipeline::LivePipeline>(po, [&](const dxct::pipeline::RoundResult&) { ++rounds; });
+  }
+  dxct::pipeline::ScanStoreSink sink(folder / "scan", pipeline.get());
   dxct::acquisition::tcp::TcpServer server(sink, {});
   server.start();
   dxct::acquisition::tcp::TcpSender sender("127.0.0.1", server.port());
@@ -62,6 +79,12 @@ int main(int argc, char** argv) {
   const auto report = sender.send_all(messages);
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   server.stop();
+  if (pipeline) {
+    const auto st = pipeline->status();
+    pipeline->stop();
+    std::printf("pipeline attached: %lld views prepared, %lld frames deferred to the store, %d rounds by the end\n",
+                static_cast<long long>(st.views_prepared), static_cast<long long>(st.frames_deferred), rounds.load());
+  }
   const double mb = static_cast<double>(frames + 2) * n * n * 2 / 1e6;
   const bool complete = sink.projections_stored() == frames;
   std::printf("frames %d (1024x1024 uint16), %.1f MB in %.2f s: %.1f MB/s acknowledged, stored %lld/%d%s\n",

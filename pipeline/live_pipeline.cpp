@@ -1,6 +1,11 @@
 #include "pipeline/live_pipeline.h"
 
+#include <sys/resource.h>
+#include <sys/syscall.h>
+#include <unistd.h>
+
 #include <algorithm>
+#include <cerrno>
 #include <stdexcept>
 
 #include <spdlog/spdlog.h>
@@ -11,6 +16,15 @@
 namespace dxct::pipeline {
 
 namespace {
+
+// Acquisition before reconstruction: the stage threads (and the TBB and
+// OpenMP workers they start) run at a lower priority than the storage
+// stage, so that on a busy machine the scanner is not held back. Best effort.
+void lower_this_thread_priority() {
+  errno = 0;
+  const int now = ::getpriority(PRIO_PROCESS, static_cast<id_t>(::syscall(SYS_gettid)));
+  if (errno == 0) ::setpriority(PRIO_PROCESS, static_cast<id_t>(::syscall(SYS_gettid)), std::min(19, now + 10));
+}
 
 double ms_between(Clock::time_point a, Clock::time_point b) {
   return std::chrono::duration<double, std::milli>(b - a).count();
@@ -85,7 +99,7 @@ void LivePipeline::on_stored(StoredFrame frame) {
   // file once the queue has drained. Calibration frames (few, first) and
   // frames without a file wait for room.
   if (item.frame.kind != StoredKind::projection || item.frame.file.empty()) {
-    queue_->items.push(std::move(item));  // blocks while full
+    push(std::move(item));  // blocks while full
     return;
   }
   if (queue_->items.try_push(item)) return;
@@ -105,7 +119,16 @@ void LivePipeline::on_ended(int64_t projections) {
   publish_status();
   Item item;
   item.end = true;
-  if (!stopping_) queue_->items.push(std::move(item));
+  if (!stopping_) push(std::move(item));
+}
+
+void LivePipeline::push(Item item) {
+  try {
+    queue_->items.push(std::move(item));
+  } catch (const tbb::user_abort&) {
+    // The pipeline stopped (or failed) meanwhile: the frame is stored, and a
+    // failure surfaces from wait_final().
+  }
 }
 
 void LivePipeline::stop() {
@@ -152,6 +175,7 @@ std::optional<StoredFrame> LivePipeline::take_deferred() {
 }
 
 void LivePipeline::preprocess_loop() {
+  lower_this_thread_priority();
   try {
     bool end_seen = false;  // the end waits for the deferred frames
     while (!stopping_) {
@@ -209,6 +233,7 @@ void LivePipeline::preprocess_loop() {
 }
 
 void LivePipeline::recon_loop() {
+  lower_this_thread_priority();
   try {
     while (!stopping_) {
       bool final = false;

@@ -51,7 +51,7 @@ struct PipelineStatus {
 struct LivePipelineOptions {
   RefinerOptions refiner;
   preprocessing::DetectorWindow window;  // crop and binning of every view
-  size_t queue_capacity = 256;
+  size_t queue_capacity = 32;  // frames; more are deferred to the store
 };
 
 class LivePipeline final : public StoreListener {
@@ -80,6 +80,7 @@ class LivePipeline final : public StoreListener {
   void recon_loop();
   void fail(std::exception_ptr error);
   std::optional<StoredFrame> take_deferred();
+  void push(Item item);  // blocks while the queue is full; nothing once stopped
   void publish_status();
 
   LivePipelineOptions options_;

@@ -69,6 +69,13 @@ bool LiveRefiner::add_view(PreparedView view) {
   bool keep;
   {
     std::lock_guard<std::mutex> lock(mutex_);
+    // Never trace rows that could not fit (a large 3D view alone can need
+    // gigabytes): the estimate is an upper bound, 8 bytes per nonzero.
+    if (keep_rows_ && options_.projector.kind == recon::ProjectorKind::automatic &&
+        rows_bytes_ + 8.0 * recon::estimate_matrix_nonzeros(g, header_.volume) >
+            options_.projector.matrix_budget_bytes) {
+      drop_rows_locked();
+    }
     keep = keep_rows_;
   }
   at::Tensor share;
@@ -84,21 +91,22 @@ bool LiveRefiner::add_view(PreparedView view) {
   if (views_.count(view.index)) return false;
   if (v->rows) {
     rows_bytes_ += v->rows->bytes();
-    if (options_.projector.kind == recon::ProjectorKind::automatic &&
-        rows_bytes_ > options_.projector.matrix_budget_bytes) {
-      // Over the budget: the rounds project matrix-free from now on.
-      keep_rows_ = false;
-      v->rows.reset();
-      for (auto& [index, other] : views_) {
-        auto plain = std::make_shared<View>(*other);
-        plain->rows.reset();
-        other = std::move(plain);
-      }
-    }
+    if (!keep_rows_) v->rows.reset();  // given up meanwhile
   }
   views_.emplace(view.index, std::move(v));
   c_.add_(share);
   return true;
+}
+
+void LiveRefiner::drop_rows_locked() {
+  // Over the budget: the rounds project matrix-free from now on.
+  keep_rows_ = false;
+  for (auto& [index, other] : views_) {
+    if (!other->rows) continue;
+    auto plain = std::make_shared<View>(*other);
+    plain->rows.reset();
+    other = std::move(plain);
+  }
 }
 
 bool LiveRefiner::keeps_matrix_rows() const {

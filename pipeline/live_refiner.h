@@ -114,6 +114,7 @@ class LiveRefiner {
  private:
   struct View;
   void save_checkpoint(int64_t projections) const;
+  void drop_rows_locked();  // mutex_ held
 
   storage::ScanHeader header_;
   RefinerOptions options_;

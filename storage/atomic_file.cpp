@@ -3,6 +3,7 @@
 #include <fcntl.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cerrno>
 #include <cstdint>
@@ -23,6 +24,18 @@ std::string errno_text(int err) {
 
 [[noreturn]] void fail(const fs::path& path, const std::string& reason) {
   throw std::runtime_error("cannot write '" + path.string() + "': " + reason);
+}
+
+// Whether name is NAME.tmp-XXXXXX + NAME's extension (create_temporary).
+bool is_temporary_name(const std::string& name) {
+  const size_t at = name.rfind(".tmp-");
+  if (at == std::string::npos || at == 0) return false;
+  const std::string target = name.substr(0, at);
+  const std::string ext = fs::path(target).extension().string();
+  const std::string rest = name.substr(at + 5);
+  if (rest.size() != 6 + ext.size() || rest.compare(6, std::string::npos, ext) != 0) return false;
+  return std::all_of(rest.begin(), rest.begin() + 6,
+                     [](char c) { return (c >= 'a' && c <= 'z') || (c >= '0' && c <= '9'); });
 }
 
 // Creates an empty, uniquely named file beside path whose name keeps path's
@@ -142,6 +155,17 @@ void write_text_atomic(const fs::path& path, const std::string& text) {
                                "' failed: " + errno_text(err));
     }
   });
+}
+
+size_t remove_stale_temporaries(const fs::path& folder) {
+  size_t removed = 0;
+  std::error_code ec;
+  for (fs::directory_iterator it(folder, ec), end; !ec && it != end; it.increment(ec)) {
+    if (it->is_regular_file(ec) && is_temporary_name(it->path().filename().string())) {
+      removed += fs::remove(it->path(), ec) ? 1 : 0;
+    }
+  }
+  return removed;
 }
 
 }  // namespace dxct::storage

@@ -18,4 +18,10 @@ void write_atomic(const std::filesystem::path& path,
 void write_text_atomic(const std::filesystem::path& path,
                        const std::string& text);
 
+// Removes the temporaries that writes killed midway (kill -9, power loss)
+// left in folder (not its subfolders): files named NAME.tmp-XXXXXX[.ext] as
+// write_atomic makes them. Only for a folder no one is writing to. Returns
+// how many were removed.
+size_t remove_stale_temporaries(const std::filesystem::path& folder);
+
 }  // namespace dxct::storage

@@ -120,6 +120,10 @@ ScanStore::ScanStore(fs::path folder, const std::string& header_json)
 }
 
 void ScanStore::resume() {
+  // A recorder killed mid-write leaves its temporary behind; a reader of the
+  // folder of projections would take it for a frame.
+  remove_stale_temporaries(folder_);
+  remove_stale_temporaries(folder_ / "projections");
   const fs::path scan_json = folder_ / "scan.json";
   std::vector<recon::ProjectionVector> vectors;
   if (fs::exists(scan_json)) {

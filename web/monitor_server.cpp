@@ -97,6 +97,8 @@ json status_json(const MonitorStatus& s) {
           {"darks", s.darks},
           {"flats", s.flats},
           {"scan_ended", s.scan_ended},
+          {"invalid_pixels", s.invalid_pixels},
+          {"frames_deferred", s.frames_deferred},
           {"store_ms", s.store_ms},
           {"preprocess_ms", s.preprocess_ms},
           {"queue_ms", s.queue_ms},

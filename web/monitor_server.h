@@ -54,6 +54,8 @@ struct MonitorStatus {
   int64_t frames_expected = 0;     // 0 until the end of scan announces it
   int64_t darks = 0, flats = 0;
   bool scan_ended = false;
+  int64_t invalid_pixels = 0;      // masked by preprocessing (zero, negative, saturated, NaN)
+  int64_t frames_deferred = 0;     // found the queue full: read back from the store
   // Stage latencies in milliseconds (most recent frame / round).
   double store_ms = 0.0;           // receive -> synced to disk
   double preprocess_ms = 0.0;      // dark/flat/-log of one frame

@@ -161,6 +161,8 @@ web::MonitorStatus to_monitor(const pipeline::PipelineStatus& s) {
   m.darks = s.darks;
   m.flats = s.flats;
   m.scan_ended = s.scan_ended;
+  m.invalid_pixels = s.invalid_pixels;
+  m.frames_deferred = s.frames_deferred;
   m.store_ms = s.store_ms;
   m.preprocess_ms = s.preprocess_ms;
   m.queue_ms = s.queue_ms;

@@ -36,6 +36,21 @@ class AtomicFileTest : public dxct::test_support::TempDirTest {
   }
 };
 
+TEST_F(AtomicFileTest, RemovesOnlyStaleTemporaries) {
+  for (const char* name : {"a.tif", "b.tif.tmp-abc123.tif", "c.json.tmp-zz9zz9.json", "d.tmp-abc123",
+                           "e.tif.tmp-abc12.tif", "f.tif.tmp-abc123.png", "g.tif.tmp-ABC123.tif"}) {
+    std::ofstream(dir_ / name) << "x";
+  }
+  fs::create_directories(dir_ / "sub");
+  std::ofstream(dir_ / "sub" / "h.tif.tmp-abc123.tif") << "x";
+  EXPECT_EQ(remove_stale_temporaries(dir_), 3u);  // b, c and d
+  for (const char* kept : {"a.tif", "e.tif.tmp-abc12.tif", "f.tif.tmp-abc123.png", "g.tif.tmp-ABC123.tif",
+                           "sub/h.tif.tmp-abc123.tif"}) {
+    EXPECT_TRUE(fs::exists(dir_ / kept)) << kept;
+  }
+  EXPECT_EQ(remove_stale_temporaries(dir_ / "missing"), 0u);
+}
+
 TEST_F(AtomicFileTest, WritesText) {
   write_text_atomic(dir_ / "a.json", "{\"x\": 1}\n");
   EXPECT_EQ(slurp(dir_ / "a.json"), "{\"x\": 1}\n");

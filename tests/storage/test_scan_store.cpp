@@ -2,6 +2,7 @@
 
 #include <cmath>
 #include <filesystem>
+#include <fstream>
 
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
@@ -76,6 +77,23 @@ TEST_F(ScanStoreTest, ResumesAfterARestartAndRefusesAnotherScan) {
   again.store_projection(2, 1.0, std::nullopt, counts(800));
   EXPECT_EQ(read_scan_folder(dir_ / "scan").header.geometry.projection_count(), 3);
   EXPECT_THROW(ScanStore(dir_ / "scan", header("log")), ScanError);
+}
+
+TEST_F(ScanStoreTest, AResumeRemovesTheTemporariesOfAKilledRecorder) {
+  {
+    ScanStore store(dir_ / "scan", header());
+    store.store_dark(0, cv::Mat(1, 8, CV_16U, cv::Scalar(100)));
+    store.store_flat(0, cv::Mat(1, 8, CV_16U, cv::Scalar(2000)));
+    store.store_projection(0, 0.0, std::nullopt, counts(600));
+  }
+  // What kill -9 during the next frame's write and during scan.json's leaves.
+  fs::copy_file(dir_ / "scan" / "projections" / "000000.tif",
+                dir_ / "scan" / "projections" / "000001.tif.tmp-k1ll3d.tif");
+  std::ofstream(dir_ / "scan" / "scan.json.tmp-abc123.json") << "{";
+  ScanStore again(dir_ / "scan", header());
+  EXPECT_FALSE(fs::exists(dir_ / "scan" / "projections" / "000001.tif.tmp-k1ll3d.tif"));
+  EXPECT_FALSE(fs::exists(dir_ / "scan" / "scan.json.tmp-abc123.json"));
+  EXPECT_EQ(read_scan_folder(dir_ / "scan").header.geometry.projection_count(), 1);
 }
 
 TEST_F(ScanStoreTest, RefusesBadFrames) {

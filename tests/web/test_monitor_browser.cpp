@@ -152,6 +152,8 @@ TEST_F(MonitorBrowserTest, PageReceivesRoundsThroughServerSentEvents) {
   status.frames_received = 90;
   status.frames_expected = 90;
   status.scan_ended = true;
+  status.invalid_pixels = 17;
+  status.frames_deferred = 4;
   server_.publish_status(status);
   ASSERT_TRUE(late.wait_for("document.getElementById('final').textContent == 'yes' && "
                             "document.getElementById('scan-ended').textContent == 'yes'",
@@ -160,6 +162,8 @@ TEST_F(MonitorBrowserTest, PageReceivesRoundsThroughServerSentEvents) {
   const std::string done = late.dom();
   EXPECT_EQ(round_shown(done), last + 1);
   EXPECT_EQ(element_text(done, "frames"), "90 / 90");
+  EXPECT_EQ(element_text(done, "invalid-pixels"), "17");
+  EXPECT_EQ(element_text(done, "frames-deferred"), "4");
   EXPECT_EQ(element_text(done, "rounds-received"), std::to_string(last + 1));
   EXPECT_NE(done.find("/rounds/latest/labels.png?slice=axial"), std::string::npos);
   // The first page saw the final round too.
