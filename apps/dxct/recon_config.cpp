@@ -49,7 +49,7 @@ class Section {
   Section& section(const char* key, Read&& read) {
     allowed_.insert(key);
     if (object_.contains(key)) {
-      Section inner(object_.at(key), key);
+      Section inner(object_.at(key), where_ == "config" ? std::string(key) : where_ + "." + key);
       read(inner);
       inner.finish();
     }
@@ -110,7 +110,14 @@ ReconConfig parse_recon_config(const json& j) {
                      .choice("simplex", o.simplex, recon::parse_simplex_method)
                      .choice("optimizer", o.optimizer, recon::parse_optimizer)
                      .choice("init", o.init, recon::parse_init)
-                     .choice("normalization", o.normalization, recon::parse_normalization);
+                     .choice("normalization", o.normalization, recon::parse_normalization)
+                     .section("offsets", [&](Section& f) {
+                       f.field("enabled", o.offsets.enabled)
+                           .field("weight", o.offsets.weight)
+                           .field("sigma_per_mm", o.offsets.sigma_per_mm)
+                           .field("sigma_fraction", o.offsets.sigma_fraction)
+                           .field("learning_rate", o.offsets.learning_rate);
+                     });
                })
       .section("sirt", [&](Section& s) { s.field("iterations", c.sirt.iterations); })
       .section("dart",
@@ -209,7 +216,13 @@ json to_json(const ReconConfig& c) {
                 {"init", recon::to_string(o.init)},
                 {"init_sirt_iterations", o.init_sirt_iterations},
                 {"normalization", recon::to_string(o.normalization)},
-                {"seed", o.seed}}},
+                {"seed", o.seed},
+                {"offsets",
+                 {{"enabled", o.offsets.enabled},
+                  {"weight", o.offsets.weight},
+                  {"sigma_per_mm", o.offsets.sigma_per_mm},
+                  {"sigma_fraction", o.offsets.sigma_fraction},
+                  {"learning_rate", o.offsets.learning_rate}}}}},
               {"sirt", {{"iterations", c.sirt.iterations}}},
               {"dart",
                {{"sirt_start_iterations", c.dart.sirt_start_iterations},

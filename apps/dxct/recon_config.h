@@ -6,7 +6,10 @@
 //   "projector": "auto" | "ray" | "matrix" | "cuda",
 //   "categorical": { "iterations", "learning_rate", "tv_weight",
 //                    "tv_epsilon", "surrogate", "gradient", "simplex", "optimizer",
-//                    "momentum", "init", "init_sirt_iterations", "seed" },
+//                    "momentum", "init", "init_sirt_iterations", "seed", "normalization",
+//                    "offsets": { "enabled", "weight", "sigma_per_mm",
+//                                 "sigma_fraction", "learning_rate" } },
+//                   (offsets: per-voxel attenuation offsets, docs/offsets.md)
 //   "sirt": { "iterations" },
 //   "dart": { "sirt_start_iterations", "dart_iterations", "sirt_iterations",
 //             "free_probability", "smoothing", "seed" },

@@ -102,12 +102,51 @@ void CategoricalOptions::validate() const {
   if (iterations < 0) throw std::invalid_argument("iterations must be >= 0");
   if (init_sirt_iterations < 0) throw std::invalid_argument("init_sirt_iterations must be >= 0");
   if (!(momentum >= 0 && momentum < 1)) throw std::invalid_argument("momentum must be in [0, 1)");
+  if (!offsets.enabled) return;
+  if (!(offsets.weight > 0) || !std::isfinite(offsets.weight)) {
+    throw std::invalid_argument("offsets.weight must be a positive number (the prior's lambda_delta), got " +
+                                std::to_string(offsets.weight));
+  }
+  positive(offsets.learning_rate, "offsets.learning_rate");
+  if (offsets.sigma_per_mm.empty()) positive(offsets.sigma_fraction, "offsets.sigma_fraction");
+  for (double sigma : offsets.sigma_per_mm) positive(sigma, "offsets.sigma_per_mm entries");
+  if (gradient != GradientKind::ideal) {
+    throw std::invalid_argument("offsets.enabled needs gradient 'ideal' (got '" + to_string(gradient) +
+                                "'); use gradient 'ideal' or set offsets.enabled false");
+  }
+  if (simplex != SimplexMethod::modified_natural && simplex != SimplexMethod::natural) {
+    throw std::invalid_argument("offsets.enabled needs simplex 'modified-natural' or 'natural' (got '" +
+                                to_string(simplex) + "'); use one of those or set offsets.enabled false");
+  }
+}
+
+std::vector<double> OffsetOptions::sigmas(const std::vector<double>& mu) const {
+  const size_t m = mu.size();
+  if (sigma_per_mm.empty()) {
+    const double gap = normalization_gap(mu, DataNormalization::gap);
+    if (!(gap > 0)) {
+      throw std::invalid_argument(
+          "offsets.sigma_per_mm is empty and two materials share one mu, so sigma_fraction * gap is 0; "
+          "give offsets.sigma_per_mm");
+    }
+    return std::vector<double>(m, sigma_fraction * gap);
+  }
+  if (sigma_per_mm.size() == 1) return std::vector<double>(m, sigma_per_mm[0]);
+  if (sigma_per_mm.size() != m) {
+    throw std::invalid_argument("offsets.sigma_per_mm has " + std::to_string(sigma_per_mm.size()) +
+                                " values for " + std::to_string(m) +
+                                " materials; give one for all or one per material");
+  }
+  return sigma_per_mm;
 }
 
 at::Tensor modified_ideal_gradient(const at::Tensor& theta_in, const at::Tensor& mu_hat_in,
                                    const at::Tensor& b_in, const at::Tensor& c_in,
-                                   const std::vector<double>& mu, double scale) {
+                                   const std::vector<double>& mu, double scale,
+                                   const at::Tensor& offsets_in) {
   const at::Tensor theta = theta_in.contiguous();
+  const at::Tensor offsets =
+      offsets_in.defined() ? offsets_in.to(theta.scalar_type()).contiguous() : at::zeros_like(theta);
   const at::Tensor mu_hat = mu_hat_in.reshape({-1}).to(theta.scalar_type()).contiguous();
   const at::Tensor b = b_in.reshape({-1}).to(theta.scalar_type()).contiguous();
   const at::Tensor c = c_in.reshape({-1}).to(theta.scalar_type()).contiguous();
@@ -119,6 +158,7 @@ at::Tensor modified_ideal_gradient(const at::Tensor& theta_in, const at::Tensor&
     const scalar_t* bp = b.data_ptr<scalar_t>();
     const scalar_t* cp = c.data_ptr<scalar_t>();
     scalar_t* gp = g.data_ptr<scalar_t>();
+    const scalar_t* op = offsets.data_ptr<scalar_t>();
     tbb::parallel_for(tbb::blocked_range<int64_t>(0, n, 2048),
                       [&](const tbb::blocked_range<int64_t>& r) {
                         double d[64];
@@ -126,7 +166,8 @@ at::Tensor modified_ideal_gradient(const at::Tensor& theta_in, const at::Tensor&
                           const double bi = bp[i], ci = cp[i];
                           double dbar = 0.0, v = 0.0;
                           for (int64_t k = 0; k < m; ++k) {
-                            d[k] = mu[k] - static_cast<double>(mh[i]);
+                            d[k] = mu[k] + static_cast<double>(op[i * m + k]) -
+                                   static_cast<double>(mh[i]);
                             const double t = th[i * m + k];
                             dbar += t * d[k];
                             v += t * d[k] * d[k];
@@ -153,6 +194,21 @@ at::Tensor expectation_surrogate_gradient(const at::Tensor& theta, const at::Ten
   return scale * (2.0 * static_cast<double>(n) * bb * mu_t + cc * (mu_t * mu_t - 2.0 * mu_hat * mu_t));
 }
 
+at::Tensor offset_gradient(const at::Tensor& theta, const at::Tensor& b, const at::Tensor& offsets,
+                           const std::vector<double>& sigma, double weight, double scale,
+                           const at::Tensor& surrogate_index) {
+  const int64_t n = theta.size(0), m = theta.size(1);
+  if (static_cast<int64_t>(sigma.size()) != m) throw std::invalid_argument("offset_gradient: one sigma per material");
+  const at::Tensor dmu_ddelta =
+      surrogate_index.defined()
+          ? at::one_hot(surrogate_index.reshape({-1}).to(at::kLong), m).to(theta.scalar_type())
+          : theta;
+  const at::Tensor inv_var =
+      at::tensor(sigma, at::kDouble).pow(-2).to(theta.scalar_type()).reshape({1, m});
+  return 2.0 * scale * b.reshape({n, 1}).to(theta.scalar_type()) * dmu_ddelta +
+         weight * offsets.to(theta.scalar_type()) * inv_var;
+}
+
 CategoricalSolver::CategoricalSolver(const Problem& problem, CategoricalOptions options)
     : problem_(prepared(problem)), options_(options) {
   options_.validate();
@@ -175,6 +231,10 @@ CategoricalSolver::CategoricalSolver(const Problem& problem, CategoricalOptions 
   const auto& vol = problem_.projector->volume();
   const int axes = (vol.nx > 1) + (vol.ny > 1) + (vol.nz > 1);
   tv_weight_ = options_.tv_weight * 2.0 / std::max(1, axes);
+  if (options_.offsets.enabled) {
+    sigma_ = options_.offsets.sigmas(problem_.mu_per_mm);
+    delta_ = at::zeros({vol.voxel_count(), static_cast<int64_t>(problem_.mu_per_mm.size())}, at::kFloat);
+  }
   initialize();
 }
 
@@ -210,6 +270,7 @@ void CategoricalSolver::set_theta(const at::Tensor& theta) {
   theta_ = theta.detach().to(at::kFloat).contiguous().clone();
   project_rows_to_simplex_(theta_);
   mu_hat_ = at::matmul(theta_, mu_).contiguous();
+  if (delta_.defined()) mu_hat_.add_((theta_ * delta_).sum(1));
   reset_optimizer();
 }
 
@@ -219,6 +280,11 @@ void CategoricalSolver::reset_optimizer() {
   theta_next_ = at::empty_like(theta_);
   mu_hat_next_ = at::empty_like(mu_hat_);
   optimizer_steps_ = 0;
+  if (delta_.defined()) {
+    delta_moment1_ = at::zeros_like(delta_);
+    delta_moment2_ = options_.optimizer == OptimizerKind::adam ? at::zeros_like(delta_) : at::Tensor();
+    offset_steps_ = 0;
+  }
   optimizer_.reset();
   if (!fused_path()) {
     param_ = options_.simplex == SimplexMethod::softmax ? at::log(theta_ + 1e-6) : theta_.clone();
@@ -292,12 +358,17 @@ at::Tensor CategoricalSolver::surrogate_values() {
     case Surrogate::expectation:
       return mu_hat_;  // kept current by set_theta and the fused update
     case Surrogate::mode:
-      return mu_.index_select(0, theta_.argmax(1));
     case Surrogate::sample: {
-      auto gen = at::make_generator<at::CPUGeneratorImpl>(options_.seed + step_count_);
-      const at::Tensor idx =
-          at::multinomial(theta_.clamp_min(0) + 1e-12, 1, false, gen).reshape({-1});
-      return mu_.index_select(0, idx);
+      at::Tensor idx;
+      if (options_.surrogate == Surrogate::mode) {
+        idx = theta_.argmax(1);
+      } else {
+        auto gen = at::make_generator<at::CPUGeneratorImpl>(options_.seed + step_count_);
+        idx = at::multinomial(theta_.clamp_min(0) + 1e-12, 1, false, gen).reshape({-1});
+      }
+      if (!delta_.defined()) return mu_.index_select(0, idx);
+      surrogate_index_ = idx.contiguous();
+      return mu_.index_select(0, idx) + delta_.gather(1, idx.reshape({-1, 1})).reshape({-1});
     }
   }
   throw std::logic_error("unhandled surrogate");
@@ -314,6 +385,10 @@ CategoricalStep CategoricalSolver::step() {
   CategoricalStep out;
   out.residual = (we * e).sum().item<double>();
   out.data_loss = scale_ * out.residual;
+  if (delta_.defined()) {
+    const at::Tensor inv_var = at::tensor(sigma_, at::kDouble).pow(-2).to(at::kFloat);
+    out.offset_prior = 0.5 * options_.offsets.weight * (delta_ * delta_ * inv_var).sum().item<double>();
+  }
   if (!fused_path()) {
     out.tv = general_update(mu_hat, b, out.residual);
     ++step_count_;
@@ -344,6 +419,18 @@ CategoricalStep CategoricalSolver::step() {
   u.moment1 = moment1_.data_ptr<float>();
   u.moment2 = moment2_.defined() ? moment2_.data_ptr<float>() : nullptr;
   u.step = ++optimizer_steps_;
+  if (delta_.defined()) {
+    u.delta = delta_.data_ptr<float>();
+    u.delta_moment1 = delta_moment1_.data_ptr<float>();
+    u.delta_moment2 = delta_moment2_.defined() ? delta_moment2_.data_ptr<float>() : nullptr;
+    u.surrogate_index =
+        options_.surrogate == Surrogate::expectation ? nullptr : surrogate_index_.data_ptr<int64_t>();
+    u.offset_sigma = sigma_.data();
+    u.offset_weight = options_.offsets.weight;
+    u.offset_optimizer = u.optimizer;
+    u.offset_optimizer.learning_rate = options_.offsets.learning_rate;
+    u.offset_step = ++offset_steps_;
+  }
   fused_categorical_update(u);
   std::swap(theta_, theta_next_);
   std::swap(mu_hat_, mu_hat_next_);
@@ -357,7 +444,9 @@ at::Tensor CategoricalSolver::labels() const {
 }
 
 double CategoricalSolver::label_residual() const {
-  const at::Tensor x = mu_.index_select(0, theta_.argmax(1));
+  const at::Tensor idx = theta_.argmax(1);
+  at::Tensor x = mu_.index_select(0, idx);
+  if (delta_.defined()) x = x + delta_.gather(1, idx.reshape({-1, 1})).reshape({-1});
   const at::Tensor e = problem_.projector->forward(x).reshape({-1}) - problem_.tau;
   return (problem_.weights * e * e).sum().item<double>();
 }
@@ -366,7 +455,7 @@ CategoricalResult CategoricalSolver::run(const ProgressCallback& progress) {
   CategoricalResult out;
   for (int it = 0; it < options_.iterations; ++it) {
     const CategoricalStep s = step();
-    const double loss = s.data_loss + tv_weight_ * s.tv;
+    const double loss = s.data_loss + tv_weight_ * s.tv + s.offset_prior;
     out.loss_history.push_back(loss);
     ++out.iterations;
     if (!std::isfinite(loss)) {
@@ -382,6 +471,11 @@ CategoricalResult CategoricalSolver::run(const ProgressCallback& progress) {
   const at::Tensor conf = std::get<0>(out.theta.max(1));
   out.mean_confidence = conf.mean().item<double>();
   out.confident_fraction = (conf > 0.99).to(at::kFloat).mean().item<double>();
+  if (delta_.defined()) {
+    out.offsets = delta_.clone();
+    const at::Tensor chosen = delta_.gather(1, theta_.argmax(1).reshape({-1, 1}));
+    out.mean_abs_offset_per_mm = chosen.abs().mean().item<double>();
+  }
   return out;
 }
 

@@ -17,9 +17,17 @@
 // objective is s sum_r w_r e_r^2 + (2 / D) tv_weight TV(Theta), D the number of
 // grid axes (2 or 3), so one tv_weight serves 2D and 3D (total_variation.h).
 //
+// Offsets (paper section 4.3, off by default; OffsetOptions): per voxel and
+// material an attenuation offset delta_ik (1/mm), so that material k at voxel
+// i has mu_k + delta_ik; the surrogate values and the ideal gradient use these
+// per-voxel candidates (d_ik = mu_k + delta_ik - mu_hat_i), and the objective
+// gains the Gaussian prior weight sum_ik delta_ik^2 / (2 sigma_k^2). delta is
+// optimized jointly with Theta (see OffsetOptions for its gradient).
+//
 // Inputs: Problem (projector, tau, weights, mu). Output: Theta [N, m] and
 // uint8 labels argmax_k theta_ik. Tests: test_categorical_solver.cpp (the
-// fast gradient against a literal Listing-1 implementation).
+// fast gradient against a literal Listing-1 implementation),
+// test_categorical_offsets.cpp (the offsets).
 #pragma once
 
 #include <cstdint>
@@ -75,6 +83,28 @@ std::string to_string(SimplexMethod value);
 std::string to_string(OptimizerKind value);
 std::string to_string(InitKind value);
 
+// Per-voxel per-material offsets delta_ik (section 4.3). The delta gradient is
+// the exact gradient of the surrogate's data term plus the prior:
+//   dL/ddelta_ik = 2 s b_i dmu_hat_i/ddelta_ik + weight delta_ik / sigma_k^2,
+// dmu_hat_i/ddelta_ik = theta_ik (expectation), [k = k_i] (mode: the argmax;
+// sample: the drawn material, an unbiased estimate of the expectation's),
+// b = A^T (w o e) as in the Theta gradient. It is optimized on z = delta /
+// sigma_k (dimensionless, so learning_rate is a step in units of sigma_k) with
+// the Theta optimizer's kind and formulas and its own moments. Supported with
+// gradient "ideal" and simplex "modified-natural" or "natural" (the fused
+// update); other combinations are refused by validate().
+struct OffsetOptions {
+  bool enabled = false;
+  double weight = 0.1;  // lambda_delta (the paper's), relative to the normalized data term
+  // sigma_k (1/mm): one value for every material or one per material; empty:
+  // sigma_fraction times the smallest gap between two materials.
+  std::vector<double> sigma_per_mm;
+  double sigma_fraction = 0.5;
+  double learning_rate = 2e-2;  // in units of sigma_k per step
+  // sigma_k for the given materials; throws when the count does not fit.
+  std::vector<double> sigmas(const std::vector<double>& mu_per_mm) const;
+};
+
 struct CategoricalOptions {
   Surrogate surrogate = Surrogate::expectation;
   GradientKind gradient = GradientKind::ideal;
@@ -89,6 +119,7 @@ struct CategoricalOptions {
   int init_sirt_iterations = 50;
   DataNormalization normalization = DataNormalization::range;
   uint64_t seed = 0;  // sample surrogate
+  OffsetOptions offsets;
   void validate() const;  // throws std::invalid_argument
 };
 
@@ -96,25 +127,39 @@ struct CategoricalStep {
   double data_loss = 0.0;  // s sum w e^2 (normalized)
   double tv = 0.0;         // TV(Theta)
   double residual = 0.0;   // sum_r w_r e_r^2 (optical depth^2)
+  double offset_prior = 0.0;  // weight sum delta^2 / (2 sigma^2) (0: offsets off)
 };
 
 struct CategoricalResult {
   at::Tensor theta;   // [N, m] float32
   at::Tensor labels;  // [nz, ny, nx] uint8
   int iterations = 0;
-  std::vector<double> loss_history;  // data_loss + tv_weight * tv per step
+  std::vector<double> loss_history;  // data_loss + tv_weight * tv + offset_prior per step
   double residual = 0.0;             // of the final labels' one-hot state
   double mean_confidence = 0.0;      // mean_i max_k theta_ik
   double confident_fraction = 0.0;   // fraction with max_k theta_ik > 0.99
   bool finite = true;                // false: the run diverged (NaN/inf)
+  // Offsets on: delta [N, m] float32 (1/mm) and the mean over voxels of
+  // |delta_{i, label_i}| (the offset of each voxel's chosen material).
+  at::Tensor offsets;
+  double mean_abs_offset_per_mm = 0.0;
 };
 
 // s [2 b (d - dbar) + c (d^2 - v)] for the given surrogate values mu_hat;
-// exposed for the Listing-1 reference test.
+// exposed for the Listing-1 reference test. With offsets ([N, m], defined)
+// the candidates are mu_k + delta_ik.
 at::Tensor modified_ideal_gradient(const at::Tensor& theta,
                                    const at::Tensor& mu_hat,
                                    const at::Tensor& b, const at::Tensor& c,
-                                   const std::vector<double>& mu, double scale);
+                                   const std::vector<double>& mu, double scale,
+                                   const at::Tensor& offsets = {});
+
+// dL/ddelta of OffsetOptions in closed form (the dtype of theta): surrogate_index
+// [N] int64 defined (mode, sample) selects dmu_hat/ddelta = [k = index_i],
+// undefined the expectation's theta_ik. sigma: one per material.
+at::Tensor offset_gradient(const at::Tensor& theta, const at::Tensor& b, const at::Tensor& offsets,
+                           const std::vector<double>& sigma, double weight, double scale,
+                           const at::Tensor& surrogate_index = {});
 
 // s N dJ/dtheta for the expectation surrogate (see GradientKind).
 at::Tensor expectation_surrogate_gradient(const at::Tensor& theta, const at::Tensor& b,
@@ -132,6 +177,8 @@ class CategoricalSolver {
   CategoricalResult run(const ProgressCallback& progress = {});
 
   const at::Tensor& theta() const { return theta_; }
+  // delta [N, m] (1/mm); undefined when offsets are off.
+  const at::Tensor& offsets() const { return delta_; }
   at::Tensor labels() const;
   double data_scale() const { return scale_; }
   // Residual sum_r w_r e_r^2 of the hard labels.
@@ -153,6 +200,12 @@ class CategoricalSolver {
   // with momentum: moment1). theta_next_ is the double buffer of the update.
   at::Tensor theta_, theta_next_, moment1_, moment2_;
   at::Tensor mu_hat_, mu_hat_next_;  // expectation surrogate of theta_ (cache)
+  // Offsets (only allocated when options_.offsets.enabled): delta and its
+  // optimizer's moments (on z = delta / sigma), sigma_k, and the material
+  // each voxel's surrogate value came from (mode, sample) for the fused update.
+  at::Tensor delta_, delta_moment1_, delta_moment2_, surrogate_index_;
+  std::vector<double> sigma_;
+  int64_t offset_steps_ = 0;
   int64_t optimizer_steps_ = 0;
   std::vector<double> inv_norm_;  // TV cache, rebuilt every step
   // General path: the optimizer's parameter (Theta, or the logits for

@@ -1,6 +1,7 @@
 #include "recon/solvers/categorical_update.h"
 
 #include <cmath>
+#include <stdexcept>
 #include <vector>
 
 #include <tbb/blocked_range.h>
@@ -66,8 +67,39 @@ void add_tv_row(const FusedUpdate& u, int64_t k, int64_t i, float* g) {
 // contiguous column index without integer divisions. M > 0 is the material
 // count known at compile time (the loops over materials unroll); M = 0 reads
 // it from the grid.
-template <OptimizerKind Kind, int M>
-void update_row(const FusedUpdate& u, int64_t k, int64_t i, double step_size, double sqrt_bias2) {
+// One optimizer step on z = delta / sigma for one voxel's offsets (in place),
+// with dL/ddelta = 2 s b dmu_hat/ddelta + weight delta / sigma^2.
+template <OptimizerKind Kind>
+void update_offsets(const FusedUpdate& u, int64_t idx, int64_t m, const float* th, float bi,
+                    double step_size, double sqrt_bias2) {
+  const OptimizerSettings& o = u.offset_optimizer;
+  float* delta = u.delta + idx * m;
+  float* m1 = u.delta_moment1 + idx * m;
+  const int64_t chosen = u.surrogate_index != nullptr ? u.surrogate_index[idx] : -1;
+  for (int64_t c = 0; c < m; ++c) {
+    const double sigma = u.offset_sigma[c];
+    const double dmu = u.surrogate_index != nullptr ? (c == chosen ? 1.0 : 0.0) : th[c];
+    const double g_delta = 2.0 * u.scale * bi * dmu + u.offset_weight * delta[c] / (sigma * sigma);
+    const double gz = sigma * g_delta;
+    double dz;
+    if constexpr (Kind == OptimizerKind::adam) {
+      float* m2 = u.delta_moment2 + idx * m;
+      m1[c] = static_cast<float>(o.beta1 * m1[c] + (1.0 - o.beta1) * gz);
+      m2[c] = static_cast<float>(o.beta2 * m2[c] + (1.0 - o.beta2) * gz * gz);
+      dz = step_size * m1[c] / (std::sqrt(static_cast<double>(m2[c])) / sqrt_bias2 + o.epsilon);
+    } else if constexpr (Kind == OptimizerKind::momentum) {
+      m1[c] = static_cast<float>(o.momentum * m1[c] + gz);
+      dz = o.learning_rate * m1[c];
+    } else {
+      dz = o.learning_rate * gz;
+    }
+    delta[c] = static_cast<float>(delta[c] - sigma * dz);
+  }
+}
+
+template <OptimizerKind Kind, int M, bool Offsets>
+void update_row(const FusedUpdate& u, int64_t k, int64_t i, double step_size, double sqrt_bias2,
+                double offset_step_size, double offset_sqrt_bias2) {
   const tv::Grid& s = u.grid;
   const int64_t m = M > 0 ? M : s.m, nx = s.nx;
   const OptimizerSettings& o = u.optimizer;
@@ -96,11 +128,17 @@ void update_row(const FusedUpdate& u, int64_t k, int64_t i, double step_size, do
     const float bi = u.b[idx], ci = u.c[idx], mh = u.mu_hat[idx];
     float dbar = 0.0f, v = 0.0f;
     for (int64_t c = 0; c < m; ++c) {
-      d[c] = mu[c] - mh;
+      if constexpr (Offsets) {
+        d[c] = mu[c] + u.delta[idx * m + c] - mh;
+      } else {
+        d[c] = mu[c] - mh;
+      }
       dbar += th[c] * d[c];
       v += th[c] * d[c] * d[c];
     }
     for (int64_t c = 0; c < m; ++c) g[c] = sc * (2.0f * bi * (d[c] - dbar) + ci * (d[c] * d[c] - v));
+    // The offsets' step reads the old theta and delta of this voxel only.
+    if constexpr (Offsets) update_offsets<Kind>(u, idx, m, th, bi, offset_step_size, offset_sqrt_bias2);
   }
   if (u.inv_norm != nullptr) add_tv_row<M>(u, k, i, gr);
   for (int64_t j = 0; j < nx; ++j) {
@@ -137,33 +175,51 @@ void update_row(const FusedUpdate& u, int64_t k, int64_t i, double step_size, do
     float expectation = 0.0f;
     for (int64_t c = 0; c < m; ++c) {
       out_row[j * m + c] = next[c];
-      expectation += next[c] * mu[c];
+      if constexpr (Offsets) {
+        expectation += next[c] * (mu[c] + u.delta[(row0 + j) * m + c]);
+      } else {
+        expectation += next[c] * mu[c];
+      }
     }
     if (u.mu_hat_next != nullptr) u.mu_hat_next[row0 + j] = expectation;
   }
 }
 
-template <OptimizerKind Kind, int M>
-void update_rows(const FusedUpdate& u, double step_size, double sqrt_bias2) {
+struct StepSizes {
+  double step_size, sqrt_bias2, offset_step_size, offset_sqrt_bias2;
+};
+
+template <OptimizerKind Kind, int M, bool Offsets>
+void update_rows(const FusedUpdate& u, const StepSizes& z) {
   const int64_t rows = u.grid.nz * u.grid.ny;
   tbb::parallel_for(tbb::blocked_range<int64_t>(0, rows, 4), [&](const tbb::blocked_range<int64_t>& r) {
     for (int64_t row = r.begin(); row != r.end(); ++row) {
-      update_row<Kind, M>(u, row / u.grid.ny, row % u.grid.ny, step_size, sqrt_bias2);
+      update_row<Kind, M, Offsets>(u, row / u.grid.ny, row % u.grid.ny, z.step_size, z.sqrt_bias2,
+                                   z.offset_step_size, z.offset_sqrt_bias2);
     }
   });
 }
 
-template <OptimizerKind Kind>
-void update_all(const FusedUpdate& u, double step_size, double sqrt_bias2) {
+template <OptimizerKind Kind, bool Offsets>
+void update_all_m(const FusedUpdate& u, const StepSizes& z) {
   switch (u.grid.m) {
-    case 2: return update_rows<Kind, 2>(u, step_size, sqrt_bias2);
-    case 3: return update_rows<Kind, 3>(u, step_size, sqrt_bias2);
-    case 4: return update_rows<Kind, 4>(u, step_size, sqrt_bias2);
-    case 5: return update_rows<Kind, 5>(u, step_size, sqrt_bias2);
-    case 6: return update_rows<Kind, 6>(u, step_size, sqrt_bias2);
-    case 7: return update_rows<Kind, 7>(u, step_size, sqrt_bias2);
-    case 8: return update_rows<Kind, 8>(u, step_size, sqrt_bias2);
-    default: return update_rows<Kind, 0>(u, step_size, sqrt_bias2);
+    case 2: return update_rows<Kind, 2, Offsets>(u, z);
+    case 3: return update_rows<Kind, 3, Offsets>(u, z);
+    case 4: return update_rows<Kind, 4, Offsets>(u, z);
+    case 5: return update_rows<Kind, 5, Offsets>(u, z);
+    case 6: return update_rows<Kind, 6, Offsets>(u, z);
+    case 7: return update_rows<Kind, 7, Offsets>(u, z);
+    case 8: return update_rows<Kind, 8, Offsets>(u, z);
+    default: return update_rows<Kind, 0, Offsets>(u, z);
+  }
+}
+
+template <OptimizerKind Kind>
+void update_all(const FusedUpdate& u, const StepSizes& z) {
+  if (u.delta != nullptr) {
+    update_all_m<Kind, true>(u, z);
+  } else {
+    update_all_m<Kind, false>(u, z);
   }
 }
 
@@ -171,17 +227,26 @@ void update_all(const FusedUpdate& u, double step_size, double sqrt_bias2) {
 
 void fused_categorical_update(const FusedUpdate& u) {
   const OptimizerSettings& o = u.optimizer;
-  const double bias1 = 1.0 - std::pow(o.beta1, static_cast<double>(u.step));
-  const double bias2 = 1.0 - std::pow(o.beta2, static_cast<double>(u.step));
+  const OptimizerSettings& od = u.offset_optimizer;
+  if (u.delta != nullptr && od.kind != o.kind) {
+    throw std::invalid_argument("the offsets' optimizer must be the same kind as Theta's");
+  }
+  StepSizes z{0.0, 1.0, 0.0, 1.0};
+  if (o.kind == OptimizerKind::adam) {
+    z.step_size = o.learning_rate / (1.0 - std::pow(o.beta1, static_cast<double>(u.step)));
+    z.sqrt_bias2 = std::sqrt(1.0 - std::pow(o.beta2, static_cast<double>(u.step)));
+    z.offset_step_size = od.learning_rate / (1.0 - std::pow(od.beta1, static_cast<double>(u.offset_step)));
+    z.offset_sqrt_bias2 = std::sqrt(1.0 - std::pow(od.beta2, static_cast<double>(u.offset_step)));
+  }
   switch (o.kind) {
     case OptimizerKind::adam:
-      update_all<OptimizerKind::adam>(u, o.learning_rate / bias1, std::sqrt(bias2));
+      update_all<OptimizerKind::adam>(u, z);
       break;
     case OptimizerKind::momentum:
-      update_all<OptimizerKind::momentum>(u, 0.0, 1.0);
+      update_all<OptimizerKind::momentum>(u, z);
       break;
     case OptimizerKind::sgd:
-      update_all<OptimizerKind::sgd>(u, 0.0, 1.0);
+      update_all<OptimizerKind::sgd>(u, z);
       break;
   }
 }

@@ -42,6 +42,17 @@ struct FusedUpdate {
   float* moment1 = nullptr;        // [N, m] Adam exp_avg / SGD momentum buffer
   float* moment2 = nullptr;        // [N, m] Adam exp_avg_sq
   int64_t step = 1;                // 1-based, for Adam's bias correction
+  // Offsets (categorical_solver.h, OffsetOptions): null delta = off. delta is
+  // updated in place (no neighbour reads it); the candidates of theta's
+  // gradient and mu_hat_next use mu_k + delta_ik.
+  float* delta = nullptr;              // [N, m] 1/mm
+  float* delta_moment1 = nullptr;      // [N, m] on z = delta / sigma
+  float* delta_moment2 = nullptr;      // [N, m] (Adam)
+  const int64_t* surrogate_index = nullptr;  // [N] mode/sample; null: expectation
+  const double* offset_sigma = nullptr;      // [m] 1/mm
+  double offset_weight = 0.0;
+  OptimizerSettings offset_optimizer;
+  int64_t offset_step = 1;
 };
 
 void fused_categorical_update(const FusedUpdate& u);
