@@ -57,5 +57,36 @@ TEST(ReconConfig, ReadsEveryKey) {
   EXPECT_EQ(c.sirt.iterations, 3);
 }
 
+TEST(ReconConfig, ReadsOffsetsAndRefusesBadOnes) {
+  const auto c = parse_recon_config(nlohmann::json::parse(R"({
+    "categorical": {"offsets": {"enabled": true, "weight": 0.5, "sigma_per_mm": [0.001, 0.002],
+                                "sigma_fraction": 0.3, "learning_rate": 0.05}}})"));
+  const auto& o = c.categorical.offsets;
+  EXPECT_TRUE(o.enabled);
+  EXPECT_EQ(o.weight, 0.5);
+  EXPECT_EQ(o.sigma_per_mm, (std::vector<double>{0.001, 0.002}));
+  EXPECT_EQ(o.sigma_fraction, 0.3);
+  EXPECT_EQ(o.learning_rate, 0.05);
+  EXPECT_EQ(to_json(parse_recon_config(to_json(c))), to_json(c));
+  EXPECT_FALSE(ReconConfig{}.categorical.offsets.enabled);
+  auto message = [](const char* text) -> std::string {
+    try {
+      parse_recon_config(nlohmann::json::parse(text));
+    } catch (const std::invalid_argument& e) {
+      return e.what();
+    }
+    return "";
+  };
+  EXPECT_NE(message(R"({"categorical": {"offsets": {"sigma": 1}}})").find("categorical.offsets.sigma'"),
+            std::string::npos);
+  EXPECT_NE(message(R"({"categorical": {"offsets": {"enabled": true, "weight": -1}}})").find("offsets.weight"),
+            std::string::npos);
+  EXPECT_NE(message(R"({"categorical": {"gradient": "surrogate", "offsets": {"enabled": true}}})")
+                .find("gradient 'ideal'"),
+            std::string::npos);
+  // Off: bad values are not looked at (the section may be kept for later).
+  EXPECT_EQ(message(R"({"categorical": {"offsets": {"enabled": false, "weight": -1}}})"), "");
+}
+
 }  // namespace
 }  // namespace dxct::apps

@@ -243,5 +243,24 @@ TEST(CategoricalOffsets, HugeWeightEqualsNoOffsets) {
   EXPECT_LT((on.theta - off.theta).abs().max().item<double>(), 0.05);
 }
 
+// The sweep of docs/offsets.md (a measurement, not a check; run with
+// --gtest_also_run_disabled_tests --gtest_filter='*DriftSweep').
+TEST(CategoricalOffsets, DISABLED_DriftSweep) {
+  for (double depth : {0.2, 0.3, 0.4}) {
+    for (int views : {12, 24}) {
+      auto s = drift_scene(32, views, depth);
+      CategoricalOptions o = drift_options();
+      const double off = accuracy(CategoricalSolver(s.problem, o).run().labels, s.truth);
+      printf("depth %.1f views %d off %.3f", depth, views, off);
+      for (double fraction : {0.25, 0.5, 1.0}) {
+        o.offsets.enabled = true;
+        o.offsets.sigma_fraction = fraction;
+        printf(" | sigma %.2f gap %.3f", fraction, accuracy(CategoricalSolver(s.problem, o).run().labels, s.truth));
+      }
+      printf("\n");
+    }
+  }
+}
+
 }  // namespace
 }  // namespace dxct::recon
