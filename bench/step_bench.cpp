@@ -77,6 +77,17 @@ void BM_CategoricalStep2d(benchmark::State& state) {
   state.SetLabel(s.projector->name());
 }
 
+// The same step with per-voxel offsets (docs/offsets.md) switched on.
+void BM_CategoricalStep2dOffsets(benchmark::State& state) {
+  Scene s = make_scene(false, ProjectorKind::matrix);
+  CategoricalOptions o;
+  o.init = InitKind::uniform;
+  o.offsets.enabled = true;
+  CategoricalSolver solver(s.problem, o);
+  for (auto _ : state) solver.step();
+  state.SetLabel(s.projector->name());
+}
+
 void BM_CategoricalStep2dViewRows(benchmark::State& state) {
   Scene s = make_scene(false, ProjectorKind::matrix, true);
   CategoricalOptions o;
@@ -118,6 +129,7 @@ void BM_MatrixBuild2d(benchmark::State& state) {
 BENCHMARK(BM_MatrixBuild2d)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_SirtStep2d)->Unit(benchmark::kMillisecond)->MinTime(2.0);
 BENCHMARK(BM_CategoricalStep2d)->Unit(benchmark::kMillisecond)->MinTime(2.0);
+BENCHMARK(BM_CategoricalStep2dOffsets)->Unit(benchmark::kMillisecond)->MinTime(2.0);
 BENCHMARK(BM_CategoricalStep2dViewRows)->Unit(benchmark::kMillisecond)->MinTime(2.0);
 BENCHMARK(BM_ForwardBack2dRay)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_SirtStep3dCone)->Unit(benchmark::kMillisecond);

@@ -19,6 +19,7 @@ add_library(dxct_recon
   solvers/total_variation.cpp
   solvers/sirt_solver.cpp
   solvers/categorical_update.cpp
+  solvers/categorical_update_offsets.cpp
   solvers/categorical_solver.cpp
   solvers/fbp_solver.cpp
   solvers/dart_solver.cpp
