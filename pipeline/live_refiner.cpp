@@ -9,7 +9,6 @@
 #include <ATen/ATen.h>
 #include <nlohmann/json.hpp>
 
-#include "recon/projector/cpu_matrix_projector.h"
 #include "recon/projector/view_rows_projector.h"
 #include "storage/atomic_file.h"
 
@@ -161,13 +160,7 @@ RoundResult LiveRefiner::run_round(bool final, const recon::ProgressCallback& pr
     if (v->rows) rows.push_back(v->rows);
   }
   std::unique_ptr<recon::Projector> projector;
-  if (rows.size() == views.size() && final) {
-    // The long final round pays once for the transpose, whose gather back
-    // projection is faster per step than the view-rows scatter.
-    std::vector<const recon::MatrixRows*> parts;
-    for (const auto& r : rows) parts.push_back(r.get());
-    projector = std::make_unique<recon::CpuMatrixProjector>(g, header_.volume, recon::concatenate_matrix_rows(parts));
-  } else if (rows.size() == views.size()) {
+  if (rows.size() == views.size()) {
     projector = std::make_unique<recon::ViewRowsProjector>(g, header_.volume, std::move(rows));
   } else {
     recon::ProjectorOptions po = options_.projector;

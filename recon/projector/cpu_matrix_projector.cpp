@@ -1,7 +1,6 @@
 #include "recon/projector/cpu_matrix_projector.h"
 
 #include <stdexcept>
-#include <string>
 
 #include <ATen/ATen.h>
 #include <tbb/blocked_range.h>
@@ -23,15 +22,8 @@ double CpuMatrixProjector::estimate_nonzeros(const ProjectionGeometry& geometry,
 
 CpuMatrixProjector::CpuMatrixProjector(const ProjectionGeometry& geometry,
                                        const VolumeGeometry& volume)
-    : CpuMatrixProjector(geometry, volume, trace_matrix_rows(geometry, volume)) {}
-
-CpuMatrixProjector::CpuMatrixProjector(const ProjectionGeometry& geometry, const VolumeGeometry& volume,
-                                       MatrixRows m)
     : Projector(geometry, volume) {
-  if (m.rays() != geometry.ray_count()) {
-    throw std::invalid_argument("the matrix rows hold " + std::to_string(m.rays()) + " rays, the geometry " +
-                                std::to_string(geometry.ray_count()));
-  }
+  MatrixRows m = trace_matrix_rows(geometry, volume);
   row_start_ = std::move(m.start);
   columns_ = std::move(m.columns);
   values_ = std::move(m.values);

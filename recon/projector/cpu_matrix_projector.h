@@ -8,7 +8,6 @@
 #include <cstdint>
 #include <vector>
 
-#include "recon/projector/matrix_rows.h"
 #include "recon/projector/projector.h"
 
 namespace dxct::recon {
@@ -17,9 +16,6 @@ class CpuMatrixProjector final : public Projector {
  public:
   CpuMatrixProjector(const ProjectionGeometry& geometry,
                      const VolumeGeometry& volume);
-  // From rows already traced (all of the geometry's rays, in order), e.g.
-  // concatenated per-view rows (matrix_rows.h); only the transpose is built.
-  CpuMatrixProjector(const ProjectionGeometry& geometry, const VolumeGeometry& volume, MatrixRows rows);
   at::Tensor forward(const at::Tensor& volume) const override;
   at::Tensor back(const at::Tensor& sinogram) const override;
   at::Tensor back_squared(const at::Tensor& weights) const override;

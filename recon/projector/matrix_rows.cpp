@@ -19,26 +19,6 @@ double estimate_matrix_nonzeros(const ProjectionGeometry& geometry, const Volume
   return static_cast<double>(geometry.ray_count()) * static_cast<double>(volume.nx + volume.ny + volume.nz);
 }
 
-MatrixRows concatenate_matrix_rows(const std::vector<const MatrixRows*>& parts) {
-  MatrixRows out;
-  size_t rays = 0, nnz = 0;
-  for (const MatrixRows* p : parts) {
-    rays += static_cast<size_t>(p->rays());
-    nnz += p->values.size();
-  }
-  out.start.reserve(rays + 1);
-  out.columns.reserve(nnz);
-  out.values.reserve(nnz);
-  out.start.push_back(0);
-  for (const MatrixRows* p : parts) {
-    const int64_t base = static_cast<int64_t>(out.values.size());
-    for (size_t r = 1; r < p->start.size(); ++r) out.start.push_back(base + p->start[r]);
-    out.columns.insert(out.columns.end(), p->columns.begin(), p->columns.end());
-    out.values.insert(out.values.end(), p->values.begin(), p->values.end());
-  }
-  return out;
-}
-
 MatrixRows trace_matrix_rows(const ProjectionGeometry& geometry, const VolumeGeometry& volume) {
   if (volume.voxel_count() > std::numeric_limits<int32_t>::max() ||
       geometry.ray_count() > std::numeric_limits<int32_t>::max()) {

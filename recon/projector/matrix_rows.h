@@ -23,9 +23,6 @@ struct MatrixRows {
   double bytes() const { return 8.0 * static_cast<double>(start.size()) + 8.0 * static_cast<double>(values.size()); }
 };
 
-// The rows of several geometries' rays, one after the other.
-MatrixRows concatenate_matrix_rows(const std::vector<const MatrixRows*>& parts);
-
 // Traces every ray of the geometry (TBB, parallel over rays). Throws
 // std::invalid_argument when the volume or the rays need more than 32-bit
 // indices.

@@ -68,23 +68,26 @@ at::Tensor ViewRowsProjector::back_impl(const at::Tensor& y) const {
   const int64_t per_proj = geometry().rows * geometry().cols;
   // A fixed split (it depends on the thread count only), so that the sums
   // come out the same every time.
-  const int64_t by_memory = std::max<int64_t>(1, static_cast<int64_t>(kPartialBudgetBytes / (8.0 * static_cast<double>(n))));
+  const int64_t by_memory = std::max<int64_t>(
+      1, static_cast<int64_t>(kPartialBudgetBytes / (static_cast<double>(sizeof(T)) * static_cast<double>(n))));
   const int64_t chunks = std::max<int64_t>(
       1, std::min({views, by_memory, static_cast<int64_t>(2 * tbb::this_task_arena::max_concurrency())}));
-  std::vector<std::vector<double>> partial(static_cast<size_t>(chunks));
+  // Partial volumes in the input's precision: float halves the memory
+  // traffic of the scatter; each holds the sum of a few views only.
+  std::vector<std::vector<T>> partial(static_cast<size_t>(chunks));
   const T* yp = y.data_ptr<T>();
   tbb::parallel_for(tbb::blocked_range<int64_t>(0, chunks, 1), [&](const tbb::blocked_range<int64_t>& range) {
     for (int64_t c = range.begin(); c != range.end(); ++c) {
-      std::vector<double>& acc = partial[static_cast<size_t>(c)];
-      acc.assign(static_cast<size_t>(n), 0.0);
+      std::vector<T>& acc = partial[static_cast<size_t>(c)];
+      acc.assign(static_cast<size_t>(n), T(0));
       for (int64_t p = c * views / chunks; p < (c + 1) * views / chunks; ++p) {
         const MatrixRows& m = *views_[static_cast<size_t>(p)];
         const T* yv = yp + p * per_proj;
         for (int64_t row = 0; row < per_proj; ++row) {
-          const double w = static_cast<double>(yv[row]);
-          if (w == 0.0) continue;
+          const T w = yv[row];
+          if (w == T(0)) continue;
           for (int64_t k = m.start[row]; k < m.start[row + 1]; ++k) {
-            const double a = static_cast<double>(m.values[k]);
+            const T a = static_cast<T>(m.values[k]);
             acc[m.columns[k]] += (Squared ? a * a : a) * w;
           }
         }
@@ -96,7 +99,7 @@ at::Tensor ViewRowsProjector::back_impl(const at::Tensor& y) const {
   tbb::parallel_for(tbb::blocked_range<int64_t>(0, n, kVoxelGrain), [&](const tbb::blocked_range<int64_t>& range) {
     for (int64_t i = range.begin(); i != range.end(); ++i) {
       double sum = 0.0;
-      for (const auto& acc : partial) sum += acc[static_cast<size_t>(i)];
+      for (const auto& acc : partial) sum += static_cast<double>(acc[static_cast<size_t>(i)]);
       op[i] = static_cast<T>(sum);
     }
   });

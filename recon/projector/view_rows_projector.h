@@ -5,7 +5,7 @@
 //
 // Forward: sparse rows, parallel over rays. Back projections scatter each
 // view's rows into one of a fixed number of partial volumes (views split
-// into contiguous chunks, one partial volume each, in double precision),
+// into contiguous chunks, one partial volume each, in the input's precision),
 // then sum the partials in chunk order: race-free and deterministic for a
 // given thread count. Exact adjoint: both use the same stored lengths.
 // Tests: tests/recon/test_projector.cpp (with every projector, and its own).

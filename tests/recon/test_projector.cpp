@@ -326,18 +326,6 @@ TEST(ViewRowsProjector, AgreesWithTheMatrixBitForBitAcrossRuns) {
   EXPECT_TRUE(at::allclose(rows->back(y), matrix.back(y), 1e-10, 1e-10));
   EXPECT_TRUE(at::allclose(rows->back_squared(y), matrix.back_squared(y), 1e-10, 1e-10));
   EXPECT_TRUE(at::equal(rows->back(y), rows->back(y)));  // a fixed summation order
-  // The per-view rows, concatenated, make the same cached matrix.
-  std::vector<std::shared_ptr<const MatrixRows>> views;
-  std::vector<const MatrixRows*> parts;
-  for (int64_t p = 0; p < c.geometry.projection_count(); ++p) {
-    views.push_back(trace_view_rows(c.geometry, p, c.volume));
-    parts.push_back(views.back().get());
-  }
-  const CpuMatrixProjector assembled(c.geometry, c.volume, concatenate_matrix_rows(parts));
-  EXPECT_TRUE(at::equal(assembled.forward(x), matrix.forward(x)));
-  EXPECT_TRUE(at::equal(assembled.back(y), matrix.back(y)));
-  parts.pop_back();
-  EXPECT_THROW(CpuMatrixProjector(c.geometry, c.volume, concatenate_matrix_rows(parts)), std::invalid_argument);
 }
 
 TEST(ViewRowsProjector, RefusesRowsThatDoNotFitTheGeometry) {
