@@ -210,17 +210,18 @@ std::string read_text(const fs::path& path) {
 }
 
 TEST_F(Live, KilledMidScanResumesFromTheCheckpointAndTheStoredFrames) {
-  const fs::path recorded = make_scan(2, "parallel2d", 5e4, "recorded");
+  const fs::path recorded = make_scan(2, "parallel2d", std::nullopt, "recorded");
   const fs::path truth = dir_ / "phantom" / "labels.tif";
   fs::path config = dir_ / "config.json";
   std::ofstream(config) << R"({"categorical": {"iterations": 1000},
                                "live": {"round_iterations": 40, "final_iterations": 1000}})";
 
   // The reference: the offline reconstruction of the same scan with as
-  // many iterations as the final round. (Not an uninterrupted live run: the
-  // rounds depend on timing, and on this small noisy scene ten different
-  // batchings of the views ended between 96.2% and 100%, all at or above
-  // the offline 95.9%, which starts cold.)
+  // many iterations as the final round. Noise-free data: with 5e4 photons
+  // the live final on this small scene depends on how the rounds happened to
+  // batch the views (ten batchings ended between 96.2% and 100% against the
+  // offline 95.9%, and one resumed run under parallel test load at 92.8%),
+  // which would hide what this test is about.
   ReconstructCommand offline;
   offline.scan = recorded;
   offline.out = dir_ / "offline";
