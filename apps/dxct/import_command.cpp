@@ -33,15 +33,7 @@ void run_import_htc2022(const ImportHtc2022Command& c) {
 }
 
 void run_import_nexus(const ImportNexusCommand& c) {
-  storage::NexusImportOptions o;
-  o.input = c.input;
-  o.out = c.out;
-  o.frame = c.frame;
-  o.materials = c.materials;
-  o.reference = c.reference;
-  o.volume_size = c.volume_size;
-  o.voxel_mm = c.voxel_mm;
-  const auto r = storage::import_nexus(o);
+  const auto r = storage::import_nexus(c);
   const auto& h = r.header;
   spdlog::info("{}: frame {} of {}, {} {} projections of {} detector bins, volume {} x {} of {:.5f} mm, {} materials",
                c.input.string(), c.frame, r.channels, h.geometry.projection_count(),

@@ -9,6 +9,8 @@
 #include <string>
 #include <vector>
 
+#include "storage/import/nexus_import.h"
+
 namespace dxct::apps {
 
 // dxct import htc2022 FILE.mat --out SCAN: a challenge sinogram
@@ -29,15 +31,8 @@ void run_import_htc2022(const ImportHtc2022Command& command);
 // (docs/gel_phantom.md). With --reference (a CIL reconstruction such as
 // FBP_pre_scan.nxs) the volume takes its grid and truth.tif is the
 // reference thresholded at the materials' midpoints.
-struct ImportNexusCommand {
-  std::filesystem::path input;
-  std::filesystem::path out;
-  int64_t frame = 0;
-  std::optional<std::filesystem::path> materials;  // default: built in
-  std::optional<std::filesystem::path> reference;
-  int64_t volume_size = 256;
-  std::optional<double> voxel_mm;  // default: pixel size / magnification
-};
+// The command's options are the importer's (storage/import/nexus_import.h).
+using ImportNexusCommand = storage::NexusImportOptions;
 void run_import_nexus(const ImportNexusCommand& command);
 
 // dxct calibrate-image IMAGE.nxs --names a,b,c --out FILE.json: each

@@ -68,7 +68,19 @@ class LiveServer {
   std::thread thread_;
 };
 
-using Live = SimulatedScanTest;
+class Live : public SimulatedScanTest {
+ protected:
+  // `dxct reconstruct SCAN --config CONFIG --out dir_/offline`: its summary.
+  nlohmann::json reconstruct_offline(const fs::path& scan, const fs::path& config) {
+    ReconstructCommand offline;
+    offline.scan = scan;
+    offline.out = dir_ / "offline";
+    offline.config = config;
+    offline.progress = false;
+    run_reconstruct(offline);
+    return read_json(dir_ / "offline" / "summary.json");
+  }
+};
 
 std::string round_folder(int round) {
   char name[8];
@@ -116,14 +128,8 @@ TEST_F(Live, ReplayedIntensityScanIsRecordedRefinedAndReconstructed) {
   const auto live_summary = read_json(dir_ / "live" / "final" / "summary.json");
   EXPECT_EQ(live_summary, rounds.back());
 
-  ReconstructCommand offline;
-  offline.scan = recorded;
-  offline.out = dir_ / "offline";
-  offline.config = config;
-  offline.progress = false;
-  run_reconstruct(offline);
+  const auto offline_summary = reconstruct_offline(recorded, config);
   ASSERT_TRUE(fs::exists(dir_ / "live" / "final" / "labels.tif"));
-  const auto offline_summary = read_json(dir_ / "offline" / "summary.json");
   // Within a point (12 voxels): the rounds, and so the warm start, depend on
   // how many frames each round took in.
   EXPECT_GE(live_summary["accuracy"].get<double>(), offline_summary["accuracy"].get<double>() - 0.01);
@@ -222,13 +228,7 @@ TEST_F(Live, KilledMidScanResumesFromTheCheckpointAndTheStoredFrames) {
   // batch the views (ten batchings ended between 96.2% and 100% against the
   // offline 95.9%, and one resumed run under parallel test load at 92.8%),
   // which would hide what this test is about.
-  ReconstructCommand offline;
-  offline.scan = recorded;
-  offline.out = dir_ / "offline";
-  offline.config = config;
-  offline.progress = false;
-  run_reconstruct(offline);
-  const double reference = read_json(dir_ / "offline" / "summary.json")["accuracy"];
+  const double reference = reconstruct_offline(recorded, config)["accuracy"];
 
   const std::string endpoint = "127.0.0.1:" + std::to_string(free_port());
   const fs::path out = dir_ / "live";
