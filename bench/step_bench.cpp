@@ -14,6 +14,9 @@
 #include "recon/projector/projector.h"
 #include "recon/projector/view_rows_projector.h"
 #include "recon/solvers/categorical_solver.h"
+#include "recon/solvers/categorical_update.h"
+#include "recon/solvers/simplex.h"
+#include "recon/solvers/total_variation.h"
 #include "recon/solvers/sirt_solver.h"
 
 namespace {
@@ -120,6 +123,43 @@ void BM_CategoricalStep3dCone(benchmark::State& state) {
   state.SetLabel(s.projector->name());
 }
 
+// The categorical step's own work without the projections: the TV norms and
+// the fused update (categorical_update.h) on the reference scan's grid, 6
+// materials, Theta part-way to convergence (random, sharpened).
+void BM_CategoricalUpdate2d(benchmark::State& state) {
+  const int64_t n = 256 * 256, m = 6;
+  VolumeGeometry vol;
+  vol.ny = vol.nx = 256;
+  at::manual_seed(3);
+  at::Tensor theta = at::softmax(at::randn({n, m}) * 4, 1).contiguous();
+  project_rows_to_simplex_(theta);
+  at::Tensor theta_next = at::empty_like(theta), moment1 = at::zeros_like(theta), moment2 = at::zeros_like(theta);
+  const at::Tensor b = at::randn({n}) * 1e-2, c = at::rand({n}) * 1e-2 + 1e-3;
+  const std::vector<double> mu = {0.0, 0.01, 0.02, 0.03, 0.04, 0.05};
+  const at::Tensor mu_hat = at::matmul(theta, at::tensor(mu, at::kDouble).to(at::kFloat)).contiguous();
+  at::Tensor mu_hat_next = at::empty_like(mu_hat);
+  std::vector<float> inv_norm(static_cast<size_t>(n));
+  FusedUpdate u;
+  u.theta = theta.data_ptr<float>();
+  u.theta_next = theta_next.data_ptr<float>();
+  u.b = b.data_ptr<float>();
+  u.c = c.data_ptr<float>();
+  u.mu_hat = mu_hat.data_ptr<float>();
+  u.mu_hat_next = mu_hat_next.data_ptr<float>();
+  u.inv_norm = inv_norm.data();
+  u.grid = {1, 256, 256, m};
+  u.mu = mu.data();
+  u.scale = 1.0;
+  u.tv_weight = 1e-3;
+  u.moment1 = moment1.data_ptr<float>();
+  u.moment2 = moment2.data_ptr<float>();
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(total_variation_inverse_norms(u.theta, vol, m, 1e-4, inv_norm.data()));
+    fused_categorical_update(u);
+    ++u.step;
+  }
+}
+
 // Building the cached matrix of the reference scan (what a live round
 // would pay if it rebuilt the matrix of all views so far).
 void BM_MatrixBuild2d(benchmark::State& state) {
@@ -129,6 +169,7 @@ void BM_MatrixBuild2d(benchmark::State& state) {
 BENCHMARK(BM_MatrixBuild2d)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_SirtStep2d)->Unit(benchmark::kMillisecond)->MinTime(2.0);
 BENCHMARK(BM_CategoricalStep2d)->Unit(benchmark::kMillisecond)->MinTime(2.0);
+BENCHMARK(BM_CategoricalUpdate2d)->Unit(benchmark::kMillisecond)->MinTime(2.0);
 BENCHMARK(BM_CategoricalStep2dOffsets)->Unit(benchmark::kMillisecond)->MinTime(2.0);
 BENCHMARK(BM_CategoricalStep2dViewRows)->Unit(benchmark::kMillisecond)->MinTime(2.0);
 BENCHMARK(BM_ForwardBack2dRay)->Unit(benchmark::kMillisecond);

@@ -207,7 +207,7 @@ class CategoricalSolver {
   std::vector<double> sigma_;
   int64_t offset_steps_ = 0;
   int64_t optimizer_steps_ = 0;
-  std::vector<double> inv_norm_;  // TV cache, rebuilt every step
+  std::vector<float> inv_norm_;  // TV cache, rebuilt every step
   // General path: the optimizer's parameter (Theta, or the logits for
   // softmax) and a torch::optim optimizer over it.
   at::Tensor param_;

@@ -32,7 +32,7 @@ struct FusedUpdate {
   const float* c = nullptr;        // [N] (A o A)^T w
   const float* mu_hat = nullptr;   // [N] surrogate values that gave e
   float* mu_hat_next = nullptr;    // [N] expectation under theta_next (optional)
-  const double* inv_norm = nullptr;  // [N] TV 1/norm (null: no TV)
+  const float* inv_norm = nullptr;   // [N] TV 1/norm (null: no TV)
   tv::Grid grid{};
   const double* mu = nullptr;      // [m]
   double scale = 1.0;              // data-term normalization s

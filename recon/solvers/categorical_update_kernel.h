@@ -5,6 +5,7 @@
 // slower (measured with dxct_step_bench, BM_CategoricalStep2d).
 #pragma once
 
+#include <algorithm>
 #include <cmath>
 #include <vector>
 
@@ -13,24 +14,42 @@
 
 #include "recon/solvers/categorical_update.h"
 #include "recon/solvers/simplex.h"
+#include "recon/solvers/vector_clones.h"
 
 namespace dxct::recon::detail {
 
 
-// g += tv_weight * dTV/dtheta for one voxel row, with the differences to the
-// neighbours taken as whole-row array operations.
+// out[j * m + c] = weight * per_voxel[j] for every channel c of a row.
 template <int M>
-void add_tv_row(const FusedUpdate& u, int64_t k, int64_t i, float* g) {
+DXCT_FORCE_INLINE void expand_per_voxel(const float* per_voxel, int64_t nx, int64_t m_runtime, float weight,
+                             float* out) {
+  const int64_t m = M > 0 ? M : m_runtime;
+  for (int64_t j = 0; j < nx; ++j) {
+    const float w = weight * per_voxel[j];
+    for (int64_t c = 0; c < m; ++c) out[j * m + c] = w;
+  }
+}
+
+// g += tv_weight * dTV/dtheta for one voxel row. Every term is a whole-row
+// array operation over the row's theta entries (the per-voxel 1/norm
+// expanded to the entries first), so each loop vectorizes:
+//   dTV/dtheta_q = -(sum of forward differences) / norm_own
+//                  + sum over backward neighbours of (theta_q - theta_nb) / norm_nb.
+template <int M>
+DXCT_FORCE_INLINE void add_tv_row(const FusedUpdate& u, int64_t k, int64_t i, float* g) {
   const tv::Grid& s = u.grid;
   const int64_t m = M > 0 ? M : s.m, nx = s.nx, plane = s.nx * s.ny, len = nx * m;
   const int64_t row0 = (k * s.ny + i) * nx;
   const float* th = u.theta + row0 * m;
   const float tvw = static_cast<float>(u.tv_weight);
-  thread_local std::vector<float> fwd_sum, w_own;
-  fwd_sum.assign(static_cast<size_t>(len), 0.0f);
+  thread_local std::vector<float> fwd_sum, weight;
+  fwd_sum.resize(static_cast<size_t>(len));
+  weight.resize(static_cast<size_t>(len));
   float* f = fwd_sum.data();
+  float* w = weight.data();
   // Sum over the forward neighbours of (theta_nb - theta), zero across faces.
-  for (int64_t q = 0; q + m < len; ++q) f[q] += th[q + m] - th[q];
+  for (int64_t q = 0; q + m < len; ++q) f[q] = th[q + m] - th[q];
+  for (int64_t q = std::max<int64_t>(len - m, 0); q < len; ++q) f[q] = 0.0f;
   if (i + 1 < s.ny) {
     const float* up = th + nx * m;
     for (int64_t q = 0; q < len; ++q) f[q] += up[q] - th[q];
@@ -39,31 +58,20 @@ void add_tv_row(const FusedUpdate& u, int64_t k, int64_t i, float* g) {
     const float* nb = th + plane * m;
     for (int64_t q = 0; q < len; ++q) f[q] += nb[q] - th[q];
   }
-  const double* inv = u.inv_norm + row0;
-  for (int64_t j = 0; j < nx; ++j) {
-    const float own = tvw * static_cast<float>(inv[j]);
-    for (int64_t c = 0; c < m; ++c) g[j * m + c] -= own * f[j * m + c];
-  }
-  // Backward neighbours: (theta - theta_prev) / norm_prev.
-  for (int64_t j = 1; j < nx; ++j) {
-    const float w = tvw * static_cast<float>(inv[j - 1]);
-    for (int64_t c = 0; c < m; ++c) g[j * m + c] += w * (th[j * m + c] - th[(j - 1) * m + c]);
-  }
+  const float* inv = u.inv_norm + row0;
+  expand_per_voxel<M>(inv, nx, m, tvw, w);
+  for (int64_t q = 0; q < len; ++q) g[q] -= w[q] * f[q];
+  // Backward neighbour along x: its weight is the previous voxel's, w[q - m].
+  for (int64_t q = m; q < len; ++q) g[q] += w[q - m] * (th[q] - th[q - m]);
   if (i > 0) {
     const float* prev = th - nx * m;
-    const double* inv_prev = inv - nx;
-    for (int64_t j = 0; j < nx; ++j) {
-      const float w = tvw * static_cast<float>(inv_prev[j]);
-      for (int64_t c = 0; c < m; ++c) g[j * m + c] += w * (th[j * m + c] - prev[j * m + c]);
-    }
+    expand_per_voxel<M>(inv - nx, nx, m, tvw, w);
+    for (int64_t q = 0; q < len; ++q) g[q] += w[q] * (th[q] - prev[q]);
   }
   if (k > 0) {
     const float* prev = th - plane * m;
-    const double* inv_prev = inv - plane;
-    for (int64_t j = 0; j < nx; ++j) {
-      const float w = tvw * static_cast<float>(inv_prev[j]);
-      for (int64_t c = 0; c < m; ++c) g[j * m + c] += w * (th[j * m + c] - prev[j * m + c]);
-    }
+    expand_per_voxel<M>(inv - plane, nx, m, tvw, w);
+    for (int64_t q = 0; q < len; ++q) g[q] += w[q] * (th[q] - prev[q]);
   }
 }
 
@@ -74,7 +82,7 @@ void add_tv_row(const FusedUpdate& u, int64_t k, int64_t i, float* g) {
 // One optimizer step on z = delta / sigma for one voxel's offsets (in place),
 // with dL/ddelta = 2 s b dmu_hat/ddelta + weight delta / sigma^2.
 template <OptimizerKind Kind>
-void update_offsets(const FusedUpdate& u, int64_t idx, int64_t m, const float* th, float bi,
+DXCT_FORCE_INLINE void update_offsets(const FusedUpdate& u, int64_t idx, int64_t m, const float* th, float bi,
                     double step_size, double sqrt_bias2) {
   const OptimizerSettings& o = u.offset_optimizer;
   float* delta = u.delta + idx * m;
@@ -102,7 +110,7 @@ void update_offsets(const FusedUpdate& u, int64_t idx, int64_t m, const float* t
 }
 
 template <OptimizerKind Kind, int M, bool Offsets>
-void update_row(const FusedUpdate& u, int64_t k, int64_t i, double step_size, double sqrt_bias2,
+DXCT_VECTOR_CLONES void update_row(const FusedUpdate& u, int64_t k, int64_t i, double step_size, double sqrt_bias2,
                 double offset_step_size, double offset_sqrt_bias2) {
   const tv::Grid& s = u.grid;
   const int64_t m = M > 0 ? M : s.m, nx = s.nx;
@@ -173,9 +181,10 @@ void update_row(const FusedUpdate& u, int64_t k, int64_t i, double step_size, do
 
   // 3. Back onto the simplex; the next expectation surrogate.
   float* out_row = u.theta_next + row0 * m;
+  if constexpr (M > 0) project_rows_to_simplex_batch<float, M>(nr, nx);
   for (int64_t j = 0; j < nx; ++j) {
     float* next = nr + j * m;
-    project_row_to_simplex<float, M>(next, m);
+    if constexpr (M == 0) project_row_to_simplex<float, M>(next, m);
     float expectation = 0.0f;
     for (int64_t c = 0; c < m; ++c) {
       out_row[j * m + c] = next[c];

@@ -1,5 +1,6 @@
 #include "recon/solvers/total_variation.h"
 
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 #include <vector>
@@ -10,85 +11,108 @@
 #include <tbb/parallel_reduce.h>
 
 #include "recon/solvers/total_variation_kernel.h"
+#include "recon/solvers/vector_clones.h"
 
 namespace dxct::recon {
 
 namespace {
 
 // One voxel row: squared forward differences summed over channels and axes,
-// as whole-row array operations. M > 0: channel count known at compile time.
-template <class T, int M>
-double row_inverse_norms(const T* theta, const tv::Grid& s, int64_t k, int64_t i, double eps,
-                         double* inv_norm) {
+// as whole-row array operations in the precision N of the norms (float for
+// the fused categorical update: twice the lanes of double). M > 0: channel
+// count known at compile time.
+template <class T, class N, int M>
+DXCT_FORCE_INLINE double row_inverse_norms(const T* theta, const tv::Grid& s, int64_t k, int64_t i, double eps,
+                         N* inv_norm) {
   const int64_t m = M > 0 ? M : s.m, nx = s.nx, len = nx * m;
   const int64_t row0 = (k * s.ny + i) * nx;
   const T* th = theta + row0 * m;
-  thread_local std::vector<double> sq;
-  sq.assign(static_cast<size_t>(len), 0.0);
-  double* q = sq.data();
+  thread_local std::vector<N> sq;
+  sq.resize(static_cast<size_t>(len));
+  N* q = sq.data();
   for (int64_t e = 0; e + m < len; ++e) {
-    const double d = static_cast<double>(th[e + m]) - static_cast<double>(th[e]);
-    q[e] += d * d;
+    const N d = static_cast<N>(th[e + m]) - static_cast<N>(th[e]);
+    q[e] = d * d;
   }
+  for (int64_t e = std::max<int64_t>(len - m, 0); e < len; ++e) q[e] = N(0);
   if (i + 1 < s.ny) {
     const T* up = th + nx * m;
     for (int64_t e = 0; e < len; ++e) {
-      const double d = static_cast<double>(up[e]) - static_cast<double>(th[e]);
+      const N d = static_cast<N>(up[e]) - static_cast<N>(th[e]);
       q[e] += d * d;
     }
   }
   if (k + 1 < s.nz) {
     const T* nb = th + s.nx * s.ny * m;
     for (int64_t e = 0; e < len; ++e) {
-      const double d = static_cast<double>(nb[e]) - static_cast<double>(th[e]);
+      const N d = static_cast<N>(nb[e]) - static_cast<N>(th[e]);
       q[e] += d * d;
     }
   }
-  double total = 0.0;
+  // Per voxel: the channels' sum, then norm and 1 / norm as array operations.
+  thread_local std::vector<N> norms;
+  norms.resize(static_cast<size_t>(nx));
+  N* norm = norms.data();
+  const N eps2 = static_cast<N>(eps * eps);
   for (int64_t j = 0; j < nx; ++j) {
-    double sum = eps * eps;
+    N sum = eps2;
     for (int64_t c = 0; c < m; ++c) sum += q[j * m + c];
-    const double norm = std::sqrt(sum);
-    inv_norm[row0 + j] = 1.0 / norm;
-    total += norm - eps;
+    norm[j] = sum;
+  }
+  N* out = inv_norm + row0;
+  for (int64_t j = 0; j < nx; ++j) {
+    norm[j] = std::sqrt(norm[j]);
+    out[j] = N(1) / norm[j];
+  }
+  double total = 0.0;
+  for (int64_t j = 0; j < nx; ++j) total += static_cast<double>(norm[j]) - eps;
+  return total;
+}
+
+// A range of voxel rows, compiled once per instruction set (vector_clones.h).
+template <class T, class N, int M>
+DXCT_VECTOR_CLONES double inverse_norms_of_rows(const T* theta, const tv::Grid& s, double eps,
+                                                N* inv_norm, int64_t first, int64_t last) {
+  double total = 0.0;
+  for (int64_t row = first; row != last; ++row) {
+    total += row_inverse_norms<T, N, M>(theta, s, row / s.ny, row % s.ny, eps, inv_norm);
   }
   return total;
 }
 
-template <class T, int M>
-double all_inverse_norms(const T* theta, const tv::Grid& s, double eps, double* inv_norm) {
+template <class T, class N, int M>
+double all_inverse_norms(const T* theta, const tv::Grid& s, double eps, N* inv_norm) {
   return tbb::parallel_reduce(
       tbb::blocked_range<int64_t>(0, s.nz * s.ny, 8), 0.0,
       [&](const tbb::blocked_range<int64_t>& r, double acc) {
-        for (int64_t row = r.begin(); row != r.end(); ++row) {
-          acc += row_inverse_norms<T, M>(theta, s, row / s.ny, row % s.ny, eps, inv_norm);
-        }
-        return acc;
+        return acc + inverse_norms_of_rows<T, N, M>(theta, s, eps, inv_norm, r.begin(), r.end());
       },
       [](double a, double b) { return a + b; });
 }
 
 }  // namespace
 
-template <class T>
+template <class T, class N>
 double total_variation_inverse_norms(const T* theta, const VolumeGeometry& volume, int64_t m,
-                                     double eps, double* inv_norm) {
+                                     double eps, N* inv_norm) {
   const tv::Grid s{volume.nz, volume.ny, volume.nx, m};
   switch (m) {
-    case 2: return all_inverse_norms<T, 2>(theta, s, eps, inv_norm);
-    case 3: return all_inverse_norms<T, 3>(theta, s, eps, inv_norm);
-    case 4: return all_inverse_norms<T, 4>(theta, s, eps, inv_norm);
-    case 5: return all_inverse_norms<T, 5>(theta, s, eps, inv_norm);
-    case 6: return all_inverse_norms<T, 6>(theta, s, eps, inv_norm);
-    case 7: return all_inverse_norms<T, 7>(theta, s, eps, inv_norm);
-    case 8: return all_inverse_norms<T, 8>(theta, s, eps, inv_norm);
-    default: return all_inverse_norms<T, 0>(theta, s, eps, inv_norm);
+    case 2: return all_inverse_norms<T, N, 2>(theta, s, eps, inv_norm);
+    case 3: return all_inverse_norms<T, N, 3>(theta, s, eps, inv_norm);
+    case 4: return all_inverse_norms<T, N, 4>(theta, s, eps, inv_norm);
+    case 5: return all_inverse_norms<T, N, 5>(theta, s, eps, inv_norm);
+    case 6: return all_inverse_norms<T, N, 6>(theta, s, eps, inv_norm);
+    case 7: return all_inverse_norms<T, N, 7>(theta, s, eps, inv_norm);
+    case 8: return all_inverse_norms<T, N, 8>(theta, s, eps, inv_norm);
+    default: return all_inverse_norms<T, N, 0>(theta, s, eps, inv_norm);
   }
 }
-template double total_variation_inverse_norms<float>(const float*, const VolumeGeometry&, int64_t,
-                                                     double, double*);
-template double total_variation_inverse_norms<double>(const double*, const VolumeGeometry&,
-                                                      int64_t, double, double*);
+template double total_variation_inverse_norms<float, float>(const float*, const VolumeGeometry&,
+                                                            int64_t, double, float*);
+template double total_variation_inverse_norms<float, double>(const float*, const VolumeGeometry&,
+                                                             int64_t, double, double*);
+template double total_variation_inverse_norms<double, double>(const double*, const VolumeGeometry&,
+                                                              int64_t, double, double*);
 
 double total_variation_add_gradient(const at::Tensor& theta_in, const VolumeGeometry& volume,
                                     double eps, double weight, at::Tensor& gradient) {

@@ -13,11 +13,13 @@
 namespace dxct::recon {
 
 // Returns TV(Theta) and adds weight * dTV/dTheta into gradient ([N, m]).
-// TV(Theta) of a raw [N, m] array; writes 1 / norm per voxel (for
-// tv::gradient_at in total_variation_kernel.h).
-template <class T>
+// TV(Theta) of a raw [N, m] array; writes 1 / norm per voxel, computed in
+// the precision N (for tv::add_gradient_row in total_variation_kernel.h and
+// the fused categorical update). Instantiated for <float, float>,
+// <float, double> and <double, double>.
+template <class T, class N>
 double total_variation_inverse_norms(const T* theta, const VolumeGeometry& volume, int64_t m,
-                                     double eps, double* inv_norm);
+                                     double eps, N* inv_norm);
 
 double total_variation_add_gradient(const at::Tensor& theta,
                                     const VolumeGeometry& volume, double eps,

@@ -39,7 +39,7 @@ void check(OptimizerKind kind, bool natural) {
   at::Tensor th = theta.clone(), next = at::empty_like(theta);
   at::Tensor m1 = at::zeros_like(theta), m2 = at::zeros_like(theta);
   at::Tensor mu_hat = at::matmul(th, mu_t).contiguous(), mu_hat_next = at::empty_like(mu_hat);
-  std::vector<double> inv_norm(static_cast<size_t>(n));
+  std::vector<float> inv_norm(static_cast<size_t>(n));
 
   for (int step = 1; step <= 4; ++step) {
     {

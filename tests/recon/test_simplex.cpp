@@ -1,5 +1,7 @@
 #include "recon/solvers/simplex.h"
 
+#include <algorithm>
+
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
 
@@ -36,6 +38,51 @@ TEST(Simplex, IsTheEuclideanNearestPoint) {
     }
   const double got = (t.reshape({-1}) - at::tensor(y)).pow(2).sum().item<double>();
   EXPECT_LE(got, best + 1e-12);
+}
+
+// The fused update's batch projection (sorting network, vectorized across
+// rows) against Michelot's iteration row by row, on random rows of three
+// scales (float running sums: the tolerance grows with the scale), rows with ties, rows of equal entries and a row with a NaN (its
+// block falls back to the row version); 600 rows cross several blocks.
+template <int M>
+void expect_batch_matches_michelot() {
+  at::manual_seed(M);
+  const int64_t rows = 600;
+  at::Tensor values = at::randn({rows, M});
+  const std::vector<float> scales = {0.01f, 1.0f, 30.0f};
+  for (int64_t r = 0; r < rows; ++r) {
+    values[r] *= scales[r % 3];
+    if (r % 5 == 0) values[r][M - 1] = values[r][0].item<float>();  // a tie
+    if (r % 7 == 0) values[r].fill_(0.25f);                          // all equal
+  }
+  values[130][1] = NAN;
+  std::vector<float> batch(values.data_ptr<float>(), values.data_ptr<float>() + rows * M);
+  std::vector<float> michelot = batch;
+  project_rows_to_simplex_batch<float, M>(batch.data(), rows);
+  for (int64_t r = 0; r < rows; ++r) project_row_to_simplex<float, 0>(michelot.data() + r * M, M);
+  for (int64_t r = 0; r < rows; ++r) {
+    double sum = 0.0;
+    for (int k = 0; k < M; ++k) {
+      const float got = batch[r * M + k];
+      // Float running sums: the error grows with the entries' scale.
+      const double tolerance = 1e-6 * std::max(1.0f, scales[r % 3]);
+      EXPECT_NEAR(got, michelot[r * M + k], tolerance) << "M " << M << " row " << r << " entry " << k;
+      EXPECT_GE(got, 0.0f);
+      sum += got;
+    }
+    EXPECT_NEAR(sum, 1.0, 1e-5) << "M " << M << " row " << r;
+  }
+  EXPECT_FLOAT_EQ(batch[130 * M + 1], 1.0f / M);  // the NaN row became uniform
+}
+
+TEST(Simplex, BatchSortingNetworkMatchesMichelotForEveryFixedLength) {
+  expect_batch_matches_michelot<2>();
+  expect_batch_matches_michelot<3>();
+  expect_batch_matches_michelot<4>();
+  expect_batch_matches_michelot<5>();
+  expect_batch_matches_michelot<6>();
+  expect_batch_matches_michelot<7>();
+  expect_batch_matches_michelot<8>();
 }
 
 TEST(Simplex, NonFiniteRowsBecomeUniform) {
