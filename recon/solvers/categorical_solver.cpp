@@ -77,6 +77,11 @@ DataNormalization parse_normalization(const std::string& n) {
 }
 std::string to_string(DataNormalization v) { return enum_name(v, kNormalizations); }
 
+double tv_dimension_factor(const VolumeGeometry& volume) {
+  const int axes = (volume.nx > 1) + (volume.ny > 1) + (volume.nz > 1);
+  return axes >= 3 ? 0.2 : 1.0;
+}
+
 double normalization_gap(const std::vector<double>& mu, DataNormalization normalization) {
   const auto [lo, hi] = mu_range(mu);
   if (normalization == DataNormalization::range) return hi - lo;
@@ -226,11 +231,10 @@ CategoricalSolver::CategoricalSolver(const Problem& problem, CategoricalOptions 
         "and the data (every pixel may be masked as invalid)");
   }
   scale_ = 1.0 / (c_mean * gap * gap);
-  // TV per axis: a 3D grid has three difference directions to a 2D grid's
-  // two, so the weight is scaled by 2 / (number of axes longer than 1).
+  // One tv_weight for 2D and 3D: a volume's TV term is scaled by
+  // tv_dimension_factor (categorical_solver.h says how it was measured).
   const auto& vol = problem_.projector->volume();
-  const int axes = (vol.nx > 1) + (vol.ny > 1) + (vol.nz > 1);
-  tv_weight_ = options_.tv_weight * 2.0 / std::max(1, axes);
+  tv_weight_ = options_.tv_weight * tv_dimension_factor(vol);
   if (options_.offsets.enabled) {
     sigma_ = options_.offsets.sigmas(problem_.mu_per_mm);
     delta_ = at::zeros({vol.voxel_count(), static_cast<int64_t>(problem_.mu_per_mm.size())}, at::kFloat);

@@ -14,8 +14,9 @@
 // Normalization (so one TV weight serves every scene size): the data term is
 // divided by s^-1 = mean_i(c_i) * (mu_max - mu_min)^2, i.e. by the cost of
 // changing one average voxel across the whole attenuation range. The total
-// objective is s sum_r w_r e_r^2 + (2 / D) tv_weight TV(Theta), D the number of
-// grid axes (2 or 3), so one tv_weight serves 2D and 3D (total_variation.h).
+// objective is s sum_r w_r e_r^2 + f tv_weight TV(Theta), f =
+// tv_dimension_factor (1 in 2D, 0.2 in 3D, measured), so one tv_weight serves
+// 2D and 3D (total_variation.h).
 //
 // Offsets (paper section 4.3, off by default; OffsetOptions): per voxel and
 // material an attenuation offset delta_ik (1/mm), so that material k at voxel
@@ -74,6 +75,16 @@ OptimizerKind parse_optimizer(const std::string& name);
 InitKind parse_init(const std::string& name);
 DataNormalization parse_normalization(const std::string& name);
 std::string to_string(DataNormalization value);
+// The factor on tv_weight for a volume: 1 in 2D, 0.2 in 3D. Measured with
+// the defaults (tv_weight 0.05, 2000 iterations): on 128^2 2D phantoms the
+// accuracy peaks at 0.05 and falls steeply below it (20 views: 99.9% at
+// 0.05, 80-86% at 0.02-0.03), while on 48^3 phantoms (cone beam 12 and 24
+// views, parallel 12 views, seeds 1-4) it peaks at 0.015 of the same
+// normalized scale (12 cone views: mean 99.3% at 0.015, 98.8% at 0.05;
+// seed 3: 97.6% vs 95.7%). Before, 3D used 2/3 (three difference
+// directions to two), which left 3D a factor 3 too strong.
+double tv_dimension_factor(const VolumeGeometry& volume);
+
 // The gap of the normalization (1/mm).
 double normalization_gap(const std::vector<double>& mu_per_mm, DataNormalization normalization);
 GradientKind parse_gradient(const std::string& name);
