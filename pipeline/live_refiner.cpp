@@ -177,6 +177,9 @@ RoundResult LiveRefiner::run_round(bool final, const recon::ProgressCallback& pr
   recon::CategoricalOptions co = options_.categorical;
   co.iterations = final ? options_.final_iterations : options_.round_iterations;
   if (theta_.defined()) co.init = recon::InitKind::uniform;  // replaced by the warm start
+  // The first round starts from SIRT unless told otherwise: the automatic
+  // start's TVR-DART run would hold up the first published round.
+  if (co.init == recon::InitKind::automatic) co.init = recon::InitKind::sirt;
   recon::CategoricalSolver solver(problem, co);
   if (theta_.defined()) {
     // The evidence changed by the share of views that are new: soften the

@@ -179,6 +179,7 @@ Htc2022Run reconstruct_htc2022(const storage::Htc2022Sinogram& data, const std::
     // solver's own start.
     const bool fill_support = scene.init == "support" && !mask.empty();
     if (fill_support) options.init = recon::InitKind::uniform;  // replaced below
+    if (scene.init == "sirt") options.init = recon::InitKind::sirt;
     recon::CategoricalSolver solver(problem, options);
     if (fill_support) {
       const int64_t m = static_cast<int64_t>(problem.mu_per_mm.size());

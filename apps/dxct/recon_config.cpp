@@ -104,6 +104,7 @@ ReconConfig parse_recon_config(const json& j) {
                      .field("tv_epsilon", o.tv_epsilon)
                      .field("momentum", o.momentum)
                      .field("init_sirt_iterations", o.init_sirt_iterations)
+                     .field("init_tvr_dart_iterations", o.init_tvr_dart_iterations)
                      .field("seed", o.seed)
                      .choice("surrogate", o.surrogate, recon::parse_surrogate)
                      .choice("gradient", o.gradient, recon::parse_gradient)
@@ -215,6 +216,7 @@ json to_json(const ReconConfig& c) {
                 {"momentum", o.momentum},
                 {"init", recon::to_string(o.init)},
                 {"init_sirt_iterations", o.init_sirt_iterations},
+                {"init_tvr_dart_iterations", o.init_tvr_dart_iterations},
                 {"normalization", recon::to_string(o.normalization)},
                 {"seed", o.seed},
                 {"offsets",

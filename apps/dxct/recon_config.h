@@ -50,9 +50,17 @@ struct LiveConfig {
   double round_seconds = 0.4;
 };
 
+// The command line's categorical defaults: the solver's, with the automatic
+// start (TVR-DART in 2D, SIRT in 3D).
+inline recon::CategoricalOptions default_categorical() {
+  recon::CategoricalOptions o;
+  o.init = recon::InitKind::automatic;
+  return o;
+}
+
 struct ReconConfig {
   std::string projector = "auto";
-  recon::CategoricalOptions categorical;
+  recon::CategoricalOptions categorical = default_categorical();
   recon::SirtOptions sirt;
   recon::DartOptions dart;
   LiveConfig live;

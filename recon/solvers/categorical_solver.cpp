@@ -15,6 +15,7 @@
 #include "recon/solvers/simplex.h"
 #include "recon/solvers/sirt_solver.h"
 #include "recon/solvers/total_variation.h"
+#include "recon/solvers/tvr_dart_solver.h"
 
 namespace dxct::recon {
 
@@ -54,7 +55,8 @@ const std::vector<std::pair<const char*, OptimizerKind>> kOptimizers = {
     {"adam", OptimizerKind::adam}, {"sgd", OptimizerKind::sgd},
     {"momentum", OptimizerKind::momentum}};
 const std::vector<std::pair<const char*, InitKind>> kInits = {
-    {"sirt", InitKind::sirt}, {"uniform", InitKind::uniform}};
+    {"sirt", InitKind::sirt}, {"uniform", InitKind::uniform}, {"tvr-dart", InitKind::tvr_dart},
+    {"auto", InitKind::automatic}};
 const std::vector<std::pair<const char*, DataNormalization>> kNormalizations = {
     {"range", DataNormalization::range}, {"gap", DataNormalization::gap}};
 
@@ -106,6 +108,9 @@ void CategoricalOptions::validate() const {
   }
   if (iterations < 0) throw std::invalid_argument("iterations must be >= 0");
   if (init_sirt_iterations < 0) throw std::invalid_argument("init_sirt_iterations must be >= 0");
+  if (init_tvr_dart_iterations < 1) {
+    throw std::invalid_argument("init_tvr_dart_iterations must be >= 1");
+  }
   if (!(momentum >= 0 && momentum < 1)) throw std::invalid_argument("momentum must be in [0, 1)");
   if (!offsets.enabled) return;
   if (!(offsets.weight > 0) || !std::isfinite(offsets.weight)) {
@@ -248,11 +253,20 @@ void CategoricalSolver::initialize() {
   const auto& vol = problem_.projector->volume();
   const int64_t n = vol.voxel_count();
   const int64_t m = static_cast<int64_t>(problem_.mu_per_mm.size());
-  if (options_.init == InitKind::sirt && options_.init_sirt_iterations > 0) {
-    SirtOptions so;
-    so.iterations = options_.init_sirt_iterations;
-    SirtSolver sirt(problem_, so);
-    const at::Tensor x = sirt.run().mu.reshape({n, 1});
+  InitKind init = options_.init;
+  if (init == InitKind::automatic) init = vol.nz == 1 ? InitKind::tvr_dart : InitKind::sirt;
+  if ((init == InitKind::sirt && options_.init_sirt_iterations > 0) || init == InitKind::tvr_dart) {
+    at::Tensor x;
+    if (init == InitKind::sirt) {
+      SirtOptions so;
+      so.iterations = options_.init_sirt_iterations;
+      SirtSolver sirt(problem_, so);
+      x = sirt.run().mu.reshape({n, 1});
+    } else {
+      TvrDartOptions to;
+      to.iterations = options_.init_tvr_dart_iterations;
+      x = reconstruct_tvr_dart(problem_, to).mu.reshape({n, 1});
+    }
     std::vector<double> sorted = problem_.mu_per_mm;
     std::sort(sorted.begin(), sorted.end());
     double gap = sorted.back() - sorted.front();

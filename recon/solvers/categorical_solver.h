@@ -61,7 +61,12 @@ enum class SimplexMethod { modified_natural, natural, projected, softmax };
 // sample the coupling vanishes and it equals the ideal gradient.
 enum class GradientKind { ideal, surrogate };
 enum class OptimizerKind { adam, sgd, momentum };
-enum class InitKind { sirt, uniform };
+// The start: a soft assignment from SIRT (init_sirt_iterations), uniform,
+// or from TVR-DART's soft segmentation (init_tvr_dart_iterations L-BFGS
+// iterations); automatic = tvr_dart for a 2D volume, sirt for 3D (where the
+// matrix-free TVR-DART costs more than the whole categorical run and the
+// SIRT start already does as well; README "Method and defaults").
+enum class InitKind { sirt, uniform, tvr_dart, automatic };
 // The data term's normalization s = 1 / (mean_i c_i * gap^2): gap = the
 // attenuation range (range) or the smallest gap between two materials (gap,
 // the cost of one voxel changing to its nearest other material, so that one
@@ -128,6 +133,7 @@ struct CategoricalOptions {
   double tv_epsilon = 1e-3;
   InitKind init = InitKind::sirt;
   int init_sirt_iterations = 50;
+  int init_tvr_dart_iterations = 1000;  // L-BFGS iterations of the tvr-dart start
   DataNormalization normalization = DataNormalization::range;
   uint64_t seed = 0;  // sample surrogate
   OffsetOptions offsets;

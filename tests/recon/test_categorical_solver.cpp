@@ -3,6 +3,7 @@
 #include "recon/solvers/categorical_solver.h"
 
 #include <cmath>
+#include <cstdio>
 
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
@@ -139,6 +140,51 @@ TEST(CategoricalSolver, ReconstructsASmallSceneAndStaysOnTheSimplex) {
   EXPECT_GE(r.theta.min().item<double>(), 0.0);
   EXPECT_GT(r.mean_confidence, 0.95);
   EXPECT_LT(r.loss_history.back(), r.loss_history.front());
+}
+
+// The TVR-DART start: in limited angle (90 degrees) it reaches what the SIRT
+// start does not, and the automatic start is it in 2D (the same result).
+TEST(CategoricalSolver, TvrDartStartHelpsInLimitedAngleAndIsTheAutomatic2dStart) {
+  DiscScene s = test_scenes::make_disc_scene(test_scenes::arc_angles(20, 90.0), 48,
+                                             {0.0, 0.02, 0.04}, true);
+  auto run_with = [&](InitKind init) {
+    CategoricalOptions o;
+    o.iterations = 600;
+    o.init = init;
+    o.init_tvr_dart_iterations = 300;
+    CategoricalSolver solver(s.problem, o);
+    return solver.run();
+  };
+  const CategoricalResult sirt = run_with(InitKind::sirt);
+  const CategoricalResult tvr = run_with(InitKind::tvr_dart);
+  const CategoricalResult automatic = run_with(InitKind::automatic);
+  const double a_sirt = accuracy(sirt.labels, s.truth), a_tvr = accuracy(tvr.labels, s.truth);
+  std::printf("90 degrees, 20 views: SIRT start %.4f, TVR-DART start %.4f\n", a_sirt, a_tvr);
+  EXPECT_GT(a_tvr, 0.98);
+  EXPECT_GT(a_tvr, a_sirt + 0.01);
+  EXPECT_TRUE(at::equal(automatic.labels, tvr.labels));
+  EXPECT_LT((tvr.theta.sum(1) - 1).abs().max().item<double>(), 1e-5);
+}
+
+TEST(CategoricalSolver, AutomaticStartIsSirtIn3d) {
+  CircularGeometry c;
+  c.type = GeometryType::parallel3d;
+  c.cols = c.rows = 16;
+  c.angles_rad = test_scenes::golden_angles(6);
+  VolumeGeometry v;
+  v.nz = v.ny = v.nx = 10;
+  CpuRayProjector a(expand(c), v);
+  Problem p;
+  p.projector = &a;
+  p.tau = a.forward(at::full({10, 10, 10}, 0.01f)).reshape({-1});
+  p.weights = at::ones_like(p.tau);
+  p.mu_per_mm = {0.0, 0.01, 0.02};
+  auto theta_after_start = [&](InitKind init) {
+    CategoricalOptions o;
+    o.init = init;
+    return CategoricalSolver(p, o).theta().clone();
+  };
+  EXPECT_TRUE(at::equal(theta_after_start(InitKind::automatic), theta_after_start(InitKind::sirt)));
 }
 
 TEST(CategoricalSolver, SurvivesMaskedRaysAndEmptyRays) {
