@@ -1,8 +1,10 @@
 #include "recon/geometry/geometry.h"
 
+#include <algorithm>
 #include <cmath>
 #include <sstream>
 #include <stdexcept>
+#include <vector>
 
 #include "recon/geometry/materials.h"
 
@@ -183,6 +185,23 @@ void validate_materials(const std::vector<Material>& materials) {
       }
     }
   }
+}
+
+double largest_view_gap_rad(const ProjectionGeometry& geometry) {
+  const bool parallel = geometry.type == GeometryType::parallel2d || geometry.type == GeometryType::parallel3d;
+  std::vector<double> angles;
+  for (const ProjectionVector& p : geometry.vectors) {
+    const double dx = parallel ? p[0] : p[3] - p[0], dy = parallel ? p[1] : p[4] - p[1];
+    if (dx == 0.0 && dy == 0.0) continue;
+    double a = std::fmod(std::atan2(dy, dx), M_PI);
+    if (a < 0) a += M_PI;
+    angles.push_back(a);
+  }
+  if (angles.empty()) return M_PI;
+  std::sort(angles.begin(), angles.end());
+  double gap = angles.front() + M_PI - angles.back();
+  for (size_t k = 1; k < angles.size(); ++k) gap = std::max(gap, angles[k] - angles[k - 1]);
+  return gap;
 }
 
 }  // namespace dxct::recon

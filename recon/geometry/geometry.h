@@ -79,4 +79,11 @@ ProjectionGeometry expand(const CircularGeometry& circular);
 // [src_x, src_y, det_x, det_y, u_x, u_y] (fan2d) into the 3D form.
 ProjectionVector from_2d_vector(const std::array<double, 6>& row);
 
+// The largest gap (radians, in [0, pi]) between the projections' central-ray
+// directions in the x-y plane, taken modulo pi (a view and the opposite one
+// see the same lines): small for views around the full circle, about
+// pi - arc for a limited arc. Parallel beams use the ray, fan and cone beams
+// the source -> detector-centre direction.
+double largest_view_gap_rad(const ProjectionGeometry& geometry);
+
 }  // namespace dxct::recon

@@ -254,7 +254,10 @@ void CategoricalSolver::initialize() {
   const int64_t n = vol.voxel_count();
   const int64_t m = static_cast<int64_t>(problem_.mu_per_mm.size());
   InitKind init = options_.init;
-  if (init == InitKind::automatic) init = vol.nz == 1 ? InitKind::tvr_dart : InitKind::sirt;
+  if (init == InitKind::automatic) {
+    const bool limited_angle = largest_view_gap_rad(problem_.projector->geometry()) > kLimitedAngleGapRad;
+    init = vol.nz == 1 && limited_angle ? InitKind::tvr_dart : InitKind::sirt;
+  }
   if ((init == InitKind::sirt && options_.init_sirt_iterations > 0) || init == InitKind::tvr_dart) {
     at::Tensor x;
     if (init == InitKind::sirt) {

@@ -31,6 +31,8 @@
 // test_categorical_offsets.cpp (the offsets).
 #pragma once
 
+#include <cmath>
+
 #include <cstdint>
 #include <memory>
 #include <string>
@@ -63,10 +65,15 @@ enum class GradientKind { ideal, surrogate };
 enum class OptimizerKind { adam, sgd, momentum };
 // The start: a soft assignment from SIRT (init_sirt_iterations), uniform,
 // or from TVR-DART's soft segmentation (init_tvr_dart_iterations L-BFGS
-// iterations); automatic = tvr_dart for a 2D volume, sirt for 3D (where the
-// matrix-free TVR-DART costs more than the whole categorical run and the
-// SIRT start already does as well; README "Method and defaults").
+// iterations); automatic = tvr_dart for 2D limited-angle data (the largest
+// gap between view directions, modulo 180 degrees, above
+// kLimitedAngleGapRad), sirt otherwise: from the SIRT start the method stops
+// in a local minimum in limited angle, while on full-angle real data (the
+// gel phantom) the TVR-DART start does worse, and in 3D the matrix-free
+// TVR-DART costs more than the whole categorical run (README "Method and
+// defaults").
 enum class InitKind { sirt, uniform, tvr_dart, automatic };
+constexpr double kLimitedAngleGapRad = 40.0 * M_PI / 180.0;
 // The data term's normalization s = 1 / (mean_i c_i * gap^2): gap = the
 // attenuation range (range) or the smallest gap between two materials (gap,
 // the cost of one voxel changing to its nearest other material, so that one

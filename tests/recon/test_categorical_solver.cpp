@@ -143,7 +143,7 @@ TEST(CategoricalSolver, ReconstructsASmallSceneAndStaysOnTheSimplex) {
 }
 
 // The TVR-DART start: in limited angle (90 degrees) it reaches what the SIRT
-// start does not, and the automatic start is it in 2D (the same result).
+// start does not, and the automatic start is it for 2D limited-angle data.
 TEST(CategoricalSolver, TvrDartStartHelpsInLimitedAngleAndIsTheAutomatic2dStart) {
   DiscScene s = test_scenes::make_disc_scene(test_scenes::arc_angles(20, 90.0), 48,
                                              {0.0, 0.02, 0.04}, true);
@@ -164,6 +164,16 @@ TEST(CategoricalSolver, TvrDartStartHelpsInLimitedAngleAndIsTheAutomatic2dStart)
   EXPECT_GT(a_tvr, a_sirt + 0.01);
   EXPECT_TRUE(at::equal(automatic.labels, tvr.labels));
   EXPECT_LT((tvr.theta.sum(1) - 1).abs().max().item<double>(), 1e-5);
+}
+
+TEST(CategoricalSolver, AutomaticStartIsSirtForFullAngle2d) {
+  DiscScene s = small_scene(12);
+  auto theta_after_start = [&](InitKind init) {
+    CategoricalOptions o;
+    o.init = init;
+    return CategoricalSolver(s.problem, o).theta().clone();
+  };
+  EXPECT_TRUE(at::equal(theta_after_start(InitKind::automatic), theta_after_start(InitKind::sirt)));
 }
 
 TEST(CategoricalSolver, AutomaticStartIsSirtIn3d) {

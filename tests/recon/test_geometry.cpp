@@ -91,6 +91,31 @@ TEST(Geometry, VolumeAndMaterialValidation) {
   EXPECT_NO_THROW(validate_materials({{"air", 0.0}, {"al", 0.05}}));
 }
 
+// Limited angle as the automatic categorical start sees it.
+TEST(Geometry, LargestViewGapModulo180Degrees) {
+  auto gap_deg = [](GeometryType type, double first_deg, double arc_deg, int views) {
+    CircularGeometry c;
+    c.type = type;
+    c.cols = 8;
+    c.source_origin_mm = 100;
+    c.origin_detector_mm = 50;
+    for (int k = 0; k < views; ++k) c.angles_rad.push_back((first_deg + arc_deg * k / views) * M_PI / 180);
+    return largest_view_gap_rad(expand(c)) * 180 / M_PI;
+  };
+  EXPECT_NEAR(gap_deg(GeometryType::parallel2d, 0, 180, 45), 4.0, 1e-9);   // uniform over 180
+  EXPECT_NEAR(gap_deg(GeometryType::parallel2d, 0, 360, 20), 18.0, 1e-9);  // 360: opposite views pair up
+  EXPECT_NEAR(gap_deg(GeometryType::parallel2d, 0, 90, 45), 92.0, 1e-9);   // 90 arc: 180 - 88
+  EXPECT_NEAR(gap_deg(GeometryType::fan2d, 30, 120, 40), 63.0, 1e-9);      // fan, 120 arc from 30
+  EXPECT_NEAR(gap_deg(GeometryType::cone3d, 0, 360, 12), 30.0, 1e-9);
+  ProjectionGeometry one = expand([] {
+    CircularGeometry c;
+    c.cols = 8;
+    c.angles_rad = {0.3};
+    return c;
+  }());
+  EXPECT_NEAR(largest_view_gap_rad(one), M_PI, 1e-12);
+}
+
 TEST(Geometry, SubsetKeepsOrder) {
   CircularGeometry c;
   c.type = GeometryType::parallel2d;
