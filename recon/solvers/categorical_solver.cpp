@@ -270,10 +270,7 @@ void CategoricalSolver::initialize() {
       to.iterations = options_.init_tvr_dart_iterations;
       x = reconstruct_tvr_dart(problem_, to).mu.reshape({n, 1});
     }
-    std::vector<double> sorted = problem_.mu_per_mm;
-    std::sort(sorted.begin(), sorted.end());
-    double gap = sorted.back() - sorted.front();
-    for (size_t k = 1; k < sorted.size(); ++k) gap = std::min(gap, sorted[k] - sorted[k - 1]);
+    const double gap = normalization_gap(problem_.mu_per_mm, DataNormalization::gap);
     const at::Tensor z = (x - mu_.reshape({1, m})) / gap;
     set_theta(at::softmax(-(z * z), 1));
   } else {

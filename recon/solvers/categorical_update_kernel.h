@@ -18,11 +18,10 @@
 
 namespace dxct::recon::detail {
 
-
 // out[j * m + c] = weight * per_voxel[j] for every channel c of a row.
 template <int M>
-DXCT_FORCE_INLINE void expand_per_voxel(const float* per_voxel, int64_t nx, int64_t m_runtime, float weight,
-                             float* out) {
+DXCT_FORCE_INLINE void expand_per_voxel(const float* per_voxel, int64_t nx, int64_t m_runtime,
+                                         float weight, float* out) {
   const int64_t m = M > 0 ? M : m_runtime;
   for (int64_t j = 0; j < nx; ++j) {
     const float w = weight * per_voxel[j];
@@ -75,15 +74,12 @@ DXCT_FORCE_INLINE void add_tv_row(const FusedUpdate& u, int64_t k, int64_t i, fl
   }
 }
 
-// One voxel row (fixed slice and row, all columns): the loops run along the
-// contiguous column index without integer divisions. M > 0 is the material
-// count known at compile time (the loops over materials unroll); M = 0 reads
-// it from the grid.
 // One optimizer step on z = delta / sigma for one voxel's offsets (in place),
 // with dL/ddelta = 2 s b dmu_hat/ddelta + weight delta / sigma^2.
 template <OptimizerKind Kind>
-DXCT_FORCE_INLINE void update_offsets(const FusedUpdate& u, int64_t idx, int64_t m, const float* th, float bi,
-                    double step_size, double sqrt_bias2) {
+DXCT_FORCE_INLINE void update_offsets(const FusedUpdate& u, int64_t idx, int64_t m,
+                                      const float* th, float bi, double step_size,
+                                      double sqrt_bias2) {
   const OptimizerSettings& o = u.offset_optimizer;
   float* delta = u.delta + idx * m;
   float* m1 = u.delta_moment1 + idx * m;
@@ -109,9 +105,14 @@ DXCT_FORCE_INLINE void update_offsets(const FusedUpdate& u, int64_t idx, int64_t
   }
 }
 
+// One voxel row (fixed slice and row, all columns): the loops run along the
+// contiguous column index without integer divisions. M > 0 is the material
+// count known at compile time (the loops over materials unroll); M = 0 reads
+// it from the grid. Compiled once per instruction set (vector_clones.h).
 template <OptimizerKind Kind, int M, bool Offsets>
-DXCT_VECTOR_CLONES void update_row(const FusedUpdate& u, int64_t k, int64_t i, double step_size, double sqrt_bias2,
-                double offset_step_size, double offset_sqrt_bias2) {
+DXCT_VECTOR_CLONES void update_row(const FusedUpdate& u, int64_t k, int64_t i, double step_size,
+                                   double sqrt_bias2, double offset_step_size,
+                                   double offset_sqrt_bias2) {
   const tv::Grid& s = u.grid;
   const int64_t m = M > 0 ? M : s.m, nx = s.nx;
   const OptimizerSettings& o = u.optimizer;
