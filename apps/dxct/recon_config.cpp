@@ -105,6 +105,7 @@ ReconConfig parse_recon_config(const json& j) {
                      .field("momentum", o.momentum)
                      .field("init_sirt_iterations", o.init_sirt_iterations)
                      .field("init_tvr_dart_iterations", o.init_tvr_dart_iterations)
+                     .field("init_tvr_dart_tv_factor", o.init_tvr_dart_tv_factor)
                      .field("seed", o.seed)
                      .choice("surrogate", o.surrogate, recon::parse_surrogate)
                      .choice("gradient", o.gradient, recon::parse_gradient)
@@ -217,6 +218,7 @@ json to_json(const ReconConfig& c) {
                 {"init", recon::to_string(o.init)},
                 {"init_sirt_iterations", o.init_sirt_iterations},
                 {"init_tvr_dart_iterations", o.init_tvr_dart_iterations},
+                {"init_tvr_dart_tv_factor", o.init_tvr_dart_tv_factor},
                 {"normalization", recon::to_string(o.normalization)},
                 {"seed", o.seed},
                 {"offsets",

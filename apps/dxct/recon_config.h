@@ -6,7 +6,8 @@
 //   "projector": "auto" | "ray" | "matrix" | "cuda",
 //   "categorical": { "iterations", "learning_rate", "tv_weight",
 //                    "tv_epsilon", "surrogate", "gradient", "simplex", "optimizer",
-//                    "momentum", "init", "init_sirt_iterations", "seed", "normalization",
+//                    "momentum", "init", "init_sirt_iterations", "init_tvr_dart_iterations",
+//                    "init_tvr_dart_tv_factor", "seed", "normalization",
 //                    "offsets": { "enabled", "weight", "sigma_per_mm",
 //                                 "sigma_fraction", "learning_rate" } },
 //                   (offsets: per-voxel attenuation offsets, docs/offsets.md)

@@ -111,6 +111,10 @@ void CategoricalOptions::validate() const {
   if (init_tvr_dart_iterations < 1) {
     throw std::invalid_argument("init_tvr_dart_iterations must be >= 1");
   }
+  if (!(init_tvr_dart_tv_factor >= 0) || !std::isfinite(init_tvr_dart_tv_factor)) {
+    throw std::invalid_argument("init_tvr_dart_tv_factor must be >= 0, got " +
+                                std::to_string(init_tvr_dart_tv_factor));
+  }
   if (!(momentum >= 0 && momentum < 1)) throw std::invalid_argument("momentum must be in [0, 1)");
   if (!offsets.enabled) return;
   if (!(offsets.weight > 0) || !std::isfinite(offsets.weight)) {
@@ -244,12 +248,12 @@ CategoricalSolver::CategoricalSolver(const Problem& problem, CategoricalOptions 
     sigma_ = options_.offsets.sigmas(problem_.mu_per_mm);
     delta_ = at::zeros({vol.voxel_count(), static_cast<int64_t>(problem_.mu_per_mm.size())}, at::kFloat);
   }
-  initialize();
+  if (initialize() == InitKind::tvr_dart) tv_weight_ *= options_.init_tvr_dart_tv_factor;
 }
 
 CategoricalSolver::~CategoricalSolver() = default;
 
-void CategoricalSolver::initialize() {
+InitKind CategoricalSolver::initialize() {
   const auto& vol = problem_.projector->volume();
   const int64_t n = vol.voxel_count();
   const int64_t m = static_cast<int64_t>(problem_.mu_per_mm.size());
@@ -276,6 +280,7 @@ void CategoricalSolver::initialize() {
   } else {
     set_theta(at::full({n, m}, 1.0 / static_cast<double>(m), at::kFloat));
   }
+  return init;
 }
 
 void CategoricalSolver::set_theta(const at::Tensor& theta) {

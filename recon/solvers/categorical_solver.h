@@ -141,6 +141,12 @@ struct CategoricalOptions {
   InitKind init = InitKind::sirt;
   int init_sirt_iterations = 50;
   int init_tvr_dart_iterations = 1000;  // L-BFGS iterations of the tvr-dart start
+  // tv_weight is multiplied by this when the run starts from TVR-DART: from
+  // the SIRT start the TV term must also pull the solution out of SIRT's
+  // streaks, which the TVR-DART start has already done, and a weaker prior
+  // then fits the data better (45 views over 120 / 90 degrees, seeds 1-4:
+  // 99.91 / 97.28% at 0.4, 98.95 / 96.86% at 1; README "Method and defaults").
+  double init_tvr_dart_tv_factor = 0.4;
   DataNormalization normalization = DataNormalization::range;
   uint64_t seed = 0;  // sample surrogate
   OffsetOptions offsets;
@@ -209,7 +215,9 @@ class CategoricalSolver {
   double label_residual() const;
 
  private:
-  void initialize();
+  // Sets Theta from the start options_.init names; returns the start taken
+  // (automatic resolved).
+  InitKind initialize();
   void reset_optimizer();
   bool fused_path() const;
   // The variants' path: separate tensor ops and torch::optim. Returns TV.

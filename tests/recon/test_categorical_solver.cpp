@@ -166,6 +166,34 @@ TEST(CategoricalSolver, TvrDartStartHelpsInLimitedAngleAndIsTheAutomatic2dStart)
   EXPECT_LT((tvr.theta.sum(1) - 1).abs().max().item<double>(), 1e-5);
 }
 
+// init_tvr_dart_tv_factor scales the TV weight after a TVR-DART start only.
+TEST(CategoricalSolver, TvrDartTvFactorAppliesOnlyAfterTheTvrDartStart) {
+  DiscScene s = small_scene(12);
+  // The loss the solver reports (data + effective weight * TV) is what the
+  // factor predicts after the TVR-DART start and does not move after SIRT's.
+  CategoricalOptions o;
+  o.iterations = 1;
+  o.init = InitKind::tvr_dart;
+  o.init_tvr_dart_iterations = 50;
+  for (double factor : {0.0, 0.4, 1.0}) {
+    o.init_tvr_dart_tv_factor = factor;
+    CategoricalSolver solver(s.problem, o);
+    const CategoricalResult r = solver.run();
+    CategoricalSolver again(s.problem, o);
+    const CategoricalStep step = again.step();
+    EXPECT_NEAR(r.loss_history.front(), step.data_loss + o.tv_weight * factor * step.tv,
+                1e-6 * (1 + std::abs(r.loss_history.front())));
+  }
+  o.init = InitKind::sirt;
+  o.init_tvr_dart_tv_factor = 0.0;
+  const CategoricalResult sirt_zero = CategoricalSolver(s.problem, o).run();
+  o.init_tvr_dart_tv_factor = 1.0;
+  const CategoricalResult sirt_one = CategoricalSolver(s.problem, o).run();
+  EXPECT_EQ(sirt_zero.loss_history, sirt_one.loss_history);
+  o.init_tvr_dart_tv_factor = -0.5;
+  EXPECT_THROW(o.validate(), std::invalid_argument);
+}
+
 TEST(CategoricalSolver, AutomaticStartIsSirtForFullAngle2d) {
   DiscScene s = small_scene(12);
   auto theta_after_start = [&](InitKind init) {
