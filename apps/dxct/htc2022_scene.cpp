@@ -79,8 +79,8 @@ Htc2022Scene parse_htc2022_scene(const json& j) {
   read_key(j, "", "beam_hardening", s.beam_hardening);
   read_key(j, "", "init", s.init);
   read_key(j, "", "init_fill", s.init_fill);
-  if (s.init != "sirt" && s.init != "support") {
-    throw std::invalid_argument("unknown scene init '" + s.init + "'; use one of: sirt, support");
+  if (s.init != "sirt" && s.init != "support" && s.init != "tvr-dart") {
+    throw std::invalid_argument("unknown scene init '" + s.init + "'; use one of: sirt, support, tvr-dart");
   }
   if (s.init == "support" && !s.support) {
     throw std::invalid_argument("scene init 'support' needs support.enabled");
@@ -180,6 +180,7 @@ Htc2022Run reconstruct_htc2022(const storage::Htc2022Sinogram& data, const std::
     const bool fill_support = scene.init == "support" && !mask.empty();
     if (fill_support) options.init = recon::InitKind::uniform;  // replaced below
     if (scene.init == "sirt") options.init = recon::InitKind::sirt;
+    if (scene.init == "tvr-dart") options.init = recon::InitKind::tvr_dart;
     recon::CategoricalSolver solver(problem, options);
     if (fill_support) {
       const int64_t m = static_cast<int64_t>(problem.mu_per_mm.size());

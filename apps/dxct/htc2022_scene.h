@@ -10,9 +10,11 @@
 //                "margin_mm": 0.5 }  to air (recon/priors/disc_support.h)
 //   "beam_hardening": true,        linearize tau with the materials file's
 //                                  polynomial (preprocessing/beam_hardening.h)
-//   "init": "sirt" | "support",    categorical start: the solver's own (SIRT,
-//   "init_fill": 0.5               per recon) or theta(last material) =
-//                                  init_fill inside the support, air outside
+//   "init": "sirt" | "support"     categorical start: SIRT's or TVR-DART's
+//           | "tvr-dart",          soft assignment (recon/solvers/
+//   "init_fill": 0.5               categorical_solver.h), or theta(last
+//                                  material) = init_fill inside the
+//                                  support, air outside
 // }
 // Every key is optional; unknown keys are refused.
 #pragma once

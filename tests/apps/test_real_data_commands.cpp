@@ -225,6 +225,11 @@ TEST_F(RealDataCommands, UnevenAnglesAndNegativeDepths) {
       EXPECT_NEAR(run.disc->radius_mm, 17.0 * data.effective_pixel_mm, 2 * data.effective_pixel_mm);
     }
   }
+  // The TVR-DART start works on the same uneven, partly negative data.
+  scene.init = "tvr-dart";
+  scene.recon.categorical.init_tvr_dart_iterations = 200;
+  const auto tvr = reconstruct_htc2022(data, all, storage::htc2022_builtin_materials(), scene, "categorical", kN);
+  EXPECT_GT(recon::matthews_correlation(tvr.labels, labels_), 0.8);
   EXPECT_EQ(arc_indices(angles, 30, 2), (std::vector<int64_t>{4, 5, 6}));
 }
 
@@ -237,6 +242,8 @@ TEST_F(RealDataCommands, SceneConfigShippedEqualsBuiltIn) {
   EXPECT_THROW(parse_htc2022_scene(nlohmann::json{{"support", {{"edge_tau", -1}}}}), std::invalid_argument);
   EXPECT_THROW(parse_htc2022_scene(nlohmann::json{{"recon", {{"categorical", {{"tv_weight", "x"}}}}}}),
                std::invalid_argument);
+  EXPECT_EQ(parse_htc2022_scene(nlohmann::json{{"init", "tvr-dart"}}).init, "tvr-dart");
+  EXPECT_THROW(parse_htc2022_scene(nlohmann::json{{"init", "disc"}}), std::invalid_argument);
 }
 
 }  // namespace
