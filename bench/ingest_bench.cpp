@@ -5,9 +5,11 @@
 // --pipeline the live pipeline is attached as in `dxct live` (dark/flat,
 // -log and refinement rounds of a 64^3 volume behind the store): it cannot
 // keep up with 1024^2 frames, and the frames it defers to the store are
-// counted.
+// counted. --bin B bins the views B x B for the refinement (the live
+// config's preprocessing.bin; 8 matches the 64^3 grid), the stored frames
+// stay 1024^2.
 //
-//   build/bench/dxct_ingest_bench [FRAMES] [FOLDER] [--pipeline]
+//   build/bench/dxct_ingest_bench [FRAMES] [FOLDER] [--pipeline] [--bin B]
 #include <algorithm>
 #include <atomic>
 #include <chrono>
@@ -29,6 +31,19 @@ int main(int argc, char** argv) {
   std::vector<std::string> args(argv + 1, argv + argc);
   const bool with_pipeline = std::find(args.begin(), args.end(), "--pipeline") != args.end();
   args.erase(std::remove(args.begin(), args.end(), "--pipeline"), args.end());
+  int bin = 1;
+  if (const auto it = std::find(args.begin(), args.end(), "--bin"); it != args.end()) {
+    if (it + 1 == args.end()) {
+      std::fprintf(stderr, "--bin needs a factor, e.g. --bin 8\n");
+      return 2;
+    }
+    bin = std::stoi(*(it + 1));
+    if (bin < 1) {
+      std::fprintf(stderr, "--bin must be >= 1, got %d\n", bin);
+      return 2;
+    }
+    args.erase(it, it + 2);
+  }
   const int frames = args.size() > 0 ? std::stoi(args[0]) : 200;
   const std::filesystem::path folder =
       args.size() > 1 ? std::filesystem::path(args[1])
@@ -66,6 +81,7 @@ int main(int argc, char** argv) {
 
   dxct::pipeline::LivePipelineOptions po;
   po.refiner.round_iterations = 5;
+  po.window.bin = bin;
   std::atomic<int> rounds{0};
   std::unique_ptr<dxct::pipeline::LivePipeline> pipeline;
   if (with_pipeline) {
@@ -82,8 +98,9 @@ int main(int argc, char** argv) {
   if (pipeline) {
     const auto st = pipeline->status();
     pipeline->stop();
-    std::printf("pipeline attached: %lld views prepared, %lld frames deferred to the store, %d rounds by the end\n",
-                static_cast<long long>(st.views_prepared), static_cast<long long>(st.frames_deferred), rounds.load());
+    std::printf("pipeline attached (views binned %dx%d): %lld views prepared, %lld frames deferred to the store, %d rounds by the end\n",
+                bin, bin, static_cast<long long>(st.views_prepared), static_cast<long long>(st.frames_deferred),
+                rounds.load());
   }
   const double mb = static_cast<double>(frames + 2) * n * n * 2 / 1e6;
   const bool complete = sink.projections_stored() == frames;
