@@ -140,7 +140,8 @@ ReconConfig parse_recon_config(const json& j) {
                      .field("huber_epsilon", t.huber_epsilon)
                      .field("iterations", t.iterations)
                      .field("sirt_start_iterations", t.sirt_start_iterations)
-                     .field("estimate_gray_levels", t.estimate_gray_levels);
+                     .field("estimate_gray_levels", t.estimate_gray_levels)
+                     .field("evaluations_per_iteration", t.evaluations_per_iteration);
                })
       .section("continuous_rounding", iterations_and_tv(c.continuous_rounding))
       .section("entropy_relaxation", iterations_and_tv(c.entropy_relaxation))
@@ -241,7 +242,8 @@ json to_json(const ReconConfig& c) {
                 {"huber_epsilon", c.tvr_dart.huber_epsilon},
                 {"iterations", c.tvr_dart.iterations},
                 {"sirt_start_iterations", c.tvr_dart.sirt_start_iterations},
-                {"estimate_gray_levels", c.tvr_dart.estimate_gray_levels}}},
+                {"estimate_gray_levels", c.tvr_dart.estimate_gray_levels},
+                {"evaluations_per_iteration", c.tvr_dart.evaluations_per_iteration}}},
               {"continuous_rounding", iterations_and_tv_json(c.continuous_rounding)},
               {"entropy_relaxation", iterations_and_tv_json(c.entropy_relaxation)},
               {"gumbel_softmax", iterations_and_tv_json(c.gumbel_softmax)},

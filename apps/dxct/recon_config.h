@@ -15,7 +15,7 @@
 //   "dart": { "sirt_start_iterations", "dart_iterations", "sirt_iterations",
 //             "free_probability", "smoothing", "seed" },
 //   "tvr_dart": { "sharpness", "tv_weight", "huber_epsilon", "iterations",
-//                 "sirt_start_iterations", "estimate_gray_levels" },
+//                 "sirt_start_iterations", "estimate_gray_levels", "evaluations_per_iteration" },
 //   "continuous_rounding" | "entropy_relaxation" | "gumbel_softmax" |
 //   "multilabeling": { "iterations", "tv_weight" },
 //   "live": { "round_iterations", "final_iterations", "round_seconds" },  (dxct live)

@@ -34,6 +34,11 @@ void TvrDartOptions::validate() const {
   for (double g : initial_gray_levels) {
     if (!std::isfinite(g)) fail("initial_gray_levels must be finite");
   }
+  if (!(evaluations_per_iteration == 0 || evaluations_per_iteration >= 1) ||
+      !std::isfinite(evaluations_per_iteration)) {
+    fail("evaluations_per_iteration must be 0 (no limit) or >= 1, got " +
+         std::to_string(evaluations_per_iteration));
+  }
 }
 
 namespace {
@@ -117,11 +122,25 @@ TvrDartResult reconstruct_tvr_dart(const Problem& problem, const TvrDartOptions&
       opt.zero_grad();
       at::Tensor loss = objective(u, gamma);
       loss.backward();
+      ++r.evaluations;
       last = loss.item<double>();
       return loss;
     };
     int stage_done = 0;
+    const int evaluations_before = r.evaluations;
+    const double budget = o.evaluations_per_iteration * iterations;
     while (stage_done < iterations) {
+      if (budget > 0) {
+        const double left = budget - (r.evaluations - evaluations_before);
+        if (left < 1) {
+          r.budget_reached = true;
+          break;
+        }
+        // Within a chunk L-BFGS stops at max_eval (checked after each
+        // iteration; one strong-Wolfe search takes at most 25 more).
+        auto& lbfgs = static_cast<torch::optim::LBFGSOptions&>(opt.param_groups()[0].options());
+        lbfgs.max_eval(static_cast<int64_t>(std::min<double>(kChunk * 25, left)));
+      }
       const at::Tensor u_keep = u.detach().clone(), g_keep = gamma.detach().clone();
       const int64_t before = lbfgs_iterations(opt);
       opt.step(closure);

@@ -59,6 +59,14 @@ struct TvrDartOptions {
   bool estimate_gray_levels = false;
   int estimation_iterations = 300;          // stage 1 L-BFGS iterations (joint u, g)
   std::vector<double> initial_gray_levels;  // 1/mm, label order; empty: mu_per_mm
+  // A stage stops after evaluations_per_iteration x its iterations objective
+  // evaluations (0: no limit). The strong-Wolfe line search takes about 1.2
+  // evaluations per iteration on the synthetic phantoms and on HTC2022's ta
+  // (181 views), but 5 on the test sinogram 01a, where 1000 iterations took
+  // 707 s instead of about 100; the budget keeps such data from stalling a
+  // run without binding on the others. Checked between L-BFGS iterations;
+  // one line search can go up to 25 evaluations past it.
+  double evaluations_per_iteration = 3.0;
   void validate() const;  // throws std::invalid_argument naming the option
 };
 
@@ -66,6 +74,8 @@ struct TvrDartResult {
   at::Tensor mu;       // [nz, ny, nx] float32, S(u) in 1/mm
   at::Tensor labels;   // [nz, ny, nx] uint8
   int iterations = 0;  // L-BFGS iterations, both stages
+  int evaluations = 0;  // objective and gradient evaluations, both stages
+  bool budget_reached = false;  // a stage stopped at its evaluation budget
   std::vector<double> gray_levels_per_mm;  // label order (estimated or given)
   std::vector<double> loss_history;        // objective after each chunk of iterations
   bool finite = true;  // false: the objective became NaN/inf (stopped)

@@ -119,6 +119,35 @@ TEST(TvrDart, HardCasesStayFinite) {
   }
 }
 
+// The evaluation budget stops a stage at evaluations_per_iteration x
+// iterations objective evaluations (plus at most one line search), and does
+// not bind where the line search is cheap.
+TEST(TvrDart, EvaluationBudgetBoundsTheWork) {
+  DiscScene s = make_disc_scene(golden_angles(25), 32, {0.0, 0.02, 0.04}, true);
+  TvrDartOptions o;
+  o.iterations = 200;
+  o.evaluations_per_iteration = 0;
+  const TvrDartResult free_run = reconstruct_tvr_dart(s.problem, o);
+  EXPECT_FALSE(free_run.budget_reached);
+  EXPECT_GT(free_run.evaluations, 0);
+  o.evaluations_per_iteration = 3;  // the default
+  const TvrDartResult roomy = reconstruct_tvr_dart(s.problem, o);
+  if (verbose()) std::cout << "evaluations: free " << free_run.evaluations << " budget 3: " << roomy.evaluations << "\n";
+  if (free_run.evaluations < 3 * o.iterations) {
+    EXPECT_FALSE(roomy.budget_reached);
+    EXPECT_EQ(roomy.evaluations, free_run.evaluations);
+    EXPECT_TRUE(at::equal(roomy.labels, free_run.labels));
+  }
+  o.evaluations_per_iteration = 1;
+  o.iterations = 400;
+  const TvrDartResult tight = reconstruct_tvr_dart(s.problem, o);
+  expect_sane(tight);
+  EXPECT_LE(tight.evaluations, 400 + 26);
+  if (tight.iterations < o.iterations) EXPECT_TRUE(tight.budget_reached);
+  o.evaluations_per_iteration = 0.5;
+  EXPECT_THROW(o.validate(), std::invalid_argument);
+}
+
 TEST(TvrDart, ProgressStopsEarly) {
   DiscScene s = make_disc_scene(golden_angles(10), 16, {0.0, 0.02, 0.04}, true);
   TvrDartOptions o;
