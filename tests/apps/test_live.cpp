@@ -98,7 +98,9 @@ TEST_F(Live, ReplayedIntensityScanIsRecordedRefinedAndReconstructed) {
   ReplayCommand replay;
   replay.scan = recorded;
   replay.to = server.endpoint();
-  replay.fps = 40;
+  // 24 frames over 1.2 s: rounds while the scan arrives even when the
+  // machine is busy (at 40 fps this failed once under a parallel ctest).
+  replay.fps = 20;
   EXPECT_NO_THROW(run_replay(replay));
   server.join();
 
