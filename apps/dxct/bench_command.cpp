@@ -1,4 +1,5 @@
 // dxct bench: the paper's comparisons at CPU scale (docs/bench.md).
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <functional>
@@ -216,6 +217,14 @@ void figure11(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& c
       for (int iterations : budgets->second) {
         ReconConfig cfg = config;
         set_method_iterations(cfg, m, iterations);
+        // The categorical start (TVR-DART here under "auto") gets half the
+        // budget, at most its configured count: a small budget is then a
+        // short run, start included (100 steps: 0.27 s and 79.99% on the
+        // quick scene, against 2.38 s with the full 1000-iteration start).
+        if (m == "categorical") {
+          cfg.categorical.init_tvr_dart_iterations =
+              std::max(1, std::min(cfg.categorical.init_tvr_dart_iterations, iterations / 2));
+        }
         table.add(run_one("fig11", s, built, m, named(m, cfg)));
       }
     }
