@@ -54,7 +54,7 @@ BenchPlan quick_or_full(bool quick) {
   p.views_2d = {15, 45};
   p.views_3d = {12, 24};
   p.fig11_views = 30;
-  p.fig11_budgets = {{"categorical", {100, 500, 2000}}, {"sirt", {20, 200, 1000}}, {"dart", {5, 20, 50}},
+  p.fig11_budgets = {{"categorical", {100, 300, 500, 2000}}, {"sirt", {20, 200, 1000}}, {"dart", {5, 20, 50}},
                      {"tvr-dart", {30, 300, 1000}}};
   p.size_fig4 = 64;
   p.views_fig4 = {10, 25};

@@ -16,7 +16,8 @@
 // changing one average voxel across the whole attenuation range. The total
 // objective is s sum_r w_r e_r^2 + f tv_weight TV(Theta), f =
 // tv_dimension_factor (1 in 2D, 0.2 in 3D, measured), so one tv_weight serves
-// 2D and 3D (total_variation.h).
+// 2D and 3D (total_variation.h); after the TVR-DART start the weight is
+// further multiplied by init_tvr_dart_tv_factor.
 //
 // Offsets (paper section 4.3, off by default; OffsetOptions): per voxel and
 // material an attenuation offset delta_ik (1/mm), so that material k at voxel
