@@ -181,6 +181,7 @@ TEST(CategoricalSolver, TvrDartTvFactorAppliesOnlyAfterTheTvrDartStart) {
     const CategoricalResult r = solver.run();
     CategoricalSolver again(s.problem, o);
     const CategoricalStep step = again.step();
+    ASSERT_GT(step.tv, 0.0);  // else the factor would not show in the loss
     EXPECT_NEAR(r.loss_history.front(), step.data_loss + o.tv_weight * factor * step.tv,
                 1e-6 * (1 + std::abs(r.loss_history.front())));
   }

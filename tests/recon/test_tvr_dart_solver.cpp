@@ -133,17 +133,19 @@ TEST(TvrDart, EvaluationBudgetBoundsTheWork) {
   o.evaluations_per_iteration = 3;  // the default
   const TvrDartResult roomy = reconstruct_tvr_dart(s.problem, o);
   if (verbose()) std::cout << "evaluations: free " << free_run.evaluations << " budget 3: " << roomy.evaluations << "\n";
-  if (free_run.evaluations < 3 * o.iterations) {
-    EXPECT_FALSE(roomy.budget_reached);
-    EXPECT_EQ(roomy.evaluations, free_run.evaluations);
-    EXPECT_TRUE(at::equal(roomy.labels, free_run.labels));
-  }
+  // Here the line search is cheap (229 evaluations for 200 iterations).
+  ASSERT_LT(free_run.evaluations, 3 * o.iterations);
+  EXPECT_FALSE(roomy.budget_reached);
+  EXPECT_EQ(roomy.evaluations, free_run.evaluations);
+  EXPECT_TRUE(at::equal(roomy.labels, free_run.labels));
   o.evaluations_per_iteration = 1;
   o.iterations = 400;
   const TvrDartResult tight = reconstruct_tvr_dart(s.problem, o);
   expect_sane(tight);
+  // 1 per iteration binds (402 evaluations after 257 iterations).
   EXPECT_LE(tight.evaluations, 400 + 26);
-  if (tight.iterations < o.iterations) EXPECT_TRUE(tight.budget_reached);
+  EXPECT_TRUE(tight.budget_reached);
+  EXPECT_LT(tight.iterations, o.iterations);
   o.evaluations_per_iteration = 0.5;
   EXPECT_THROW(o.validate(), std::invalid_argument);
 }
