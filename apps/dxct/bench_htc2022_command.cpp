@@ -133,6 +133,7 @@ void run_bench_htc2022(const BenchHtc2022Command& c) {
   }
   if (c.beam_hardening) scene.beam_hardening = *c.beam_hardening;
   if (c.support) scene.support = *c.support;
+  if (c.rim_mm) scene.support_rim_mm = *c.rim_mm;
   const storage::MaterialFile materials =
       c.materials ? storage::read_material_file(*c.materials) : storage::htc2022_builtin_materials();
   std::vector<double> arcs = c.arcs, starts = c.starts;

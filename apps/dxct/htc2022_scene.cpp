@@ -49,12 +49,27 @@ void refuse_unknown(const json& object, const char* where, std::initializer_list
   }
 }
 
+// The solver's fixed labels for a solid rim: the last material on the
+// support's voxels that lie outside the outline shrunk by rim_mm, -1 (free)
+// elsewhere (outside the support the masked projector already ignores them).
+at::Tensor rim_labels(const recon::VolumeGeometry& volume, const recon::DiscFit& disc, double rim_mm,
+                      const std::vector<uint8_t>& support, int materials) {
+  const std::vector<uint8_t> inner = recon::disc_mask(volume, disc, -rim_mm);
+  at::Tensor out = at::full({static_cast<int64_t>(support.size())}, -1, at::kLong);
+  int64_t* o = out.data_ptr<int64_t>();
+  for (size_t i = 0; i < support.size(); ++i) {
+    if (support[i] && !inner[i]) o[i] = materials - 1;
+  }
+  return out;
+}
+
 }  // namespace
 
 ReconConfig htc2022_recon_defaults() {
   ReconConfig c;
   c.categorical.iterations = 300;
   c.categorical.tv_weight = 4.0;
+  c.categorical.tv_epsilon = 0.01;
   c.categorical.learning_rate = 0.2;
   return c;
 }
@@ -69,10 +84,14 @@ Htc2022Scene parse_htc2022_scene(const json& j) {
   if (j.contains("support")) {
     const json& p = j["support"];
     if (!p.is_object()) throw std::invalid_argument("scene key 'support' must be an object");
-    refuse_unknown(p, "support.", {"enabled", "edge_tau", "margin_mm"});
+    refuse_unknown(p, "support.", {"enabled", "edge_tau", "margin_mm", "rim_mm"});
     read_key(p, "support.", "enabled", s.support);
     read_key(p, "support.", "edge_tau", s.disc.edge_tau);
     read_key(p, "support.", "margin_mm", s.support_margin_mm);
+    read_key(p, "support.", "rim_mm", s.support_rim_mm);
+    if (!(s.support_rim_mm >= 0 && std::isfinite(s.support_rim_mm))) {
+      throw std::invalid_argument("support.rim_mm must be >= 0 (0: no rim)");
+    }
     if (!(s.disc.edge_tau > 0)) throw std::invalid_argument("support.edge_tau must be > 0");
     if (!std::isfinite(s.support_margin_mm)) throw std::invalid_argument("support.margin_mm must be finite");
   }
@@ -106,7 +125,10 @@ Htc2022Scene load_htc2022_scene(const std::filesystem::path& path) {
 json to_json(const Htc2022Scene& s) {
   return json{{"recon", to_json(s.recon)},
               {"support",
-               {{"enabled", s.support}, {"edge_tau", s.disc.edge_tau}, {"margin_mm", s.support_margin_mm}}},
+               {{"enabled", s.support},
+                {"edge_tau", s.disc.edge_tau},
+                {"margin_mm", s.support_margin_mm},
+                {"rim_mm", s.support_rim_mm}}},
               {"beam_hardening", s.beam_hardening},
               {"init", s.init},
               {"init_fill", s.init_fill}};
@@ -191,6 +213,10 @@ Htc2022Run reconstruct_htc2022(const storage::Htc2022Sinogram& data, const std::
       theta.index_put_({inside, 0}, static_cast<float>(1.0 - scene.init_fill));
       theta.index_put_({inside, m - 1}, static_cast<float>(scene.init_fill));
       solver.set_theta(theta);
+    }
+    if (!mask.empty() && scene.support_rim_mm > 0) {
+      solver.set_fixed_labels(rim_labels(full.volume, *run.disc, scene.support_rim_mm, mask,
+                                         static_cast<int>(problem.mu_per_mm.size())));
     }
     const auto r = solver.run();
     if (!r.finite) throw std::runtime_error("the categorical solver diverged (NaN/inf)");

@@ -7,7 +7,10 @@
 //                                  keys left out: configs/default.json's
 //   "support": { "enabled": true,  fit the disc outline to the data and fix
 //                "edge_tau": 0.05, the voxels outside it (plus margin_mm)
-//                "margin_mm": 0.5 }  to air (recon/priors/disc_support.h)
+//                "margin_mm": 0.5,   to air (recon/priors/disc_support.h);
+//                "rim_mm": 2.0 }   a solid rim: the categorical solver
+//                                  fixes the voxels within rim_mm inside
+//                                  the outline to acrylic (0: no rim)
 //   "beam_hardening": true,        linearize tau with the materials file's
 //                                  polynomial (preprocessing/beam_hardening.h)
 //   "init": "sirt" | "support"     categorical start: SIRT's or TVR-DART's
@@ -42,6 +45,10 @@ struct Htc2022Scene {
   bool support = true;
   recon::DiscFitOptions disc;
   double support_margin_mm = 0.0;
+  // A solid rim: the categorical solver fixes the voxels within rim_mm inside
+  // the fitted outline (out to its margin) to the last (densest) material;
+  // 0: off.
+  double support_rim_mm = 2.0;
   bool beam_hardening = true;
   std::string init = "support";  // or "sirt"
   double init_fill = 1.0;

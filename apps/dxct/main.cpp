@@ -153,6 +153,8 @@ int main(int argc, char** argv) {
   bench_htc2022->add_option("--iterations", bench_htc.iterations, "iterations (overrides the scene)");
   bench_htc2022->add_option("--beam-hardening", bench_htc.beam_hardening, "true/false (overrides the scene)");
   bench_htc2022->add_option("--support", bench_htc.support, "true/false (overrides the scene)");
+  bench_htc2022->add_option("--rim-mm", bench_htc.rim_mm, "solid rim width in mm, 0: none (overrides the scene)")
+      ->check(CLI::NonNegativeNumber);
 
   BenchCommand bench_cmd;
   auto* bench = app.add_subcommand("bench", "the paper's comparisons on simulated scenes (docs/bench.md)");

@@ -92,6 +92,7 @@ struct BenchHtc2022Command {
   std::optional<int> iterations;
   std::optional<bool> beam_hardening;  // overrides the scene
   std::optional<bool> support;         // overrides the scene
+  std::optional<double> rim_mm;        // overrides the scene's support.rim_mm
 };
 void run_bench_htc2022(const BenchHtc2022Command& command);
 

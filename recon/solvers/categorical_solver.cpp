@@ -294,7 +294,40 @@ void CategoricalSolver::set_theta(const at::Tensor& theta) {
   project_rows_to_simplex_(theta_);
   mu_hat_ = at::matmul(theta_, mu_).contiguous();
   if (delta_.defined()) mu_hat_.add_((theta_ * delta_).sum(1));
+  apply_fixed();
   reset_optimizer();
+}
+
+void CategoricalSolver::set_fixed_labels(const at::Tensor& labels) {
+  if (!labels.defined()) {
+    fixed_index_ = fixed_theta_ = fixed_mu_ = at::Tensor();
+    return;
+  }
+  const int64_t n = problem_.projector->volume().voxel_count();
+  const int64_t m = static_cast<int64_t>(problem_.mu_per_mm.size());
+  const at::Tensor l = labels.to(at::kLong).reshape({-1}).contiguous();
+  if (l.numel() != n) {
+    throw std::invalid_argument("fixed labels: one per voxel expected (" + std::to_string(n) +
+                                "), got " + std::to_string(l.numel()));
+  }
+  if (l.numel() > 0 && (l.min().item<int64_t>() < -1 || l.max().item<int64_t>() >= m)) {
+    throw std::invalid_argument("fixed labels must be -1 (free) or a material index 0.." +
+                                std::to_string(m - 1));
+  }
+  const at::Tensor fixed = l.ge(0);
+  fixed_index_ = at::nonzero(fixed).reshape({-1}).contiguous();
+  const at::Tensor material = l.index_select(0, fixed_index_);
+  fixed_theta_ = at::one_hot(material, m).to(at::kFloat).contiguous();
+  fixed_mu_ = mu_.index_select(0, material).contiguous();
+  apply_fixed();
+}
+
+void CategoricalSolver::apply_fixed() {
+  if (!fixed_index_.defined() || fixed_index_.numel() == 0) return;
+  theta_.index_copy_(0, fixed_index_, fixed_theta_);
+  at::Tensor mu = fixed_mu_;
+  if (delta_.defined()) mu = mu + (fixed_theta_ * delta_.index_select(0, fixed_index_)).sum(1);
+  mu_hat_.index_copy_(0, fixed_index_, mu);
 }
 
 void CategoricalSolver::reset_optimizer() {
@@ -373,6 +406,10 @@ double CategoricalSolver::general_update(const at::Tensor& mu_hat, const at::Ten
     theta_ = p.clone();
   }
   mu_hat_ = at::matmul(theta_, mu_).contiguous();
+  apply_fixed();
+  if (fixed_index_.defined() && options_.simplex != SimplexMethod::softmax) {
+    param_.detach().index_copy_(0, fixed_index_, fixed_theta_);
+  }
   return tv;
 }
 
@@ -457,6 +494,7 @@ CategoricalStep CategoricalSolver::step() {
   fused_categorical_update(u);
   std::swap(theta_, theta_next_);
   std::swap(mu_hat_, mu_hat_next_);
+  apply_fixed();
   ++step_count_;
   return out;
 }

@@ -204,6 +204,13 @@ class CategoricalSolver {
 
   // Warm start from a given Theta ([N, m]); otherwise init per options.
   void set_theta(const at::Tensor& theta);
+  // Voxels whose material is known (a scene's prior: air outside an object's
+  // support, a solid rim): labels [N] int64, -1 for a free voxel, else the
+  // material index. Fixed voxels hold the one-hot Theta of their material
+  // from now on (every step puts them back), so they enter the forward
+  // projection and the TV term with their known value. An undefined tensor
+  // frees every voxel. Throws std::invalid_argument on a wrong size or index.
+  void set_fixed_labels(const at::Tensor& labels);
   CategoricalStep step();
   CategoricalResult run(const ProgressCallback& progress = {});
 
@@ -224,6 +231,8 @@ class CategoricalSolver {
   // The variants' path: separate tensor ops and torch::optim. Returns TV.
   double general_update(const at::Tensor& mu_hat, const at::Tensor& b, double residual);
   at::Tensor surrogate_values();
+  // Puts the fixed voxels (set_fixed_labels) back to their one-hot rows.
+  void apply_fixed();
 
   Problem problem_;
   CategoricalOptions options_;
@@ -238,6 +247,8 @@ class CategoricalSolver {
   // each voxel's surrogate value came from (mode, sample) for the fused update.
   at::Tensor delta_, delta_moment1_, delta_moment2_, surrogate_index_;
   std::vector<double> sigma_;
+  // Fixed voxels: their indices [F] int64, one-hot rows [F, m] and mu [F].
+  at::Tensor fixed_index_, fixed_theta_, fixed_mu_;
   int64_t offset_steps_ = 0;
   int64_t optimizer_steps_ = 0;
   std::vector<float> inv_norm_;  // TV cache, rebuilt every step

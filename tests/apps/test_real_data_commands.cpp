@@ -5,6 +5,7 @@
 // column-major as MATLAB does; plus negative optical depths and unevenly
 // spaced angles.
 #include <cmath>
+#include <cstdio>
 #include <cstdlib>
 #include <fstream>
 #include <sstream>
@@ -172,6 +173,7 @@ TEST_F(RealDataCommands, BenchScoresTrainingArcsAndTestObjects) {
   b.starts = {0, 180};
   b.iterations = 150;
   b.beam_hardening = false;  // the synthetic beam is monochromatic
+  b.rim_mm = 0.0;            // the small phantom's slot comes within 3 pixels of its edge
   run_bench_htc2022(b);
   std::ifstream csv(b.out / "results.csv");
   std::string header, line;
@@ -215,6 +217,7 @@ TEST_F(RealDataCommands, UnevenAnglesAndNegativeDepths) {
   Htc2022Scene scene;
   scene.recon.categorical.iterations = 100;
   scene.beam_hardening = false;
+  scene.support_rim_mm = 0.0;  // the small phantom's slot comes within 3 pixels of its edge
   for (const std::string method : {"categorical", "sirt", "fbp"}) {
     const auto run = reconstruct_htc2022(data, all, storage::htc2022_builtin_materials(), scene, method, kN);
     ASSERT_EQ(run.labels.size(), labels_.size());
@@ -231,6 +234,46 @@ TEST_F(RealDataCommands, UnevenAnglesAndNegativeDepths) {
   const auto tvr = reconstruct_htc2022(data, all, storage::htc2022_builtin_materials(), scene, "categorical", kN);
   EXPECT_GT(recon::matthews_correlation(tvr.labels, labels_), 0.8);
   EXPECT_EQ(arc_indices(angles, 30, 2), (std::vector<int64_t>{4, 5, 6}));
+}
+
+// A solid rim (support.rim_mm): the categorical run keeps a band inside the
+// fitted outline acrylic, and on 30 degrees of data from an air start it
+// helps.
+TEST_F(RealDataCommands, SolidRimIsKeptAcrylic) {
+  HtcMat m = HtcMat::valid(static_cast<int64_t>(full_angles_.size()), kDet, full_angles_);
+  m.top["sinogram"] = test_support::MatValue::matrix(full_angles_.size(), kDet,
+                                                     render(m, full_angles_, labels_, -0.004));
+  m.write(dir_ / "rim.mat");
+  const auto data = storage::read_htc2022_sinogram(dir_ / "rim.mat");
+  const std::vector<int64_t> arc = arc_indices(data.angles_deg, 0, 30);
+  Htc2022Scene scene;
+  scene.recon.categorical.iterations = 150;
+  scene.beam_hardening = false;
+  scene.init_fill = 0.0;  // start from air: the rim must come from the prior
+  scene.support_rim_mm = 0.0;
+  const auto plain = reconstruct_htc2022(data, arc, storage::htc2022_builtin_materials(), scene, "categorical", kN);
+  const double px = data.effective_pixel_mm;
+  scene.support_rim_mm = 2.5 * px;
+  const auto rim = reconstruct_htc2022(data, arc, storage::htc2022_builtin_materials(), scene, "categorical", kN);
+  ASSERT_TRUE(rim.disc.has_value());
+  int64_t band = 0;
+  for (int64_t i = 0; i < kN; ++i) {
+    for (int64_t j = 0; j < kN; ++j) {
+      const double x = (j - (kN - 1) / 2.0) * px - rim.disc->cx_mm, y = ((kN - 1) / 2.0 - i) * px - rim.disc->cy_mm;
+      const double depth = rim.disc->radius_mm - std::hypot(x, y);
+      if (depth > 0.05 * px && depth < scene.support_rim_mm - 0.05 * px) {
+        ++band;
+        EXPECT_EQ(rim.labels[i * kN + j], 1) << "voxel " << i << ", " << j << " on the rim";
+      }
+    }
+  }
+  EXPECT_GT(band, 100);
+  const double mcc_plain = recon::matthews_correlation(plain.labels, labels_);
+  const double mcc_rim = recon::matthews_correlation(rim.labels, labels_);
+  std::printf("30 degrees: MCC %.4f without the rim, %.4f with it\n", mcc_plain, mcc_rim);
+  EXPECT_GT(mcc_rim, mcc_plain + 0.02);  // measured: 0.840 -> 0.888
+  EXPECT_THROW(parse_htc2022_scene(nlohmann::json{{"support", {{"rim_mm", -1}}}}), std::invalid_argument);
+  EXPECT_DOUBLE_EQ(parse_htc2022_scene(nlohmann::json{{"support", {{"rim_mm", 1.5}}}}).support_rim_mm, 1.5);
 }
 
 TEST_F(RealDataCommands, SceneConfigShippedEqualsBuiltIn) {

@@ -226,6 +226,42 @@ TEST(CategoricalSolver, AutomaticStartIsSirtIn3d) {
   EXPECT_TRUE(at::equal(theta_after_start(InitKind::automatic), theta_after_start(InitKind::sirt)));
 }
 
+// Known voxels (a scene's prior): they keep their material on the fused and
+// the general update path, and what they tell the data term carries over to
+// the free voxels (3 views over 90 degrees alone do not determine the disc).
+TEST(CategoricalSolver, FixedVoxelsKeepTheirMaterialAndInformTheFreeOnes) {
+  DiscScene s = test_scenes::make_disc_scene(test_scenes::arc_angles(3, 90.0), 32);
+  const int64_t n = s.truth.numel();
+  const at::Tensor every_other_row = (at::arange(n, at::kLong).div(32, "floor") % 2).eq(0);
+  const at::Tensor fixed = at::where(every_other_row, s.truth, at::full_like(s.truth, -1));
+  auto free_accuracy = [&](const at::Tensor& labels) {
+    const at::Tensor l = labels.reshape({-1}).to(at::kLong);
+    return l.eq(s.truth).logical_and(every_other_row.logical_not()).sum().item<double>() /
+           every_other_row.logical_not().sum().item<double>();
+  };
+  for (const GradientKind gradient : {GradientKind::ideal, GradientKind::surrogate}) {
+    CategoricalOptions o;  // ideal: the fused update; surrogate: the general path
+    o.iterations = 300;
+    o.gradient = gradient;
+    const auto unfixed = CategoricalSolver(s.problem, o).run();
+    CategoricalSolver solver(s.problem, o);
+    solver.set_fixed_labels(fixed);
+    const auto r = solver.run();
+    ASSERT_TRUE(r.finite);
+    const at::Tensor rows = at::nonzero(every_other_row).reshape({-1});
+    const at::Tensor one_hot = at::one_hot(s.truth.index_select(0, rows), 3).to(at::kFloat);
+    EXPECT_TRUE(at::equal(r.theta.index_select(0, rows), one_hot)) << to_string(gradient);
+    EXPECT_GT(free_accuracy(r.labels), free_accuracy(unfixed.labels) + 0.02) << to_string(gradient);
+    if (gradient == GradientKind::ideal) EXPECT_GT(free_accuracy(r.labels), 0.99);
+    std::printf("%s: free voxels %.4f fixed, %.4f unfixed\n", to_string(gradient).c_str(), free_accuracy(r.labels), free_accuracy(unfixed.labels));
+  }
+  CategoricalSolver solver(s.problem, {});
+  EXPECT_THROW(solver.set_fixed_labels(at::full({n - 1}, -1, at::kLong)), std::invalid_argument);
+  EXPECT_THROW(solver.set_fixed_labels(at::full({n}, 3, at::kLong)), std::invalid_argument);
+  EXPECT_THROW(solver.set_fixed_labels(at::full({n}, -2, at::kLong)), std::invalid_argument);
+  solver.set_fixed_labels(at::Tensor());  // frees every voxel again
+}
+
 TEST(CategoricalSolver, SurvivesMaskedRaysAndEmptyRays) {
   DiscScene s = small_scene(5);
   const int64_t rays = s.projector->geometry().ray_count();
