@@ -260,7 +260,7 @@ InitKind CategoricalSolver::initialize() {
   InitKind init = options_.init;
   if (init == InitKind::automatic) {
     const bool limited_angle = largest_view_gap_rad(problem_.projector->geometry()) > kLimitedAngleGapRad;
-    init = vol.nz == 1 && limited_angle ? InitKind::tvr_dart : InitKind::sirt;
+    init = limited_angle ? InitKind::tvr_dart : InitKind::sirt;
   }
   if ((init == InitKind::sirt && options_.init_sirt_iterations > 0) || init == InitKind::tvr_dart) {
     at::Tensor x;

@@ -66,12 +66,12 @@ enum class GradientKind { ideal, surrogate };
 enum class OptimizerKind { adam, sgd, momentum };
 // The start: a soft assignment from SIRT (init_sirt_iterations), uniform,
 // or from TVR-DART's soft segmentation (init_tvr_dart_iterations L-BFGS
-// iterations); automatic = tvr_dart for 2D limited-angle data (the largest
-// gap between view directions, modulo 180 degrees, above
-// kLimitedAngleGapRad), sirt otherwise: from the SIRT start the method stops
-// in a local minimum in limited angle, while on full-angle real data (the
-// gel phantom) the TVR-DART start does worse, and in 3D the matrix-free
-// TVR-DART costs more than the whole categorical run (README "Method and
+// iterations); automatic = tvr_dart for limited-angle data, 2D and 3D (the
+// largest gap between the views' in-plane directions, modulo 180 degrees,
+// above kLimitedAngleGapRad), sirt otherwise: from the SIRT start the method
+// stops in a local minimum in limited angle (in 3D too, where the TVR-DART
+// start makes a run about 4x slower), while on full-angle real data (the
+// gel phantom) the TVR-DART start does worse (README "Method and
 // defaults").
 enum class InitKind { sirt, uniform, tvr_dart, automatic };
 constexpr double kLimitedAngleGapRad = 40.0 * M_PI / 180.0;

@@ -205,25 +205,36 @@ TEST(CategoricalSolver, AutomaticStartIsSirtForFullAngle2d) {
   EXPECT_TRUE(at::equal(theta_after_start(InitKind::automatic), theta_after_start(InitKind::sirt)));
 }
 
-TEST(CategoricalSolver, AutomaticStartIsSirtIn3d) {
-  CircularGeometry c;
-  c.type = GeometryType::parallel3d;
-  c.cols = c.rows = 16;
-  c.angles_rad = test_scenes::golden_angles(6);
-  VolumeGeometry v;
-  v.nz = v.ny = v.nx = 10;
-  CpuRayProjector a(expand(c), v);
-  Problem p;
-  p.projector = &a;
-  p.tau = a.forward(at::full({10, 10, 10}, 0.01f)).reshape({-1});
-  p.weights = at::ones_like(p.tau);
-  p.mu_per_mm = {0.0, 0.01, 0.02};
-  auto theta_after_start = [&](InitKind init) {
-    CategoricalOptions o;
-    o.init = init;
-    return CategoricalSolver(p, o).theta().clone();
-  };
-  EXPECT_TRUE(at::equal(theta_after_start(InitKind::automatic), theta_after_start(InitKind::sirt)));
+// In 3D as in 2D: SIRT for views all around, TVR-DART for a limited arc.
+TEST(CategoricalSolver, AutomaticStartIn3dIsSirtForFullAngleAndTvrDartForLimitedAngle) {
+  for (const bool limited : {false, true}) {
+    CircularGeometry c;
+    c.type = GeometryType::parallel3d;
+    c.cols = c.rows = 16;
+    c.angles_rad = limited ? test_scenes::arc_angles(12, 90.0) : test_scenes::golden_angles(12);
+    VolumeGeometry v;
+    v.nz = v.ny = v.nx = 10;
+    CpuRayProjector a(expand(c), v);
+    Problem p;
+    p.projector = &a;
+    // A block of material 2 in material 1.
+    at::Tensor x = at::full({10, 10, 10}, 0.01f);
+    x.slice(0, 3, 7).slice(1, 2, 6).slice(2, 4, 9).fill_(0.02f);
+    p.tau = a.forward(x).reshape({-1});
+    p.weights = at::ones_like(p.tau);
+    p.mu_per_mm = {0.0, 0.01, 0.02};
+    auto theta_after_start = [&](InitKind init) {
+      CategoricalOptions o;
+      o.init = init;
+      o.init_tvr_dart_iterations = 50;
+      return CategoricalSolver(p, o).theta().clone();
+    };
+    const at::Tensor automatic = theta_after_start(InitKind::automatic);
+    const InitKind expected = limited ? InitKind::tvr_dart : InitKind::sirt;
+    const InitKind other = limited ? InitKind::sirt : InitKind::tvr_dart;
+    EXPECT_TRUE(at::equal(automatic, theta_after_start(expected))) << (limited ? "90 degrees" : "360 degrees");
+    EXPECT_FALSE(at::equal(automatic, theta_after_start(other))) << (limited ? "90 degrees" : "360 degrees");
+  }
 }
 
 // Known voxels (a scene's prior): they keep their material on the fused and
