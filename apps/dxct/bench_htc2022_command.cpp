@@ -11,6 +11,7 @@
 #include <spdlog/spdlog.h>
 
 #include "apps/dxct/htc2022_scene.h"
+#include "apps/dxct/outputs.h"
 #include "apps/dxct/real_data_commands.h"
 #include "recon/metrics/mcc.h"
 #include "recon/metrics/metrics.h"
@@ -283,6 +284,66 @@ void run_bench_htc2022(const BenchHtc2022Command& c) {
   storage::write_text_atomic(c.out / "results.md", md.str());
   storage::write_text_atomic(c.out / "scene.json", to_json(scene).dump(2) + "\n");
   spdlog::info("wrote {} runs to {}", rows.size(), (c.out / "results.csv").string());
+}
+
+void run_reconstruct_htc2022(const ReconstructHtc2022Command& c) {
+  const Htc2022Scene scene = c.scene ? load_htc2022_scene(*c.scene) : Htc2022Scene{};
+  const storage::MaterialFile materials =
+      c.materials ? storage::read_material_file(*c.materials) : storage::htc2022_builtin_materials();
+  if (c.volume_size < 16) throw std::invalid_argument("--volume must be at least 16");
+  const storage::Htc2022Sinogram data = storage::read_htc2022_sinogram(c.input);
+  std::optional<storage::LabelImage> truth;
+  if (!c.no_truth) {
+    const std::optional<fs::path> seg = c.truth ? c.truth : storage::find_htc2022_segmentation(c.input);
+    if (c.truth && !fs::exists(*c.truth)) {
+      throw std::invalid_argument("segmentation '" + c.truth->string() + "' does not exist");
+    }
+    if (seg && fs::exists(*seg)) {
+      truth = storage::read_mat_labels(*seg);
+      if (truth->ny != c.volume_size || truth->nx != c.volume_size) {
+        throw std::invalid_argument("segmentation '" + seg->string() + "' is " + std::to_string(truth->ny) +
+                                    " x " + std::to_string(truth->nx) + ", the grid " +
+                                    std::to_string(c.volume_size) + "^2; pass --volume " +
+                                    std::to_string(truth->ny) + " or --no-truth");
+      }
+    }
+  }
+  std::vector<int64_t> all(static_cast<size_t>(data.angles));
+  for (int64_t i = 0; i < data.angles; ++i) all[static_cast<size_t>(i)] = i;
+  const Htc2022Run run = reconstruct_htc2022(data, all, materials, scene, c.method, c.volume_size);
+
+  fs::create_directories(c.out);
+  recon::VolumeGeometry volume;
+  volume.ny = volume.nx = c.volume_size;
+  volume.nz = 1;
+  volume.vx_mm = volume.vy_mm = volume.vz_mm = data.effective_pixel_mm;
+  write_labels_tiff(c.out / "labels.tif", run.labels, volume);
+  write_label_previews(c.out, run.labels, volume, static_cast<int>(materials.materials.size()));
+  const auto [lo, hi] = std::minmax_element(data.angles_deg.begin(), data.angles_deg.end());
+  nlohmann::json summary{{"input", c.input.string()},
+                         {"method", c.method},
+                         {"views", data.angles},
+                         {"first_angle_deg", *lo},
+                         {"last_angle_deg", *hi},
+                         {"grid", c.volume_size},
+                         {"seconds", run.seconds},
+                         {"iterations", run.iterations},
+                         {"scene", to_json(scene)}};
+  if (run.disc) {
+    summary["disc"] = {{"cx_mm", run.disc->cx_mm}, {"cy_mm", run.disc->cy_mm}, {"radius_mm", run.disc->radius_mm}};
+  }
+  if (truth) {
+    const double mcc = recon::matthews_correlation(run.labels, truth->labels);
+    summary["mcc"] = mcc;
+    summary["accuracy"] = recon::score_segmentation(run.labels, truth->labels, 256).accuracy;
+    write_png(c.out / "comparison.png", comparison_image(run.labels, truth->labels, c.volume_size));
+    spdlog::info("{}: {} views ({}-{} deg), MCC {:.4f} against the official segmentation, {:.1f} s",
+                 c.input.filename().string(), data.angles, *lo, *hi, mcc, run.seconds);
+  } else {
+    spdlog::info("{}: {} views ({}-{} deg) segmented in {:.1f} s (no segmentation to score against)",
+                 c.input.filename().string(), data.angles, *lo, *hi, run.seconds);
+  }
+  storage::write_text_atomic(c.out / "summary.json", summary.dump(2) + "\n");
 }
 
 }  // namespace dxct::apps

@@ -156,6 +156,19 @@ int main(int argc, char** argv) {
   bench_htc2022->add_option("--rim-mm", bench_htc.rim_mm, "solid rim width in mm, 0: none (overrides the scene)")
       ->check(CLI::NonNegativeNumber);
 
+  ReconstructHtc2022Command recon_htc;
+  auto* reconstruct_htc2022 =
+      app.add_subcommand("reconstruct-htc2022", "segment one HTC2022 sinogram with the HTC2022 scene");
+  reconstruct_htc2022->add_option("file", recon_htc.input, "htc2022_*_limited.mat or *_full.mat")->required();
+  reconstruct_htc2022->add_option("--out", recon_htc.out, "output folder (labels.tif, labels.png, summary.json)")
+      ->required();
+  reconstruct_htc2022->add_option("--scene", recon_htc.scene, "scene config (default: built in = configs/htc2022.json)");
+  reconstruct_htc2022->add_option("--materials", recon_htc.materials, "materials JSON (default: built in)");
+  reconstruct_htc2022->add_option("--truth", recon_htc.truth, "segmentation .mat to score (default: found by name)");
+  reconstruct_htc2022->add_flag("--no-truth", recon_htc.no_truth, "do not look for a segmentation");
+  reconstruct_htc2022->add_option("--method", recon_htc.method, "categorical (default), sirt, dart, fbp");
+  reconstruct_htc2022->add_option("--volume", recon_htc.volume_size, "grid size (default 512, the official grid)");
+
   BenchCommand bench_cmd;
   auto* bench = app.add_subcommand("bench", "the paper's comparisons on simulated scenes (docs/bench.md)");
   bench->add_option("--out", bench_cmd.out, "output folder (results.csv, results.md, PNG plots)")->required();
@@ -207,6 +220,7 @@ int main(int argc, char** argv) {
       run_bench(bench_cmd);
     }
     if (*import_htc2022) run_import_htc2022(import_htc);
+    if (*reconstruct_htc2022) run_reconstruct_htc2022(recon_htc);
     if (*import_nexus) run_import_nexus(import_nx);
     if (*calibrate_image) run_calibrate_image(calibrate_image_cmd);
     if (*montage) run_montage(montage_cmd);

@@ -96,4 +96,22 @@ struct BenchHtc2022Command {
 };
 void run_bench_htc2022(const BenchHtc2022Command& command);
 
+// dxct reconstruct-htc2022 FILE.mat --out DIR: segments one challenge
+// sinogram (every view in the file, e.g. a CtDataLimited arc) with the
+// HTC2022 scene, as a challenge entry would: DIR/labels.tif (uint8, 0 air,
+// 1 acrylic, pixel-aligned with the official segmentations), labels.png,
+// summary.json; with a segmentation (--truth, or found next to the file by
+// the challenge's names) also its MCC and DIR/comparison.png.
+struct ReconstructHtc2022Command {
+  std::filesystem::path input;
+  std::filesystem::path out;
+  std::optional<std::filesystem::path> scene;      // default: built in (= configs/htc2022.json)
+  std::optional<std::filesystem::path> materials;  // default: built in
+  std::optional<std::filesystem::path> truth;      // default: found by name
+  bool no_truth = false;
+  std::string method = "categorical";
+  int64_t volume_size = 512;
+};
+void run_reconstruct_htc2022(const ReconstructHtc2022Command& command);
+
 }  // namespace dxct::apps

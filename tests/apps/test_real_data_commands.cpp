@@ -20,6 +20,7 @@
 #include "recon/metrics/mcc.h"
 #include "recon/projector/projector.h"
 #include "storage/scan_folder.h"
+#include "storage/tiff_io.h"
 #include "tests/support/htc2022_mat_writer.h"
 #include "tests/support/temp_dir_test.h"
 
@@ -274,6 +275,44 @@ TEST_F(RealDataCommands, SolidRimIsKeptAcrylic) {
   EXPECT_GT(mcc_rim, mcc_plain + 0.02);  // measured: 0.840 -> 0.888
   EXPECT_THROW(parse_htc2022_scene(nlohmann::json{{"support", {{"rim_mm", -1}}}}), std::invalid_argument);
   EXPECT_DOUBLE_EQ(parse_htc2022_scene(nlohmann::json{{"support", {{"rim_mm", 1.5}}}}).support_rim_mm, 1.5);
+}
+
+// One challenge file segmented as an entry would: outputs, the MCC against
+// the segmentation found by name, and clear refusals.
+TEST_F(RealDataCommands, ReconstructHtc2022SegmentsOneFile) {
+  const fs::path scene = dir_ / "scene.json";
+  std::ofstream(scene) << R"({"recon": {"categorical": {"iterations": 150}}, "beam_hardening": false,
+                              "support": {"rim_mm": 0.0}})";
+  ReconstructHtc2022Command c;
+  c.input = dir_ / "test" / "htc2022_01x_limited.mat";
+  c.out = dir_ / "seg01x";
+  c.scene = scene;
+  c.volume_size = kN;
+  run_reconstruct_htc2022(c);
+  const auto labels = storage::read_label_tiff(c.out / "labels.tif");
+  ASSERT_EQ(labels.labels.size(), labels_.size());
+  EXPECT_GT(recon::matthews_correlation(labels.labels, labels_), 0.8);
+  const nlohmann::json summary = read_json(c.out / "summary.json");
+  EXPECT_EQ(summary["views"], 31);
+  EXPECT_NEAR(summary["mcc"].get<double>(), recon::matthews_correlation(labels.labels, labels_), 1e-9);
+  EXPECT_DOUBLE_EQ(summary["first_angle_deg"].get<double>(), 10.0);
+  EXPECT_TRUE(fs::exists(c.out / "labels.png"));
+  EXPECT_TRUE(fs::exists(c.out / "comparison.png"));
+
+  c.out = dir_ / "seg_no_truth";
+  c.no_truth = true;
+  run_reconstruct_htc2022(c);
+  EXPECT_FALSE(read_json(c.out / "summary.json").contains("mcc"));
+  EXPECT_FALSE(fs::exists(c.out / "comparison.png"));
+
+  c.no_truth = false;
+  c.truth = dir_ / "missing_seg.mat";
+  EXPECT_THROW(run_reconstruct_htc2022(c), std::invalid_argument);
+  c.truth.reset();
+  c.volume_size = kN + 8;  // the segmentation is kN^2
+  c.out = dir_ / "seg_wrong_grid";
+  EXPECT_THROW(run_reconstruct_htc2022(c), std::invalid_argument);
+  EXPECT_FALSE(fs::exists(c.out / "labels.tif"));
 }
 
 TEST_F(RealDataCommands, SceneConfigShippedEqualsBuiltIn) {
