@@ -2,6 +2,7 @@
 #include <cmath>
 #include <cstdio>
 #include <map>
+#include <numeric>
 #include <sstream>
 #include <stdexcept>
 
@@ -85,6 +86,13 @@ cv::Mat comparison_image(const std::vector<uint8_t>& seg, const std::vector<uint
     }
   }
   return out;
+}
+
+// The indices of every projection in the file (a test object's official arc).
+std::vector<int64_t> every_view(const storage::Htc2022Sinogram& data) {
+  std::vector<int64_t> all(static_cast<size_t>(data.angles));
+  std::iota(all.begin(), all.end(), int64_t{0});
+  return all;
 }
 
 void write_png(const fs::path& path, const cv::Mat& image) {
@@ -173,8 +181,7 @@ void run_bench_htc2022(const BenchHtc2022Command& c) {
     std::vector<std::pair<double, std::vector<int64_t>>> runs;  // (start, indices) per arc
     std::vector<double> run_arcs;
     if (o.test) {
-      std::vector<int64_t> all(data.angles);
-      for (int64_t i = 0; i < data.angles; ++i) all[i] = i;
+      const std::vector<int64_t> all = every_view(data);
       const auto [lo, hi] = std::minmax_element(data.angles_deg.begin(), data.angles_deg.end());
       runs.push_back({*lo, all});
       run_arcs.push_back(*hi - *lo);
@@ -308,9 +315,7 @@ void run_reconstruct_htc2022(const ReconstructHtc2022Command& c) {
       }
     }
   }
-  std::vector<int64_t> all(static_cast<size_t>(data.angles));
-  for (int64_t i = 0; i < data.angles; ++i) all[static_cast<size_t>(i)] = i;
-  const Htc2022Run run = reconstruct_htc2022(data, all, materials, scene, c.method, c.volume_size);
+  const Htc2022Run run = reconstruct_htc2022(data, every_view(data), materials, scene, c.method, c.volume_size);
 
   fs::create_directories(c.out);
   recon::VolumeGeometry volume;

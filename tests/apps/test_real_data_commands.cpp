@@ -23,6 +23,7 @@
 #include "storage/tiff_io.h"
 #include "tests/support/htc2022_mat_writer.h"
 #include "tests/support/temp_dir_test.h"
+#include "tests/support/verbose.h"
 
 namespace dxct::apps {
 namespace {
@@ -271,7 +272,7 @@ TEST_F(RealDataCommands, SolidRimIsKeptAcrylic) {
   EXPECT_GT(band, 100);
   const double mcc_plain = recon::matthews_correlation(plain.labels, labels_);
   const double mcc_rim = recon::matthews_correlation(rim.labels, labels_);
-  std::printf("30 degrees: MCC %.4f without the rim, %.4f with it\n", mcc_plain, mcc_rim);
+  if (test_support::verbose()) std::printf("30 degrees: MCC %.4f without the rim, %.4f with it\n", mcc_plain, mcc_rim);
   EXPECT_GT(mcc_rim, mcc_plain + 0.02);  // measured: 0.840 -> 0.888
   EXPECT_THROW(parse_htc2022_scene(nlohmann::json{{"support", {{"rim_mm", -1}}}}), std::invalid_argument);
   EXPECT_DOUBLE_EQ(parse_htc2022_scene(nlohmann::json{{"support", {{"rim_mm", 1.5}}}}).support_rim_mm, 1.5);

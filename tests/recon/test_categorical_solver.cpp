@@ -13,6 +13,7 @@
 #include "recon/projector/ray_tracing.h"
 #include "recon/solvers/sirt_solver.h"
 #include "tests/recon/disc_scene.h"
+#include "tests/support/verbose.h"
 
 namespace dxct::recon {
 namespace {
@@ -264,7 +265,10 @@ TEST(CategoricalSolver, FixedVoxelsKeepTheirMaterialAndInformTheFreeOnes) {
     EXPECT_TRUE(at::equal(r.theta.index_select(0, rows), one_hot)) << to_string(gradient);
     EXPECT_GT(free_accuracy(r.labels), free_accuracy(unfixed.labels) + 0.02) << to_string(gradient);
     if (gradient == GradientKind::ideal) EXPECT_GT(free_accuracy(r.labels), 0.99);
-    std::printf("%s: free voxels %.4f fixed, %.4f unfixed\n", to_string(gradient).c_str(), free_accuracy(r.labels), free_accuracy(unfixed.labels));
+    if (test_support::verbose()) {
+      std::printf("%s: free voxels %.4f fixed, %.4f unfixed\n", to_string(gradient).c_str(),
+                  free_accuracy(r.labels), free_accuracy(unfixed.labels));
+    }
   }
   CategoricalSolver solver(s.problem, {});
   EXPECT_THROW(solver.set_fixed_labels(at::full({n - 1}, -1, at::kLong)), std::invalid_argument);

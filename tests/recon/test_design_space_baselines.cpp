@@ -19,6 +19,7 @@
 #include "recon/solvers/gumbel_softmax_solver.h"
 #include "recon/solvers/sirt_solver.h"
 #include "tests/recon/disc_scene.h"
+#include "tests/support/verbose.h"
 
 namespace dxct::recon {
 namespace {
@@ -28,7 +29,7 @@ using test_scenes::DiscScene;
 using test_scenes::golden_angles;
 using test_scenes::make_disc_scene;
 
-bool verbose() { return std::getenv("DXCT_TEST_VERBOSE") != nullptr; }
+using test_support::verbose;
 
 // What the tests need from every method.
 struct Outcome {

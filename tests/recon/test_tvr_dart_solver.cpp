@@ -10,6 +10,7 @@
 
 #include "recon/solvers/sirt_solver.h"
 #include "tests/recon/disc_scene.h"
+#include "tests/support/verbose.h"
 
 namespace dxct::recon {
 namespace {
@@ -19,7 +20,7 @@ using test_scenes::DiscScene;
 using test_scenes::golden_angles;
 using test_scenes::make_disc_scene;
 
-bool verbose() { return std::getenv("DXCT_TEST_VERBOSE") != nullptr; }
+using test_support::verbose;
 
 void expect_sane(const TvrDartResult& r) {
   EXPECT_TRUE(r.finite);
