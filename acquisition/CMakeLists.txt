@@ -1,5 +1,6 @@
 # Synthetic sources: phantoms and angle sets (plain C++).
 add_library(dxct_simulation simulation/phantom.cpp simulation/angles.cpp)
+target_link_libraries(dxct_simulation PUBLIC dxct_geometry)
 target_include_directories(dxct_simulation PUBLIC ${PROJECT_SOURCE_DIR})
 
 # Wire protocol codec for live scans (docs/protocol.md): messages, encoder

@@ -1,6 +1,7 @@
 # Geometry, materials and metrics: plain C++, shared by every module.
 add_library(dxct_geometry
   geometry/geometry.cpp
+  geometry/label_grid.cpp
   metrics/metrics.cpp
   metrics/mcc.cpp
   priors/disc_support.cpp)

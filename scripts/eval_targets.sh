@@ -10,16 +10,21 @@ SEEDS=${*:-101 102}
 WORK=$(mktemp -d)
 trap 'rm -rf "$WORK"' EXIT
 
-run_case() {  # name, seed, phantom flags..., -- simulate flags...
+# name, seed, phantom flags..., -- simulate flags..., -- reconstruct flags for
+# the categorical run (SIRT runs on the scan's grid: --refine 2 costs SIRT
+# about 9 points here, seed 7: 67.76% against 76.97%)
+run_case() {
   local name=$1 seed=$2; shift 2
-  local pflags=() sflags=()
+  local pflags=() sflags=() rflags=()
   while [ $# -gt 0 ] && [ "$1" != "--" ]; do pflags+=("$1"); shift; done
   [ $# -gt 0 ] && shift
-  sflags=("$@")
+  while [ $# -gt 0 ] && [ "$1" != "--" ]; do sflags+=("$1"); shift; done
+  [ $# -gt 0 ] && shift
+  rflags=("$@")
   local d="$WORK/$name-$seed"
   "$DXCT" phantom --out "$d/ph" --seed "$seed" "${pflags[@]}" >/dev/null
   "$DXCT" simulate --like "$d/ph" --phantom "$d/ph/labels.tif" --out "$d/scan" "${sflags[@]}" >/dev/null
-  "$DXCT" reconstruct "$d/scan" --out "$d/cat" --no-progress >/dev/null 2>&1
+  "$DXCT" reconstruct "$d/scan" --out "$d/cat" --no-progress "${rflags[@]}" >/dev/null 2>&1
   "$DXCT" reconstruct "$d/scan" --out "$d/sirt" --method sirt --no-progress >/dev/null 2>&1
   python3 - "$name" "$seed" "$d" <<'PY'
 import json, sys
@@ -38,5 +43,10 @@ for seed in $SEEDS; do
   run_case arc90 "$seed" --size 128 --materials 5 --views 45 --angles arc --arc-deg 90
   run_case poisson30 "$seed" --size 128 --materials 5 --views 30 --angles golden -- --photons 50000 --seed "$seed"
   run_case fan30fine "$seed" --size 128 --materials 5 --views 30 --angles golden --geometry fan2d --supersample 2
+  run_case fan30fine-refine2 "$seed" --size 128 --materials 5 --views 30 --angles golden --geometry fan2d \
+    --supersample 2 -- -- --refine 2
+  run_case fan30x4 "$seed" --size 128 --materials 5 --views 30 --angles golden --geometry fan2d --supersample 4
+  run_case fan30x4-refine2 "$seed" --size 128 --materials 5 --views 30 --angles golden --geometry fan2d \
+    --supersample 4 -- -- --refine 2
   run_case cone48 "$seed" --size 48 --materials 6 --dims 3 --views 12 --angles golden --geometry cone3d --feature-scale 2.67
 done

@@ -1098,8 +1098,8 @@ std::vector<std::string> pattern_kind_names() {
 }
 
 // The image has (size * supersample)^2 pixels. The geometry does not depend
-// on the size, so downsample_labels(image, 1, n, n, supersample) gives a
-// size x size phantom of the same object.
+// on the size, so recon::downsample_labels(image, 1, n, n, supersample)
+// (recon/geometry/label_grid.h) gives a size x size phantom of the same object.
 std::vector<uint8_t> make_phantom_2d(const PhantomOptions& options) {
   validate(options, "make_phantom_2d", kMaxSide2d);
   const LabelledPattern pattern(options);
@@ -1148,71 +1148,6 @@ std::vector<uint8_t> make_phantom_3d(const PhantomOptions& options) {
     }
   }
   return labels;
-}
-
-// nz = 1 is a 2D image: only rows and columns are reduced. Otherwise all
-// three axes are. Every reduced axis must be a multiple of factor.
-std::vector<uint8_t> downsample_labels(const std::vector<uint8_t>& labels,
-                                       int64_t nz, int64_t ny, int64_t nx,
-                                       int factor) {
-  if (nz < 1 || ny < 1 || nx < 1) {
-    std::ostringstream msg;
-    msg << "downsample_labels: shape " << nz << " x " << ny << " x " << nx
-        << " must be positive in every axis";
-    throw std::invalid_argument(msg.str());
-  }
-  if (static_cast<int64_t>(labels.size()) != nz * ny * nx) {
-    std::ostringstream msg;
-    msg << "downsample_labels: " << labels.size() << " labels do not match the "
-        << "shape " << nz << " x " << ny << " x " << nx << " (" << nz * ny * nx
-        << ")";
-    throw std::invalid_argument(msg.str());
-  }
-  if (factor < 1) {
-    std::ostringstream msg;
-    msg << "downsample_labels: factor " << factor << " must be 1 or more";
-    throw std::invalid_argument(msg.str());
-  }
-  const int64_t fz = nz == 1 ? 1 : factor;
-  if (ny % factor != 0 || nx % factor != 0 || nz % fz != 0) {
-    std::ostringstream msg;
-    msg << "downsample_labels: shape " << nz << " x " << ny << " x " << nx
-        << " is not divisible by factor " << factor
-        << " (nz = 1 is left as is)";
-    throw std::invalid_argument(msg.str());
-  }
-  if (factor == 1) return labels;
-  const int64_t oz = nz / fz, oy = ny / factor, ox = nx / factor;
-  std::vector<uint8_t> out(static_cast<size_t>(oz * oy * ox));
-  std::vector<int64_t> counts(256, 0);
-  std::vector<uint8_t> seen;
-  for (int64_t k = 0; k < oz; ++k) {
-    for (int64_t i = 0; i < oy; ++i) {
-      for (int64_t j = 0; j < ox; ++j) {
-        seen.clear();
-        for (int64_t a = 0; a < fz; ++a) {
-          for (int64_t b = 0; b < factor; ++b) {
-            const uint8_t* row = labels.data() +
-                                 ((k * fz + a) * ny + i * factor + b) * nx +
-                                 j * factor;
-            for (int64_t c = 0; c < factor; ++c) {
-              if (counts[row[c]]++ == 0) seen.push_back(row[c]);
-            }
-          }
-        }
-        uint8_t best = seen.front();
-        for (uint8_t l : seen) {
-          if (counts[l] > counts[best] ||
-              (counts[l] == counts[best] && l < best)) {
-            best = l;
-          }
-        }
-        for (uint8_t l : seen) counts[l] = 0;
-        out[static_cast<size_t>((k * oy + i) * ox + j)] = best;
-      }
-    }
-  }
-  return out;
 }
 
 }  // namespace dxct::acquisition

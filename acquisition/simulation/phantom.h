@@ -39,10 +39,4 @@ std::vector<uint8_t> make_phantom_2d(const PhantomOptions& options);
 // axis is z), inside a cylinder.
 std::vector<uint8_t> make_phantom_3d(const PhantomOptions& options);
 
-// Block-wise majority downsampling of a label image/volume by an integer
-// factor (the "phantom twice as fine as the grid" case).
-std::vector<uint8_t> downsample_labels(const std::vector<uint8_t>& labels,
-                                       int64_t nz, int64_t ny, int64_t nx,
-                                       int factor);
-
 }  // namespace dxct::acquisition

@@ -10,6 +10,7 @@
 #include <spdlog/spdlog.h>
 
 #include "preprocessing/beam_hardening.h"
+#include "recon/geometry/label_grid.h"
 #include "recon/projector/masked_projector.h"
 #include "recon/projector/projector.h"
 #include "recon/solvers/categorical_solver.h"
@@ -171,7 +172,11 @@ Htc2022Run reconstruct_htc2022(const storage::Htc2022Sinogram& data, const std::
 
   recon::ProjectorOptions po;
   po.kind = recon::parse_projector_kind(scene.recon.projector);
-  std::unique_ptr<recon::Projector> projector = recon::make_projector(geometry, full.volume, po);
+  // The grid the solver works on: the scan's, or refined (recon.grid_refinement;
+  // labels come back by block majority at the end).
+  const int refine = scene.recon.grid_refinement;
+  const recon::VolumeGeometry grid = recon::refined_volume(full.volume, refine);
+  std::unique_ptr<recon::Projector> projector = recon::make_projector(geometry, grid, po);
   Htc2022Run run;
   std::vector<uint8_t> mask;
   if (scene.support) {
@@ -180,7 +185,7 @@ Htc2022Run reconstruct_htc2022(const storage::Htc2022Sinogram& data, const std::
       if (!(weights[i] > 0)) masked_tau[i] = 0.0f;
     }
     run.disc = recon::fit_disc_support(geometry, masked_tau, scene.disc);
-    mask = recon::disc_mask(full.volume, *run.disc, scene.support_margin_mm);
+    mask = recon::disc_mask(grid, *run.disc, scene.support_margin_mm);
     const at::Tensor m =
         at::from_blob(mask.data(), {static_cast<int64_t>(mask.size())}, at::kByte).to(at::kFloat);
     projector = std::make_unique<recon::MaskedProjector>(std::move(projector), m);
@@ -197,6 +202,7 @@ Htc2022Run reconstruct_htc2022(const storage::Htc2022Sinogram& data, const std::
   at::Tensor labels;
   if (method == "categorical") {
     recon::CategoricalOptions options = scene.recon.categorical;
+    options.tv_weight *= refine;  // as run_method_refined (methods.h)
     // init "support" without a support (--support false) falls back to the
     // solver's own start.
     const bool fill_support = scene.init == "support" && !mask.empty();
@@ -215,7 +221,7 @@ Htc2022Run reconstruct_htc2022(const storage::Htc2022Sinogram& data, const std::
       solver.set_theta(theta);
     }
     if (!mask.empty() && scene.support_rim_mm > 0) {
-      solver.set_fixed_labels(rim_labels(full.volume, *run.disc, scene.support_rim_mm, mask,
+      solver.set_fixed_labels(rim_labels(grid, *run.disc, scene.support_rim_mm, mask,
                                          static_cast<int>(problem.mu_per_mm.size())));
     }
     const auto r = solver.run();
@@ -243,6 +249,7 @@ Htc2022Run reconstruct_htc2022(const storage::Htc2022Sinogram& data, const std::
       if (!mask[i]) run.labels[i] = 0;
     }
   }
+  if (refine > 1) run.labels = recon::downsample_labels(run.labels, grid.nz, grid.ny, grid.nx, refine);
   run.seconds = std::chrono::duration<double>(Clock::now() - t0).count();
   return run;
 }

@@ -55,6 +55,9 @@ int main(int argc, char** argv) {
   reconstruct->add_option("--iterations", rc.iterations, "iterations (overrides the config)");
   reconstruct->add_option("--config", rc.config, "JSON config (see configs/default.json)");
   reconstruct->add_option("--projector", rc.projector, "auto, ray, matrix, cuda");
+  reconstruct->add_option("--refine", rc.grid_refinement,
+                          "reconstruct on a grid N times finer per axis, labels by block majority "
+                          "(for objects finer than the grid; about N^2 (2D) / N^3 (3D) times the time)");
   reconstruct->add_flag("--no-progress", no_progress, "no progress bar");
 
   LiveCommand live_cmd;

@@ -5,6 +5,7 @@
 #include <ATen/ATen.h>
 #include <spdlog/spdlog.h>
 
+#include "recon/geometry/label_grid.h"
 #include "recon/solvers/categorical_solver.h"
 #include "recon/solvers/continuous_multilabeling_solver.h"
 #include "recon/solvers/continuous_rounding_solver.h"
@@ -123,6 +124,30 @@ MethodRun run_method(const std::string& name, const recon::Problem& problem, con
     out.iterations = 1;
   }
   return out;
+}
+
+MethodRun run_method_refined(const std::string& name, const recon::Problem& problem,
+                             const recon::ProjectionGeometry& geometry, const recon::VolumeGeometry& volume,
+                             const recon::ProjectorOptions& projector_options, const ReconConfig& config,
+                             const recon::ProgressCallback& progress) {
+  const int f = config.grid_refinement;
+  if (f == 1) {
+    MethodRun run = run_method(name, problem, config, progress);
+    run.details["grid_refinement"] = 1;
+    return run;
+  }
+  const recon::VolumeGeometry fine = recon::refined_volume(volume, f);
+  const auto projector = recon::make_projector(geometry, fine, projector_options);
+  recon::Problem refined = problem;
+  refined.projector = projector.get();
+  refined.squared_backprojection = at::Tensor();  // of the coarse grid
+  ReconConfig c = config;
+  c.categorical.tv_weight *= f;
+  MethodRun run = run_method(name, refined, c, progress);
+  const std::vector<uint8_t> coarse = recon::downsample_labels(labels_vector(run.labels), fine.nz, fine.ny, fine.nx, f);
+  run.labels = at::tensor(at::ArrayRef<uint8_t>(coarse), at::kByte).reshape({volume.nz, volume.ny, volume.nx});
+  run.details["grid_refinement"] = f;
+  return run;
 }
 
 }  // namespace dxct::apps

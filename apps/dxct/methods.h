@@ -39,6 +39,20 @@ void check_method_name(const std::string& name);
 MethodRun run_method(const std::string& name, const recon::Problem& problem, const ReconConfig& config,
                      const recon::ProgressCallback& progress = {});
 
+// run_method on a grid refined by config.grid_refinement (f): the volume's
+// voxels split into f x f (x f in 3D) voxels (recon/geometry/label_grid.h),
+// a projector for that grid, the same data, the categorical TV weight times
+// f, and the labels brought back to `volume` by block majority. For data from
+// a world finer than the grid (every real object): a coarse voxel that two
+// materials share fits no single material, and the fit on the coarse grid
+// moves boundaries to explain it, while on the finer grid the boundary can
+// run through the voxel (README "Accuracy"). f = 1 is run_method. details
+// gains "grid_refinement". problem: recon::prepared, its projector on volume.
+MethodRun run_method_refined(const std::string& name, const recon::Problem& problem,
+                             const recon::ProjectionGeometry& geometry, const recon::VolumeGeometry& volume,
+                             const recon::ProjectorOptions& projector_options, const ReconConfig& config,
+                             const recon::ProgressCallback& progress = {});
+
 // Sets the iteration count of `name` in config (categorical iterations, SIRT
 // iterations, DART iterations).
 void set_method_iterations(ReconConfig& config, const std::string& name, int iterations);

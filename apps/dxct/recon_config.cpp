@@ -90,11 +90,20 @@ json iterations_and_tv_json(const Options& o) {
 
 }  // namespace
 
+void check_grid_refinement(int factor) {
+  if (factor < 1 || factor > kMaxGridRefinement) {
+    throw std::invalid_argument("grid_refinement " + std::to_string(factor) + " must be in [1, " +
+                                std::to_string(kMaxGridRefinement) +
+                                "] (1: the scan's grid; 2: voxels split in 2 per axis)");
+  }
+}
+
 ReconConfig parse_recon_config(const json& j) {
   ReconConfig c;
   Section(j, "config")
       .ignore("comment")
       .field("projector", c.projector)
+      .field("grid_refinement", c.grid_refinement)
       .section("categorical",
                [&](Section& s) {
                  auto& o = c.categorical;
@@ -167,6 +176,7 @@ ReconConfig parse_recon_config(const json& j) {
                })
       .finish();
   recon::parse_projector_kind(c.projector);
+  check_grid_refinement(c.grid_refinement);
   c.categorical.validate();
   if (c.sirt.iterations < 0) throw std::invalid_argument("sirt.iterations must be >= 0");
   c.dart.validate();
@@ -206,6 +216,7 @@ ReconConfig load_recon_config(const std::filesystem::path& path) {
 json to_json(const ReconConfig& c) {
   const auto& o = c.categorical;
   return json{{"projector", c.projector},
+              {"grid_refinement", c.grid_refinement},
               {"categorical",
                {{"iterations", o.iterations},
                 {"learning_rate", o.learning_rate},

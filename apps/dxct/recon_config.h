@@ -4,6 +4,8 @@
 //
 // {
 //   "projector": "auto" | "ray" | "matrix" | "cuda",
+//   "grid_refinement": 1 | 2 | 3 | 4   (reconstruct on a finer grid, methods.h
+//                                        run_method_refined; dxct reconstruct)
 //   "categorical": { "iterations", "learning_rate", "tv_weight",
 //                    "tv_epsilon", "surrogate", "gradient", "simplex", "optimizer",
 //                    "momentum", "init", "init_sirt_iterations", "init_tvr_dart_iterations",
@@ -59,8 +61,11 @@ inline recon::CategoricalOptions default_categorical() {
   return o;
 }
 
+inline constexpr int kMaxGridRefinement = 4;
+
 struct ReconConfig {
   std::string projector = "auto";
+  int grid_refinement = 1;  // 1..kMaxGridRefinement
   recon::CategoricalOptions categorical = default_categorical();
   recon::SirtOptions sirt;
   recon::DartOptions dart;
@@ -76,6 +81,8 @@ struct ReconConfig {
 };
 
 ReconConfig parse_recon_config(const nlohmann::json& json);
+// Throws std::invalid_argument unless 1 <= factor <= kMaxGridRefinement.
+void check_grid_refinement(int factor);
 ReconConfig load_recon_config(const std::filesystem::path& path);
 nlohmann::json to_json(const ReconConfig& config);
 

@@ -62,6 +62,10 @@ void apply_window(storage::Scan& scan, const preprocessing::DetectorWindow& wind
 void run_reconstruct(const ReconstructCommand& c) {
   ReconConfig config = c.config ? load_recon_config(*c.config) : ReconConfig{};
   if (c.projector) config.projector = *c.projector;
+  if (c.grid_refinement) {
+    check_grid_refinement(*c.grid_refinement);
+    config.grid_refinement = *c.grid_refinement;
+  }
   const recon::ProjectorKind projector_kind = recon::parse_projector_kind(config.projector);
   check_method_name(c.method);
   if (c.iterations) {
@@ -103,7 +107,8 @@ void run_reconstruct(const ReconstructCommand& c) {
   const auto t0 = Clock::now();
   {
     ProgressBar bar(c.method, c.progress);
-    const MethodRun run = run_method(c.method, problem, config, [&](int done, int total) {
+    const MethodRun run = run_method_refined(c.method, problem, h.geometry, h.volume, po, config,
+                                             [&](int done, int total) {
       bar.update(done, total);
       return true;
     });

@@ -7,8 +7,8 @@
 #include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
 
-#include "acquisition/simulation/phantom.h"
 #include "apps/dxct/commands.h"
+#include "recon/geometry/label_grid.h"
 #include "recon/projector/projector.h"
 #include "storage/scan_folder.h"
 #include "storage/tiff_io.h"
@@ -69,13 +69,7 @@ void run_simulate(const SimulateCommand& c) {
     throw std::invalid_argument("--photons must be in [1, 65000] (uint16 counts)");
   }
 
-  recon::VolumeGeometry fine = v;
-  fine.nx = px;
-  fine.ny = py;
-  fine.nz = pz;
-  fine.vx_mm = v.vx_mm / factor;
-  fine.vy_mm = v.vy_mm / factor;
-  fine.vz_mm = v.nz > 1 ? v.vz_mm / factor : v.vz_mm;
+  const recon::VolumeGeometry fine = recon::refined_volume(v, factor);
   recon::ProjectorOptions po;
   const auto projector = recon::make_projector(h.geometry, fine, po);
   std::vector<float> mu(labels.size());
@@ -85,7 +79,7 @@ void run_simulate(const SimulateCommand& c) {
   const float* tp = tau.data_ptr<float>();
 
   const std::vector<uint8_t> truth =
-      factor == 1 ? labels : acquisition::downsample_labels(labels, pz, py, px, factor);
+      factor == 1 ? labels : recon::downsample_labels(labels, pz, py, px, factor);
   h.truth = "truth.tif";
   if (!c.photons) {
     storage::LogProjections data;

@@ -3,12 +3,15 @@
 
 #include <filesystem>
 #include <fstream>
+#include <cstdio>
 #include <random>
 
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
+#include "storage/tiff_io.h"
 #include "tests/apps/simulated_scan_test.h"
+#include "tests/support/verbose.h"
 
 namespace dxct::apps {
 namespace {
@@ -68,6 +71,53 @@ TEST_F(Commands, ConeBeam3dWritesThreeSlices) {
   run_reconstruct(r);
   for (const char* f : {"labels.tif", "labels_axial.png", "labels_coronal.png", "labels_sagittal.png"})
     EXPECT_TRUE(fs::exists(r.out / f)) << f;
+}
+
+TEST_F(Commands, RefinedGridSegmentsAnObjectFinerThanTheGrid) {
+  // A phantom 2x finer than the 64^2 grid, fan beam, 30 views. On the
+  // scan's grid the voxels that two materials share fit no one material and
+  // pull boundaries astray (95.3%); on the 2x grid the boundaries run where
+  // they are (99.6%), and the labels come back on the scan's grid. (With a
+  // phantom 4x finer the 2x grid gains less: README "Accuracy".)
+  PhantomCommand p;
+  p.out = dir_ / "phantom";
+  p.size = 64;
+  p.supersample = 2;
+  p.feature_scale = 2;  // the features of a 128^2 phantom, in voxels
+  p.seed = 5;
+  p.geometry = "fan2d";
+  p.views = 30;
+  run_phantom(p);
+  SimulateCommand sim;
+  sim.like = p.out;
+  sim.phantom = p.out / "labels.tif";
+  sim.out = dir_ / "scan";
+  run_simulate(sim);
+  double accuracy[3] = {0, 0, 0};
+  for (int f : {1, 2}) {
+    ReconstructCommand r;
+    r.scan = sim.out;
+    r.out = dir_ / ("refine" + std::to_string(f));
+    r.grid_refinement = f;
+    r.progress = false;
+    run_reconstruct(r);
+    const auto summary = read_json(r.out / "summary.json");
+    EXPECT_EQ(summary["grid_refinement"], f);
+    accuracy[f] = summary["accuracy"].get<double>();
+    const auto labels = storage::read_label_tiff(r.out / "labels.tif");
+    EXPECT_EQ(labels.ny, 64);
+    EXPECT_EQ(labels.nx, 64);
+  }
+  if (test_support::verbose()) std::printf("refine 1: %.4f  refine 2: %.4f\n", accuracy[1], accuracy[2]);
+  EXPECT_GT(accuracy[2], accuracy[1] + 0.03);
+  EXPECT_GT(accuracy[2], 0.99);
+
+  ReconstructCommand bad;
+  bad.scan = sim.out;
+  bad.out = dir_ / "refused";
+  bad.grid_refinement = 0;
+  EXPECT_THROW(run_reconstruct(bad), std::invalid_argument);
+  EXPECT_FALSE(fs::exists(bad.out));
 }
 
 TEST_F(Commands, CroppedAndBinnedDetector) {

@@ -300,6 +300,16 @@ TEST_F(RealDataCommands, ReconstructHtc2022SegmentsOneFile) {
   EXPECT_TRUE(fs::exists(c.out / "labels.png"));
   EXPECT_TRUE(fs::exists(c.out / "comparison.png"));
 
+  // On a 2x grid (with the support and a rim on that grid) the labels come
+  // back on the segmentation's grid.
+  std::ofstream(scene) << R"({"recon": {"grid_refinement": 2, "categorical": {"iterations": 150}},
+                              "beam_hardening": false, "support": {"rim_mm": 1.0}})";
+  c.out = dir_ / "seg_refined";
+  run_reconstruct_htc2022(c);
+  const auto refined = storage::read_label_tiff(c.out / "labels.tif");
+  ASSERT_EQ(refined.labels.size(), labels_.size());
+  EXPECT_GT(recon::matthews_correlation(refined.labels, labels_), 0.8);
+
   c.out = dir_ / "seg_no_truth";
   c.no_truth = true;
   run_reconstruct_htc2022(c);

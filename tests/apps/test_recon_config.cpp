@@ -27,6 +27,19 @@ TEST(ReconConfig, ShippedTunedConfigIsReadable) {
   EXPECT_NE(tuned.dart.free_probability, ReconConfig{}.dart.free_probability);
 }
 
+TEST(ReconConfig, GridRefinementIsReadAndBounded) {
+  EXPECT_EQ(ReconConfig{}.grid_refinement, 1);
+  EXPECT_EQ(parse_recon_config(nlohmann::json{{"grid_refinement", 2}}).grid_refinement, 2);
+  for (int bad : {0, -1, kMaxGridRefinement + 1}) {
+    try {
+      parse_recon_config(nlohmann::json{{"grid_refinement", bad}});
+      FAIL() << bad;
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find("grid_refinement"), std::string::npos) << e.what();
+    }
+  }
+}
+
 TEST(ReconConfig, UnknownKeysAndValuesAreRefusedWithTheAllowedOnes) {
   try {
     parse_recon_config(nlohmann::json{{"categorical", {{"tv_wieght", 1.0}}}});
