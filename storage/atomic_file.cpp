@@ -157,6 +157,16 @@ void write_text_atomic(const fs::path& path, const std::string& text) {
   });
 }
 
+void sync_file(const fs::path& path) { fsync_path(path, O_RDONLY, path); }
+
+void rename_durably(const fs::path& from, const fs::path& to) {
+  if (::rename(from.c_str(), to.c_str()) != 0) {
+    const int err = errno;
+    fail(to, "rename from '" + from.string() + "' failed: " + errno_text(err));
+  }
+  fsync_path(to.has_parent_path() ? to.parent_path() : ".", O_RDONLY | O_DIRECTORY, to);
+}
+
 size_t remove_stale_temporaries(const fs::path& folder) {
   size_t removed = 0;
   std::error_code ec;

@@ -18,6 +18,12 @@ void write_atomic(const std::filesystem::path& path,
 void write_text_atomic(const std::filesystem::path& path,
                        const std::string& text);
 
+// fsync of a file that is already written (after writing it in place), and
+// a rename made durable (the target's folder synced). Both throw
+// std::runtime_error naming the path and the reason.
+void sync_file(const std::filesystem::path& path);
+void rename_durably(const std::filesystem::path& from, const std::filesystem::path& to);
+
 // Removes the temporaries that writes killed midway (kill -9, power loss)
 // left in folder (not its subfolders): files named NAME.tmp-XXXXXX[.ext] as
 // write_atomic makes them. Only for a folder no one is writing to. Returns

@@ -100,6 +100,7 @@ ScanStore::ScanStore(fs::path folder, const std::string& header_json)
   header_text_ = h.dump(2) + "\n";
   std::error_code ec;
   fs::create_directories(folder_ / "projections", ec);
+  if (!ec) fs::create_directories(folder_ / "pending", ec);
   if (ec) {
     throw ScanError("cannot create the scan store '" + folder_.string() + "': " + ec.message() +
                     "; check that --out is writable");
@@ -124,6 +125,15 @@ void ScanStore::resume() {
   // folder of projections would take it for a frame.
   remove_stale_temporaries(folder_);
   remove_stale_temporaries(folder_ / "projections");
+  std::map<int64_t, fs::path> pending;
+  for (const auto& entry : fs::directory_iterator(folder_ / "pending")) {
+    const std::string name = entry.path().filename().string();
+    if (name.size() == 10 && name.substr(6) == ".tif") {
+      pending[std::stoll(name.substr(0, 6))] = entry.path();
+    } else {
+      fs::remove(entry.path());
+    }
+  }
   const fs::path scan_json = folder_ / "scan.json";
   std::vector<recon::ProjectionVector> vectors;
   if (fs::exists(scan_json)) {
@@ -138,8 +148,29 @@ void ScanStore::resume() {
     if (name.size() == 10 && name.substr(6) == ".tif") indices.push_back(std::stoll(name.substr(0, 6)));
   }
   std::sort(indices.begin(), indices.end());
-  // scan.json is written after each projection file: a file without its
-  // vector (a crash between the two) is dropped; the sender resends it.
+  // A frame goes to pending/ (synced), then scan.json lists it, then it
+  // moves to projections/ (store_projection). So scan.json lists either the
+  // stored files or those plus the one pending frame of a store killed
+  // between the last two steps, whose move is then finished here. Any other
+  // pending file is not listed (nor acknowledged) and goes; the sender
+  // resends it.
+  if (vectors.size() == indices.size() + 1) {
+    for (const auto& [index, file] : pending) {
+      if (std::binary_search(indices.begin(), indices.end(), index)) continue;
+      rename_durably(file, folder_ / "projections" / frame_name(index));
+      indices.insert(std::upper_bound(indices.begin(), indices.end(), index), index);
+      pending.erase(index);
+      break;
+    }
+  }
+  for (const auto& [index, file] : pending) fs::remove(file);
+  if (vectors.size() > indices.size()) {
+    throw ScanError("the scan store '" + folder_.string() + "' is inconsistent: scan.json lists " +
+                    std::to_string(vectors.size()) + " projections but projections/ holds " +
+                    std::to_string(indices.size()) + "; record into another --out");
+  }
+  // Stores written before pending/ existed wrote the file first: a file
+  // beyond scan.json's list (a crash between the two) is dropped.
   for (size_t k = 0; k < indices.size(); ++k) {
     if (k < vectors.size()) {
       projections_[indices[k]] = vectors[k];
@@ -209,7 +240,9 @@ bool ScanStore::complete() const {
 }
 
 void ScanStore::write_scan_json() {
-  if (!complete()) return;
+  // Also before dark and flat frames exist (the folder is then not yet a
+  // readable scan): scan.json is where the projections' geometry is kept.
+  if (projections_.empty()) return;
   ScanHeader h = header_;
   h.geometry.vectors.clear();
   for (const auto& [index, vector] : projections_) h.geometry.vectors.push_back(vector);
@@ -251,9 +284,28 @@ ScanStore::Stored ScanStore::store_projection(int64_t index, std::optional<doubl
     throw ScanError("projection " + std::to_string(index) +
                     " was already stored with different data or geometry");
   }
-  write_tiff_pages(file, {pixels});
+  // Synced under pending/, listed in scan.json, then moved into place: a
+  // crash at any point leaves a state that resume() reads without guessing
+  // which file a listed geometry belongs to (out-of-order frames).
+  const fs::path pending = folder_ / "pending" / frame_name(index);
+  try {
+    write_tiff_pages_in_place(pending, {pixels});
+    sync_file(folder_ / "pending");
+  } catch (...) {
+    std::error_code ignored;
+    fs::remove(pending, ignored);
+    throw;
+  }
   projections_[index] = v;
-  write_scan_json();
+  try {
+    write_scan_json();
+  } catch (...) {
+    projections_.erase(index);
+    std::error_code ignored;
+    fs::remove(pending, ignored);
+    throw;
+  }
+  rename_durably(pending, file);
   return Stored::added;
 }
 

@@ -5,12 +5,20 @@
 //   DIR/header.json            the scan header as received (geometry type,
 //                              detector, volume, materials, data.kind)
 //   DIR/projections/NNNNNN.tif one single-page TIFF per projection (by index)
+//   DIR/pending/NNNNNN.tif     a projection on its way in (see below)
 //   DIR/dark.tif, DIR/flat.tif all dark / flat frames, one page each
 //   DIR/end.json               written when the scan has ended
-//   DIR/scan.json              rewritten after every stored projection: the
+//   DIR/scan.json              rewritten with every stored projection: the
 //                              geometry vectors of the stored projections in
 //                              index order; a complete scan folder at every
-//                              moment once one projection is stored
+//                              moment once one projection (and, for
+//                              intensity data, a dark and a flat) is stored
+//
+// A projection is written and synced as pending/NNNNNN.tif, then scan.json
+// lists its geometry, then it moves to projections/: after a crash at any
+// step a restart knows which file each listed geometry belongs to, also when
+// frames came out of order (a frame listed but still pending is moved in, a
+// pending frame not listed is dropped: it was not acknowledged).
 //
 // Every file is written atomically and synced before store_* returns, so a
 // frame is on disk before it is acknowledged. Storing the same frame again

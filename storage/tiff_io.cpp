@@ -130,7 +130,9 @@ std::vector<cv::Mat> read_tiff_folder(const fs::path& folder) {
   return pages;
 }
 
-void write_tiff_pages(const fs::path& path, const std::vector<cv::Mat>& pages) {
+namespace {
+
+void check_pages_to_write(const fs::path& path, const std::vector<cv::Mat>& pages) {
   if (!is_tiff_name(path)) {
     throw std::runtime_error("cannot write '" + path.string() +
                              "': the name must end in .tif or .tiff");
@@ -148,22 +150,34 @@ void write_tiff_pages(const fs::path& path, const std::vector<cv::Mat>& pages) {
           "uint8");
     }
   }
-  write_atomic(path, [&pages](const fs::path& tmp) {
-    bool ok = false;
-    try {
-      // Uncompressed: OpenCV's default (LZW) costs more than the disk write
-      // at live ingest rates.
-      ok = cv::imwritemulti(tmp.string(), pages, {cv::IMWRITE_TIFF_COMPRESSION, 1});
-    } catch (const cv::Exception& e) {
-      throw std::runtime_error(std::string("OpenCV TIFF writer failed: ") +
-                               e.what());
-    }
-    if (!ok) {
-      throw std::runtime_error("OpenCV could not write TIFF '" +
-                               tmp.string() +
-                               "' (disk full or folder not writable?)");
-    }
-  });
+}
+
+void encode_tiff(const fs::path& file, const std::vector<cv::Mat>& pages) {
+  bool ok = false;
+  try {
+    // Uncompressed: OpenCV's default (LZW) costs more than the disk write
+    // at live ingest rates.
+    ok = cv::imwritemulti(file.string(), pages, {cv::IMWRITE_TIFF_COMPRESSION, 1});
+  } catch (const cv::Exception& e) {
+    throw std::runtime_error(std::string("OpenCV TIFF writer failed: ") + e.what());
+  }
+  if (!ok) {
+    throw std::runtime_error("OpenCV could not write TIFF '" + file.string() +
+                             "' (disk full or folder not writable?)");
+  }
+}
+
+}  // namespace
+
+void write_tiff_pages(const fs::path& path, const std::vector<cv::Mat>& pages) {
+  check_pages_to_write(path, pages);
+  write_atomic(path, [&pages](const fs::path& tmp) { encode_tiff(tmp, pages); });
+}
+
+void write_tiff_pages_in_place(const fs::path& path, const std::vector<cv::Mat>& pages) {
+  check_pages_to_write(path, pages);
+  encode_tiff(path, pages);
+  sync_file(path);
 }
 
 LabelVolume read_label_tiff(const fs::path& path) {

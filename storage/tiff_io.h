@@ -21,6 +21,10 @@ std::vector<cv::Mat> read_tiff_folder(const std::filesystem::path& folder);
 // a half-written file. Throws std::runtime_error when the write fails.
 void write_tiff_pages(const std::filesystem::path& path,
                       const std::vector<cv::Mat>& pages);
+// Writes pages straight to path and fsyncs the file (not its folder): for a
+// file whose name does not count until it is renamed (the scan store's
+// pending frames). A failure can leave a partial file at path.
+void write_tiff_pages_in_place(const std::filesystem::path& path, const std::vector<cv::Mat>& pages);
 
 // "float32", "uint16", "uint8 x 3 channels": a page's pixel type for
 // error messages.

@@ -41,7 +41,10 @@ TEST_F(ScanStoreTest, RecordsAReadableScanFrameByFrameInAnyOrder) {
   // Out of order, and projections before the calibration frames.
   EXPECT_EQ(store.store_projection(2, 0.4, std::nullopt, counts(500)), ScanStore::Stored::added);
   EXPECT_EQ(store.store_projection(0, 0.0, std::nullopt, counts(600)), ScanStore::Stored::added);
-  EXPECT_FALSE(fs::exists(dir_ / "scan" / "scan.json"));  // no dark/flat yet
+  // No dark/flat yet: scan.json keeps the geometry, but the folder is not
+  // yet a readable scan.
+  EXPECT_TRUE(fs::exists(dir_ / "scan" / "scan.json"));
+  EXPECT_THROW(read_scan_folder(dir_ / "scan"), ScanError);
   store.store_dark(0, cv::Mat(1, 8, CV_16U, cv::Scalar(100)));
   store.store_flat(0, cv::Mat(1, 8, CV_16U, cv::Scalar(2000)));
   EXPECT_TRUE(store.complete());
@@ -77,6 +80,54 @@ TEST_F(ScanStoreTest, ResumesAfterARestartAndRefusesAnotherScan) {
   again.store_projection(2, 1.0, std::nullopt, counts(800));
   EXPECT_EQ(read_scan_folder(dir_ / "scan").header.geometry.projection_count(), 3);
   EXPECT_THROW(ScanStore(dir_ / "scan", header("log")), ScanError);
+}
+
+TEST_F(ScanStoreTest, ProjectionsStoredBeforeDarkAndFlatSurviveARestart) {
+  {
+    ScanStore store(dir_ / "scan", header());
+    store.store_projection(3, 0.3, std::nullopt, counts(600));
+    store.store_projection(1, 0.1, std::nullopt, counts(700));
+  }
+  ScanStore again(dir_ / "scan", header());
+  ASSERT_EQ(again.projection_count(), 2);
+  EXPECT_EQ(again.store_projection(1, 0.1, std::nullopt, counts(700)), ScanStore::Stored::duplicate);
+  EXPECT_EQ(again.store_projection(3, 0.3, std::nullopt, counts(600)), ScanStore::Stored::duplicate);
+}
+
+// kill -9 between the steps of storing an out-of-order frame: frames 0, 1
+// and 5 are stored (and acknowledged), frame 3 is on its way in.
+TEST_F(ScanStoreTest, AKillWhileStoringAnOutOfOrderFrameLosesNoAcknowledgedFrame) {
+  const fs::path scan = dir_ / "scan";
+  auto record = [&](bool with_frame_3) {
+    fs::remove_all(scan);
+    ScanStore store(scan, header());
+    store.store_dark(0, cv::Mat(1, 8, CV_16U, cv::Scalar(100)));
+    store.store_flat(0, cv::Mat(1, 8, CV_16U, cv::Scalar(2000)));
+    for (int64_t i : {0, 1, 5}) store.store_projection(i, 0.1 * i, std::nullopt, counts(500 + 10 * i));
+    if (with_frame_3) store.store_projection(3, 0.1 * 3, std::nullopt, counts(530));
+  };
+  auto expect_frames = [&](const std::vector<int64_t>& expected) {
+    ScanStore again(scan, header());
+    ASSERT_EQ(again.projection_count(), static_cast<int64_t>(expected.size()));
+    for (int64_t i : expected) {
+      EXPECT_EQ(again.store_projection(i, 0.1 * i, std::nullopt, counts(500 + 10 * i)),
+                ScanStore::Stored::duplicate)
+          << "frame " << i << " came back with other pixels or geometry";
+    }
+    EXPECT_TRUE(fs::is_empty(scan / "pending"));
+  };
+  // Killed after the pending file was synced, before scan.json listed it.
+  record(false);
+  fs::copy_file(scan / "projections" / "000001.tif", scan / "pending" / "000003.tif");
+  expect_frames({0, 1, 5});
+  // Killed after scan.json listed it, before it moved into projections/.
+  record(true);
+  fs::rename(scan / "projections" / "000003.tif", scan / "pending" / "000003.tif");
+  expect_frames({0, 1, 3, 5});
+  // A geometry listed without any file is refused, not guessed.
+  record(true);
+  fs::remove(scan / "projections" / "000003.tif");
+  EXPECT_THROW(ScanStore(scan, header()), ScanError);
 }
 
 TEST_F(ScanStoreTest, AResumeRemovesTheTemporariesOfAKilledRecorder) {
