@@ -384,6 +384,7 @@ void run_bench(const BenchCommand& c) {
     if (d != 2 && d != 3) throw std::invalid_argument("--dims takes 2 and/or 3");
   }
   const ReconConfig config = c.config ? load_recon_config(*c.config) : ReconConfig{};
+  require_scan_grid(config, "bench");
   const BenchPlan plan = plan_for(c);
   std::error_code ec;
   fs::create_directories(c.out, ec);

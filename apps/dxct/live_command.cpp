@@ -196,6 +196,7 @@ void run_live(const LiveCommand& c) {
   const auto [host, port] = parse_endpoint(c.listen, true);
   if (c.out.empty()) throw std::invalid_argument("--out is required");
   const ReconConfig config = c.config ? load_recon_config(*c.config) : ReconConfig{};
+  require_scan_grid(config, "live");
   std::optional<storage::LabelVolume> truth;
   if (c.truth) truth = storage::read_label_tiff(*c.truth);
   std::error_code ec;

@@ -98,6 +98,14 @@ void check_grid_refinement(int factor) {
   }
 }
 
+void require_scan_grid(const ReconConfig& config, const std::string& command) {
+  if (config.grid_refinement != 1) {
+    throw std::invalid_argument("grid_refinement " + std::to_string(config.grid_refinement) + ": dxct " +
+                                command + " runs on the scan's grid; set grid_refinement to 1 (refined grids: "
+                                "dxct reconstruct --refine N)");
+  }
+}
+
 ReconConfig parse_recon_config(const json& j) {
   ReconConfig c;
   Section(j, "config")

@@ -5,7 +5,9 @@
 // {
 //   "projector": "auto" | "ray" | "matrix" | "cuda",
 //   "grid_refinement": 1 | 2 | 3 | 4   (reconstruct on a finer grid, methods.h
-//                                        run_method_refined; dxct reconstruct)
+//                                        run_method_refined: dxct reconstruct and
+//                                        the HTC2022 scene; live, bench and tune
+//                                        refuse anything but 1)
 //   "categorical": { "iterations", "learning_rate", "tv_weight",
 //                    "tv_epsilon", "surrogate", "gradient", "simplex", "optimizer",
 //                    "momentum", "init", "init_sirt_iterations", "init_tvr_dart_iterations",
@@ -83,6 +85,10 @@ struct ReconConfig {
 ReconConfig parse_recon_config(const nlohmann::json& json);
 // Throws std::invalid_argument unless 1 <= factor <= kMaxGridRefinement.
 void check_grid_refinement(int factor);
+// For the commands that run on the scan's grid only (live, bench, tune):
+// throws std::invalid_argument naming `command` when the config asks for a
+// refined grid, rather than ignoring it.
+void require_scan_grid(const ReconConfig& config, const std::string& command);
 ReconConfig load_recon_config(const std::filesystem::path& path);
 nlohmann::json to_json(const ReconConfig& config);
 

@@ -69,6 +69,7 @@ void run_tune(const TuneCommand& c) {
   if (c.seeds.empty()) throw std::invalid_argument("--seeds needs at least one phantom seed");
   if (c.size < 16) throw std::invalid_argument("--size must be >= 16");
   const ReconConfig base = c.config ? load_recon_config(*c.config) : ReconConfig{};
+  require_scan_grid(base, "tune");
   // The tuning scenes: limited-angle phantoms, as the paper tuned every
   // method; seeds other than the bench's (101).
   std::vector<BuiltScene> scenes;

@@ -40,6 +40,19 @@ TEST(ReconConfig, GridRefinementIsReadAndBounded) {
   }
 }
 
+TEST(ReconConfig, CommandsOnTheScanGridRefuseARefinedGrid) {
+  ReconConfig c;
+  EXPECT_NO_THROW(require_scan_grid(c, "live"));
+  c.grid_refinement = 2;
+  try {
+    require_scan_grid(c, "live");
+    FAIL();
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("dxct live"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("--refine"), std::string::npos) << e.what();
+  }
+}
+
 TEST(ReconConfig, UnknownKeysAndValuesAreRefusedWithTheAllowedOnes) {
   try {
     parse_recon_config(nlohmann::json{{"categorical", {{"tv_wieght", 1.0}}}});
