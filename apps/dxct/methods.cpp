@@ -1,6 +1,7 @@
 #include "apps/dxct/methods.h"
 
 #include <stdexcept>
+#include <string>
 
 #include <ATen/ATen.h>
 #include <spdlog/spdlog.h>
@@ -137,6 +138,13 @@ MethodRun run_method_refined(const std::string& name, const recon::Problem& prob
     return run;
   }
   const recon::VolumeGeometry fine = recon::refined_volume(volume, f);
+  constexpr int64_t kMaxRefinedVoxels = int64_t{512} * 512 * 512;
+  if (fine.voxel_count() > kMaxRefinedVoxels) {
+    throw std::invalid_argument("grid_refinement " + std::to_string(f) + " makes the " +
+                                std::to_string(volume.nz) + " x " + std::to_string(volume.ny) + " x " +
+                                std::to_string(volume.nx) + " volume " + std::to_string(fine.voxel_count()) +
+                                " voxels (at most 512^3); use a smaller --refine");
+  }
   const auto projector = recon::make_projector(geometry, fine, projector_options);
   recon::Problem refined = problem;
   refined.projector = projector.get();
