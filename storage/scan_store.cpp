@@ -24,6 +24,13 @@ std::string frame_name(int64_t index) {
   return name;
 }
 
+// The index of a file named by frame_name, if the name is one.
+std::optional<int64_t> frame_index(const fs::path& file) {
+  const std::string name = file.filename().string();
+  if (name.size() != 10 || name.substr(6) != ".tif") return std::nullopt;
+  return std::stoll(name.substr(0, 6));
+}
+
 bool same_pixels(const cv::Mat& a, const cv::Mat& b) {
   if (a.rows != b.rows || a.cols != b.cols || a.type() != b.type()) return false;
   return cv::norm(a, b, cv::NORM_INF) == 0.0;
@@ -127,9 +134,8 @@ void ScanStore::resume() {
   remove_stale_temporaries(folder_ / "projections");
   std::map<int64_t, fs::path> pending;
   for (const auto& entry : fs::directory_iterator(folder_ / "pending")) {
-    const std::string name = entry.path().filename().string();
-    if (name.size() == 10 && name.substr(6) == ".tif") {
-      pending[std::stoll(name.substr(0, 6))] = entry.path();
+    if (const auto index = frame_index(entry.path())) {
+      pending[*index] = entry.path();
     } else {
       fs::remove(entry.path());
     }
@@ -144,8 +150,7 @@ void ScanStore::resume() {
   }
   std::vector<int64_t> indices;
   for (const auto& entry : fs::directory_iterator(folder_ / "projections")) {
-    const std::string name = entry.path().filename().string();
-    if (name.size() == 10 && name.substr(6) == ".tif") indices.push_back(std::stoll(name.substr(0, 6)));
+    if (const auto index = frame_index(entry.path())) indices.push_back(*index);
   }
   std::sort(indices.begin(), indices.end());
   // A frame goes to pending/ (synced), then scan.json lists it, then it
@@ -155,12 +160,13 @@ void ScanStore::resume() {
   // pending file is not listed (nor acknowledged) and goes; the sender
   // resends it.
   if (vectors.size() == indices.size() + 1) {
-    for (const auto& [index, file] : pending) {
-      if (std::binary_search(indices.begin(), indices.end(), index)) continue;
-      rename_durably(file, folder_ / "projections" / frame_name(index));
-      indices.insert(std::upper_bound(indices.begin(), indices.end(), index), index);
-      pending.erase(index);
-      break;
+    const auto in_flight = std::find_if(pending.begin(), pending.end(), [&](const auto& p) {
+      return !std::binary_search(indices.begin(), indices.end(), p.first);
+    });
+    if (in_flight != pending.end()) {
+      rename_durably(in_flight->second, folder_ / "projections" / frame_name(in_flight->first));
+      indices.insert(std::upper_bound(indices.begin(), indices.end(), in_flight->first), in_flight->first);
+      pending.erase(in_flight);
     }
   }
   for (const auto& [index, file] : pending) fs::remove(file);

@@ -318,12 +318,8 @@ void run_reconstruct_htc2022(const ReconstructHtc2022Command& c) {
   const Htc2022Run run = reconstruct_htc2022(data, every_view(data), materials, scene, c.method, c.volume_size);
 
   fs::create_directories(c.out);
-  recon::VolumeGeometry volume;
-  volume.ny = volume.nx = c.volume_size;
-  volume.nz = 1;
-  volume.vx_mm = volume.vy_mm = volume.vz_mm = data.effective_pixel_mm;
-  write_labels_tiff(c.out / "labels.tif", run.labels, volume);
-  write_label_previews(c.out, run.labels, volume, static_cast<int>(materials.materials.size()));
+  write_labels_tiff(c.out / "labels.tif", run.labels, run.volume);
+  write_label_previews(c.out, run.labels, run.volume, static_cast<int>(materials.materials.size()));
   const auto [lo, hi] = std::minmax_element(data.angles_deg.begin(), data.angles_deg.end());
   nlohmann::json summary{{"input", c.input.string()},
                          {"method", c.method},

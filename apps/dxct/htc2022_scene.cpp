@@ -178,6 +178,7 @@ Htc2022Run reconstruct_htc2022(const storage::Htc2022Sinogram& data, const std::
   const recon::VolumeGeometry grid = recon::refined_volume(full.volume, refine);
   std::unique_ptr<recon::Projector> projector = recon::make_projector(geometry, grid, po);
   Htc2022Run run;
+  run.volume = full.volume;
   std::vector<uint8_t> mask;
   if (scene.support) {
     std::vector<float> masked_tau = tau;
@@ -202,7 +203,7 @@ Htc2022Run reconstruct_htc2022(const storage::Htc2022Sinogram& data, const std::
   at::Tensor labels;
   if (method == "categorical") {
     recon::CategoricalOptions options = scene.recon.categorical;
-    options.tv_weight *= refine;  // as run_method_refined (methods.h)
+    options.tv_weight *= recon::tv_refinement_factor(refine);
     // init "support" without a support (--support false) falls back to the
     // solver's own start.
     const bool fill_support = scene.init == "support" && !mask.empty();

@@ -60,6 +60,7 @@ nlohmann::json to_json(const Htc2022Scene& scene);
 
 struct Htc2022Run {
   std::vector<uint8_t> labels;  // [ny][nx]
+  recon::VolumeGeometry volume;  // the grid of labels (the official segmentations')
   double seconds = 0.0;         // reconstruction (setup included)
   int iterations = 0;
   std::optional<recon::DiscFit> disc;

@@ -8,7 +8,7 @@
 //
 // Used by the phantom generator (a phantom finer than the reconstruction
 // grid) and by the reconstruction on a refined grid (`grid_refinement`,
-// apps/dxct/refined_grid.h). Tests: tests/recon/test_label_grid.cpp.
+// apps/dxct/methods.h run_method_refined). Tests: tests/recon/test_label_grid.cpp.
 #pragma once
 
 #include <cstdint>

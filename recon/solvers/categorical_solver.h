@@ -97,6 +97,11 @@ std::string to_string(DataNormalization value);
 // seed 3: 97.6% vs 95.7%). Before, 3D used 2/3 (three difference
 // directions to two), which left 3D a factor 3 too strong.
 double tv_dimension_factor(const VolumeGeometry& volume);
+// The factor on tv_weight when the scan's grid is refined by `refinement`
+// per axis (recon/geometry/label_grid.h): the refinement itself. Measured on
+// fan30fine (README "Method and defaults"), tuning seeds 2-4, refined-grid
+// weight 0.05 / 0.1 / 0.2 with the default 0.05: 89.8 / 99.8 / 97.5% mean.
+inline double tv_refinement_factor(int refinement) { return refinement; }
 
 // The gap of the normalization (1/mm).
 double normalization_gap(const std::vector<double>& mu_per_mm, DataNormalization normalization);
