@@ -123,6 +123,7 @@ ReconConfig parse_recon_config(const json& j) {
                      .field("init_sirt_iterations", o.init_sirt_iterations)
                      .field("init_tvr_dart_iterations", o.init_tvr_dart_iterations)
                      .field("init_tvr_dart_tv_factor", o.init_tvr_dart_tv_factor)
+                     .field("tv_reference_rays_per_voxel", o.tv_reference_rays_per_voxel)
                      .field("seed", o.seed)
                      .choice("surrogate", o.surrogate, recon::parse_surrogate)
                      .choice("gradient", o.gradient, recon::parse_gradient)
@@ -239,6 +240,7 @@ json to_json(const ReconConfig& c) {
                 {"init_sirt_iterations", o.init_sirt_iterations},
                 {"init_tvr_dart_iterations", o.init_tvr_dart_iterations},
                 {"init_tvr_dart_tv_factor", o.init_tvr_dart_tv_factor},
+                {"tv_reference_rays_per_voxel", o.tv_reference_rays_per_voxel},
                 {"normalization", recon::to_string(o.normalization)},
                 {"seed", o.seed},
                 {"offsets",

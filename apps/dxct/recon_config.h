@@ -11,7 +11,8 @@
 //   "categorical": { "iterations", "learning_rate", "tv_weight",
 //                    "tv_epsilon", "surrogate", "gradient", "simplex", "optimizer",
 //                    "momentum", "init", "init_sirt_iterations", "init_tvr_dart_iterations",
-//                    "init_tvr_dart_tv_factor", "seed", "normalization",
+//                    "init_tvr_dart_tv_factor", "tv_reference_rays_per_voxel", "seed",
+//                    "normalization",
 //                    "offsets": { "enabled", "weight", "sigma_per_mm",
 //                                 "sigma_fraction", "learning_rate" } },
 //                   (offsets: per-voxel attenuation offsets, docs/offsets.md)

@@ -79,9 +79,25 @@ DataNormalization parse_normalization(const std::string& n) {
 }
 std::string to_string(DataNormalization v) { return enum_name(v, kNormalizations); }
 
-double tv_dimension_factor(const VolumeGeometry& volume) {
+double tv_dimension_factor(const VolumeGeometry& volume, bool ray_scaled) {
   const int axes = (volume.nx > 1) + (volume.ny > 1) + (volume.nz > 1);
-  return axes >= 3 ? 0.2 : 1.0;
+  if (axes < 3) return 1.0;
+  return ray_scaled ? 0.4 : 0.2;
+}
+
+CategoricalOptions refined_grid_options(CategoricalOptions options, int refinement, int dimensions) {
+  options.tv_weight *= refinement;
+  options.tv_reference_rays_per_voxel /= std::pow(static_cast<double>(refinement), dimensions);
+  return options;
+}
+
+double tv_ray_factor(const Projector& projector, const at::Tensor& weights, double reference) {
+  if (reference == 0) return 1.0;
+  const auto& vol = projector.volume();
+  const at::Tensor length = projector.forward(at::ones({vol.nz, vol.ny, vol.nx}, at::kFloat));
+  const at::Tensor measured = length.reshape({-1}).gt(0).logical_and(weights.reshape({-1}).gt(0));
+  const double rays = measured.sum().item<double>();
+  return reference * static_cast<double>(vol.voxel_count()) / std::max(rays, 1.0);
 }
 
 double normalization_gap(const std::vector<double>& mu, DataNormalization normalization) {
@@ -110,6 +126,10 @@ void CategoricalOptions::validate() const {
   if (init_sirt_iterations < 0) throw std::invalid_argument("init_sirt_iterations must be >= 0");
   if (init_tvr_dart_iterations < 1) {
     throw std::invalid_argument("init_tvr_dart_iterations must be >= 1");
+  }
+  if (!(tv_reference_rays_per_voxel >= 0) || !std::isfinite(tv_reference_rays_per_voxel)) {
+    throw std::invalid_argument("tv_reference_rays_per_voxel must be >= 0 (0: no scaling), got " +
+                                std::to_string(tv_reference_rays_per_voxel));
   }
   if (!(init_tvr_dart_tv_factor >= 0) || !std::isfinite(init_tvr_dart_tv_factor)) {
     throw std::invalid_argument("init_tvr_dart_tv_factor must be >= 0, got " +
@@ -243,7 +263,8 @@ CategoricalSolver::CategoricalSolver(const Problem& problem, CategoricalOptions 
   // One tv_weight for 2D and 3D: a volume's TV term is scaled by
   // tv_dimension_factor (categorical_solver.h says how it was measured).
   const auto& vol = problem_.projector->volume();
-  tv_weight_ = options_.tv_weight * tv_dimension_factor(vol);
+  tv_weight_ = options_.tv_weight * tv_dimension_factor(vol, options_.tv_reference_rays_per_voxel > 0) *
+               tv_ray_factor(*problem_.projector, problem_.weights, options_.tv_reference_rays_per_voxel);
   if (options_.offsets.enabled) {
     sigma_ = options_.offsets.sigmas(problem_.mu_per_mm);
     delta_ = at::zeros({vol.voxel_count(), static_cast<int64_t>(problem_.mu_per_mm.size())}, at::kFloat);

@@ -15,9 +15,11 @@
 // divided by s^-1 = mean_i(c_i) * (mu_max - mu_min)^2, i.e. by the cost of
 // changing one average voxel across the whole attenuation range. The total
 // objective is s sum_r w_r e_r^2 + f tv_weight TV(Theta), f =
-// tv_dimension_factor (1 in 2D, 0.2 in 3D, measured), so one tv_weight serves
-// 2D and 3D (total_variation.h); after the TVR-DART start the weight is
-// further multiplied by init_tvr_dart_tv_factor.
+// tv_dimension_factor (1 in 2D, 0.4 in 3D, measured) times tv_ray_factor
+// (reference / rays per voxel: the data term's weight grows with the data, as
+// a likelihood's does), so one tv_weight serves 2D and 3D, few or many views
+// (total_variation.h); after the TVR-DART start the weight is further
+// multiplied by init_tvr_dart_tv_factor.
 //
 // Offsets (paper section 4.3, off by default; OffsetOptions): per voxel and
 // material an attenuation offset delta_ik (1/mm), so that material k at voxel
@@ -88,20 +90,23 @@ OptimizerKind parse_optimizer(const std::string& name);
 InitKind parse_init(const std::string& name);
 DataNormalization parse_normalization(const std::string& name);
 std::string to_string(DataNormalization value);
-// The factor on tv_weight for a volume: 1 in 2D, 0.2 in 3D. Measured with
-// the defaults (tv_weight 0.05, 2000 iterations): on 128^2 2D phantoms the
-// accuracy peaks at 0.05 and falls steeply below it (20 views: 99.9% at
-// 0.05, 80-86% at 0.02-0.03), while on 48^3 phantoms (cone beam 12 and 24
-// views, parallel 12 views, seeds 1-4) it peaks at 0.015 of the same
-// normalized scale (12 cone views: mean 99.3% at 0.015, 98.8% at 0.05;
-// seed 3: 97.6% vs 95.7%). Before, 3D used 2/3 (three difference
-// directions to two), which left 3D a factor 3 too strong.
-double tv_dimension_factor(const VolumeGeometry& volume);
-// The factor on tv_weight when the scan's grid is refined by `refinement`
-// per axis (recon/geometry/label_grid.h): the refinement itself. Measured on
-// fan30fine (README "Method and defaults"), tuning seeds 2-4, refined-grid
-// weight 0.05 / 0.1 / 0.2 with the default 0.05: 89.8 / 99.8 / 97.5% mean.
-inline double tv_refinement_factor(int refinement) { return refinement; }
+// The factor on tv_weight for a volume: 1 in 2D; in 3D 0.2, or 0.4 with the
+// rays-per-voxel scaling (`ray_scaled`). Measured with the defaults
+// (tv_weight 0.05, 2000 iterations): on 128^2 2D phantoms the accuracy peaks
+// at 0.05 and falls steeply below it (20 views: 99.9% at 0.05, 80-86% at
+// 0.02-0.03), while on 48^3 phantoms (cone beam 12 and 24 views, parallel 12
+// views, seeds 1-4) it peaks at 0.015 of the same normalized scale (12 cone
+// views: mean 99.3% at 0.015, 98.8% at 0.05; seed 3: 97.6% vs 95.7%); 0.2
+// gives a mean of 99.3%. With the scaling (reference 0.25, tv_weight 0.04),
+// 12 cone views, seeds 1-4: mean 98.7 / 99.3 / 99.2% at 0.3 / 0.4 / 0.5
+// (24 views: 100%).
+double tv_dimension_factor(const VolumeGeometry& volume, bool ray_scaled = false);
+// reference / rho with rho = (rays with w > 0 that cross the volume) / voxels;
+// 1 when reference is 0 (the scaling off). One forward projection.
+double tv_ray_factor(const Projector& projector, const at::Tensor& weights, double reference);
+// reference / rho with rho = (rays with w > 0 that cross the volume) / voxels;
+// 1 when reference is 0 (the scaling off).
+double tv_ray_factor(const Projector& projector, const at::Tensor& weights, double reference);
 
 // The gap of the normalization (1/mm).
 double normalization_gap(const std::vector<double>& mu_per_mm, DataNormalization normalization);
@@ -153,11 +158,28 @@ struct CategoricalOptions {
   // then fits the data better (45 views over 120 / 90 degrees, seeds 1-4:
   // 99.91 / 97.28% at 0.4, 98.95 / 96.86% at 1; README "Method and defaults").
   double init_tvr_dart_tv_factor = 0.4;
+  // When > 0, tv_weight is the weight of a scene with this many measured rays
+  // per voxel, and a scene with rho rays per voxel uses tv_weight * reference
+  // / rho (tv_ray_factor): more data per unknown, a weaker prior, which keeps
+  // thin features that a fixed weight erases at many views. Off (0) by
+  // default: on a 48^2 three-material scene with 24 views (rho 0.75) the weak
+  // prior leaves the solver in a local minimum (90.1% against 100% at a
+  // fixed 0.05). configs/tuned.json (the bench) turns it on (README "Method
+  // and defaults").
+  double tv_reference_rays_per_voxel = 0.0;
   DataNormalization normalization = DataNormalization::range;
   uint64_t seed = 0;  // sample surrogate
   OffsetOptions offsets;
   void validate() const;  // throws std::invalid_argument
 };
+
+// The options for a run on the scan's grid refined by `refinement` per axis
+// (recon/geometry/label_grid.h) in `dimensions` 2 or 3: the TV weight times
+// the refinement (measured on fan30fine, README "Method and defaults", tuning
+// seeds 2-4, refined-grid weight 0.05 / 0.1 / 0.2 with the default 0.05:
+// 89.8 / 99.8 / 97.5% mean), and rays per voxel counted on the scan's grid,
+// not the refined one.
+CategoricalOptions refined_grid_options(CategoricalOptions options, int refinement, int dimensions);
 
 struct CategoricalStep {
   double data_loss = 0.0;  // s sum w e^2 (normalized)
@@ -262,7 +284,7 @@ class CategoricalSolver {
   at::Tensor param_;
   std::unique_ptr<torch::optim::Optimizer> optimizer_;
   double scale_ = 1.0;
-  double tv_weight_ = 0.0;  // options_.tv_weight * 2 / axes
+  double tv_weight_ = 0.0;  // options_.tv_weight times the factors above
   uint64_t step_count_ = 0;
 };
 

@@ -196,6 +196,46 @@ TEST(CategoricalSolver, TvrDartTvFactorAppliesOnlyAfterTheTvrDartStart) {
   EXPECT_THROW(o.validate(), std::invalid_argument);
 }
 
+// tv_ray_factor counts the rays that cross the volume and are measured
+// (w > 0): 8 x 8 voxels, two views of 12 detector pixels, 8 of which cross.
+TEST(CategoricalSolver, TvRayFactorIsTheReferenceOverMeasuredRaysPerVoxel) {
+  DiscScene s = test_scenes::make_disc_scene({0.0, M_PI / 2}, 8);
+  const Projector& a = *s.problem.projector;
+  EXPECT_DOUBLE_EQ(tv_ray_factor(a, s.problem.weights, 0.0), 1.0);
+  EXPECT_DOUBLE_EQ(tv_ray_factor(a, s.problem.weights, 0.5), 0.5 * 64 / 16);
+  at::Tensor w = s.problem.weights.clone();
+  w.index_put_({at::indexing::Slice(2, 6)}, 0.0f);  // four crossing rays left out
+  w.index_put_({0}, 0.0f);                          // and one that misses the volume
+  EXPECT_DOUBLE_EQ(tv_ray_factor(a, w, 0.5), 0.5 * 64 / 12);
+  w.zero_();
+  EXPECT_TRUE(std::isfinite(tv_ray_factor(a, w, 0.5)));
+}
+
+// With the scaling on, the loss the solver reports carries tv_weight times
+// the factor; a refined grid keeps the factor of the scan's grid.
+TEST(CategoricalSolver, RaysPerVoxelScalingSetsTheTvWeight) {
+  DiscScene s = small_scene(12);
+  CategoricalOptions o;
+  o.iterations = 1;
+  o.tv_reference_rays_per_voxel = 0.3;
+  const double factor = tv_ray_factor(*s.problem.projector, s.problem.weights, 0.3);
+  ASSERT_NE(factor, 1.0);
+  CategoricalSolver solver(s.problem, o);
+  const CategoricalResult r = solver.run();
+  CategoricalSolver again(s.problem, o);
+  const CategoricalStep step = again.step();
+  ASSERT_GT(step.tv, 0.0);
+  EXPECT_NEAR(r.loss_history.front(), step.data_loss + o.tv_weight * factor * step.tv,
+              1e-6 * (1 + std::abs(r.loss_history.front())));
+  o.tv_reference_rays_per_voxel = -1;
+  EXPECT_THROW(o.validate(), std::invalid_argument);
+  o.tv_reference_rays_per_voxel = 0.25;
+  const CategoricalOptions fine2 = refined_grid_options(o, 2, 2);
+  EXPECT_DOUBLE_EQ(fine2.tv_weight, 2 * o.tv_weight);
+  EXPECT_DOUBLE_EQ(fine2.tv_reference_rays_per_voxel, 0.25 / 4);
+  EXPECT_DOUBLE_EQ(refined_grid_options(o, 2, 3).tv_reference_rays_per_voxel, 0.25 / 8);
+}
+
 TEST(CategoricalSolver, AutomaticStartIsSirtForFullAngle2d) {
   DiscScene s = small_scene(12);
   auto theta_after_start = [&](InitKind init) {
