@@ -283,8 +283,12 @@ ScanStore::Stored ScanStore::store_projection(int64_t index, std::optional<doubl
     if (recon::is_2d(header_.geometry.type)) v[11] = 1.0;
   }
   const fs::path file = folder_ / "projections" / frame_name(index);
+  const fs::path pending = folder_ / "pending" / frame_name(index);
   const auto it = projections_.find(index);
   if (it != projections_.end()) {
+    // Listed but still pending: the last move failed (the frame was not
+    // acknowledged); finish it now, so the resend is answered.
+    if (!fs::exists(file) && fs::exists(pending)) rename_durably(pending, file);
     const auto stored = read_tiff_pages(file);
     if (it->second == v && stored.size() == 1 && same_pixels(stored[0], pixels)) return Stored::duplicate;
     throw ScanError("projection " + std::to_string(index) +
@@ -293,7 +297,6 @@ ScanStore::Stored ScanStore::store_projection(int64_t index, std::optional<doubl
   // Synced under pending/, listed in scan.json, then moved into place: a
   // crash at any point leaves a state that resume() reads without guessing
   // which file a listed geometry belongs to (out-of-order frames).
-  const fs::path pending = folder_ / "pending" / frame_name(index);
   try {
     write_tiff_pages_in_place(pending, {pixels});
     sync_file(folder_ / "pending");

@@ -18,7 +18,9 @@
 // lists its geometry, then it moves to projections/: after a crash at any
 // step a restart knows which file each listed geometry belongs to, also when
 // frames came out of order (a frame listed but still pending is moved in, a
-// pending frame not listed is dropped: it was not acknowledged).
+// pending frame not listed is dropped: it was not acknowledged). If only the
+// last move fails, store_projection throws (no acknowledgement) and a resend
+// of the frame finishes the move.
 //
 // Every file is written atomically and synced before store_* returns, so a
 // frame is on disk before it is acknowledged. Storing the same frame again

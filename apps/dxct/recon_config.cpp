@@ -190,6 +190,7 @@ ReconConfig parse_recon_config(const json& j) {
   if (c.sirt.iterations < 0) throw std::invalid_argument("sirt.iterations must be >= 0");
   c.dart.validate();
   c.tvr_dart.validate();
+  c.categorical.init_tvr_dart = c.tvr_dart;  // the categorical TVR-DART start
   c.continuous_rounding.validate();
   c.entropy_relaxation.validate();
   c.gumbel_softmax.validate();

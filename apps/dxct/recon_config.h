@@ -21,6 +21,7 @@
 //             "free_probability", "smoothing", "seed" },
 //   "tvr_dart": { "sharpness", "tv_weight", "huber_epsilon", "iterations",
 //                 "sirt_start_iterations", "estimate_gray_levels", "evaluations_per_iteration" },
+//                 (also the categorical TVR-DART start's, but for its iterations)
 //   "continuous_rounding" | "entropy_relaxation" | "gumbel_softmax" |
 //   "multilabeling": { "iterations", "tv_weight" },
 //   "live": { "round_iterations", "final_iterations", "round_seconds" },  (dxct live)

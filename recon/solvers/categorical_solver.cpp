@@ -136,6 +136,7 @@ void CategoricalOptions::validate() const {
                                 std::to_string(init_tvr_dart_tv_factor));
   }
   if (!(momentum >= 0 && momentum < 1)) throw std::invalid_argument("momentum must be in [0, 1)");
+  init_tvr_dart.validate();
   if (!offsets.enabled) return;
   if (!(offsets.weight > 0) || !std::isfinite(offsets.weight)) {
     throw std::invalid_argument("offsets.weight must be a positive number (the prior's lambda_delta), got " +
@@ -291,7 +292,7 @@ InitKind CategoricalSolver::initialize() {
       SirtSolver sirt(problem_, so);
       x = sirt.run().mu.reshape({n, 1});
     } else {
-      TvrDartOptions to;
+      TvrDartOptions to = options_.init_tvr_dart;
       to.iterations = options_.init_tvr_dart_iterations;
       x = reconstruct_tvr_dart(problem_, to).mu.reshape({n, 1});
     }

@@ -44,6 +44,7 @@
 #include <ATen/Tensor.h>
 
 #include "recon/solvers/problem.h"
+#include "recon/solvers/tvr_dart_solver.h"
 
 namespace torch::optim {
 class Optimizer;
@@ -152,6 +153,10 @@ struct CategoricalOptions {
   InitKind init = InitKind::sirt;
   int init_sirt_iterations = 50;
   int init_tvr_dart_iterations = 1000;  // L-BFGS iterations of the tvr-dart start
+  // The tvr-dart start's other options (sharpness, TV weight, ...); its
+  // iterations are init_tvr_dart_iterations. A config's "tvr_dart" section
+  // sets them (apps/dxct/recon_config.h), so the start is the baseline run.
+  TvrDartOptions init_tvr_dart;
   // tv_weight is multiplied by this when the run starts from TVR-DART: from
   // the SIRT start the TV term must also pull the solution out of SIRT's
   // streaks, which the TVR-DART start has already done, and a weaker prior

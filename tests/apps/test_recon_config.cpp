@@ -27,6 +27,17 @@ TEST(ReconConfig, ShippedTunedConfigIsReadable) {
   EXPECT_NE(tuned.dart.free_probability, ReconConfig{}.dart.free_probability);
 }
 
+// The categorical method's TVR-DART start is the configured tvr-dart
+// baseline, only with init_tvr_dart_iterations.
+TEST(ReconConfig, TheCategoricalTvrDartStartTakesTheTvrDartSection) {
+  const ReconConfig c = parse_recon_config(nlohmann::json::parse(
+      R"({"tvr_dart": {"sharpness": 8.0, "tv_weight": 0.3}, "categorical": {"init_tvr_dart_iterations": 7}})"));
+  EXPECT_EQ(c.categorical.init_tvr_dart.sharpness, 8.0);
+  EXPECT_EQ(c.categorical.init_tvr_dart.tv_weight, 0.3);
+  EXPECT_EQ(c.categorical.init_tvr_dart_iterations, 7);
+  EXPECT_EQ(ReconConfig{}.categorical.init_tvr_dart.sharpness, ReconConfig{}.tvr_dart.sharpness);
+}
+
 TEST(ReconConfig, GridRefinementIsReadAndBounded) {
   EXPECT_EQ(ReconConfig{}.grid_refinement, 1);
   EXPECT_EQ(parse_recon_config(nlohmann::json{{"grid_refinement", 2}}).grid_refinement, 2);

@@ -236,6 +236,22 @@ TEST(CategoricalSolver, RaysPerVoxelScalingSetsTheTvWeight) {
   EXPECT_DOUBLE_EQ(refined_grid_options(o, 2, 3).tv_reference_rays_per_voxel, 0.25 / 8);
 }
 
+// The TVR-DART start runs with init_tvr_dart's options.
+TEST(CategoricalSolver, TvrDartStartUsesItsOptions) {
+  DiscScene s = small_scene(12);
+  CategoricalOptions o;
+  o.iterations = 1;
+  o.init = InitKind::tvr_dart;
+  o.init_tvr_dart_iterations = 30;
+  const CategoricalResult plain = CategoricalSolver(s.problem, o).run();
+  o.init_tvr_dart.sharpness = 1.0;
+  o.init_tvr_dart.tv_weight = 1.0;
+  const CategoricalResult changed = CategoricalSolver(s.problem, o).run();
+  EXPECT_FALSE(at::allclose(plain.theta, changed.theta));
+  o.init_tvr_dart.sharpness = -1.0;
+  EXPECT_THROW(o.validate(), std::invalid_argument);
+}
+
 TEST(CategoricalSolver, AutomaticStartIsSirtForFullAngle2d) {
   DiscScene s = small_scene(12);
   auto theta_after_start = [&](InitKind init) {

@@ -130,6 +130,21 @@ TEST_F(ScanStoreTest, AKillWhileStoringAnOutOfOrderFrameLosesNoAcknowledgedFrame
   EXPECT_THROW(ScanStore(scan, header()), ScanError);
 }
 
+// A frame listed in scan.json whose final move into projections/ failed (it
+// was not acknowledged) is moved when the sender sends it again.
+TEST_F(ScanStoreTest, AResentFrameWhoseMoveFailedIsFinishedAndAcknowledged) {
+  const fs::path scan = dir_ / "scan";
+  ScanStore store(scan, header());
+  store.store_dark(0, cv::Mat(1, 8, CV_16U, cv::Scalar(100)));
+  store.store_flat(0, cv::Mat(1, 8, CV_16U, cv::Scalar(2000)));
+  store.store_projection(2, 0.2, std::nullopt, counts(520));
+  fs::rename(scan / "projections" / "000002.tif", scan / "pending" / "000002.tif");
+  EXPECT_EQ(store.store_projection(2, 0.2, std::nullopt, counts(520)), ScanStore::Stored::duplicate);
+  EXPECT_TRUE(fs::exists(scan / "projections" / "000002.tif"));
+  EXPECT_TRUE(fs::is_empty(scan / "pending"));
+  EXPECT_THROW(store.store_projection(2, 0.2, std::nullopt, counts(530)), ScanError);
+}
+
 TEST_F(ScanStoreTest, AResumeRemovesTheTemporariesOfAKilledRecorder) {
   {
     ScanStore store(dir_ / "scan", header());
