@@ -70,7 +70,7 @@ ReconConfig htc2022_recon_defaults() {
   ReconConfig c;
   c.categorical.iterations = 300;
   c.categorical.tv_weight = 4.0;
-  c.categorical.tv_epsilon = 0.01;
+  c.categorical.tv_epsilon = 0.02;
   c.categorical.learning_rate = 0.2;
   return c;
 }

@@ -51,7 +51,7 @@ struct Htc2022Scene {
   double support_rim_mm = 2.0;
   bool beam_hardening = true;
   std::string init = "support";  // or "sirt"
-  double init_fill = 1.0;
+  double init_fill = 0.9;
 };
 
 Htc2022Scene parse_htc2022_scene(const nlohmann::json& json);
