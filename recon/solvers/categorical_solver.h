@@ -15,11 +15,12 @@
 // divided by s^-1 = mean_i(c_i) * (mu_max - mu_min)^2, i.e. by the cost of
 // changing one average voxel across the whole attenuation range. The total
 // objective is s sum_r w_r e_r^2 + f tv_weight TV(Theta), f =
-// tv_dimension_factor (1 in 2D, 0.4 in 3D, measured) times tv_ray_factor
-// (reference / rays per voxel: the data term's weight grows with the data, as
-// a likelihood's does), so one tv_weight serves 2D and 3D, few or many views
-// (total_variation.h); after the TVR-DART start the weight is further
-// multiplied by init_tvr_dart_tv_factor.
+// tv_dimension_factor (1 in 2D, 0.2 in 3D, measured), so one tv_weight serves
+// 2D and 3D (total_variation.h); after the TVR-DART start the weight is
+// further multiplied by init_tvr_dart_tv_factor. Optionally (off by default,
+// tv_reference_rays_per_voxel) also by tv_ray_factor, reference / rays per
+// voxel: the data term's weight then grows with the data, as a likelihood's
+// does (3D factor 0.4 with it).
 //
 // Offsets (paper section 4.3, off by default; OffsetOptions): per voxel and
 // material an attenuation offset delta_ik (1/mm), so that material k at voxel
@@ -104,9 +105,6 @@ std::string to_string(DataNormalization value);
 double tv_dimension_factor(const VolumeGeometry& volume, bool ray_scaled = false);
 // reference / rho with rho = (rays with w > 0 that cross the volume) / voxels;
 // 1 when reference is 0 (the scaling off). One forward projection.
-double tv_ray_factor(const Projector& projector, const at::Tensor& weights, double reference);
-// reference / rho with rho = (rays with w > 0 that cross the volume) / voxels;
-// 1 when reference is 0 (the scaling off).
 double tv_ray_factor(const Projector& projector, const at::Tensor& weights, double reference);
 
 // The gap of the normalization (1/mm).
