@@ -167,6 +167,18 @@ TEST(CategoricalSolver, TvrDartStartHelpsInLimitedAngleAndIsTheAutomatic2dStart)
   EXPECT_LT((tvr.theta.sum(1) - 1).abs().max().item<double>(), 1e-5);
 }
 
+// The loss a one-iteration run reports (data + effective weight * TV) is the
+// first step's data term plus `weight` times its TV.
+void expect_reported_tv_weight(const Problem& problem, const CategoricalOptions& o, double weight) {
+  ASSERT_EQ(o.iterations, 1);
+  const CategoricalResult r = CategoricalSolver(problem, o).run();
+  CategoricalSolver again(problem, o);
+  const CategoricalStep step = again.step();
+  ASSERT_GT(step.tv, 0.0);  // else the weight would not show in the loss
+  EXPECT_NEAR(r.loss_history.front(), step.data_loss + weight * step.tv,
+              1e-6 * (1 + std::abs(r.loss_history.front())));
+}
+
 // init_tvr_dart_tv_factor scales the TV weight after a TVR-DART start only.
 TEST(CategoricalSolver, TvrDartTvFactorAppliesOnlyAfterTheTvrDartStart) {
   DiscScene s = small_scene(12);
@@ -178,13 +190,7 @@ TEST(CategoricalSolver, TvrDartTvFactorAppliesOnlyAfterTheTvrDartStart) {
   o.init_tvr_dart_iterations = 50;
   for (double factor : {0.0, 0.4, 1.0}) {
     o.init_tvr_dart_tv_factor = factor;
-    CategoricalSolver solver(s.problem, o);
-    const CategoricalResult r = solver.run();
-    CategoricalSolver again(s.problem, o);
-    const CategoricalStep step = again.step();
-    ASSERT_GT(step.tv, 0.0);  // else the factor would not show in the loss
-    EXPECT_NEAR(r.loss_history.front(), step.data_loss + o.tv_weight * factor * step.tv,
-                1e-6 * (1 + std::abs(r.loss_history.front())));
+    expect_reported_tv_weight(s.problem, o, o.tv_weight * factor);
   }
   o.init = InitKind::sirt;
   o.init_tvr_dart_tv_factor = 0.0;
@@ -220,13 +226,7 @@ TEST(CategoricalSolver, RaysPerVoxelScalingSetsTheTvWeight) {
   o.tv_reference_rays_per_voxel = 0.3;
   const double factor = tv_ray_factor(*s.problem.projector, s.problem.weights, 0.3);
   ASSERT_NE(factor, 1.0);
-  CategoricalSolver solver(s.problem, o);
-  const CategoricalResult r = solver.run();
-  CategoricalSolver again(s.problem, o);
-  const CategoricalStep step = again.step();
-  ASSERT_GT(step.tv, 0.0);
-  EXPECT_NEAR(r.loss_history.front(), step.data_loss + o.tv_weight * factor * step.tv,
-              1e-6 * (1 + std::abs(r.loss_history.front())));
+  expect_reported_tv_weight(s.problem, o, o.tv_weight * factor);
   o.tv_reference_rays_per_voxel = -1;
   EXPECT_THROW(o.validate(), std::invalid_argument);
   o.tv_reference_rays_per_voxel = 0.25;
