@@ -150,7 +150,7 @@ MethodRun run_method_refined(const std::string& name, const recon::Problem& prob
   refined.projector = projector.get();
   refined.squared_backprojection = at::Tensor();  // of the coarse grid
   ReconConfig c = config;
-  c.categorical = recon::refined_grid_options(c.categorical, f, volume.nz > 1 ? 3 : 2);
+  c.categorical = recon::refined_grid_options(c.categorical, f, volume);
   MethodRun run = run_method(name, refined, c, progress);
   const std::vector<uint8_t> coarse = recon::downsample_labels(labels_vector(run.labels), fine.nz, fine.ny, fine.nx, f);
   run.labels = at::tensor(at::ArrayRef<uint8_t>(coarse), at::kByte).reshape({volume.nz, volume.ny, volume.nx});

@@ -85,9 +85,9 @@ double tv_dimension_factor(const VolumeGeometry& volume, bool ray_scaled) {
   return ray_scaled ? 0.4 : 0.2;
 }
 
-CategoricalOptions refined_grid_options(CategoricalOptions options, int refinement, int dimensions) {
+CategoricalOptions refined_grid_options(CategoricalOptions options, int refinement, const VolumeGeometry& scan_volume) {
   options.tv_weight *= refinement;
-  options.tv_reference_rays_per_voxel /= std::pow(static_cast<double>(refinement), dimensions);
+  options.tv_reference_rays_per_voxel /= std::pow(static_cast<double>(refinement), scan_volume.is_2d() ? 2 : 3);
   return options;
 }
 

@@ -177,12 +177,12 @@ struct CategoricalOptions {
 };
 
 // The options for a run on the scan's grid refined by `refinement` per axis
-// (recon/geometry/label_grid.h) in `dimensions` 2 or 3: the TV weight times
+// (recon/geometry/label_grid.h), scan_volume the unrefined grid: the TV weight times
 // the refinement (measured on fan30fine, README "Method and defaults", tuning
 // seeds 2-4, refined-grid weight 0.05 / 0.1 / 0.2 with the default 0.05:
 // 89.8 / 99.8 / 97.5% mean), and rays per voxel counted on the scan's grid,
 // not the refined one.
-CategoricalOptions refined_grid_options(CategoricalOptions options, int refinement, int dimensions);
+CategoricalOptions refined_grid_options(CategoricalOptions options, int refinement, const VolumeGeometry& scan_volume);
 
 struct CategoricalStep {
   double data_loss = 0.0;  // s sum w e^2 (normalized)

@@ -230,10 +230,13 @@ TEST(CategoricalSolver, RaysPerVoxelScalingSetsTheTvWeight) {
   o.tv_reference_rays_per_voxel = -1;
   EXPECT_THROW(o.validate(), std::invalid_argument);
   o.tv_reference_rays_per_voxel = 0.25;
-  const CategoricalOptions fine2 = refined_grid_options(o, 2, 2);
+  VolumeGeometry scan;
+  scan.ny = scan.nx = 8;
+  const CategoricalOptions fine2 = refined_grid_options(o, 2, scan);
   EXPECT_DOUBLE_EQ(fine2.tv_weight, 2 * o.tv_weight);
   EXPECT_DOUBLE_EQ(fine2.tv_reference_rays_per_voxel, 0.25 / 4);
-  EXPECT_DOUBLE_EQ(refined_grid_options(o, 2, 3).tv_reference_rays_per_voxel, 0.25 / 8);
+  scan.nz = 8;
+  EXPECT_DOUBLE_EQ(refined_grid_options(o, 2, scan).tv_reference_rays_per_voxel, 0.25 / 8);
 }
 
 // The TVR-DART start runs with init_tvr_dart's options.
