@@ -234,8 +234,19 @@ void figure11(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& c
   }
 }
 
+// The config for Figs. 4 and 5, which compare formulations and optimizers,
+// not starts: a TVR-DART start is replaced by the SIRT start (what "auto"
+// takes for their full-angle scenes), because from it little is left for
+// them to do (Fig. 5, quick: every strategy between 96.6% and 100% from
+// its first step, against 74.5-98.5% from SIRT).
+ReconConfig design_space_config(ReconConfig config) {
+  if (config.categorical.init == recon::InitKind::tvr_dart) config.categorical.init = recon::InitKind::sirt;
+  return config;
+}
+
 // Fig. 4j: the formulations of the design space on a 5-material 2D phantom.
-void figure4(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& config, ResultsTable& table) {
+void figure4(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& given, ResultsTable& table) {
+  const ReconConfig config = design_space_config(given);
   std::vector<std::pair<std::string, Runner>> formulations;
   for (const char* baseline : {"continuous-rounding", "entropy-relaxation", "gumbel-softmax", "multilabeling"}) {
     formulations.emplace_back(baseline, named(baseline, config));
@@ -268,7 +279,8 @@ void figure4(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& co
 
 // Fig. 5: loss and accuracy against iteration, 4 simplex strategies x 3
 // optimizers, written to convergence.csv.
-void figure5(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& config) {
+void figure5(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& given) {
+  const ReconConfig config = design_space_config(given);
   BenchScene s;
   s.scenario = "full360";
   s.size = plan.size_fig5;

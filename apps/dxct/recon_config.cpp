@@ -123,6 +123,7 @@ ReconConfig parse_recon_config(const json& j) {
                      .field("init_sirt_iterations", o.init_sirt_iterations)
                      .field("init_tvr_dart_iterations", o.init_tvr_dart_iterations)
                      .field("init_tvr_dart_tv_factor", o.init_tvr_dart_tv_factor)
+                     .field("init_tvr_dart_tv_factor_3d", o.init_tvr_dart_tv_factor_3d)
                      .field("tv_reference_rays_per_voxel", o.tv_reference_rays_per_voxel)
                      .field("seed", o.seed)
                      .choice("surrogate", o.surrogate, recon::parse_surrogate)
@@ -241,6 +242,7 @@ json to_json(const ReconConfig& c) {
                 {"init_sirt_iterations", o.init_sirt_iterations},
                 {"init_tvr_dart_iterations", o.init_tvr_dart_iterations},
                 {"init_tvr_dart_tv_factor", o.init_tvr_dart_tv_factor},
+                {"init_tvr_dart_tv_factor_3d", o.init_tvr_dart_tv_factor_3d},
                 {"tv_reference_rays_per_voxel", o.tv_reference_rays_per_voxel},
                 {"normalization", recon::to_string(o.normalization)},
                 {"seed", o.seed},

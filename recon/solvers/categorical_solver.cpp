@@ -21,6 +21,12 @@ namespace dxct::recon {
 
 namespace {
 
+// A volume is treated as 3D (TV over three axes) when every axis has more
+// than one voxel.
+bool has_three_axes(const VolumeGeometry& volume) {
+  return volume.nx > 1 && volume.ny > 1 && volume.nz > 1;
+}
+
 template <class E>
 E parse_enum(const std::string& name, const char* what,
              const std::vector<std::pair<const char*, E>>& table) {
@@ -80,8 +86,7 @@ DataNormalization parse_normalization(const std::string& n) {
 std::string to_string(DataNormalization v) { return enum_name(v, kNormalizations); }
 
 double tv_dimension_factor(const VolumeGeometry& volume, bool ray_scaled) {
-  const int axes = (volume.nx > 1) + (volume.ny > 1) + (volume.nz > 1);
-  if (axes < 3) return 1.0;
+  if (!has_three_axes(volume)) return 1.0;
   return ray_scaled ? 0.4 : 0.2;
 }
 
@@ -131,9 +136,11 @@ void CategoricalOptions::validate() const {
     throw std::invalid_argument("tv_reference_rays_per_voxel must be >= 0 (0: no scaling), got " +
                                 std::to_string(tv_reference_rays_per_voxel));
   }
-  if (!(init_tvr_dart_tv_factor >= 0) || !std::isfinite(init_tvr_dart_tv_factor)) {
-    throw std::invalid_argument("init_tvr_dart_tv_factor must be >= 0, got " +
-                                std::to_string(init_tvr_dart_tv_factor));
+  for (const auto& [name, value] : {std::pair{"init_tvr_dart_tv_factor", init_tvr_dart_tv_factor},
+                                     std::pair{"init_tvr_dart_tv_factor_3d", init_tvr_dart_tv_factor_3d}}) {
+    if (!(value >= 0) || !std::isfinite(value)) {
+      throw std::invalid_argument(std::string(name) + " must be >= 0, got " + std::to_string(value));
+    }
   }
   if (!(momentum >= 0 && momentum < 1)) throw std::invalid_argument("momentum must be in [0, 1)");
   init_tvr_dart.validate();
@@ -270,7 +277,9 @@ CategoricalSolver::CategoricalSolver(const Problem& problem, CategoricalOptions 
     sigma_ = options_.offsets.sigmas(problem_.mu_per_mm);
     delta_ = at::zeros({vol.voxel_count(), static_cast<int64_t>(problem_.mu_per_mm.size())}, at::kFloat);
   }
-  if (initialize() == InitKind::tvr_dart) tv_weight_ *= options_.init_tvr_dart_tv_factor;
+  if (initialize() == InitKind::tvr_dart) {
+    tv_weight_ *= has_three_axes(vol) ? options_.init_tvr_dart_tv_factor_3d : options_.init_tvr_dart_tv_factor;
+  }
 }
 
 CategoricalSolver::~CategoricalSolver() = default;

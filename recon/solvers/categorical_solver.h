@@ -17,7 +17,8 @@
 // objective is s sum_r w_r e_r^2 + f tv_weight TV(Theta), f =
 // tv_dimension_factor (1 in 2D, 0.2 in 3D, measured), so one tv_weight serves
 // 2D and 3D (total_variation.h); after the TVR-DART start the weight is
-// further multiplied by init_tvr_dart_tv_factor. Optionally (off by default,
+// further multiplied by init_tvr_dart_tv_factor (init_tvr_dart_tv_factor_3d
+// in 3D). Optionally (off by default,
 // tv_reference_rays_per_voxel) also by tv_ray_factor, reference / rays per
 // voxel: the data term's weight then grows with the data, as a likelihood's
 // does (3D factor 0.4 with it).
@@ -161,6 +162,10 @@ struct CategoricalOptions {
   // then fits the data better (45 views over 120 / 90 degrees, seeds 1-4:
   // 99.91 / 97.28% at 0.4, 98.95 / 96.86% at 1; README "Method and defaults").
   double init_tvr_dart_tv_factor = 0.4;
+  // The same factor for 3D volumes (on top of tv_dimension_factor): bench
+  // 24^3 cone beam, 7 materials, 90 and 120 degrees, 12 and 24 views,
+  // tuning seeds 1-4: mean 96.31 / 97.19 / 96.96% at 0.4 / 0.7 / 1.
+  double init_tvr_dart_tv_factor_3d = 0.7;
   // When > 0, tv_weight is the weight of a scene with this many measured rays
   // per voxel, and a scene with rho rays per voxel uses tv_weight * reference
   // / rho (tv_ray_factor): more data per unknown, a weaker prior, which keeps

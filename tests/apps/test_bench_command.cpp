@@ -96,6 +96,27 @@ TEST_F(Bench, Figures11And4And5) {
   EXPECT_EQ(starts, 12);
 }
 
+// Figs. 4 and 5 compare formulations and optimizers from the SIRT start even
+// when the config starts the categorical runs from TVR-DART (Fig. 7's).
+TEST_F(Bench, Figure5RunsFromTheSirtStartWhateverTheConfigsStart) {
+  auto convergence_with = [&](const std::string& init) {
+    BenchCommand c = tiny();
+    c.figures = {"5"};
+    c.dims = {2};
+    c.out = dir_ / ("bench_" + init);
+    c.config = dir_ / (init + ".json");
+    std::ofstream(*c.config) << R"({"categorical": {"init": ")" << init << R"("}})";
+    run_bench(c);
+    auto rows = read_csv(c.out / "convergence.csv");
+    for (auto& r : rows) r.resize(std::min<size_t>(r.size(), 5));  // drop the seconds
+    return rows;
+  };
+  const auto sirt = convergence_with("sirt");
+  ASSERT_GT(sirt.size(), 12u);
+  EXPECT_EQ(convergence_with("tvr-dart"), sirt);
+  EXPECT_NE(convergence_with("uniform"), sirt);  // other starts are the config's
+}
+
 TEST_F(Bench, BadOptionsAreRefusedBeforeAnythingRuns) {
   BenchCommand c = tiny();
   c.figures = {"8"};

@@ -200,6 +200,39 @@ TEST(CategoricalSolver, TvrDartTvFactorAppliesOnlyAfterTheTvrDartStart) {
   EXPECT_EQ(sirt_zero.loss_history, sirt_one.loss_history);
   o.init_tvr_dart_tv_factor = -0.5;
   EXPECT_THROW(o.validate(), std::invalid_argument);
+  o.init_tvr_dart_tv_factor = 0.4;
+  o.init_tvr_dart_tv_factor_3d = std::nan("");
+  EXPECT_THROW(o.validate(), std::invalid_argument);
+}
+
+// In 3D the factor after the TVR-DART start is init_tvr_dart_tv_factor_3d
+// (on top of the 3D dimension factor); in 2D the 3D one plays no part.
+TEST(CategoricalSolver, TvrDartTvFactorIn3dIsItsOwn) {
+  CircularGeometry c;
+  c.type = GeometryType::parallel3d;
+  c.cols = c.rows = 12;
+  c.angles_rad = test_scenes::golden_angles(8);
+  VolumeGeometry v;
+  v.nz = v.ny = v.nx = 8;
+  CpuRayProjector a(expand(c), v);
+  Problem p;
+  p.projector = &a;
+  at::Tensor x = at::full({8, 8, 8}, 0.01f);
+  x.slice(0, 2, 6).slice(1, 1, 5).slice(2, 3, 7).fill_(0.02f);
+  p.tau = a.forward(x).reshape({-1});
+  p.weights = at::ones_like(p.tau);
+  p.mu_per_mm = {0.0, 0.01, 0.02};
+  CategoricalOptions o;
+  o.iterations = 1;
+  o.init = InitKind::tvr_dart;
+  o.init_tvr_dart_iterations = 20;
+  o.init_tvr_dart_tv_factor = 0.25;
+  o.init_tvr_dart_tv_factor_3d = 0.75;
+  expect_reported_tv_weight(p, o, o.tv_weight * tv_dimension_factor(v) * 0.75);
+
+  DiscScene s = small_scene(12);
+  o.init_tvr_dart_iterations = 50;
+  expect_reported_tv_weight(s.problem, o, o.tv_weight * 0.25);
 }
 
 // tv_ray_factor counts the rays that cross the volume and are measured
