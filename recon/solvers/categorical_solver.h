@@ -172,7 +172,7 @@ struct CategoricalOptions {
   // thin features that a fixed weight erases at many views. Off (0) by
   // default: on a 48^2 three-material scene with 24 views (rho 0.75) the weak
   // prior leaves the solver in a local minimum (90.1% against 100% at a
-  // fixed 0.05). configs/tuned.json (the bench) turns it on (README "Method
+  // fixed 0.05). configs/tuned_ray_scaled.json turns it on (README "Method
   // and defaults").
   double tv_reference_rays_per_voxel = 0.0;
   DataNormalization normalization = DataNormalization::range;
