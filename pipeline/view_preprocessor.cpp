@@ -42,7 +42,7 @@ bool ViewPreprocessor::calibrated() const {
   return data_kind_ == "log" || (!dark_mean_.empty() && !flat_mean_.empty());
 }
 
-PreparedView ViewPreprocessor::prepare(const StoredFrame& frame) const {
+PreparedView ViewPreprocessor::prepare(const StoredFrame& frame) {
   PreparedView v;
   v.index = frame.index;
   v.vector = frame.vector;
@@ -54,23 +54,20 @@ PreparedView ViewPreprocessor::prepare(const StoredFrame& frame) const {
                                 std::to_string(frame.pixels.cols) + ", the detector " +
                                 std::to_string(rows_) + " x " + std::to_string(cols_));
   }
-  cv::Mat counts;
-  frame.pixels.convertTo(counts, CV_32F);
-  counts = counts.reshape(1, 1).clone();
-  v.tau.resize(n);
-  v.weights.resize(n);
+  frame.pixels.convertTo(counts_, CV_32F);  // continuous: convertTo allocates it whole
+  const bool windowed = !window_.is_identity();
+  std::vector<float>& tau = windowed ? full_tau_ : v.tau;
+  std::vector<float>& weights = windowed ? full_weights_ : v.weights;
+  tau.resize(n);
+  weights.resize(n);
   if (data_kind_ == "log") {
-    v.invalid = preprocessing::mask_log(counts.ptr<float>(), n, v.tau.data(), v.weights.data());
+    v.invalid = preprocessing::mask_log(counts_.ptr<float>(), n, tau.data(), weights.data());
   } else {
-    v.invalid = preprocessing::correct_intensity(counts.ptr<float>(), dark_mean_.data(),
-                                                 flat_mean_.data(), n, v.tau.data(),
-                                                 v.weights.data(), options_);
+    v.invalid = preprocessing::correct_intensity(counts_.ptr<float>(), dark_mean_.data(), flat_mean_.data(),
+                                                 n, tau.data(), weights.data(), options_);
   }
-  if (!window_.is_identity()) {
-    std::vector<float> tau, weights;
-    preprocessing::apply_window(window_, rows_, cols_, v.tau, v.weights, tau, weights);
-    v.tau = std::move(tau);
-    v.weights = std::move(weights);
+  if (windowed) {
+    preprocessing::apply_window(window_, rows_, cols_, tau, weights, v.tau, v.weights);
     v.vector = preprocessing::windowed_vector(window_, rows_, cols_, v.vector);
   }
   return v;

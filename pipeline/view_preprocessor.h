@@ -45,7 +45,7 @@ class ViewPreprocessor {
   size_t waiting() const { return waiting_.size(); }
 
  private:
-  PreparedView prepare(const StoredFrame& frame) const;
+  PreparedView prepare(const StoredFrame& frame);
   bool calibrated() const;
   static void add_to(std::map<int64_t, cv::Mat>& frames, const StoredFrame& frame);
   static std::vector<float> average(const std::map<int64_t, cv::Mat>& frames);
@@ -57,6 +57,13 @@ class ViewPreprocessor {
   std::map<int64_t, cv::Mat> darks_, flats_;
   std::vector<float> dark_mean_, flat_mean_;
   std::vector<StoredFrame> waiting_;
+  // Reused from frame to frame (a 1024^2 view is 4 MB each): the counts as
+  // float and, when a window applies, the full-size tau and weights before
+  // it. With fresh buffers per frame (page faults and zero fills) the stage
+  // prepared 18-23 of 200 views in `dxct_ingest_bench 200 DIR --pipeline
+  // --bin 8`, with these 52-58 (README "Live pipeline").
+  cv::Mat counts_;
+  std::vector<float> full_tau_, full_weights_;
 };
 
 }  // namespace dxct::pipeline

@@ -75,12 +75,14 @@ void apply_window(const DetectorWindow& window, int64_t rows, int64_t cols, cons
   const cv::Rect roi(static_cast<int>(a.col.start), static_cast<int>(a.row.start),
                      static_cast<int>(a.col.binned * a.col_bin), static_cast<int>(a.row.binned * a.row_bin));
   cv::Mat wt = t(roi).mul(w(roi));
-  cv::Mat wk = w(roi).clone();
+  cv::Mat wk = w(roi);  // read only: a view into weights
   const cv::Size binned(static_cast<int>(a.col.binned), static_cast<int>(a.row.binned));
   if (a.col_bin > 1 || a.row_bin > 1) {
     // INTER_AREA with an integer factor is the exact block mean.
     cv::resize(wt, wt, binned, 0, 0, cv::INTER_AREA);
-    cv::resize(wk, wk, binned, 0, 0, cv::INTER_AREA);
+    cv::Mat binned_weights;
+    cv::resize(wk, binned_weights, binned, 0, 0, cv::INTER_AREA);
+    wk = binned_weights;
   }
   tau_out.assign(static_cast<size_t>(binned.area()), 0.0f);
   weights_out.assign(tau_out.size(), 0.0f);
