@@ -4,6 +4,8 @@
 
 #include <cmath>
 #include <cstdio>
+#include <memory>
+#include <vector>
 
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
@@ -205,30 +207,43 @@ TEST(CategoricalSolver, TvrDartTvFactorAppliesOnlyAfterTheTvrDartStart) {
   EXPECT_THROW(o.validate(), std::invalid_argument);
 }
 
+// A parallel-beam 3D scene of n^3 voxels (detector 1.6 n): a block of
+// material 2 (off-centre) in material 1, three materials.
+struct BlockScene3d {
+  std::unique_ptr<CpuRayProjector> projector;
+  Problem problem;
+};
+
+BlockScene3d block_scene_3d(const std::vector<double>& angles, int64_t n) {
+  CircularGeometry c;
+  c.type = GeometryType::parallel3d;
+  c.cols = c.rows = static_cast<int>(n * 8 / 5);
+  c.angles_rad = angles;
+  VolumeGeometry v;
+  v.nz = v.ny = v.nx = n;
+  BlockScene3d b;
+  b.projector = std::make_unique<CpuRayProjector>(expand(c), v);
+  at::Tensor x = at::full({n, n, n}, 0.01f);
+  x.slice(0, 3 * n / 10, 7 * n / 10).slice(1, n / 5, 3 * n / 5).slice(2, 2 * n / 5, 9 * n / 10).fill_(0.02f);
+  b.problem.projector = b.projector.get();
+  b.problem.tau = b.projector->forward(x).reshape({-1});
+  b.problem.weights = at::ones_like(b.problem.tau);
+  b.problem.mu_per_mm = {0.0, 0.01, 0.02};
+  return b;
+}
+
 // In 3D the factor after the TVR-DART start is init_tvr_dart_tv_factor_3d
 // (on top of the 3D dimension factor); in 2D the 3D one plays no part.
 TEST(CategoricalSolver, TvrDartTvFactorIn3dIsItsOwn) {
-  CircularGeometry c;
-  c.type = GeometryType::parallel3d;
-  c.cols = c.rows = 12;
-  c.angles_rad = test_scenes::golden_angles(8);
-  VolumeGeometry v;
-  v.nz = v.ny = v.nx = 8;
-  CpuRayProjector a(expand(c), v);
-  Problem p;
-  p.projector = &a;
-  at::Tensor x = at::full({8, 8, 8}, 0.01f);
-  x.slice(0, 2, 6).slice(1, 1, 5).slice(2, 3, 7).fill_(0.02f);
-  p.tau = a.forward(x).reshape({-1});
-  p.weights = at::ones_like(p.tau);
-  p.mu_per_mm = {0.0, 0.01, 0.02};
+  const BlockScene3d b = block_scene_3d(test_scenes::golden_angles(8), 8);
+  const Problem& p = b.problem;
   CategoricalOptions o;
   o.iterations = 1;
   o.init = InitKind::tvr_dart;
   o.init_tvr_dart_iterations = 20;
   o.init_tvr_dart_tv_factor = 0.25;
   o.init_tvr_dart_tv_factor_3d = 0.75;
-  expect_reported_tv_weight(p, o, o.tv_weight * tv_dimension_factor(v) * 0.75);
+  expect_reported_tv_weight(p, o, o.tv_weight * tv_dimension_factor(b.projector->volume()) * 0.75);
 
   DiscScene s = small_scene(12);
   o.init_tvr_dart_iterations = 50;
@@ -301,21 +316,9 @@ TEST(CategoricalSolver, AutomaticStartIsSirtForFullAngle2d) {
 // In 3D as in 2D: SIRT for views all around, TVR-DART for a limited arc.
 TEST(CategoricalSolver, AutomaticStartIn3dIsSirtForFullAngleAndTvrDartForLimitedAngle) {
   for (const bool limited : {false, true}) {
-    CircularGeometry c;
-    c.type = GeometryType::parallel3d;
-    c.cols = c.rows = 16;
-    c.angles_rad = limited ? test_scenes::arc_angles(12, 90.0) : test_scenes::golden_angles(12);
-    VolumeGeometry v;
-    v.nz = v.ny = v.nx = 10;
-    CpuRayProjector a(expand(c), v);
-    Problem p;
-    p.projector = &a;
-    // A block of material 2 in material 1.
-    at::Tensor x = at::full({10, 10, 10}, 0.01f);
-    x.slice(0, 3, 7).slice(1, 2, 6).slice(2, 4, 9).fill_(0.02f);
-    p.tau = a.forward(x).reshape({-1});
-    p.weights = at::ones_like(p.tau);
-    p.mu_per_mm = {0.0, 0.01, 0.02};
+    const BlockScene3d b =
+        block_scene_3d(limited ? test_scenes::arc_angles(12, 90.0) : test_scenes::golden_angles(12), 10);
+    const Problem& p = b.problem;
     auto theta_after_start = [&](InitKind init) {
       CategoricalOptions o;
       o.init = init;
