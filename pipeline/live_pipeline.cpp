@@ -1,5 +1,7 @@
 #include "pipeline/live_pipeline.h"
 
+#include <pthread.h>
+#include <sched.h>
 #include <sys/resource.h>
 #include <sys/syscall.h>
 #include <unistd.h>
@@ -18,9 +20,15 @@ namespace dxct::pipeline {
 namespace {
 
 // Acquisition before reconstruction: the stage threads (and the TBB and
-// OpenMP workers they start) run at a lower priority than the storage
-// stage, so that on a busy machine the scanner is not held back. Best effort.
+// OpenMP workers they start) run under SCHED_IDLE, on CPU time that the
+// storage stage leaves over, so that on a busy machine the scanner is not
+// held back; where SCHED_IDLE is refused, 10 nice levels lower. Best effort.
+// dxct_ingest_bench 200 DIR --pipeline --bin 8, seven rounds interleaved
+// with the nice-only build: 150-208 against 129-195 MB/s, higher in each.
 void lower_this_thread_priority() {
+  sched_param idle{};
+  idle.sched_priority = 0;
+  if (::pthread_setschedparam(::pthread_self(), SCHED_IDLE, &idle) == 0) return;
   errno = 0;
   const int now = ::getpriority(PRIO_PROCESS, static_cast<id_t>(::syscall(SYS_gettid)));
   if (errno == 0) ::setpriority(PRIO_PROCESS, static_cast<id_t>(::syscall(SYS_gettid)), std::min(19, now + 10));
