@@ -294,7 +294,7 @@ void figure5(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& gi
   for (auto simplex : {recon::SimplexMethod::modified_natural, recon::SimplexMethod::natural,
                        recon::SimplexMethod::projected, recon::SimplexMethod::softmax}) {
     for (auto optimizer : {recon::OptimizerKind::sgd, recon::OptimizerKind::momentum, recon::OptimizerKind::adam}) {
-      recon::CategoricalOptions o = config.categorical;
+      recon::CategoricalOptions o = categorical_options(config);
       o.simplex = simplex;
       o.optimizer = optimizer;
       o.iterations = plan.fig5_iterations;

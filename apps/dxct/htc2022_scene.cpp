@@ -202,7 +202,7 @@ Htc2022Run reconstruct_htc2022(const storage::Htc2022Sinogram& data, const std::
 
   at::Tensor labels;
   if (method == "categorical") {
-    recon::CategoricalOptions options = recon::refined_grid_options(scene.recon.categorical, refine, full.volume);
+    recon::CategoricalOptions options = recon::refined_grid_options(categorical_options(scene.recon), refine, full.volume);
     // init "support" without a support (--support false) falls back to the
     // solver's own start.
     const bool fill_support = scene.init == "support" && !mask.empty();

@@ -204,7 +204,7 @@ void run_live(const LiveCommand& c) {
   if (ec) throw std::runtime_error("cannot create --out '" + c.out.string() + "': " + ec.message());
 
   pipeline::LivePipelineOptions po;
-  po.refiner.categorical = config.categorical;
+  po.refiner.categorical = categorical_options(config);
   po.refiner.round_iterations = config.live.round_iterations;
   po.refiner.final_iterations = config.live.final_iterations;
   po.refiner.round_seconds = config.live.round_seconds;

@@ -73,7 +73,7 @@ MethodRun run_method(const std::string& name, const recon::Problem& problem, con
   check_method_name(name);
   MethodRun out;
   if (name == "categorical") {
-    recon::CategoricalSolver solver(problem, config.categorical);
+    recon::CategoricalSolver solver(problem, categorical_options(config));
     const auto r = solver.run(progress);
     if (!r.finite) {
       throw std::runtime_error("the categorical solver diverged (NaN/inf) after " +

@@ -191,7 +191,6 @@ ReconConfig parse_recon_config(const json& j) {
   if (c.sirt.iterations < 0) throw std::invalid_argument("sirt.iterations must be >= 0");
   c.dart.validate();
   c.tvr_dart.validate();
-  c.categorical.init_tvr_dart = c.tvr_dart;  // the categorical TVR-DART start
   c.continuous_rounding.validate();
   c.entropy_relaxation.validate();
   c.gumbel_softmax.validate();
@@ -222,6 +221,12 @@ ReconConfig load_recon_config(const std::filesystem::path& path) {
   } catch (const std::invalid_argument& e) {
     throw std::invalid_argument("config file '" + path.string() + "': " + e.what());
   }
+}
+
+recon::CategoricalOptions categorical_options(const ReconConfig& config) {
+  recon::CategoricalOptions o = config.categorical;
+  o.init_tvr_dart = config.tvr_dart;
+  return o;
 }
 
 json to_json(const ReconConfig& c) {

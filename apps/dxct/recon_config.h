@@ -86,6 +86,10 @@ struct ReconConfig {
 };
 
 ReconConfig parse_recon_config(const nlohmann::json& json);
+// The categorical options a run uses: config.categorical with the TVR-DART
+// start's settings from config.tvr_dart (its iterations stay
+// init_tvr_dart_iterations), so that the start is the configured baseline.
+recon::CategoricalOptions categorical_options(const ReconConfig& config);
 // Throws std::invalid_argument unless 1 <= factor <= kMaxGridRefinement.
 void check_grid_refinement(int factor);
 // For the commands that run on the scan's grid only (live, bench, tune):

@@ -154,7 +154,8 @@ struct CategoricalOptions {
   int init_tvr_dart_iterations = 1000;  // L-BFGS iterations of the tvr-dart start
   // The tvr-dart start's other options (sharpness, TV weight, ...); its
   // iterations are init_tvr_dart_iterations. A config's "tvr_dart" section
-  // sets them (apps/dxct/recon_config.h), so the start is the baseline run.
+  // sets them (categorical_options, apps/dxct/recon_config.h), so the start
+  // is the baseline run.
   TvrDartOptions init_tvr_dart;
   // tv_weight is multiplied by this when the run starts from TVR-DART: from
   // the SIRT start the TV term must also pull the solution out of SIRT's

@@ -32,10 +32,10 @@ TEST(ReconConfig, ShippedTunedConfigIsReadable) {
 TEST(ReconConfig, TheCategoricalTvrDartStartTakesTheTvrDartSection) {
   const ReconConfig c = parse_recon_config(nlohmann::json::parse(
       R"({"tvr_dart": {"sharpness": 8.0, "tv_weight": 0.3}, "categorical": {"init_tvr_dart_iterations": 7}})"));
-  EXPECT_EQ(c.categorical.init_tvr_dart.sharpness, 8.0);
-  EXPECT_EQ(c.categorical.init_tvr_dart.tv_weight, 0.3);
-  EXPECT_EQ(c.categorical.init_tvr_dart_iterations, 7);
-  EXPECT_EQ(ReconConfig{}.categorical.init_tvr_dart.sharpness, ReconConfig{}.tvr_dart.sharpness);
+  EXPECT_EQ(categorical_options(c).init_tvr_dart.sharpness, 8.0);
+  EXPECT_EQ(categorical_options(c).init_tvr_dart.tv_weight, 0.3);
+  EXPECT_EQ(categorical_options(c).init_tvr_dart_iterations, 7);
+  EXPECT_EQ(categorical_options(ReconConfig{}).init_tvr_dart.sharpness, ReconConfig{}.tvr_dart.sharpness);
 }
 
 TEST(ReconConfig, GridRefinementIsReadAndBounded) {
