@@ -22,6 +22,7 @@ add_library(dxct_recon
   solvers/categorical_update.cpp
   solvers/categorical_update_offsets.cpp
   solvers/categorical_solver.cpp
+  solvers/grid_refinement.cpp
   solvers/fbp_solver.cpp
   solvers/dart_solver.cpp
   solvers/baseline_support.cpp

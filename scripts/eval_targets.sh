@@ -3,6 +3,7 @@
 # on the command line, default 101 102 — not the seeds used for tuning) and
 # prints a markdown table: case, seed, categorical and SIRT accuracy, seconds.
 #   scripts/eval_targets.sh [DXCT_BINARY] [SEEDS...]
+# CASES="fan30fine par20-refine2 ..." runs only the named cases.
 set -euo pipefail
 DXCT=${1:-build/apps/dxct/dxct}
 shift || true
@@ -22,6 +23,7 @@ run_case() {
   [ $# -gt 0 ] && shift
   rflags=("$@")
   local d="$WORK/$name-$seed"
+  if [ -n "${CASES:-}" ] && [[ " $CASES " != *" $name "* ]]; then return; fi
   "$DXCT" phantom --out "$d/ph" --seed "$seed" "${pflags[@]}" >/dev/null
   "$DXCT" simulate --like "$d/ph" --phantom "$d/ph/labels.tif" --out "$d/scan" "${sflags[@]}" >/dev/null
   "$DXCT" reconstruct "$d/scan" --out "$d/cat" --no-progress "${rflags[@]}" >/dev/null 2>&1
@@ -35,16 +37,20 @@ print(f"| {name} | {seed} | {100*c['accuracy']:.2f} | {100*s['accuracy']:.2f} | 
 PY
 }
 
+echo '{"refinement": {"start": "fresh"}}' > "$WORK/fresh.json"
 echo "| case | seed | categorical % | SIRT % | gain | categorical s |"
 echo "|---|---|---|---|---|---|"
 for seed in $SEEDS; do
   run_case par20 "$seed" --size 128 --materials 5 --views 20 --angles golden
+  run_case par20-refine2 "$seed" --size 128 --materials 5 --views 20 --angles golden -- -- --refine 2
   run_case arc120 "$seed" --size 128 --materials 5 --views 45 --angles arc --arc-deg 120
   run_case arc90 "$seed" --size 128 --materials 5 --views 45 --angles arc --arc-deg 90
   run_case poisson30 "$seed" --size 128 --materials 5 --views 30 --angles golden -- --photons 50000 --seed "$seed"
   run_case fan30fine "$seed" --size 128 --materials 5 --views 30 --angles golden --geometry fan2d --supersample 2
   run_case fan30fine-refine2 "$seed" --size 128 --materials 5 --views 30 --angles golden --geometry fan2d \
     --supersample 2 -- -- --refine 2
+  run_case fan30fine-fresh2 "$seed" --size 128 --materials 5 --views 30 --angles golden --geometry fan2d \
+    --supersample 2 -- -- --refine 2 --config "$WORK/fresh.json"
   run_case fan30x4 "$seed" --size 128 --materials 5 --views 30 --angles golden --geometry fan2d --supersample 4
   run_case fan30x4-refine2 "$seed" --size 128 --materials 5 --views 30 --angles golden --geometry fan2d \
     --supersample 4 -- -- --refine 2

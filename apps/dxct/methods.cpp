@@ -13,6 +13,7 @@
 #include "recon/solvers/dart_solver.h"
 #include "recon/solvers/entropy_relaxation_solver.h"
 #include "recon/solvers/fbp_solver.h"
+#include "recon/solvers/grid_refinement.h"
 #include "recon/solvers/gumbel_softmax_solver.h"
 #include "recon/solvers/sirt_solver.h"
 #include "recon/solvers/tvr_dart_solver.h"
@@ -66,6 +67,29 @@ MethodRun from_result(const Result& r, const char* name) {
   return out;
 }
 
+MethodRun from_categorical(const recon::CategoricalResult& r) {
+  if (!r.finite) {
+    throw std::runtime_error("the categorical solver diverged (NaN/inf) after " + std::to_string(r.iterations) +
+                             " iterations; lower categorical.learning_rate in the config");
+  }
+  MethodRun out;
+  out.labels = r.labels;
+  out.iterations = r.iterations;
+  out.details["loss"] = r.loss_history.empty() ? 0.0 : r.loss_history.back();
+  out.details["mean_confidence"] = r.mean_confidence;
+  out.details["confident_fraction"] = r.confident_fraction;
+  out.details["data_scale"] = r.data_scale;
+  // Converged: the distribution has concentrated (at least 90% of the
+  // voxels with max_k theta > 0.99).
+  out.details["converged"] = r.confident_fraction >= 0.9;
+  if (r.confident_fraction < 0.9) {
+    spdlog::warn("not converged: only {:.1f}% of voxels have max theta > 0.99 (mean {:.3f}); "
+                 "run more iterations, or the data may fit several segmentations equally",
+                 100 * r.confident_fraction, r.mean_confidence);
+  }
+  return out;
+}
+
 }  // namespace
 
 MethodRun run_method(const std::string& name, const recon::Problem& problem, const ReconConfig& config,
@@ -74,26 +98,7 @@ MethodRun run_method(const std::string& name, const recon::Problem& problem, con
   MethodRun out;
   if (name == "categorical") {
     recon::CategoricalSolver solver(problem, categorical_options(config));
-    const auto r = solver.run(progress);
-    if (!r.finite) {
-      throw std::runtime_error("the categorical solver diverged (NaN/inf) after " +
-                               std::to_string(r.iterations) +
-                               " iterations; lower categorical.learning_rate in the config");
-    }
-    out.labels = r.labels;
-    out.iterations = r.iterations;
-    out.details["loss"] = r.loss_history.empty() ? 0.0 : r.loss_history.back();
-    out.details["mean_confidence"] = r.mean_confidence;
-    out.details["confident_fraction"] = r.confident_fraction;
-    out.details["data_scale"] = solver.data_scale();
-    // Converged: the distribution has concentrated (at least 90% of the
-    // voxels with max_k theta > 0.99).
-    out.details["converged"] = r.confident_fraction >= 0.9;
-    if (r.confident_fraction < 0.9) {
-      spdlog::warn("not converged: only {:.1f}% of voxels have max theta > 0.99 (mean {:.3f}); "
-                   "run more iterations, or the data may fit several segmentations equally",
-                   100 * r.confident_fraction, r.mean_confidence);
-    }
+    out = from_categorical(solver.run(progress));
   } else if (name == "sirt") {
     recon::SirtSolver sirt(problem, config.sirt);
     const auto r = sirt.run(progress);
@@ -149,11 +154,17 @@ MethodRun run_method_refined(const std::string& name, const recon::Problem& prob
   recon::Problem refined = problem;
   refined.projector = projector.get();
   refined.squared_backprojection = at::Tensor();  // of the coarse grid
-  ReconConfig c = config;
-  c.categorical = recon::refined_grid_options(c.categorical, f, volume);
-  MethodRun run = run_method(name, refined, c, progress);
-  const std::vector<uint8_t> coarse = recon::downsample_labels(labels_vector(run.labels), fine.nz, fine.ny, fine.nx, f);
-  run.labels = at::tensor(at::ArrayRef<uint8_t>(coarse), at::kByte).reshape({volume.nz, volume.ny, volume.nx});
+  MethodRun run;
+  if (name == "categorical") {
+    // Coarse to fine: the scan-grid run, continued on the refined grid.
+    run = from_categorical(recon::run_categorical_refined(problem, refined, f, categorical_options(config),
+                                                          config.refinement, progress));
+  } else {
+    run = run_method(name, refined, config, progress);
+    const std::vector<uint8_t> coarse =
+        recon::downsample_labels(labels_vector(run.labels), fine.nz, fine.ny, fine.nx, f);
+    run.labels = at::tensor(at::ArrayRef<uint8_t>(coarse), at::kByte).reshape({volume.nz, volume.ny, volume.nx});
+  }
   run.details["grid_refinement"] = f;
   return run;
 }

@@ -40,14 +40,16 @@ MethodRun run_method(const std::string& name, const recon::Problem& problem, con
                      const recon::ProgressCallback& progress = {});
 
 // run_method on a grid refined by config.grid_refinement (f): the volume's
-// voxels split into f x f (x f in 3D) voxels (recon/geometry/label_grid.h),
-// a projector for that grid, the same data, the categorical TV weight times
-// f, and the labels brought back to `volume` by block majority. For data from
-// a world finer than the grid (every real object): a coarse voxel that two
-// materials share fits no single material, and the fit on the coarse grid
-// moves boundaries to explain it, while on the finer grid the boundary can
-// run through the voxel (README "Accuracy"). f = 1 is run_method. details
-// gains "grid_refinement". problem: recon::prepared, its projector on volume.
+// voxels split into f x f (x f in 3D) voxels (recon/geometry/label_grid.h)
+// and a projector for that grid, the same data. For data from a world finer
+// than the grid (every real object): a coarse voxel that two materials share
+// fits no single material, and the fit on the coarse grid moves boundaries
+// to explain it, while on the finer grid the boundary can run through the
+// voxel (README "Accuracy"). The categorical method runs coarse to fine
+// (recon/solvers/grid_refinement.h, config.refinement); the other methods run
+// on the fine grid alone and their labels come back by block majority. f = 1
+// is run_method. details gains "grid_refinement". problem: recon::prepared,
+// its projector on volume.
 MethodRun run_method_refined(const std::string& name, const recon::Problem& problem,
                              const recon::ProjectionGeometry& geometry, const recon::VolumeGeometry& volume,
                              const recon::ProjectorOptions& projector_options, const ReconConfig& config,

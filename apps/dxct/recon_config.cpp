@@ -140,6 +140,12 @@ ReconConfig parse_recon_config(const json& j) {
                            .field("learning_rate", o.offsets.learning_rate);
                      });
                })
+      .section("refinement",
+               [&](Section& s) {
+                 s.field("iterations", c.refinement.iterations)
+                     .field("tv_factor", c.refinement.tv_factor)
+                     .field("start", c.refinement.start);
+               })
       .section("sirt", [&](Section& s) { s.field("iterations", c.sirt.iterations); })
       .section("dart",
                [&](Section& s) {
@@ -187,6 +193,7 @@ ReconConfig parse_recon_config(const json& j) {
       .finish();
   recon::parse_projector_kind(c.projector);
   check_grid_refinement(c.grid_refinement);
+  c.refinement.validate();
   c.categorical.validate();
   if (c.sirt.iterations < 0) throw std::invalid_argument("sirt.iterations must be >= 0");
   c.dart.validate();
@@ -257,6 +264,10 @@ json to_json(const ReconConfig& c) {
                   {"sigma_per_mm", o.offsets.sigma_per_mm},
                   {"sigma_fraction", o.offsets.sigma_fraction},
                   {"learning_rate", o.offsets.learning_rate}}}}},
+              {"refinement",
+               {{"iterations", c.refinement.iterations},
+                {"tv_factor", c.refinement.tv_factor},
+                {"start", c.refinement.start}}},
               {"sirt", {{"iterations", c.sirt.iterations}}},
               {"dart",
                {{"sirt_start_iterations", c.dart.sirt_start_iterations},

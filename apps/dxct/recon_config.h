@@ -8,6 +8,8 @@
 //                                        run_method_refined: dxct reconstruct and
 //                                        the HTC2022 scene; live, bench and tune
 //                                        refuse anything but 1)
+//   "refinement": { "iterations", "tv_factor", "start" }
+//                  (how the categorical method refines: recon/solvers/grid_refinement.h)
 //   "categorical": { "iterations", "learning_rate", "tv_weight",
 //                    "tv_epsilon", "surrogate", "gradient", "simplex", "optimizer",
 //                    "momentum", "init", "init_sirt_iterations", "init_tvr_dart_iterations",
@@ -42,6 +44,7 @@
 #include "recon/solvers/continuous_multilabeling_solver.h"
 #include "recon/solvers/continuous_rounding_solver.h"
 #include "recon/solvers/dart_solver.h"
+#include "recon/solvers/grid_refinement.h"
 #include "recon/solvers/entropy_relaxation_solver.h"
 #include "recon/solvers/gumbel_softmax_solver.h"
 #include "recon/solvers/tvr_dart_solver.h"
@@ -71,6 +74,7 @@ inline constexpr int kMaxGridRefinement = 4;
 struct ReconConfig {
   std::string projector = "auto";
   int grid_refinement = 1;  // 1..kMaxGridRefinement
+  recon::GridRefinementOptions refinement;
   recon::CategoricalOptions categorical = default_categorical();
   recon::SirtOptions sirt;
   recon::DartOptions dart;

@@ -90,6 +90,10 @@ double tv_dimension_factor(const VolumeGeometry& volume, bool ray_scaled) {
   return ray_scaled ? 0.4 : 0.2;
 }
 
+double tvr_dart_start_tv_factor(const CategoricalOptions& options, const VolumeGeometry& volume) {
+  return has_three_axes(volume) ? options.init_tvr_dart_tv_factor_3d : options.init_tvr_dart_tv_factor;
+}
+
 CategoricalOptions refined_grid_options(CategoricalOptions options, int refinement, const VolumeGeometry& scan_volume) {
   options.tv_weight *= refinement;
   options.tv_reference_rays_per_voxel /= std::pow(static_cast<double>(refinement), scan_volume.is_2d() ? 2 : 3);
@@ -277,8 +281,9 @@ CategoricalSolver::CategoricalSolver(const Problem& problem, CategoricalOptions 
     sigma_ = options_.offsets.sigmas(problem_.mu_per_mm);
     delta_ = at::zeros({vol.voxel_count(), static_cast<int64_t>(problem_.mu_per_mm.size())}, at::kFloat);
   }
-  if (initialize() == InitKind::tvr_dart) {
-    tv_weight_ *= has_three_axes(vol) ? options_.init_tvr_dart_tv_factor_3d : options_.init_tvr_dart_tv_factor;
+  start_ = initialize();
+  if (start_ == InitKind::tvr_dart) {
+    tv_weight_ *= tvr_dart_start_tv_factor(options_, vol);
   }
 }
 
@@ -560,6 +565,7 @@ CategoricalResult CategoricalSolver::run(const ProgressCallback& progress) {
   out.finite = out.finite && at::isfinite(out.theta).all().item<bool>();
   out.labels = labels();
   out.residual = label_residual();
+  out.data_scale = scale_;
   const at::Tensor conf = std::get<0>(out.theta.max(1));
   out.mean_confidence = conf.mean().item<double>();
   out.confident_fraction = (conf > 0.99).to(at::kFloat).mean().item<double>();

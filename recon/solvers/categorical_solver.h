@@ -182,12 +182,19 @@ struct CategoricalOptions {
   void validate() const;  // throws std::invalid_argument
 };
 
-// The options for a run on the scan's grid refined by `refinement` per axis
-// (recon/geometry/label_grid.h), scan_volume the unrefined grid: the TV weight times
-// the refinement (measured on fan30fine, README "Method and defaults", tuning
-// seeds 2-4, refined-grid weight 0.05 / 0.1 / 0.2 with the default 0.05:
-// 89.8 / 99.8 / 97.5% mean), and rays per voxel counted on the scan's grid,
-// not the refined one.
+// The factor on the TV weight after the TVR-DART start for this volume:
+// init_tvr_dart_tv_factor, or init_tvr_dart_tv_factor_3d when the volume has
+// three axes.
+double tvr_dart_start_tv_factor(const CategoricalOptions& options, const VolumeGeometry& volume);
+
+// The options for a run on the scan's grid refined by `refinement` alone,
+// from its own start (recon/geometry/label_grid.h; the HTC2022 scene's
+// recon.grid_refinement — dxct reconstruct --refine runs coarse to fine,
+// recon/solvers/grid_refinement.h), scan_volume the unrefined grid: the TV
+// weight times the refinement (measured on fan30fine, README "Method and
+// defaults", tuning seeds 2-4, refined-grid weight 0.05 / 0.1 / 0.2 with the
+// default 0.05: 89.8 / 99.8 / 97.5% mean), and rays per voxel counted on the
+// scan's grid, not the refined one.
 CategoricalOptions refined_grid_options(CategoricalOptions options, int refinement, const VolumeGeometry& scan_volume);
 
 struct CategoricalStep {
@@ -206,6 +213,7 @@ struct CategoricalResult {
   double mean_confidence = 0.0;      // mean_i max_k theta_ik
   double confident_fraction = 0.0;   // fraction with max_k theta_ik > 0.99
   bool finite = true;                // false: the run diverged (NaN/inf)
+  double data_scale = 0.0;           // s, the data term's normalization
   // Offsets on: delta [N, m] float32 (1/mm) and the mean over voxels of
   // |delta_{i, label_i}| (the offset of each voxel's chosen material).
   at::Tensor offsets;
@@ -255,6 +263,8 @@ class CategoricalSolver {
   const at::Tensor& offsets() const { return delta_; }
   at::Tensor labels() const;
   double data_scale() const { return scale_; }
+  // The start taken (options' automatic resolved): sirt, uniform or tvr_dart.
+  InitKind start() const { return start_; }
   // Residual sum_r w_r e_r^2 of the hard labels.
   double label_residual() const;
 
@@ -294,6 +304,7 @@ class CategoricalSolver {
   std::unique_ptr<torch::optim::Optimizer> optimizer_;
   double scale_ = 1.0;
   double tv_weight_ = 0.0;  // options_.tv_weight times the factors above
+  InitKind start_ = InitKind::sirt;
   uint64_t step_count_ = 0;
 };
 

@@ -51,6 +51,24 @@ TEST(ReconConfig, GridRefinementIsReadAndBounded) {
   }
 }
 
+TEST(ReconConfig, RefinementSectionIsReadAndChecked) {
+  const ReconConfig c = parse_recon_config(
+      nlohmann::json{{"refinement", {{"iterations", 7}, {"tv_factor", 3.0}, {"start", "fresh"}}}});
+  EXPECT_EQ(c.refinement.iterations, 7);
+  EXPECT_EQ(c.refinement.tv_factor, 3.0);
+  EXPECT_EQ(c.refinement.start, "fresh");
+  EXPECT_EQ(parse_recon_config(to_json(c)).refinement.iterations, 7);
+  for (const auto& [key, value] : {std::pair<std::string, nlohmann::json>{"iterations", -1},
+                                   {"tv_factor", -1.0}, {"start", "scratch"}}) {
+    try {
+      parse_recon_config(nlohmann::json{{"refinement", {{key, value}}}});
+      FAIL() << key;
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find(std::string("refinement.") + key), std::string::npos) << e.what();
+    }
+  }
+}
+
 TEST(ReconConfig, CommandsOnTheScanGridRefuseARefinedGrid) {
   ReconConfig c;
   EXPECT_NO_THROW(require_scan_grid(c, "live"));

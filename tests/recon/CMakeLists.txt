@@ -5,7 +5,7 @@ dxct_add_test(dxct_recon_tests
           test_differentiable_projection.cpp test_categorical_variants.cpp
           test_numerical_stability.cpp test_dart_solver.cpp
           test_tvr_dart_solver.cpp test_design_space_baselines.cpp
-          test_categorical_offsets.cpp test_label_grid.cpp
+          test_categorical_offsets.cpp test_label_grid.cpp test_grid_refinement.cpp
   LIBS dxct_recon)
 # Measured-data support (issue 5): MCC, disc support, masked projector,
 # material calibration.

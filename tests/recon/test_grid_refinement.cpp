@@ -1,0 +1,184 @@
+// recon/solvers/grid_refinement.h: the categorical method coarse to fine.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <memory>
+#include <stdexcept>
+#include <vector>
+
+#include <ATen/ATen.h>
+
+#include "recon/geometry/label_grid.h"
+#include "recon/projector/cpu_ray_projector.h"
+#include "recon/solvers/grid_refinement.h"
+#include "tests/recon/disc_scene.h"
+
+namespace dxct::recon {
+namespace {
+
+using test_scenes::golden_angles;
+
+VolumeGeometry grid(int64_t nz, int64_t ny, int64_t nx) {
+  VolumeGeometry v;
+  v.nz = nz;
+  v.ny = ny;
+  v.nx = nx;
+  return v;
+}
+
+TEST(GridRefinement, UpsampledThetaFillsEveryFineVoxelOfItsBlock) {
+  for (const VolumeGeometry& coarse : {grid(1, 3, 4), grid(2, 3, 2)}) {
+    const at::Tensor theta = at::softmax(at::randn({coarse.voxel_count(), 3}), 1);
+    const at::Tensor fine = upsample_theta(theta, coarse, 2);
+    const VolumeGeometry f = refined_volume(coarse, 2);
+    ASSERT_EQ(fine.size(0), f.voxel_count());
+    const auto t = fine.reshape({f.nz, f.ny, f.nx, 3});
+    const auto c = theta.reshape({coarse.nz, coarse.ny, coarse.nx, 3});
+    for (int64_t k = 0; k < f.nz; ++k)
+      for (int64_t i = 0; i < f.ny; ++i)
+        for (int64_t j = 0; j < f.nx; ++j) {
+          const int64_t ck = coarse.nz > 1 ? k / 2 : 0;
+          EXPECT_TRUE(at::equal(t[k][i][j], c[ck][i / 2][j / 2])) << k << " " << i << " " << j;
+        }
+    // Back on the scan's grid: each block is its coarse voxel's Theta four
+    // (eight) times, so the labels are that Theta's argmax.
+    EXPECT_TRUE(at::equal(block_labels(fine, coarse, 2).reshape({-1}), theta.argmax(1).to(at::kByte)));
+  }
+  EXPECT_THROW(upsample_theta(at::ones({5, 3}), grid(1, 3, 4), 2), std::invalid_argument);
+  EXPECT_THROW(block_labels(at::ones({12, 3}), grid(1, 3, 4), 2), std::invalid_argument);
+}
+
+TEST(GridRefinement, BlockLabelsAreTheMajorityOfTheFineLabels) {
+  // One coarse voxel, factor 2: four fine voxels over three materials.
+  const VolumeGeometry one = grid(1, 1, 1);
+  auto label = [&](std::vector<float> flat) {
+    return block_labels(at::tensor(flat).reshape({4, 3}), one, 2).item<int>();
+  };
+  // Fine labels 1, 2, 2, 0: material 2.
+  EXPECT_EQ(label({0, 1, 0, 0, 0.4f, 0.6f, 0, 0.3f, 0.7f, 0.9f, 0.1f, 0}), 2);
+  // Fine labels 1, 2, 1, 2: a tie, the lower material (downsample_labels).
+  EXPECT_EQ(label({0, 1, 0, 0, 0, 1, 0, 0.6f, 0.4f, 0, 0.4f, 0.6f}), 1);
+}
+
+// A disc with two thin rings, rendered on a grid twice as fine as the scan's:
+// its boundaries cut the scan grid's voxels.
+struct FineScene {
+  std::unique_ptr<Projector> coarse_projector, fine_projector;
+  Problem coarse, fine;
+  at::Tensor truth;  // the fine phantom's block majority on the scan grid [n * n]
+};
+
+FineScene fine_scene(int64_t n, int views) {
+  CircularGeometry c;
+  c.type = GeometryType::parallel2d;
+  c.cols = 3 * n / 2;
+  c.angles_rad = golden_angles(views);
+  const VolumeGeometry v = grid(1, n, n), f = refined_volume(v, 2);
+  FineScene s;
+  s.coarse_projector = std::make_unique<CpuRayProjector>(expand(c), v);
+  s.fine_projector = std::make_unique<CpuRayProjector>(expand(c), f);
+  std::vector<uint8_t> phantom(f.voxel_count(), 0);
+  for (int64_t i = 0; i < f.ny; ++i)
+    for (int64_t j = 0; j < f.nx; ++j) {
+      const double x = (j - (f.nx - 1) / 2.0) * f.vx_mm, y = ((f.ny - 1) / 2.0 - i) * f.vy_mm;
+      const double r = std::hypot(x, y) / n;
+      uint8_t m = 0;
+      if (r < 0.42) m = 2;
+      if (r < 0.33) m = 1;
+      if (r < 0.27) m = 3;
+      if (std::abs(x - 0.07 * n) < 0.09 * n && std::abs(y + 0.03 * n) < 0.06 * n) m = 1;
+      phantom[i * f.nx + j] = m;
+    }
+  const std::vector<double> mu = {0.0, 0.01, 0.02, 0.03};
+  const at::Tensor fine_labels = at::tensor(at::ArrayRef<uint8_t>(phantom), at::kByte).to(at::kLong);
+  const at::Tensor mu_t = at::tensor(std::vector<float>(mu.begin(), mu.end()));
+  const at::Tensor tau = s.fine_projector->forward(mu_t.index_select(0, fine_labels)).reshape({-1});
+  s.truth = at::tensor(at::ArrayRef<uint8_t>(downsample_labels(phantom, 1, f.ny, f.nx, 2)), at::kByte)
+                .to(at::kLong);
+  for (auto [problem, projector] : {std::pair{&s.coarse, s.coarse_projector.get()},
+                                    std::pair{&s.fine, s.fine_projector.get()}}) {
+    problem->projector = projector;
+    problem->tau = tau;
+    problem->weights = at::ones_like(tau);
+    problem->mu_per_mm = mu;
+    *problem = prepared(*problem);
+  }
+  return s;
+}
+
+TEST(GridRefinement, CoarseToFineFitsAnObjectFinerThanTheGrid) {
+  FineScene s = fine_scene(32, 16);
+  CategoricalOptions o;
+  o.iterations = 600;
+  GridRefinementOptions r;
+  r.iterations = 300;
+  const CategoricalResult on_grid = run_categorical_refined(s.coarse, s.fine, 1, o, r);
+  const CategoricalResult refined = run_categorical_refined(s.coarse, s.fine, 2, o, r);
+  const double a1 = test_scenes::accuracy(on_grid.labels, s.truth);
+  const double a2 = test_scenes::accuracy(refined.labels, s.truth);
+  EXPECT_EQ(on_grid.iterations, 600);
+  EXPECT_EQ(refined.iterations, 900);
+  EXPECT_EQ(refined.labels.numel(), 32 * 32);
+  EXPECT_EQ(refined.theta.size(0), 64 * 64);
+  EXPECT_TRUE(refined.finite);
+  // The fresh start: the fine grid alone, the categorical iterations.
+  GridRefinementOptions fresh = r;
+  fresh.start = "fresh";
+  const CategoricalResult alone = run_categorical_refined(s.coarse, s.fine, 2, o, fresh);
+  EXPECT_EQ(alone.iterations, 600);
+  EXPECT_EQ(alone.labels.numel(), 32 * 32);
+  // Factor 1 is the plain scan-grid run.
+  EXPECT_TRUE(at::equal(on_grid.labels, CategoricalSolver(s.coarse, o).run().labels));
+  // Measured: 94.5% on the grid, 99.9% refined.
+  EXPECT_GT(a2, a1 + 0.03) << "on the grid " << a1 << ", refined " << a2;
+  EXPECT_GT(a2, 0.99);
+}
+
+TEST(GridRefinement, ReportsProgressOverBothRunsAndStopsWhenCancelled) {
+  FineScene s = fine_scene(16, 8);
+  CategoricalOptions o;
+  o.iterations = 20;
+  GridRefinementOptions r;
+  r.iterations = 10;
+  std::vector<std::pair<int, int>> calls;
+  run_categorical_refined(s.coarse, s.fine, 2, o, r, [&](int it, int total) {
+    calls.emplace_back(it, total);
+    return true;
+  });
+  ASSERT_EQ(calls.size(), 30u);
+  EXPECT_EQ(calls.front(), std::make_pair(1, 30));
+  EXPECT_EQ(calls[20], std::make_pair(21, 30));
+  EXPECT_EQ(calls.back(), std::make_pair(30, 30));
+  // Cancelled during the scan-grid run: no fine run, labels on the scan grid.
+  const CategoricalResult stopped =
+      run_categorical_refined(s.coarse, s.fine, 2, o, r, [](int it, int) { return it < 5; });
+  EXPECT_EQ(stopped.iterations, 5);
+  EXPECT_EQ(stopped.labels.numel(), 16 * 16);
+}
+
+TEST(GridRefinement, RefusesWhatItCannotDo) {
+  FineScene s = fine_scene(16, 8);
+  CategoricalOptions o;
+  o.iterations = 2;
+  GridRefinementOptions r;
+  // The fine problem must be the scan grid refined by the factor.
+  EXPECT_THROW(run_categorical_refined(s.coarse, s.fine, 3, o, r), std::invalid_argument);
+  EXPECT_THROW(run_categorical_refined(s.coarse, s.coarse, 2, o, r), std::invalid_argument);
+  EXPECT_THROW(run_categorical_refined(s.coarse, s.fine, 0, o, r), std::invalid_argument);
+  CategoricalOptions with_offsets = o;
+  with_offsets.offsets.enabled = true;
+  EXPECT_THROW(run_categorical_refined(s.coarse, s.fine, 2, with_offsets, r), std::invalid_argument);
+  using Edit = void (*)(GridRefinementOptions&);
+  for (Edit bad : {Edit{[](GridRefinementOptions& g) { g.iterations = -1; }},
+                   Edit{[](GridRefinementOptions& g) { g.tv_factor = -1; }},
+                   Edit{[](GridRefinementOptions& g) { g.tv_factor = NAN; }},
+                   Edit{[](GridRefinementOptions& g) { g.start = "scratch"; }}}) {
+    GridRefinementOptions g;
+    bad(g);
+    EXPECT_THROW(g.validate(), std::invalid_argument);
+    EXPECT_THROW(run_categorical_refined(s.coarse, s.fine, 2, o, g), std::invalid_argument);
+  }
+}
+
+}  // namespace
+}  // namespace dxct::recon
