@@ -16,14 +16,6 @@ namespace {
 // Slices are refined too in 3D (refined_volume); a 2D image only in-plane.
 int slice_factor(const VolumeGeometry& coarse, int factor) { return coarse.nz > 1 ? factor : 1; }
 
-void check_fine_theta(const at::Tensor& theta, const VolumeGeometry& coarse, int factor) {
-  const VolumeGeometry fine = refined_volume(coarse, factor);
-  if (theta.dim() != 2 || theta.size(0) != fine.voxel_count()) {
-    throw std::invalid_argument("block_labels: theta must have one row per voxel of the refined grid (" +
-                                std::to_string(fine.voxel_count()) + ")");
-  }
-}
-
 }  // namespace
 
 void GridRefinementOptions::validate() const {
@@ -51,8 +43,11 @@ at::Tensor upsample_theta(const at::Tensor& theta, const VolumeGeometry& coarse,
 }
 
 at::Tensor block_labels(const at::Tensor& fine_theta, const VolumeGeometry& coarse, int factor) {
-  check_fine_theta(fine_theta, coarse, factor);
   const VolumeGeometry fine = refined_volume(coarse, factor);
+  if (fine_theta.dim() != 2 || fine_theta.size(0) != fine.voxel_count()) {
+    throw std::invalid_argument("block_labels: theta must have one row per voxel of the refined grid (" +
+                                std::to_string(fine.voxel_count()) + ")");
+  }
   const at::Tensor argmax = fine_theta.argmax(1).to(at::kByte).contiguous();
   const std::vector<uint8_t> labels(argmax.data_ptr<uint8_t>(), argmax.data_ptr<uint8_t>() + argmax.numel());
   const std::vector<uint8_t> blocks = downsample_labels(labels, fine.nz, fine.ny, fine.nx, factor);
@@ -71,8 +66,7 @@ CategoricalResult run_categorical_refined(const Problem& coarse, const Problem& 
   }
   const VolumeGeometry& grid = coarse.projector->volume();
   const bool fresh = factor > 1 && options.start == "fresh";
-  const int total = fresh ? categorical.iterations
-                          : categorical.iterations + (factor > 1 ? options.iterations : 0);
+  const int total = categorical.iterations + (factor > 1 && !fresh ? options.iterations : 0);
   bool cancelled = false;  // progress returned false: no fine run either
   const auto report = [&](int offset) {
     return [&progress, &cancelled, offset, total](int it, int) {
@@ -88,14 +82,12 @@ CategoricalResult run_categorical_refined(const Problem& coarse, const Problem& 
                                   "refined by " + std::to_string(factor));
     }
   }
-  // Rays per voxel are counted on the fine grid: keep the scan grid's ratio.
-  const double fine_rays_reference =
-      categorical.tv_reference_rays_per_voxel / std::pow(static_cast<double>(factor), grid.nz > 1 ? 3 : 2);
+  // The fine grid's options: rays per voxel counted as on the scan's grid
+  // (refined_grid_options), the TV weight times tv_factor.
+  CategoricalOptions on_fine = refined_grid_options(categorical, factor, grid);
+  on_fine.tv_weight = categorical.tv_weight * options.tv_factor;
   if (fresh) {
-    CategoricalOptions o = categorical;
-    o.tv_weight *= options.tv_factor;
-    o.tv_reference_rays_per_voxel = fine_rays_reference;
-    CategoricalResult out = CategoricalSolver(fine, o).run(report(0));
+    CategoricalResult out = CategoricalSolver(fine, on_fine).run(report(0));
     out.labels = block_labels(out.theta, grid, factor);
     return out;
   }
@@ -103,12 +95,10 @@ CategoricalResult run_categorical_refined(const Problem& coarse, const Problem& 
   CategoricalResult first = scan_grid.run(report(0));
   if (factor == 1 || !first.finite || cancelled) return first;
 
-  CategoricalOptions o = categorical;
+  CategoricalOptions o = on_fine;
   o.iterations = options.iterations;
   o.init = InitKind::uniform;  // replaced by the scan-grid run's Theta
-  o.tv_weight *= options.tv_factor;
   if (scan_grid.start() == InitKind::tvr_dart) o.tv_weight *= tvr_dart_start_tv_factor(categorical, grid);
-  o.tv_reference_rays_per_voxel = fine_rays_reference;
   CategoricalSolver refined(fine, o);
   refined.set_theta(upsample_theta(first.theta, grid, factor));
   CategoricalResult out = refined.run(report(categorical.iterations));

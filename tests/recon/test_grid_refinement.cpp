@@ -129,7 +129,7 @@ TEST(GridRefinement, CoarseToFineFitsAnObjectFinerThanTheGrid) {
   EXPECT_EQ(alone.labels.numel(), 32 * 32);
   // Factor 1 is the plain scan-grid run.
   EXPECT_TRUE(at::equal(on_grid.labels, CategoricalSolver(s.coarse, o).run().labels));
-  // Measured: 94.5% on the grid, 99.9% refined.
+  // Measured: 94.5% on the grid, 100% refined.
   EXPECT_GT(a2, a1 + 0.03) << "on the grid " << a1 << ", refined " << a2;
   EXPECT_GT(a2, 0.99);
 }
