@@ -5,11 +5,11 @@
 // --pipeline the live pipeline is attached as in `dxct live` (dark/flat,
 // -log and refinement rounds of a 64^3 volume behind the store): it cannot
 // keep up with 1024^2 frames, and the frames it defers to the store are
-// counted. --bin B bins the views B x B for the refinement (the live
-// config's preprocessing.bin; 8 matches the 64^3 grid), the stored frames
-// stay 1024^2.
+// counted. --bin B bins the views B x B for the refinement (the config's
+// preprocessing.bin; default auto, which takes 8 here: 0.2 mm pixels
+// magnified 1.6x against 1 mm voxels), the stored frames stay 1024^2.
 //
-//   build/bench/dxct_ingest_bench [FRAMES] [FOLDER] [--pipeline] [--bin B]
+//   build/bench/dxct_ingest_bench [FRAMES] [FOLDER] [--pipeline] [--bin B|auto]
 #include <algorithm>
 #include <atomic>
 #include <chrono>
@@ -31,16 +31,18 @@ int main(int argc, char** argv) {
   std::vector<std::string> args(argv + 1, argv + argc);
   const bool with_pipeline = std::find(args.begin(), args.end(), "--pipeline") != args.end();
   args.erase(std::remove(args.begin(), args.end(), "--pipeline"), args.end());
-  int bin = 1;
+  int bin = dxct::preprocessing::kAutoBin;
   if (const auto it = std::find(args.begin(), args.end(), "--bin"); it != args.end()) {
     if (it + 1 == args.end()) {
-      std::fprintf(stderr, "--bin needs a factor, e.g. --bin 8\n");
+      std::fprintf(stderr, "--bin needs a factor or auto, e.g. --bin 8\n");
       return 2;
     }
-    bin = std::stoi(*(it + 1));
-    if (bin < 1) {
-      std::fprintf(stderr, "--bin must be >= 1, got %d\n", bin);
-      return 2;
+    if (*(it + 1) != "auto") {
+      bin = std::atoi((it + 1)->c_str());
+      if (bin < 1 || bin > 64) {
+        std::fprintf(stderr, "--bin must be auto or a factor in [1, 64], got %s\n", (it + 1)->c_str());
+        return 2;
+      }
     }
     args.erase(it, it + 2);
   }
@@ -97,9 +99,10 @@ int main(int argc, char** argv) {
   server.stop();
   if (pipeline) {
     const auto st = pipeline->status();
+    const int taken = pipeline->window().bin;
     pipeline->stop();
-    std::printf("pipeline attached (views binned %dx%d): %lld views prepared, %lld frames deferred to the store, %d rounds by the end\n",
-                bin, bin, static_cast<long long>(st.views_prepared), static_cast<long long>(st.frames_deferred),
+    std::printf("pipeline attached (views binned %dx%d%s): %lld views prepared, %lld frames deferred to the store, %d rounds by the end\n",
+                taken, taken, bin == dxct::preprocessing::kAutoBin ? ", auto" : "", static_cast<long long>(st.views_prepared), static_cast<long long>(st.frames_deferred),
                 rounds.load());
   }
   const double mb = static_cast<double>(frames + 2) * n * n * 2 / 1e6;

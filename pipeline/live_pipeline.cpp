@@ -61,9 +61,18 @@ LivePipeline::LivePipeline(LivePipelineOptions options, RoundHandler on_round, S
 
 LivePipeline::~LivePipeline() { stop(); }
 
-void LivePipeline::on_recording(const storage::ScanHeader& header) {
+void LivePipeline::on_recording(const storage::ScanHeader& header,
+                                const std::optional<recon::ProjectionVector>& nominal_view) {
   std::lock_guard<std::mutex> lock(mutex_);
   if (refiner_) throw std::logic_error("the live pipeline serves one recording");
+  if (options_.window.is_auto()) {
+    std::vector<recon::ProjectionVector> views = header.geometry.vectors;
+    if (views.empty() && nominal_view) views.push_back(*nominal_view);
+    if (views.empty()) spdlog::warn("preprocessing.bin auto: the scan header has no circular geometry, views are not binned");
+    options_.window = preprocessing::resolved_window(options_.window, header.geometry.type, header.geometry.rows,
+                                                     header.geometry.cols, views, header.volume);
+    spdlog::info("preprocessing.bin auto: views binned {} to 1 per axis for the live refinement", options_.window.bin);
+  }
   preprocessing::CorrectionOptions co;
   co.saturation_counts = header.saturation_counts;
   preprocessor_ = std::make_unique<ViewPreprocessor>(header.data_kind, header.geometry.rows,
@@ -152,6 +161,11 @@ bool LivePipeline::wait_final(std::chrono::milliseconds timeout) {
   cv_.wait_for(lock, timeout, [&] { return status_.final_done || error_ != nullptr; });
   if (error_) std::rethrow_exception(error_);
   return status_.final_done;
+}
+
+preprocessing::DetectorWindow LivePipeline::window() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return options_.window;
 }
 
 PipelineStatus LivePipeline::status() const {

@@ -63,7 +63,10 @@ class LivePipeline final : public StoreListener {
   ~LivePipeline() override;  // stop()
 
   // StoreListener (called by the storage stage).
-  void on_recording(const storage::ScanHeader& header) override;
+  // preprocessing.bin auto is resolved here: from the stored projections'
+  // vectors, else nominal_view, else 1 (logged).
+  void on_recording(const storage::ScanHeader& header,
+                    const std::optional<recon::ProjectionVector>& nominal_view) override;
   void on_stored(StoredFrame frame) override;
   void on_ended(int64_t projections) override;
 
@@ -73,6 +76,9 @@ class LivePipeline final : public StoreListener {
   // passes. Rethrows an error of the recon or preprocessing thread.
   bool wait_final(std::chrono::milliseconds timeout);
   PipelineStatus status() const;
+  // The crop and binning the views get (an auto bin resolved once the
+  // recording has started).
+  preprocessing::DetectorWindow window() const;
 
  private:
   struct Item;

@@ -6,6 +6,7 @@
 #pragma once
 
 #include <cstdint>
+#include <optional>
 
 #include "pipeline/stored_frame.h"
 #include "storage/scan_folder.h"
@@ -15,7 +16,12 @@ namespace dxct::pipeline {
 class StoreListener {
  public:
   virtual ~StoreListener() = default;
-  virtual void on_recording(const storage::ScanHeader& header) = 0;
+  // header.geometry.vectors: the projections stored so far (a resumed
+  // recording); nominal_view: a projection's geometry known before any frame
+  // (the header's circular geometry at angle 0), empty when every frame
+  // brings its own vector.
+  virtual void on_recording(const storage::ScanHeader& header,
+                            const std::optional<recon::ProjectionVector>& nominal_view) = 0;
   virtual void on_stored(StoredFrame frame) = 0;
   virtual void on_ended(int64_t projections) = 0;
 };

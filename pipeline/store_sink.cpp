@@ -19,7 +19,7 @@ void ScanStoreSink::open_store(const std::string& header_json) {
   header_json_ = header_json;
   ended_ = store_->ended();
   if (!listener_) return;
-  listener_->on_recording(store_->header());
+  listener_->on_recording(store_->header(), store_->nominal_view());
   const auto now = Clock::now();
   auto tell = [&](StoredKind kind, int64_t index, const cv::Mat& pixels, recon::ProjectionVector v) {
     StoredFrame f;

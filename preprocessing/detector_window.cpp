@@ -1,5 +1,7 @@
 #include "preprocessing/detector_window.h"
 
+#include <algorithm>
+#include <cmath>
 #include <stdexcept>
 #include <string>
 
@@ -44,7 +46,8 @@ struct Axes {
 };
 
 Axes axes_of(const DetectorWindow& w, int64_t rows, int64_t cols) {
-  if (w.bin < 1 || w.bin > 64) throw std::invalid_argument("preprocessing.bin must be in [1, 64]");
+  if (w.is_auto()) throw std::logic_error("preprocessing.bin auto must be resolved (resolved_window) first");
+  if (w.bin < 1 || w.bin > 64) throw std::invalid_argument("preprocessing.bin must be in [1, 64] or \"auto\"");
   Axes a;
   a.col_bin = w.bin;
   a.row_bin = rows == 1 ? 1 : w.bin;
@@ -95,6 +98,43 @@ void apply_window(const DetectorWindow& window, int64_t rows, int64_t cols, cons
         weights_out[k] = wsum;
       }
     }
+}
+
+double pixel_width_at_axis_mm(recon::GeometryType type, int64_t rows, const recon::ProjectionVector& view) {
+  auto norm = [&](int first) {
+    return std::sqrt(view[first] * view[first] + view[first + 1] * view[first + 1] + view[first + 2] * view[first + 2]);
+  };
+  double width = norm(6);
+  if (rows > 1) width = std::max(width, norm(9));
+  if (type == recon::GeometryType::parallel2d || type == recon::GeometryType::parallel3d) return width;
+  double source_detector = 0;
+  for (int d = 0; d < 3; ++d) source_detector += (view[3 + d] - view[d]) * (view[3 + d] - view[d]);
+  const double source_axis = norm(0);
+  if (!(source_axis > 0) || !(source_detector > 0)) return width;
+  return width * source_axis / std::sqrt(source_detector);
+}
+
+DetectorWindow resolved_window(DetectorWindow window, recon::GeometryType type, int64_t rows, int64_t cols,
+                               const std::vector<recon::ProjectionVector>& views,
+                               const recon::VolumeGeometry& volume) {
+  if (!window.is_auto()) return window;
+  double pixel = 0;
+  for (const auto& v : views) pixel = std::max(pixel, pixel_width_at_axis_mm(type, rows, v));
+  double voxel = std::min(volume.vx_mm, volume.vy_mm);
+  if (!volume.is_2d()) voxel = std::min(voxel, volume.vz_mm);
+  DetectorWindow one = window;
+  one.bin = 1;
+  const WindowedDetector kept = windowed_size(one, rows, cols);
+  int64_t largest = std::min<int64_t>(64, kept.cols);
+  if (rows > 1) largest = std::min(largest, kept.rows);
+  int bin = 1;
+  if (pixel > 0 && std::isfinite(pixel)) {
+    // The tolerance keeps an exact ratio (1 mm voxels, 0.125 mm pixels) whole.
+    const double ratio = std::floor(voxel / pixel * (1 + 1e-9));
+    bin = static_cast<int>(std::clamp<double>(ratio, 1.0, static_cast<double>(largest)));
+  }
+  window.bin = bin;
+  return window;
 }
 
 recon::ProjectionVector windowed_vector(const DetectorWindow& window, int64_t rows, int64_t cols,

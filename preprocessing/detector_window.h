@@ -12,6 +12,12 @@
 //
 // The geometry vector follows: u (v) grows by the bin factor and det moves
 // to the centre of the kept window, so a windowed view means the same rays.
+//
+// bin "auto" (kAutoBin, resolved_window) picks the largest factor at which a
+// binned pixel, seen at the rotation axis, is still no wider than the
+// smallest voxel side: pixels finer than that only add rays through the same
+// voxels (a 64^3 live grid behind 1024^2 frames at 0.125 mm: 8 x 8, a
+// 64th of the rays). It is 1 when the pixels are already as wide as a voxel.
 // Tests: tests/preprocessing/test_detector_window.cpp.
 #pragma once
 
@@ -25,10 +31,15 @@ namespace dxct::preprocessing {
 struct DetectorWindow {
   int64_t row0 = 0, col0 = 0;
   int64_t rows = 0, cols = 0;  // 0: up to the detector's edge
-  int bin = 1;
+  int bin = 1;  // kAutoBin: from the geometry, see resolved_window
 
   bool is_identity() const { return row0 == 0 && col0 == 0 && rows == 0 && cols == 0 && bin == 1; }
+  bool is_auto() const;
 };
+
+// preprocessing.bin "auto" in the config.
+constexpr int kAutoBin = 0;
+inline bool DetectorWindow::is_auto() const { return bin == kAutoBin; }
 
 struct WindowedDetector {
   int64_t rows = 0, cols = 0;
@@ -44,6 +55,19 @@ WindowedDetector windowed_size(const DetectorWindow& window, int64_t rows, int64
 void apply_window(const DetectorWindow& window, int64_t rows, int64_t cols, const std::vector<float>& tau,
                   const std::vector<float>& weights, std::vector<float>& tau_out,
                   std::vector<float>& weights_out);
+
+// A pixel's width at the rotation axis (the origin) in one view, the larger
+// of its two sides in 3D: |u| (|v|) for a parallel beam; for fan and cone
+// beams divided by the magnification |det - src| / |src|.
+double pixel_width_at_axis_mm(recon::GeometryType type, int64_t rows, const recon::ProjectionVector& view);
+
+// The window with an auto bin replaced by the largest factor (at most 64 and
+// at most the kept rows / cols) whose binned pixels are no wider than the
+// smallest voxel side in every one of `views` (1 when `views` is empty);
+// any other window is returned as it is.
+DetectorWindow resolved_window(DetectorWindow window, recon::GeometryType type, int64_t rows, int64_t cols,
+                               const std::vector<recon::ProjectionVector>& views,
+                               const recon::VolumeGeometry& volume);
 
 recon::ProjectionVector windowed_vector(const DetectorWindow& window, int64_t rows, int64_t cols,
                                         const recon::ProjectionVector& vector);

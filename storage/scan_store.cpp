@@ -127,6 +127,13 @@ ScanStore::ScanStore(fs::path folder, const std::string& header_json)
   }
 }
 
+std::optional<recon::ProjectionVector> ScanStore::nominal_view() const {
+  if (!has_circular_) return std::nullopt;
+  recon::CircularGeometry c = circular_;
+  c.angles_rad = {0.0};
+  return recon::expand(c).vectors.front();
+}
+
 void ScanStore::resume() {
   // A recorder killed mid-write leaves its temporary behind; a reader of the
   // folder of projections would take it for a frame.

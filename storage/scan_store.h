@@ -69,6 +69,9 @@ class ScanStore {
   // intensity data at least one dark and one flat).
   bool complete() const;
   const ScanHeader& header() const { return header_; }
+  // The geometry of a projection at angle 0 when the header gives a circular
+  // geometry (frames may then carry angles); empty when frames carry vectors.
+  std::optional<recon::ProjectionVector> nominal_view() const;
 
   // The recorded frames (a restarted pipeline feeds them in again).
   const std::map<int64_t, cv::Mat>& darks() const { return darks_; }

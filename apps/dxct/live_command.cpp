@@ -120,9 +120,10 @@ class RoundWriter {
 class HeaderTap final : public pipeline::StoreListener {
  public:
   HeaderTap(pipeline::StoreListener& next, RoundWriter& writer) : next_(next), writer_(writer) {}
-  void on_recording(const storage::ScanHeader& header) override {
+  void on_recording(const storage::ScanHeader& header,
+                    const std::optional<recon::ProjectionVector>& nominal_view) override {
     writer_.set_scan(header);
-    next_.on_recording(header);
+    next_.on_recording(header, nominal_view);
   }
   void on_stored(pipeline::StoredFrame frame) override { next_.on_stored(std::move(frame)); }
   void on_ended(int64_t projections) override { next_.on_ended(projections); }

@@ -77,6 +77,15 @@ class Section {
   std::set<std::string> allowed_;
 };
 
+// preprocessing.bin: a factor, or "auto" (preprocessing::kAutoBin).
+json bin_json(int bin) { return bin == preprocessing::kAutoBin ? json("auto") : json(bin); }
+
+int parse_bin(const json& bin) {
+  if (bin.is_string() && bin.get<std::string>() == "auto") return preprocessing::kAutoBin;
+  if (bin.is_number_integer() && bin.get<int64_t>() >= 1 && bin.get<int64_t>() <= 64) return bin.get<int>();
+  throw std::invalid_argument("preprocessing.bin must be a factor in [1, 64] or \"auto\", got " + bin.dump());
+}
+
 // The keys of the design-space baselines' sections.
 template <class Options>
 auto iterations_and_tv(Options& o) {
@@ -181,7 +190,9 @@ ReconConfig parse_recon_config(const json& j) {
       .section("preprocessing",
                [&](Section& s) {
                  std::vector<int64_t> crop{0, 0, 0, 0};
-                 s.field("crop", crop).field("bin", c.window.bin);
+                 json bin = bin_json(c.window.bin);
+                 s.field("crop", crop).field("bin", bin);
+                 c.window.bin = parse_bin(bin);
                  if (crop.size() != 4) {
                    throw std::invalid_argument("preprocessing.crop must be [row0, col0, rows, cols]");
                  }
@@ -202,7 +213,6 @@ ReconConfig parse_recon_config(const json& j) {
   c.entropy_relaxation.validate();
   c.gumbel_softmax.validate();
   c.multilabeling.validate();
-  if (c.window.bin < 1 || c.window.bin > 64) throw std::invalid_argument("preprocessing.bin must be in [1, 64]");
   if (c.live.round_iterations < 1) throw std::invalid_argument("live.round_iterations must be >= 1");
   if (c.live.final_iterations < 0) throw std::invalid_argument("live.final_iterations must be >= 0");
   if (!(c.live.round_seconds >= 0)) {
@@ -294,7 +304,7 @@ json to_json(const ReconConfig& c) {
                 {"round_seconds", c.live.round_seconds}}},
               {"preprocessing",
                {{"crop", {c.window.row0, c.window.col0, c.window.rows, c.window.cols}},
-                {"bin", c.window.bin}}}};
+                {"bin", bin_json(c.window.bin)}}}};
 }
 
 std::string effective_config_text(const std::optional<std::filesystem::path>& config) {

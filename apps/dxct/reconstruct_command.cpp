@@ -1,3 +1,4 @@
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <stdexcept>
@@ -57,6 +58,27 @@ void apply_window(storage::Scan& scan, const preprocessing::DetectorWindow& wind
   g.cols = size.cols;
 }
 
+// preprocessing.bin "auto" against the grid the method runs on (the scan's,
+// or the refined one with --refine); returns the factor taken.
+int resolve_window(ReconConfig& config, const storage::ScanHeader& h) {
+  if (!config.window.is_auto()) return config.window.bin;
+  recon::VolumeGeometry grid = h.volume;
+  const double r = static_cast<double>(config.grid_refinement);
+  grid.vx_mm /= r;
+  grid.vy_mm /= r;
+  grid.vz_mm /= r;
+  config.window = preprocessing::resolved_window(config.window, h.geometry.type, h.geometry.rows, h.geometry.cols,
+                                                 h.geometry.vectors, grid);
+  if (config.window.bin > 1) {
+    spdlog::info("preprocessing.bin auto: {} detector pixels binned into one per axis ({:.3g} mm wide at the "
+                 "rotation axis, voxels {:.3g} mm)",
+                 config.window.bin,
+                 preprocessing::pixel_width_at_axis_mm(h.geometry.type, h.geometry.rows, h.geometry.vectors.front()),
+                 std::min(grid.vx_mm, grid.vy_mm));
+  }
+  return config.window.bin;
+}
+
 }  // namespace
 
 void run_reconstruct(const ReconstructCommand& c) {
@@ -74,6 +96,7 @@ void run_reconstruct(const ReconstructCommand& c) {
   }
 
   storage::Scan scan = storage::read_scan_folder(c.scan);
+  const int detector_bin = resolve_window(config, scan.header);
   if (!config.window.is_identity()) apply_window(scan, config.window);
   const auto& h = scan.header;
   if (scan.invalid.total() > 0) {
@@ -102,6 +125,7 @@ void run_reconstruct(const ReconstructCommand& c) {
   summary["projector"] = projector->name();
   summary["projections"] = h.geometry.projection_count();
   summary["invalid_pixels"] = scan.invalid.total();
+  summary["detector_bin"] = detector_bin;
   at::Tensor labels;
   int iterations = 0;
   const auto t0 = Clock::now();

@@ -157,6 +157,14 @@ TEST_F(Commands, CroppedAndBinnedDetector) {
   r.progress = false;
   run_reconstruct(r);
   EXPECT_GT(read_json(r.out / "summary.json")["accuracy"].get<double>(), 0.98);
+  EXPECT_EQ(read_json(r.out / "summary.json")["detector_bin"], 3);
+
+  // auto: pixels a third of a voxel wide at the axis are binned by 3.
+  std::ofstream(config) << R"({"preprocessing": {"bin": "auto"}})";
+  r.out = dir_ / "auto";
+  run_reconstruct(r);
+  EXPECT_EQ(read_json(r.out / "summary.json")["detector_bin"], 3);
+  EXPECT_GT(read_json(r.out / "summary.json")["accuracy"].get<double>(), 0.98);
 
   std::ofstream(config) << R"({"preprocessing": {"crop": [0, 100, 0, 130]}})";
   r.out = dir_ / "refused";

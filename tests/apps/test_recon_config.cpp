@@ -69,6 +69,24 @@ TEST(ReconConfig, RefinementSectionIsReadAndChecked) {
   }
 }
 
+TEST(ReconConfig, DetectorBinIsAFactorOrAuto) {
+  const ReconConfig a = parse_recon_config(nlohmann::json{{"preprocessing", {{"bin", "auto"}}}});
+  EXPECT_TRUE(a.window.is_auto());
+  EXPECT_EQ(to_json(a)["preprocessing"]["bin"], "auto");
+  EXPECT_TRUE(parse_recon_config(to_json(a)).window.is_auto());
+  EXPECT_EQ(parse_recon_config(nlohmann::json{{"preprocessing", {{"bin", 4}}}}).window.bin, 4);
+  for (const nlohmann::json& bad : {nlohmann::json("fast"), nlohmann::json(0), nlohmann::json(65),
+                                    nlohmann::json(2.5)}) {
+    try {
+      parse_recon_config(nlohmann::json{{"preprocessing", {{"bin", bad}}}});
+      FAIL() << bad.dump();
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find("preprocessing.bin"), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find("auto"), std::string::npos) << e.what();
+    }
+  }
+}
+
 TEST(ReconConfig, CommandsOnTheScanGridRefuseARefinedGrid) {
   ReconConfig c;
   EXPECT_NO_THROW(require_scan_grid(c, "live"));

@@ -49,7 +49,7 @@ TEST(LivePipeline, FramesFasterThanRoundsAreAllTakenIn) {
   auto s = make_live_scene(24, 32);
   Rounds rounds;
   LivePipeline p(options(40), [&](const RoundResult& r) { rounds.add(r); });
-  p.on_recording(s.header);
+  p.on_recording(s.header, std::nullopt);
   // Frames arrive in reverse order and faster than the rounds run (the
   // queue holds only 4); some arrive twice, as after a reconnect.
   for (auto it = s.views.rbegin(); it != s.views.rend(); ++it) {
@@ -91,7 +91,7 @@ TEST_F(LivePipelineStore, AFullQueueDefersFramesToTheStoreInsteadOfHoldingBackTh
                  [&](const PipelineStatus&) {
                    if (std::this_thread::get_id() != sender) gate.wait();
                  });
-  p.on_recording(s.header);
+  p.on_recording(s.header, std::nullopt);
   std::vector<StoredFrame> frames;
   for (const auto& v : s.views) {
     frames.push_back(as_frame(v, 1, s.header.geometry.cols));
@@ -124,7 +124,7 @@ TEST_F(LivePipelineStore, ADeferredFrameWhoseFileIsGoneStopsThePipelineWithTheRe
   LivePipeline p(o, [](const RoundResult&) {}, [&](const PipelineStatus&) {
     if (std::this_thread::get_id() != sender) gate.wait();
   });
-  p.on_recording(s.header);
+  p.on_recording(s.header, std::nullopt);
   for (const auto& v : s.views) {
     StoredFrame f = as_frame(v, 1, s.header.geometry.cols);
     f.file = dir_ / "missing.tif";
@@ -152,7 +152,7 @@ TEST(LivePipeline, RoundsRunWhileTheScanIsStillComing) {
                    std::lock_guard<std::mutex> lock(status_mutex);
                    statuses.push_back(st);
                  });
-  p.on_recording(s.header);
+  p.on_recording(s.header, std::nullopt);
   for (const auto& v : s.views) {
     p.on_stored(as_frame(v, 1, s.header.geometry.cols));
     std::this_thread::sleep_for(30ms);
@@ -174,7 +174,7 @@ TEST(LivePipeline, StopEndsARunningRoundEarly) {
   Rounds rounds;
   LivePipelineOptions o = options(1000000);  // a round that would run for hours
   LivePipeline p(o, [&](const RoundResult& r) { rounds.add(r); });
-  p.on_recording(s.header);
+  p.on_recording(s.header, std::nullopt);
   for (const auto& v : s.views) p.on_stored(as_frame(v, 1, s.header.geometry.cols));
   std::this_thread::sleep_for(300ms);
   const auto t0 = Clock::now();
@@ -187,9 +187,29 @@ TEST(LivePipeline, StopEndsARunningRoundEarly) {
 TEST(LivePipeline, AnEmptyScanIsAnError) {
   auto s = make_live_scene(4, 16);
   LivePipeline p(options(10), [](const RoundResult&) {});
-  p.on_recording(s.header);
+  p.on_recording(s.header, std::nullopt);
   p.on_ended(0);
   EXPECT_THROW(p.wait_final(10s), std::runtime_error);
+}
+
+TEST(LivePipeline, AnAutoBinIsResolvedFromTheHeadersGeometry) {
+  auto s = make_live_scene(4, 16);
+  s.header.geometry.vectors.clear();  // a new recording: no projection stored yet
+  // A view whose pixels are a quarter voxel wide at the axis.
+  recon::ProjectionVector nominal = s.views[0].vector;
+  const double width = preprocessing::pixel_width_at_axis_mm(s.header.geometry.type, 1, nominal);
+  for (int d = 6; d < 12; ++d) nominal[static_cast<size_t>(d)] *= 0.25 * s.header.volume.vx_mm / width;
+  LivePipelineOptions o = options(10);
+  o.window.bin = preprocessing::kAutoBin;
+  {
+    LivePipeline p(o, [](const RoundResult&) {});
+    p.on_recording(s.header, nominal);
+    EXPECT_EQ(p.window().bin, 4);
+  }
+  // Frames that bring their own vectors and none stored: not binned.
+  LivePipeline p(o, [](const RoundResult&) {});
+  p.on_recording(s.header, std::nullopt);
+  EXPECT_EQ(p.window().bin, 1);
 }
 
 }  // namespace

@@ -88,10 +88,63 @@ TEST(DetectorWindow, RefusesWindowsThatDoNotFit) {
   w.rows = 2;
   EXPECT_THROW(windowed_size(w, 1, 7), std::invalid_argument);
   w = {};
-  w.bin = 0;
+  w.bin = -1;
   EXPECT_THROW(windowed_size(w, 4, 4), std::invalid_argument);
+  w = {};
+  w.bin = kAutoBin;  // must be resolved first
+  EXPECT_THROW(windowed_size(w, 4, 4), std::logic_error);
   std::vector<float> t, wt;
   EXPECT_THROW(apply_window(DetectorWindow{}, 2, 2, {1, 2, 3}, {1, 1, 1}, t, wt), std::invalid_argument);
+}
+
+// The ingest benchmark's detector: 1024^2 pixels of 0.2 mm, source 500 mm
+// and detector 300 mm from the axis (magnification 1.6).
+const ProjectionVector kBenchCone{0, -500, 0, 0, 300, 0, 0.2, 0, 0, 0, 0, 0.2};
+
+recon::VolumeGeometry cube(int64_t n, double voxel_mm) {
+  recon::VolumeGeometry v;
+  v.nz = v.ny = v.nx = n;
+  v.vz_mm = v.vy_mm = v.vx_mm = voxel_mm;
+  return v;
+}
+
+TEST(DetectorWindow, PixelWidthAtTheAxisDividesByTheMagnification) {
+  using recon::GeometryType;
+  EXPECT_NEAR(pixel_width_at_axis_mm(GeometryType::cone3d, 1024, kBenchCone), 0.125, 1e-12);
+  EXPECT_NEAR(pixel_width_at_axis_mm(GeometryType::parallel3d, 1024, kBenchCone), 0.2, 1e-12);
+  // 3D: the wider side; 2D (one row): v is not a pixel side.
+  const ProjectionVector tall{0, -500, 0, 0, 300, 0, 0.2, 0, 0, 0, 0, 0.4};
+  EXPECT_NEAR(pixel_width_at_axis_mm(GeometryType::cone3d, 8, tall), 0.25, 1e-12);
+  EXPECT_NEAR(pixel_width_at_axis_mm(GeometryType::fan2d, 1, tall), 0.125, 1e-12);
+}
+
+TEST(DetectorWindow, AutoBinMakesPixelsAsWideAsVoxels) {
+  using recon::GeometryType;
+  DetectorWindow w;
+  w.bin = kAutoBin;
+  EXPECT_EQ(resolved_window(w, GeometryType::cone3d, 1024, 1024, {kBenchCone}, cube(64, 1.0)).bin, 8);
+  // Not exactly whole: the largest factor that stays within the voxel.
+  EXPECT_EQ(resolved_window(w, GeometryType::cone3d, 1024, 1024, {kBenchCone}, cube(64, 0.9)).bin, 7);
+  // Pixels already a voxel wide, or wider: no binning.
+  EXPECT_EQ(resolved_window(w, GeometryType::cone3d, 1024, 1024, {kBenchCone}, cube(64, 0.125)).bin, 1);
+  EXPECT_EQ(resolved_window(w, GeometryType::cone3d, 1024, 1024, {kBenchCone}, cube(64, 0.05)).bin, 1);
+  // The smallest voxel side counts, and the widest pixel over the views.
+  recon::VolumeGeometry flat = cube(64, 1.0);
+  flat.vz_mm = 0.5;
+  EXPECT_EQ(resolved_window(w, GeometryType::cone3d, 1024, 1024, {kBenchCone}, flat).bin, 4);
+  ProjectionVector wide = kBenchCone;
+  wide[6] = 0.4;
+  EXPECT_EQ(resolved_window(w, GeometryType::cone3d, 1024, 1024, {kBenchCone, wide}, cube(64, 1.0)).bin, 4);
+  // At most the kept detector (after the crop) and 64.
+  w.cols = 6;
+  EXPECT_EQ(resolved_window(w, GeometryType::cone3d, 1024, 1024, {kBenchCone}, cube(64, 1.0)).bin, 6);
+  w.cols = 0;
+  EXPECT_EQ(resolved_window(w, GeometryType::cone3d, 1024, 1024, {kBenchCone}, cube(8, 100.0)).bin, 64);
+  // No geometry known: 1. A given factor is kept as it is.
+  EXPECT_EQ(resolved_window(w, GeometryType::cone3d, 1024, 1024, {}, cube(64, 1.0)).bin, 1);
+  DetectorWindow given;
+  given.bin = 2;
+  EXPECT_EQ(resolved_window(given, GeometryType::cone3d, 1024, 1024, {kBenchCone}, cube(64, 1.0)).bin, 2);
 }
 
 }  // namespace

@@ -56,6 +56,18 @@ TEST_F(ScanStoreTest, RecordsAReadableScanFrameByFrameInAnyOrder) {
   EXPECT_NEAR(scan.tau[8], -std::log((500.0 - 100) / (2000.0 - 100)), 1e-5);
 }
 
+TEST_F(ScanStoreTest, ANominalViewComesFromACircularHeaderOnly) {
+  const ScanStore store(dir_ / "scan", header());
+  const auto v = store.nominal_view();
+  ASSERT_TRUE(v.has_value());  // the header's geometry at angle 0
+  EXPECT_NEAR((*v)[1], -40.0, 1e-12);
+  EXPECT_NEAR((*v)[4], 20.0, 1e-12);
+  EXPECT_NEAR(std::hypot((*v)[6], (*v)[7]), 1.5, 1e-12);
+  nlohmann::json h = nlohmann::json::parse(header());
+  h["geometry"]["detector"].erase("spacing_mm");  // frames bring vectors
+  EXPECT_FALSE(ScanStore(dir_ / "vectors", h.dump()).nominal_view().has_value());
+}
+
 TEST_F(ScanStoreTest, DuplicatesAreIdempotentAndConflictsRefused) {
   ScanStore store(dir_ / "scan", header());
   EXPECT_EQ(store.store_projection(1, 0.1, std::nullopt, counts(500)), ScanStore::Stored::added);
