@@ -8,6 +8,7 @@
 
 #include <algorithm>
 #include <cerrno>
+#include <chrono>
 #include <stdexcept>
 
 #include <spdlog/spdlog.h>
@@ -152,7 +153,13 @@ void LivePipeline::stop() {
   stopping_ = true;
   queue_->items.abort();
   cv_.notify_all();
-  if (preprocess_thread_.joinable()) preprocess_thread_.join();
+  if (preprocess_thread_.joinable()) {
+    while (!preprocess_exited_) {
+      queue_->items.abort();
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    }
+    preprocess_thread_.join();
+  }
   if (recon_thread_.joinable()) recon_thread_.join();
 }
 
@@ -197,6 +204,10 @@ std::optional<StoredFrame> LivePipeline::take_deferred() {
 }
 
 void LivePipeline::preprocess_loop() {
+  struct Exited {
+    std::atomic<bool>& flag;
+    ~Exited() { flag = true; }
+  } exited{preprocess_exited_};
   lower_this_thread_priority();
   try {
     bool end_seen = false;  // the end waits for the deferred frames

@@ -98,6 +98,9 @@ class LivePipeline final : public StoreListener {
   std::unique_ptr<LiveRefiner> refiner_;
   std::thread preprocess_thread_, recon_thread_;
   std::atomic<bool> stopping_{false};
+  // Set when preprocess_loop returns: stop() aborts the queue until then (an
+  // abort reaches only a pop already waiting, not one about to start).
+  std::atomic<bool> preprocess_exited_{false};
 
   mutable std::mutex mutex_;
   std::condition_variable cv_;  // new views, the end, failure, final

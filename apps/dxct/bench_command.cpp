@@ -3,7 +3,9 @@
 #include <chrono>
 #include <cmath>
 #include <functional>
+#include <limits>
 #include <map>
+#include <optional>
 #include <set>
 #include <sstream>
 
@@ -289,35 +291,63 @@ void figure5(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& gi
   s.seed = c.seed;
   const BuiltScene built = build_bench_scene(s);
   std::ostringstream csv;
-  csv << "simplex,optimizer,iteration,loss,accuracy,seconds\n";
+  csv << "simplex,optimizer,iteration,loss,accuracy,seconds,learning_rate\n";
   std::vector<PlotSeries> loss_series, accuracy_series;
   for (auto simplex : {recon::SimplexMethod::modified_natural, recon::SimplexMethod::natural,
                        recon::SimplexMethod::projected, recon::SimplexMethod::softmax}) {
     for (auto optimizer : {recon::OptimizerKind::sgd, recon::OptimizerKind::momentum, recon::OptimizerKind::adam}) {
-      recon::CategoricalOptions o = categorical_options(config);
-      o.simplex = simplex;
-      o.optimizer = optimizer;
-      o.iterations = plan.fig5_iterations;
       const std::string name = recon::to_string(simplex) + " + " + recon::to_string(optimizer);
-      PlotSeries loss{name, {}, {}}, acc{name, {}, {}};
-      const auto t0 = Clock::now();
-      recon::CategoricalSolver solver(built.problem, o);
-      for (int it = 1; it <= plan.fig5_iterations; ++it) {
-        const recon::CategoricalStep st = solver.step();
-        if (it % plan.fig5_every != 0 && it != 1) continue;
-        const double total = st.data_loss + o.tv_weight * st.tv;
-        const auto score = recon::score_segmentation(labels_vector(solver.labels()), built.truth, s.materials);
-        const double seconds = std::chrono::duration<double>(Clock::now() - t0).count();
-        csv << recon::to_string(simplex) << ',' << recon::to_string(optimizer) << ',' << it << ',' << total << ','
-            << score.accuracy << ',' << seconds << '\n';
-        loss.x.push_back(it);
-        loss.y.push_back(std::log10(std::max(total, 1e-12)));
-        acc.x.push_back(it);
-        acc.y.push_back(100 * score.accuracy);
+      // The config's learning rate, or a third, or a tenth of it: the first
+      // whose run ends below its first step's loss (else the lowest final
+      // loss). Plain SGD's stable step shrinks with the grid (a ray crosses
+      // more voxels), so the config's rate, tuned for Adam, makes it diverge
+      // at 128^2 (loss 1.6e3 -> 3.7e5 in 20 steps) where momentum and Adam
+      // converge. Not the lowest final loss of the three: a smaller rate
+      // leaves Theta mixed, which fits the data better and segments worse
+      // (quick, modified natural + Adam: 64.55 and 91.24% at a tenth,
+      // 72.69 and 98.51% at the config's rate).
+      struct Trace {
+        PlotSeries loss, acc;
+        std::ostringstream csv;
+        double first_loss = 0, final_loss = std::numeric_limits<double>::infinity();
+        double learning_rate = 0;
+      };
+      std::optional<Trace> best;
+      const double configured = categorical_options(config).learning_rate;
+      for (double factor : {1.0, 1.0 / 3.0, 0.1}) {
+        recon::CategoricalOptions o = categorical_options(config);
+        o.simplex = simplex;
+        o.optimizer = optimizer;
+        o.iterations = plan.fig5_iterations;
+        o.learning_rate = configured * factor;
+        Trace t{{name, {}, {}}, {name, {}, {}}, {}, 0.0, 0.0, o.learning_rate};
+        const auto t0 = Clock::now();
+        recon::CategoricalSolver solver(built.problem, o);
+        double total = 0;
+        for (int it = 1; it <= plan.fig5_iterations; ++it) {
+          const recon::CategoricalStep st = solver.step();
+          total = st.data_loss + o.tv_weight * st.tv;
+          if (it == 1) t.first_loss = total;
+          if (it % plan.fig5_every != 0 && it != 1) continue;
+          const auto score = recon::score_segmentation(labels_vector(solver.labels()), built.truth, s.materials);
+          const double seconds = std::chrono::duration<double>(Clock::now() - t0).count();
+          t.csv << recon::to_string(simplex) << ',' << recon::to_string(optimizer) << ',' << it << ',' << total
+                << ',' << score.accuracy << ',' << seconds << ',' << o.learning_rate << '\n';
+          t.loss.x.push_back(it);
+          t.loss.y.push_back(std::log10(std::max(total, 1e-12)));
+          t.acc.x.push_back(it);
+          t.acc.y.push_back(100 * score.accuracy);
+        }
+        t.final_loss = std::isfinite(total) ? total : std::numeric_limits<double>::infinity();
+        const bool descended = t.final_loss < t.first_loss;
+        if (descended || !best || t.final_loss < best->final_loss) best.emplace(std::move(t));
+        if (descended) break;
       }
-      spdlog::info("fig5 {}: loss {:.4g}, accuracy {:.2f}%", name, std::pow(10.0, loss.y.back()), acc.y.back());
-      loss_series.push_back(loss);
-      accuracy_series.push_back(acc);
+      spdlog::info("fig5 {}: learning rate {:.4g}, loss {:.4g}, accuracy {:.2f}%", name, best->learning_rate,
+                   std::pow(10.0, best->loss.y.back()), best->acc.y.back());
+      csv << best->csv.str();
+      loss_series.push_back(best->loss);
+      accuracy_series.push_back(best->acc);
     }
   }
   storage::write_text_atomic(c.out / "convergence.csv", csv.str());

@@ -1,11 +1,14 @@
 // dxct bench on tiny grids: every figure's files, the results.csv columns
 // other programs read, and the ranking the paper reports on an easy case.
+#include <cmath>
 #include <fstream>
+#include <map>
 #include <sstream>
 
 #include <gtest/gtest.h>
 
 #include "apps/dxct/commands.h"
+#include "apps/dxct/recon_config.h"
 #include "tests/support/temp_dir_test.h"
 
 namespace dxct::apps {
@@ -94,6 +97,21 @@ TEST_F(Bench, Figures11And4And5) {
   int starts = 0;
   for (const auto& r : conv) starts += r.size() > 2 && r[2] == "1";
   EXPECT_EQ(starts, 12);
+  // Each strategy at the config's learning rate or a third or a tenth of
+  // it: here every one descends at the config's rate, so that is kept.
+  const double lr = ReconConfig{}.categorical.learning_rate;  // tiny() runs the built-in defaults
+  std::map<std::string, std::pair<double, double>> first_last;
+  for (size_t i = 1; i < conv.size(); ++i) {
+    const auto& r = conv[i];
+    ASSERT_EQ(r.size(), 7u);
+    const double rate = std::stod(r[6]);
+    EXPECT_NEAR(rate, lr, 1e-5 * lr) << r[0] << " + " << r[1];
+    auto& fl = first_last[r[0] + "+" + r[1]];
+    if (r[2] == "1") fl.first = std::stod(r[3]);
+    fl.second = std::stod(r[3]);
+  }
+  ASSERT_EQ(first_last.size(), 12u);
+  for (const auto& [name, fl] : first_last) EXPECT_LE(fl.second, fl.first) << name;
 }
 
 // Figs. 4 and 5 compare formulations and optimizers from the SIRT start even
@@ -115,6 +133,25 @@ TEST_F(Bench, Figure5RunsFromTheSirtStartWhateverTheConfigsStart) {
   ASSERT_GT(sirt.size(), 12u);
   EXPECT_EQ(convergence_with("tvr-dart"), sirt);
   EXPECT_NE(convergence_with("uniform"), sirt);  // other starts are the config's
+}
+
+// A learning rate at which plain SGD diverges: Fig. 5 takes a third of it.
+TEST_F(Bench, Figure5LowersALearningRateThatDiverges) {
+  BenchCommand c = tiny();
+  c.figures = {"5"};
+  c.dims = {2};
+  c.config = dir_ / "fast.json";
+  std::ofstream(*c.config) << R"({"categorical": {"learning_rate": 0.3}})";
+  run_bench(c);
+  double first = 0, last = 0, rate = 0;
+  for (const auto& r : read_csv(c.out / "convergence.csv")) {
+    if (r.size() < 7 || r[0] != "modified-natural" || r[1] != "sgd") continue;
+    if (r[2] == "1") first = std::stod(r[3]);
+    last = std::stod(r[3]);
+    rate = std::stod(r[6]);
+  }
+  EXPECT_NEAR(rate, 0.1, 1e-6);
+  EXPECT_LT(last, first);
 }
 
 TEST_F(Bench, BadOptionsAreRefusedBeforeAnythingRuns) {
