@@ -101,9 +101,11 @@ int main(int argc, char** argv) {
     const auto st = pipeline->status();
     const int taken = pipeline->window().bin;
     pipeline->stop();
-    std::printf("pipeline attached (views binned %dx%d%s): %lld views prepared, %lld frames deferred to the store, %d rounds by the end\n",
-                taken, taken, bin == dxct::preprocessing::kAutoBin ? ", auto" : "", static_cast<long long>(st.views_prepared), static_cast<long long>(st.frames_deferred),
-                rounds.load());
+    std::printf(
+        "pipeline attached (views binned %dx%d%s): %lld views prepared, %lld frames deferred to the store, "
+        "%d rounds by the end\n",
+        taken, taken, bin == dxct::preprocessing::kAutoBin ? ", auto" : "", static_cast<long long>(st.views_prepared),
+        static_cast<long long>(st.frames_deferred), rounds.load());
   }
   const double mb = static_cast<double>(frames + 2) * n * n * 2 / 1e6;
   const bool complete = sink.projections_stored() == frames;

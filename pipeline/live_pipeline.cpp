@@ -69,7 +69,9 @@ void LivePipeline::on_recording(const storage::ScanHeader& header,
   if (options_.window.is_auto()) {
     std::vector<recon::ProjectionVector> views = header.geometry.vectors;
     if (views.empty() && nominal_view) views.push_back(*nominal_view);
-    if (views.empty()) spdlog::warn("preprocessing.bin auto: the scan header has no circular geometry, views are not binned");
+    if (views.empty()) {
+      spdlog::warn("preprocessing.bin auto: the scan header has no circular geometry, views are not binned");
+    }
     options_.window = preprocessing::resolved_window(options_.window, header.geometry.type, header.geometry.rows,
                                                      header.geometry.cols, views, header.volume);
     spdlog::info("preprocessing.bin auto: views binned {} to 1 per axis for the live refinement", options_.window.bin);
