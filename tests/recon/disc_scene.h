@@ -64,6 +64,15 @@ inline DiscScene make_disc_scene(std::vector<double> angles_rad, int64_t n,
   return s;
 }
 
+// A grid of nz x ny x nx voxels of 1 mm.
+inline VolumeGeometry volume_of(int64_t nz, int64_t ny, int64_t nx) {
+  VolumeGeometry v;
+  v.nz = nz;
+  v.ny = ny;
+  v.nx = nx;
+  return v;
+}
+
 inline double accuracy(const at::Tensor& labels, const at::Tensor& truth) {
   return (labels.reshape({-1}).to(at::kLong) == truth).to(at::kDouble).mean().item<double>();
 }

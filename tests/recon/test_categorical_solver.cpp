@@ -33,13 +33,7 @@ ProjectionGeometry circular(GeometryType type, int n, int64_t cols, int64_t rows
   return expand(c);
 }
 
-VolumeGeometry vol(int64_t nz, int64_t ny, int64_t nx) {
-  VolumeGeometry v;
-  v.nz = nz;
-  v.ny = ny;
-  v.nx = nx;
-  return v;
-}
+using test_scenes::volume_of;
 
 // Listing 1 of the paper, literally: per ray, pass 1 accumulates tau with the
 // surrogate values, pass 2 evaluates every voxel's m clamped residuals.
@@ -114,13 +108,13 @@ void expect_fast_gradient_matches_listing1(const ProjectionGeometry& g, const Vo
 }
 
 TEST(CategoricalGradient, MatchesListing1Parallel2d) {
-  expect_fast_gradient_matches_listing1(circular(GeometryType::parallel2d, 9, 21), vol(1, 14, 16), false);
+  expect_fast_gradient_matches_listing1(circular(GeometryType::parallel2d, 9, 21), volume_of(1, 14, 16), false);
 }
 TEST(CategoricalGradient, MatchesListing1Fan2dModeSurrogate) {
-  expect_fast_gradient_matches_listing1(circular(GeometryType::fan2d, 7, 25), vol(1, 15, 13), true);
+  expect_fast_gradient_matches_listing1(circular(GeometryType::fan2d, 7, 25), volume_of(1, 15, 13), true);
 }
 TEST(CategoricalGradient, MatchesListing1Cone3d) {
-  expect_fast_gradient_matches_listing1(circular(GeometryType::cone3d, 5, 13, 11), vol(6, 7, 8), false);
+  expect_fast_gradient_matches_listing1(circular(GeometryType::cone3d, 5, 13, 11), volume_of(6, 7, 8), false);
 }
 
 using test_scenes::accuracy;

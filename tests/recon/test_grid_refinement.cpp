@@ -18,16 +18,22 @@ namespace {
 
 using test_scenes::golden_angles;
 
-VolumeGeometry grid(int64_t nz, int64_t ny, int64_t nx) {
-  VolumeGeometry v;
-  v.nz = nz;
-  v.ny = ny;
-  v.nx = nx;
-  return v;
+using test_scenes::volume_of;
+
+// Options with the scan-grid run's and the fine grid's step counts.
+struct Steps {
+  CategoricalOptions categorical;
+  GridRefinementOptions refinement;
+};
+Steps steps(int on_grid, int on_fine) {
+  Steps s;
+  s.categorical.iterations = on_grid;
+  s.refinement.iterations = on_fine;
+  return s;
 }
 
 TEST(GridRefinement, UpsampledThetaFillsEveryFineVoxelOfItsBlock) {
-  for (const VolumeGeometry& coarse : {grid(1, 3, 4), grid(2, 3, 2)}) {
+  for (const VolumeGeometry& coarse : {volume_of(1, 3, 4), volume_of(2, 3, 2)}) {
     const at::Tensor theta = at::softmax(at::randn({coarse.voxel_count(), 3}), 1);
     const at::Tensor fine = upsample_theta(theta, coarse, 2);
     const VolumeGeometry f = refined_volume(coarse, 2);
@@ -44,13 +50,13 @@ TEST(GridRefinement, UpsampledThetaFillsEveryFineVoxelOfItsBlock) {
     // (eight) times, so the labels are that Theta's argmax.
     EXPECT_TRUE(at::equal(block_labels(fine, coarse, 2).reshape({-1}), theta.argmax(1).to(at::kByte)));
   }
-  EXPECT_THROW(upsample_theta(at::ones({5, 3}), grid(1, 3, 4), 2), std::invalid_argument);
-  EXPECT_THROW(block_labels(at::ones({12, 3}), grid(1, 3, 4), 2), std::invalid_argument);
+  EXPECT_THROW(upsample_theta(at::ones({5, 3}), volume_of(1, 3, 4), 2), std::invalid_argument);
+  EXPECT_THROW(block_labels(at::ones({12, 3}), volume_of(1, 3, 4), 2), std::invalid_argument);
 }
 
 TEST(GridRefinement, BlockLabelsAreTheMajorityOfTheFineLabels) {
   // One coarse voxel, factor 2: four fine voxels over three materials.
-  const VolumeGeometry one = grid(1, 1, 1);
+  const VolumeGeometry one = volume_of(1, 1, 1);
   auto label = [&](std::vector<float> flat) {
     return block_labels(at::tensor(flat).reshape({4, 3}), one, 2).item<int>();
   };
@@ -73,7 +79,7 @@ FineScene fine_scene(int64_t n, int views) {
   c.type = GeometryType::parallel2d;
   c.cols = 3 * n / 2;
   c.angles_rad = golden_angles(views);
-  const VolumeGeometry v = grid(1, n, n), f = refined_volume(v, 2);
+  const VolumeGeometry v = volume_of(1, n, n), f = refined_volume(v, 2);
   FineScene s;
   s.coarse_projector = std::make_unique<CpuRayProjector>(expand(c), v);
   s.fine_projector = std::make_unique<CpuRayProjector>(expand(c), f);
@@ -108,10 +114,7 @@ FineScene fine_scene(int64_t n, int views) {
 
 TEST(GridRefinement, CoarseToFineFitsAnObjectFinerThanTheGrid) {
   FineScene s = fine_scene(32, 16);
-  CategoricalOptions o;
-  o.iterations = 600;
-  GridRefinementOptions r;
-  r.iterations = 300;
+  const auto [o, r] = steps(600, 300);
   const CategoricalResult on_grid = run_categorical_refined(s.coarse, s.fine, 1, o, r);
   const CategoricalResult refined = run_categorical_refined(s.coarse, s.fine, 2, o, r);
   const double a1 = test_scenes::accuracy(on_grid.labels, s.truth);
@@ -136,10 +139,7 @@ TEST(GridRefinement, CoarseToFineFitsAnObjectFinerThanTheGrid) {
 
 TEST(GridRefinement, ReportsProgressOverBothRunsAndStopsWhenCancelled) {
   FineScene s = fine_scene(16, 8);
-  CategoricalOptions o;
-  o.iterations = 20;
-  GridRefinementOptions r;
-  r.iterations = 10;
+  const auto [o, r] = steps(20, 10);
   std::vector<std::pair<int, int>> calls;
   run_categorical_refined(s.coarse, s.fine, 2, o, r, [&](int it, int total) {
     calls.emplace_back(it, total);
