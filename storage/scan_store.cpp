@@ -129,8 +129,12 @@ ScanStore::ScanStore(fs::path folder, const std::string& header_json)
 
 std::optional<recon::ProjectionVector> ScanStore::nominal_view() const {
   if (!has_circular_) return std::nullopt;
+  return view_at(0.0);
+}
+
+recon::ProjectionVector ScanStore::view_at(double angle_rad) const {
   recon::CircularGeometry c = circular_;
-  c.angles_rad = {0.0};
+  c.angles_rad = {angle_rad};
   return recon::expand(c).vectors.front();
 }
 
@@ -282,9 +286,7 @@ ScanStore::Stored ScanStore::store_projection(int64_t index, std::optional<doubl
                       " gives an angle but the scan header has no detector.spacing_mm "
                       "(and source distances for fan/cone); send geometry vectors instead");
     }
-    recon::CircularGeometry c = circular_;
-    c.angles_rad = {*angle_rad};
-    v = recon::expand(c).vectors[0];
+    v = view_at(*angle_rad);
   } else {
     v = *vector;
     if (recon::is_2d(header_.geometry.type)) v[11] = 1.0;

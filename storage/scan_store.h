@@ -94,6 +94,8 @@ class ScanStore {
 
  private:
   void check_pixels(const cv::Mat& pixels, const char* what) const;
+  // The header's circular geometry at one angle (has_circular_ only).
+  recon::ProjectionVector view_at(double angle_rad) const;
   void write_scan_json();
   Stored store_calibration(std::map<int64_t, cv::Mat>& frames, int64_t index, const cv::Mat& pixels,
                            const char* file);
