@@ -28,18 +28,17 @@
 
 namespace dxct::preprocessing {
 
+// preprocessing.bin "auto" in the config.
+constexpr int kAutoBin = 0;
+
 struct DetectorWindow {
   int64_t row0 = 0, col0 = 0;
   int64_t rows = 0, cols = 0;  // 0: up to the detector's edge
   int bin = 1;  // kAutoBin: from the geometry, see resolved_window
 
   bool is_identity() const { return row0 == 0 && col0 == 0 && rows == 0 && cols == 0 && bin == 1; }
-  bool is_auto() const;
+  bool is_auto() const { return bin == kAutoBin; }
 };
-
-// preprocessing.bin "auto" in the config.
-constexpr int kAutoBin = 0;
-inline bool DetectorWindow::is_auto() const { return bin == kAutoBin; }
 
 struct WindowedDetector {
   int64_t rows = 0, cols = 0;

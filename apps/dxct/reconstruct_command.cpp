@@ -1,4 +1,3 @@
-#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <stdexcept>
@@ -12,6 +11,7 @@
 #include "apps/dxct/outputs.h"
 #include "apps/dxct/progress_bar.h"
 #include "apps/dxct/recon_config.h"
+#include "recon/geometry/label_grid.h"
 #include "recon/metrics/metrics.h"
 #include "recon/projector/projector.h"
 #include "storage/atomic_file.h"
@@ -59,24 +59,13 @@ void apply_window(storage::Scan& scan, const preprocessing::DetectorWindow& wind
 }
 
 // preprocessing.bin "auto" against the grid the method runs on (the scan's,
-// or the refined one with --refine); returns the factor taken.
-int resolve_window(ReconConfig& config, const storage::ScanHeader& h) {
-  if (!config.window.is_auto()) return config.window.bin;
-  recon::VolumeGeometry grid = h.volume;
-  const double r = static_cast<double>(config.grid_refinement);
-  grid.vx_mm /= r;
-  grid.vy_mm /= r;
-  grid.vz_mm /= r;
+// or the refined one with --refine).
+void resolve_auto_bin(ReconConfig& config, const storage::ScanHeader& h) {
+  if (!config.window.is_auto()) return;
   config.window = preprocessing::resolved_window(config.window, h.geometry.type, h.geometry.rows, h.geometry.cols,
-                                                 h.geometry.vectors, grid);
-  if (config.window.bin > 1) {
-    spdlog::info("preprocessing.bin auto: {} detector pixels binned into one per axis ({:.3g} mm wide at the "
-                 "rotation axis, voxels {:.3g} mm)",
-                 config.window.bin,
-                 preprocessing::pixel_width_at_axis_mm(h.geometry.type, h.geometry.rows, h.geometry.vectors.front()),
-                 std::min(grid.vx_mm, grid.vy_mm));
-  }
-  return config.window.bin;
+                                                 h.geometry.vectors,
+                                                 recon::refined_volume(h.volume, config.grid_refinement));
+  spdlog::info("preprocessing.bin auto: views binned {} to 1 per axis", config.window.bin);
 }
 
 }  // namespace
@@ -96,7 +85,7 @@ void run_reconstruct(const ReconstructCommand& c) {
   }
 
   storage::Scan scan = storage::read_scan_folder(c.scan);
-  const int detector_bin = resolve_window(config, scan.header);
+  resolve_auto_bin(config, scan.header);
   if (!config.window.is_identity()) apply_window(scan, config.window);
   const auto& h = scan.header;
   if (scan.invalid.total() > 0) {
@@ -125,7 +114,7 @@ void run_reconstruct(const ReconstructCommand& c) {
   summary["projector"] = projector->name();
   summary["projections"] = h.geometry.projection_count();
   summary["invalid_pixels"] = scan.invalid.total();
-  summary["detector_bin"] = detector_bin;
+  summary["detector_bin"] = config.window.bin;
   at::Tensor labels;
   int iterations = 0;
   const auto t0 = Clock::now();
