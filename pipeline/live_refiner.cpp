@@ -194,8 +194,14 @@ RoundResult LiveRefiner::run_round(bool final, const recon::ProgressCallback& pr
   // Cut a round short when it has run round_seconds and new views (or the
   // final round) wait.
   const bool may_cut = !final && options_.round_seconds > 0;
-  const recon::CategoricalResult r = solver.run([&](int it, int of) {
-    if (progress && !progress(it, of)) return false;
+  const bool offline_run = final && options_.final_offline_run;
+  const int offline_iterations = offline_run ? options_.categorical.iterations : 0;
+  bool stopped = false;  // progress returned false
+  recon::CategoricalResult r = solver.run([&](int it, int of) {
+    if (progress && !progress(it, of + offline_iterations)) {
+      stopped = true;
+      return false;
+    }
     return !(may_cut && std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() >
                             options_.round_seconds &&
              (scan_ended_ || pending_views() > 0));
@@ -205,14 +211,29 @@ RoundResult LiveRefiner::run_round(bool final, const recon::ProgressCallback& pr
                              std::to_string(rounds_ + 1) +
                              "; lower categorical.learning_rate in the config");
   }
+  std::string kept = final ? "warm" : "";
+  int iterations = r.iterations;
+  if (offline_run && !stopped) {
+    // The offline run of the same views (RefinerOptions::final_offline_run).
+    recon::CategoricalSolver offline(problem, options_.categorical);
+    recon::CategoricalResult o = offline.run([&](int it, int of) {
+      return !progress || progress(co.iterations + it, co.iterations + of);
+    });
+    iterations += o.iterations;
+    if (o.finite && o.residual < r.residual) {
+      r = std::move(o);
+      kept = "offline";
+    }
+  }
   theta_ = r.theta;
   ++rounds_;
 
   RoundResult out;
+  out.final_kept = kept;
   out.round = rounds_;
   out.final = final;
   out.projections = static_cast<int64_t>(views.size());
-  out.iterations = r.iterations;
+  out.iterations = iterations;
   out.residual = r.residual;
   out.mean_confidence = r.mean_confidence;
   out.confident_fraction = r.confident_fraction;

@@ -13,7 +13,14 @@
 // new views wait (from the last Theta softened towards
 // uniform by the share of views that are new) and reports labels, confidence max_k theta,
 // residual and the number of voxels whose label changed. The final round,
-// after the end of the scan, runs final_iterations steps.
+// after the end of the scan, runs final_iterations steps and then, with
+// final_offline_run, the run an offline `dxct reconstruct` of the same views
+// would make (the method's own start and categorical.iterations), and keeps
+// the one that fits the data better (the lower residual of its labels): the
+// warm start depends on how many views each round took in, which depends on
+// the machine's load, and on a busy machine it can end in a worse minimum
+// than the offline run's (48^2, 24 views at 5e4 photons: 95.31% against
+// 96.48% once, 100% when the rounds ran undisturbed).
 //
 // Checkpoints: after every round Theta and the round counter are written to
 // checkpoint_dir (theta.f32 + checkpoint.json, atomically); a restarted
@@ -29,6 +36,7 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <string>
 #include <vector>
 
 #include <ATen/Tensor.h>
@@ -44,7 +52,8 @@ namespace dxct::pipeline {
 constexpr int kStableRounds = 3;
 
 struct RefinerOptions {
-  recon::CategoricalOptions categorical;  // its iterations are not used
+  // Its iterations are the final round's offline run's (final_offline_run).
+  recon::CategoricalOptions categorical;
   int round_iterations = 100;
   int final_iterations = 400;
   // A round that has run this long while new views wait (or after the end
@@ -52,6 +61,9 @@ struct RefinerOptions {
   // taken in soon (the latency target); 0: rounds always run all
   // round_iterations steps. The final round is never cut.
   double round_seconds = 0.4;
+  // The final round also makes the offline run and keeps the better fit
+  // (above); false: the final round is the warm-started run alone.
+  bool final_offline_run = true;
   recon::ProjectorOptions projector;
   std::filesystem::path checkpoint_dir;  // empty: no checkpoints
   void validate() const;                 // throws std::invalid_argument
@@ -81,6 +93,9 @@ struct RoundResult {
   bool stable = false;
   int64_t stable_since_projections = 0;
   bool finite = true;
+  // The final round: "warm" (the rounds' state, continued) or "offline"
+  // (final_offline_run's run fitted the data better); empty otherwise.
+  std::string final_kept;
   std::vector<uint8_t> labels;    // [nz][ny][nx]
   std::vector<float> confidence;  // max_k theta, same layout
 };

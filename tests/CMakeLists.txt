@@ -1,11 +1,23 @@
 # One test executable per module; test files are named after the source file
-# they test. dxct_add_test(NAME SOURCES... LIBS ...)
+# they test. dxct_add_test(NAME SOURCES... LIBS ... [SERIAL gtest-filter])
+# SERIAL names the tests that ctest runs alone (RUN_SERIAL): end-to-end runs
+# of dxct live, whose refinement thread runs under SCHED_IDLE and so gets no
+# CPU at all while a parallel test keeps both cores busy (a 0.3 s test took
+# 43 s next to two busy loops, and a scan then ended before the kill that
+# its test was about).
 function(dxct_add_test name)
-  cmake_parse_arguments(ARG "" "" "SOURCES;LIBS" ${ARGN})
+  cmake_parse_arguments(ARG "" "SERIAL" "SOURCES;LIBS" ${ARGN})
   add_executable(${name} ${ARG_SOURCES})
   target_link_libraries(${name} PRIVATE ${ARG_LIBS} GTest::gtest_main)
-  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60
-    PROPERTIES ENVIRONMENT "DXCT_SOURCE_DIR=${PROJECT_SOURCE_DIR}")
+  set(environment ENVIRONMENT "DXCT_SOURCE_DIR=${PROJECT_SOURCE_DIR}")
+  if(ARG_SERIAL)
+    gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 TEST_FILTER "${ARG_SERIAL}"
+      PROPERTIES ${environment} RUN_SERIAL TRUE)
+    gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 TEST_FILTER "-${ARG_SERIAL}"
+      PROPERTIES ${environment})
+  else()
+    gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES ${environment})
+  endif()
 endfunction()
 
 add_subdirectory(recon)

@@ -85,6 +85,7 @@ class RoundWriter {
                      {"stable_since_projections", r.stable_since_projections},
                      {"latency_s", r.latency_s},
                      {"converged", r.finite && r.confident_fraction >= 0.9}};
+    if (r.final) s["final_kept"] = r.final_kept;
     if (truth_) {
       const auto score = recon::score_segmentation(r.labels, truth_->labels, m);
       s["accuracy"] = score.accuracy;
@@ -209,6 +210,7 @@ void run_live(const LiveCommand& c) {
   po.refiner.round_iterations = config.live.round_iterations;
   po.refiner.final_iterations = config.live.final_iterations;
   po.refiner.round_seconds = config.live.round_seconds;
+  po.refiner.final_offline_run = config.live.final_offline_run;
   po.refiner.projector.kind = recon::parse_projector_kind(config.projector);
   po.refiner.checkpoint_dir = c.out / "checkpoint";
   po.window = config.window;

@@ -185,7 +185,8 @@ ReconConfig parse_recon_config(const json& j) {
                [&](Section& s) {
                  s.field("round_iterations", c.live.round_iterations)
                      .field("final_iterations", c.live.final_iterations)
-                     .field("round_seconds", c.live.round_seconds);
+                     .field("round_seconds", c.live.round_seconds)
+                     .field("final_offline_run", c.live.final_offline_run);
                })
       .section("preprocessing",
                [&](Section& s) {
@@ -301,7 +302,8 @@ json to_json(const ReconConfig& c) {
               {"live",
                {{"round_iterations", c.live.round_iterations},
                 {"final_iterations", c.live.final_iterations},
-                {"round_seconds", c.live.round_seconds}}},
+                {"round_seconds", c.live.round_seconds},
+                {"final_offline_run", c.live.final_offline_run}}},
               {"preprocessing",
                {{"crop", {c.window.row0, c.window.col0, c.window.rows, c.window.cols}},
                 {"bin", bin_json(c.window.bin)}}}};

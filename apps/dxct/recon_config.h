@@ -54,11 +54,14 @@ namespace dxct::apps {
 
 // dxct live: solver steps per refinement round while the scan runs, and of
 // the final round after its end (both warm-started from the last round);
-// a round that has run round_seconds while new views wait ends early (0: never).
+// a round that has run round_seconds while new views wait ends early (0: never);
+// final_offline_run: the final round also runs as dxct reconstruct would and
+// keeps the better fit (pipeline::RefinerOptions).
 struct LiveConfig {
   int round_iterations = 100;
   int final_iterations = 400;
   double round_seconds = 0.4;
+  bool final_offline_run = true;
 };
 
 // The command line's categorical defaults: the solver's, with the automatic

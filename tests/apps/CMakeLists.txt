@@ -1,6 +1,7 @@
 dxct_add_test(dxct_apps_tests
   SOURCES test_recon_config.cpp test_commands.cpp test_live.cpp test_live_monitor.cpp test_bench_command.cpp test_tune_command.cpp
-  LIBS dxct_commands)
+  LIBS dxct_commands
+  SERIAL "Live.*:LiveMonitor.*")
 # test_live.cpp runs the dxct binary as a child process (kill -9 and restart).
 add_dependencies(dxct_apps_tests dxct)
 target_compile_definitions(dxct_apps_tests PRIVATE DXCT_BINARY="$<TARGET_FILE:dxct>")

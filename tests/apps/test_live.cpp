@@ -83,7 +83,7 @@ class Live : public SimulatedScanTest {
 };
 
 std::string round_folder(int round) {
-  char name[8];
+  char name[16];
   std::snprintf(name, sizeof name, "%04d", round);
   return name;
 }
@@ -132,9 +132,14 @@ TEST_F(Live, ReplayedIntensityScanIsRecordedRefinedAndReconstructed) {
 
   const auto offline_summary = reconstruct_offline(recorded, config);
   ASSERT_TRUE(fs::exists(dir_ / "live" / "final" / "labels.tif"));
-  // Within a point (12 voxels): the rounds, and so the warm start, depend on
-  // how many frames each round took in.
+  // Within a point (23 voxels of 48^2): the final round keeps the warm or
+  // the offline run by their fit, not by accuracy, and the warm start depends
+  // on how many frames each round took in.
   EXPECT_GE(live_summary["accuracy"].get<double>(), offline_summary["accuracy"].get<double>() - 0.01);
+  // The final round also made the offline run and kept the better fit of
+  // the two, so its residual is at most the offline run's.
+  EXPECT_TRUE(live_summary["final_kept"] == "warm" || live_summary["final_kept"] == "offline");
+  EXPECT_LE(live_summary["residual"].get<double>(), offline_summary["residual"].get<double>() * (1 + 1e-3) + 1e-6);
 }
 
 TEST_F(Live, VirtualScannerStreamsAPhantom) {

@@ -17,6 +17,7 @@ RefinerOptions fast_options() {
   RefinerOptions o;
   o.round_iterations = 60;
   o.final_iterations = 300;
+  o.categorical.iterations = 200;  // the final round's offline run
   return o;
 }
 
@@ -57,7 +58,9 @@ TEST(LiveRefiner, RoundsConvergeAsViewsArrive) {
   EXPECT_EQ(rounds.front().projections, 6);
   EXPECT_EQ(rounds.back().projections, 24);
   EXPECT_TRUE(rounds.back().final);
-  EXPECT_EQ(rounds.back().iterations, 300);
+  EXPECT_EQ(rounds.back().iterations, 300 + 200);  // warm, then offline
+  EXPECT_EQ(rounds.back().final_kept, "warm");  // 24 views: the rounds' state fits better
+  for (size_t k = 0; k + 1 < rounds.size(); ++k) EXPECT_EQ(rounds[k].final_kept, "");
   EXPECT_EQ(rounds.front().changed_voxels, 32 * 32);  // nothing to compare with
   EXPECT_LT(rounds.back().changed_voxels, rounds[1].changed_voxels + 1);
   for (const auto& r : rounds) {
@@ -176,7 +179,44 @@ TEST(LiveRefiner, ARoundPastItsTimeEndsWhenNewViewsWaitButTheFinalRoundRunsInFul
     if (it == 3) refiner.add_view(s.views[6]);
     return true;
   });
-  EXPECT_EQ(final.iterations, 300);
+  EXPECT_EQ(final.iterations, 300 + 200);
+}
+
+// The final round also makes the offline run of the same views and keeps
+// the better fit, so that a warm start spoilt by how the rounds fell (here:
+// one step per round, none in the final) cannot make the final result worse
+// than `dxct reconstruct` of the recorded scan.
+TEST(LiveRefiner, TheFinalRoundKeepsTheOfflineRunWhenItFitsBetter) {
+  auto s = make_live_scene(12, 24);
+  RefinerOptions o = fast_options();
+  o.round_iterations = 1;
+  o.final_iterations = 0;
+  o.categorical.init = recon::InitKind::sirt;
+  const auto rounds_then_final = [&](const RefinerOptions& options) {
+    LiveRefiner refiner(s.header, options);
+    for (size_t k = 0; k < s.views.size(); ++k) {
+      refiner.add_view(s.views[k]);
+      if (k % 4 == 3) refiner.run_round(false);
+    }
+    return refiner.run_round(true);
+  };
+  const RoundResult with = rounds_then_final(o);
+  recon::CategoricalOptions co = o.categorical;
+  const auto offline = recon::CategoricalSolver(s.disc.problem, co).run();
+  EXPECT_EQ(with.final_kept, "offline");
+  EXPECT_EQ(with.iterations, 200);
+  EXPECT_NEAR(with.residual, offline.residual, 1e-4 * (1 + offline.residual));
+  const std::vector<uint8_t> offline_labels(offline.labels.data_ptr<uint8_t>(),
+                                            offline.labels.data_ptr<uint8_t>() + offline.labels.numel());
+  EXPECT_EQ(accuracy(with.labels, s.disc.truth), accuracy(offline_labels, s.disc.truth));
+  EXPECT_GE(accuracy(with.labels, s.disc.truth), 0.99);
+
+  o.final_offline_run = false;  // the warm state alone: 3 steps in all
+  const RoundResult without = rounds_then_final(o);
+  EXPECT_EQ(without.final_kept, "warm");
+  EXPECT_EQ(without.iterations, 0);
+  EXPECT_GT(without.residual, 2 * with.residual);
+  EXPECT_LT(accuracy(without.labels, s.disc.truth), accuracy(with.labels, s.disc.truth));
 }
 
 TEST(LiveRefiner, OverTheMatrixBudgetRoundsProjectMatrixFreeWithTheSameResult) {
