@@ -293,13 +293,20 @@ void LivePipeline::recon_loop() {
         if (oldest_pending_) status_.queue_ms = ms_between(*oldest_pending_, Clock::now());
         oldest_pending_.reset();
       }
-      RoundResult r = refiner_->run_round(final, [this](int, int) { return !stopping_.load(); });
-      if (stopping_) r.final = false;  // cut short: not the final result
-      {
+      const auto publish = [this](const RoundResult& round) {
         std::lock_guard<std::mutex> lock(mutex_);
-        status_.rounds = r.round;
-        status_.round_ms = 1000.0 * r.seconds;
-      }
+        status_.rounds = round.round;
+        status_.round_ms = 1000.0 * round.seconds;
+      };
+      RoundResult r = refiner_->run_round(
+          final, [this](int, int) { return !stopping_.load(); },
+          [&](const RoundResult& warm) {  // the final round's warm run, before its offline run
+            publish(warm);
+            on_round_(warm);
+            publish_status();
+          });
+      if (stopping_) r.final = false;  // cut short: not the final result
+      publish(r);
       on_round_(r);  // written before wait_final() can return
       if (r.final) {
         {

@@ -124,7 +124,8 @@ int64_t LiveRefiner::pending_views() const {
   return static_cast<int64_t>(views_.size()) - taken_;
 }
 
-RoundResult LiveRefiner::run_round(bool final, const recon::ProgressCallback& progress) {
+RoundResult LiveRefiner::run_round(bool final, const recon::ProgressCallback& progress,
+                                   const std::function<void(const RoundResult&)>& on_warm_result) {
   const auto t0 = std::chrono::steady_clock::now();
   std::vector<std::shared_ptr<const View>> views;
   at::Tensor c;
@@ -211,28 +212,37 @@ RoundResult LiveRefiner::run_round(bool final, const recon::ProgressCallback& pr
                              std::to_string(rounds_ + 1) +
                              "; lower categorical.learning_rate in the config");
   }
-  std::string kept = final ? "warm" : "";
-  int iterations = r.iterations;
-  if (offline_run && !stopped) {
-    // The offline run of the same views (RefinerOptions::final_offline_run).
-    recon::CategoricalSolver offline(problem, options_.categorical);
-    recon::CategoricalResult o = offline.run([&](int it, int of) {
-      return !progress || progress(co.iterations + it, co.iterations + of);
-    });
-    iterations += o.iterations;
-    if (o.finite && o.residual < r.residual) {
-      r = std::move(o);
-      kept = "offline";
-    }
+  const int64_t projections = static_cast<int64_t>(views.size());
+  if (!offline_run || stopped) {
+    RoundResult out = finish_round(r, final, r.iterations, projections, t0, oldest_new);
+    if (final) out.final_kept = "warm";
+    return out;
   }
+  // The warm run is published as an ordinary round while the offline run of
+  // the same views (RefinerOptions::final_offline_run) makes the final one.
+  const RoundResult warm = finish_round(r, false, r.iterations, projections, t0, oldest_new);
+  if (on_warm_result) on_warm_result(warm);
+  const auto t_offline = std::chrono::steady_clock::now();
+  recon::CategoricalSolver offline(problem, options_.categorical);
+  const recon::CategoricalResult o = offline.run([&](int it, int of) {
+    return !progress || progress(co.iterations + it, co.iterations + of);
+  });
+  const bool better = o.finite && o.residual < r.residual;
+  RoundResult out = finish_round(better ? o : r, true, o.iterations, projections, t_offline, oldest_new);
+  out.final_kept = better ? "offline" : "warm";
+  return out;
+}
+
+RoundResult LiveRefiner::finish_round(const recon::CategoricalResult& r, bool final, int iterations,
+                                      int64_t projections, std::chrono::steady_clock::time_point t0,
+                                      std::chrono::steady_clock::time_point oldest_new) {
   theta_ = r.theta;
   ++rounds_;
 
   RoundResult out;
-  out.final_kept = kept;
   out.round = rounds_;
   out.final = final;
-  out.projections = static_cast<int64_t>(views.size());
+  out.projections = projections;
   out.iterations = iterations;
   out.residual = r.residual;
   out.mean_confidence = r.mean_confidence;

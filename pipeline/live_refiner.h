@@ -33,6 +33,7 @@
 #include <chrono>
 #include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -93,7 +94,8 @@ struct RoundResult {
   bool stable = false;
   int64_t stable_since_projections = 0;
   bool finite = true;
-  // The final round: "warm" (the rounds' state, continued) or "offline"
+  // The final round: "warm" (the rounds' state, continued; with
+  // final_offline_run also the round before, published first) or "offline"
   // (final_offline_run's run fitted the data better); empty otherwise.
   std::string final_kept;
   std::vector<uint8_t> labels;    // [nz][ny][nx]
@@ -113,8 +115,13 @@ class LiveRefiner {
 
   // One round over every view present now; final = the end-of-scan round.
   // progress may stop the round early (false). Throws std::runtime_error when
-  // there is no view yet or the solver diverged.
-  RoundResult run_round(bool final, const recon::ProgressCallback& progress = {});
+  // there is no view yet or the solver diverged. With final_offline_run the
+  // final round's warm run is a round of its own, handed to on_warm_result
+  // (to be published) before the offline run starts; the round returned is
+  // then the next one, holding the better fit of the two (final_kept) and
+  // the offline run's iterations and seconds.
+  RoundResult run_round(bool final, const recon::ProgressCallback& progress = {},
+                        const std::function<void(const RoundResult&)>& on_warm_result = {});
 
   // No more views will come: rounds past round_seconds end for the final one.
   void end_of_scan() { scan_ended_ = true; }
@@ -128,6 +135,11 @@ class LiveRefiner {
 
  private:
   struct View;
+  // Takes r as the round's state (theta, labels, history, checkpoint) and
+  // reports it; t0: when its run started; oldest_new: the latency's origin.
+  RoundResult finish_round(const recon::CategoricalResult& r, bool final, int iterations, int64_t projections,
+                           std::chrono::steady_clock::time_point t0,
+                           std::chrono::steady_clock::time_point oldest_new);
   void save_checkpoint(int64_t projections) const;
   void drop_rows_locked();  // mutex_ held
 

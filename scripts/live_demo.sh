@@ -34,9 +34,15 @@ work, end, done = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
 s = json.load(open(f"{work}/live/final/summary.json"))
 print(f"live final: {100*s['accuracy']:.2f}% after round {s['round']}, "
       f"written {max(0.0, done-end):.2f} s after the last frame was acknowledged")
-import glob
+import glob, os
 rounds = [json.load(open(f)) for f in sorted(glob.glob(f"{work}/live/rounds/*/summary.json"))]
-during = [r for r in rounds if not r["final"]]
+if s.get("final_kept") and len(rounds) > 1 and rounds[-2]["projections"] == s["projections"]:
+    # live.final_offline_run: the final round's warm run, published before the offline run
+    w = rounds[-2]
+    t = os.path.getmtime(f"{work}/live/rounds/{w['round']:04d}/summary.json")
+    print(f"its warm run: {100*w['accuracy']:.2f}% in round {w['round']}, published {max(0.0, t-end):.2f} s "
+          f"after the last frame; kept: {s['final_kept']}")
+during = [r for r in rounds if not r["final"] and r["projections"] < s["projections"]]
 if during:
     print(f"longest frame-to-round wait during the scan: {max(r['latency_s'] for r in during):.2f} s "
           f"over {len(during)} rounds")

@@ -53,13 +53,21 @@ TEST(LiveRefiner, RoundsConvergeAsViewsArrive) {
     refiner.add_view(s.views[k]);
     if (k % 6 == 5) rounds.push_back(refiner.run_round(false));
   }
-  rounds.push_back(refiner.run_round(true));
+  std::vector<RoundResult> warm;  // the final round's warm run, published first
+  rounds.push_back(refiner.run_round(true, {}, [&](const RoundResult& r) { warm.push_back(r); }));
+  ASSERT_EQ(warm.size(), 1u);
+  EXPECT_FALSE(warm[0].final);
+  EXPECT_EQ(warm[0].iterations, 300);
+  EXPECT_EQ(warm[0].round + 1, rounds.back().round);
+  EXPECT_EQ(warm[0].projections, 24);
   ASSERT_EQ(rounds.size(), 5u);
   EXPECT_EQ(rounds.front().projections, 6);
   EXPECT_EQ(rounds.back().projections, 24);
   EXPECT_TRUE(rounds.back().final);
-  EXPECT_EQ(rounds.back().iterations, 300 + 200);  // warm, then offline
+  EXPECT_EQ(rounds.back().iterations, 200);  // the offline run's
   EXPECT_EQ(rounds.back().final_kept, "warm");  // 24 views: the rounds' state fits better
+  EXPECT_EQ(rounds.back().labels, warm[0].labels);
+  EXPECT_EQ(rounds.back().changed_voxels, 0);
   for (size_t k = 0; k + 1 < rounds.size(); ++k) EXPECT_EQ(rounds[k].final_kept, "");
   EXPECT_EQ(rounds.front().changed_voxels, 32 * 32);  // nothing to compare with
   EXPECT_LT(rounds.back().changed_voxels, rounds[1].changed_voxels + 1);
@@ -175,11 +183,16 @@ TEST(LiveRefiner, ARoundPastItsTimeEndsWhenNewViewsWaitButTheFinalRoundRunsInFul
   // After the end of the scan the last ordinary round makes way for the final one.
   refiner.end_of_scan();
   EXPECT_EQ(refiner.run_round(false).iterations, 1);
-  const RoundResult final = refiner.run_round(true, [&](int it, int) {
-    if (it == 3) refiner.add_view(s.views[6]);
-    return true;
-  });
-  EXPECT_EQ(final.iterations, 300 + 200);
+  int warm_iterations = 0;
+  const RoundResult final = refiner.run_round(
+      true,
+      [&](int it, int) {
+        if (it == 3) refiner.add_view(s.views[6]);
+        return true;
+      },
+      [&](const RoundResult& warm) { warm_iterations = warm.iterations; });
+  EXPECT_EQ(warm_iterations, 300);
+  EXPECT_EQ(final.iterations, 200);  // then the offline run, in full too
 }
 
 // The final round also makes the offline run of the same views and keeps
