@@ -127,6 +127,12 @@ TEST_F(Live, ReplayedIntensityScanIsRecordedRefinedAndReconstructed) {
   EXPECT_LT(rounds.front()["projections"].get<int>(), 24);
   EXPECT_TRUE(rounds.back()["final"].get<bool>());
   EXPECT_EQ(rounds.back()["projections"], 24);
+  // The final round's warm run came first, as a round of its own.
+  const auto& warm = rounds[rounds.size() - 2];
+  EXPECT_FALSE(warm["final"].get<bool>());
+  EXPECT_EQ(warm["projections"], 24);
+  EXPECT_FALSE(warm.contains("final_kept"));
+  if (rounds.back()["final_kept"] == "warm") EXPECT_EQ(rounds.back()["changed_voxels"], 0);
   const auto live_summary = read_json(dir_ / "live" / "final" / "summary.json");
   EXPECT_EQ(live_summary, rounds.back());
 
