@@ -237,7 +237,7 @@ void run_live(const LiveCommand& c) {
     }
     spdlog::info("round {}{}: {} projections, {} iterations in {:.2f} s, {} labels changed, {} uncertain, "
                  "confidence {:.3f}{}{}",
-                 r.round, r.final ? " (final)" : "", r.projections, r.iterations, r.seconds,
+                 r.round, r.final ? fmt::format(" (final, {} run kept)", r.final_kept) : "", r.projections, r.iterations, r.seconds,
                  r.changed_voxels, r.uncertain_voxels, r.mean_confidence,
                  r.stable ? fmt::format(", stable since {} projections", r.stable_since_projections) : "",
                  s.contains("accuracy") ? fmt::format(", accuracy {:.2f}%", 100 * s["accuracy"].get<double>()) : "");
