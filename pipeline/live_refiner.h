@@ -13,11 +13,12 @@
 // new views wait (from the last Theta softened towards
 // uniform by the share of views that are new) and reports labels, confidence max_k theta,
 // residual and the number of voxels whose label changed. The final round,
-// after the end of the scan, runs final_iterations steps and then, with
-// final_offline_run, the run an offline `dxct reconstruct` of the same views
-// would make (the method's own start and categorical.iterations), and keeps
-// the one that fits the data better (the lower residual of its labels): the
-// warm start depends on how many views each round took in, which depends on
+// after the end of the scan, runs final_iterations steps. With
+// final_offline_run that warm run becomes a round of its own (published
+// first), and the final round is then the run an offline `dxct reconstruct`
+// of the same views would make (the method's own start and
+// categorical.iterations) or the warm run, whichever fits the data better
+// (the lower residual of its labels): the warm start depends on how many views each round took in, which depends on
 // the machine's load, and on a busy machine it can end in a worse minimum
 // than the offline run's (48^2, 24 views at 5e4 photons: 95.31% against
 // 96.48% once, 100% when the rounds ran undisturbed).
