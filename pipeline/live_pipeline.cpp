@@ -84,6 +84,7 @@ void LivePipeline::on_recording(const storage::ScanHeader& header,
   const auto size = preprocessing::windowed_size(options_.window, header.geometry.rows, header.geometry.cols);
   windowed.geometry.rows = size.rows;
   windowed.geometry.cols = size.cols;
+  windowed.geometry.subrays = preprocessing::resolved_subrays(options_.window);
   refiner_ = std::make_unique<LiveRefiner>(windowed, options_.refiner);
   if (refiner_->load_checkpoint()) {
     spdlog::info("resuming the refinement from the checkpoint of round {}", refiner_->rounds_done());

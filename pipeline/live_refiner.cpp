@@ -65,6 +65,7 @@ bool LiveRefiner::add_view(PreparedView view) {
   g.type = header_.geometry.type;
   g.rows = header_.geometry.rows;
   g.cols = header_.geometry.cols;
+  g.subrays = header_.geometry.subrays;
   g.vectors = {view.vector};
   bool keep;
   {
@@ -150,6 +151,7 @@ RoundResult LiveRefiner::run_round(bool final, const recon::ProgressCallback& pr
   g.type = header_.geometry.type;
   g.rows = header_.geometry.rows;
   g.cols = header_.geometry.cols;
+  g.subrays = header_.geometry.subrays;
   std::vector<at::Tensor> taus, weights;
   for (const auto& v : views) {
     g.vectors.push_back(v->vector);

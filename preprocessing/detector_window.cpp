@@ -156,4 +156,10 @@ recon::ProjectionVector windowed_vector(const DetectorWindow& window, int64_t ro
   return out;
 }
 
+int resolved_subrays(const DetectorWindow& window) {
+  if (window.is_auto()) throw std::logic_error("resolved_subrays: resolve preprocessing.bin auto first");
+  if (window.subrays != kSubraysPerBin) return window.subrays;
+  return std::min(window.bin, kBinSubraysCap);
+}
+
 }  // namespace dxct::preprocessing

@@ -18,6 +18,13 @@
 // smallest voxel side: pixels finer than that only add rays through the same
 // voxels (a 64^3 live grid behind 1024^2 frames at 0.125 mm: 8 x 8, a
 // 64th of the rays). It is 1 when the pixels are already as wide as a voxel.
+// subrays: how the reconstruction models each windowed pixel
+// (recon::ProjectionGeometry::subrays): as that many rays per pixel side, so
+// that a binned pixel averages what its width covers as the binned data do;
+// kSubraysPerBin (the default): as many as the bin factor, at most
+// kBinSubraysCap (the binned pixels' own rays, merged into one row per pixel;
+// the cap keeps an 8 x 8 bin at 16 rays a pixel instead of 64). It changes no
+// data, only the rays.
 // Tests: tests/preprocessing/test_detector_window.cpp.
 #pragma once
 
@@ -30,11 +37,15 @@ namespace dxct::preprocessing {
 
 // preprocessing.bin "auto" in the config.
 constexpr int kAutoBin = 0;
+constexpr int kSubraysPerBin = 0;
+constexpr int kBinSubraysCap = 4;
 
 struct DetectorWindow {
   int64_t row0 = 0, col0 = 0;
   int64_t rows = 0, cols = 0;  // 0: up to the detector's edge
   int bin = 1;  // kAutoBin: from the geometry, see resolved_window
+  // kSubraysPerBin (the default): the bin factor, at most kBinSubraysCap.
+  int subrays = kSubraysPerBin;
 
   bool is_identity() const { return row0 == 0 && col0 == 0 && rows == 0 && cols == 0 && bin == 1; }
   bool is_auto() const { return bin == kAutoBin; }
@@ -67,6 +78,9 @@ double pixel_width_at_axis_mm(recon::GeometryType type, int64_t rows, const reco
 DetectorWindow resolved_window(DetectorWindow window, recon::GeometryType type, int64_t rows, int64_t cols,
                                const std::vector<recon::ProjectionVector>& views,
                                const recon::VolumeGeometry& volume);
+
+// The rays per pixel side that `window` (its bin resolved) asks for.
+int resolved_subrays(const DetectorWindow& window);
 
 recon::ProjectionVector windowed_vector(const DetectorWindow& window, int64_t rows, int64_t cols,
                                         const recon::ProjectionVector& vector);

@@ -2,7 +2,9 @@
 # What detector binning costs (preprocessing.bin, docs/live.md): a phantom
 # scanned with pixels FACTOR times finer than a voxel (at the rotation axis),
 # reconstructed unbinned and with "bin": "auto" (which bins FACTOR x FACTOR
-# back to voxel-wide pixels). Prints accuracy and seconds of both.
+# back to voxel-wide pixels), once with the binned pixel's centre ray and once
+# with "subrays": "bin" (each binned pixel modelled by its own FACTOR x FACTOR
+# rays, merged into one row). Prints accuracy and seconds of the three.
 #   [DIMS=3 SIZE=48 VIEWS=12 FACTOR=4 SEED=1] scripts/bin_tradeoff.sh [DXCT]
 set -euo pipefail
 DXCT=${1:-build/apps/dxct/dxct}
@@ -38,15 +40,18 @@ for v in g["vectors"]:
 json.dump(scan, open(path, "w"))
 PY
 "$DXCT" simulate --like "$WORK/ph" --phantom "$WORK/ph/labels.tif" --out "$WORK/scan" >/dev/null
-echo '{"preprocessing": {"bin": "auto"}}' > "$WORK/auto.json"
+echo '{"preprocessing": {"bin": "auto", "subrays": 1}}' > "$WORK/auto.json"
+echo '{"preprocessing": {"bin": "auto", "subrays": "bin"}}' > "$WORK/auto-subrays.json"
 "$DXCT" reconstruct "$WORK/scan" --out "$WORK/full" --no-progress >/dev/null 2>&1
 "$DXCT" reconstruct "$WORK/scan" --out "$WORK/auto" --no-progress --config "$WORK/auto.json" >/dev/null 2>&1
+"$DXCT" reconstruct "$WORK/scan" --out "$WORK/auto-subrays" --no-progress --config "$WORK/auto-subrays.json" \
+  >/dev/null 2>&1
 python3 - "$WORK" "$DIMS" "$SIZE" "$VIEWS" "$FACTOR" "$SEED" <<'PY'
 import json, sys
 work, dims, size, views, factor, seed = sys.argv[1:7]
 print(f"{dims}D {size}, {views} views, pixels 1/{factor} voxel, seed {seed}")
-print("| detector | bin | accuracy % | seconds |\n|---|---|---|---|")
-for name in ("full", "auto"):
+print("| detector | bin | sub-rays | accuracy % | seconds |\n|---|---|---|---|---|")
+for name in ("full", "auto", "auto-subrays"):
     s = json.load(open(f"{work}/{name}/summary.json"))
-    print(f"| {name} | {s['detector_bin']} | {100 * s['accuracy']:.2f} | {s['seconds']:.1f} |")
+    print(f"| {name} | {s['detector_bin']} | {s['subrays']} | {100 * s['accuracy']:.2f} | {s['seconds']:.1f} |")
 PY

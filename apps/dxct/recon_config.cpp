@@ -86,6 +86,18 @@ int parse_bin(const json& bin) {
   throw std::invalid_argument("preprocessing.bin must be a factor in [1, 64] or \"auto\", got " + bin.dump());
 }
 
+// preprocessing.subrays: rays per pixel side, or "bin" (kSubraysPerBin).
+json subrays_json(int subrays) { return subrays == preprocessing::kSubraysPerBin ? json("bin") : json(subrays); }
+
+int parse_subrays(const json& subrays) {
+  if (subrays.is_string() && subrays.get<std::string>() == "bin") return preprocessing::kSubraysPerBin;
+  if (subrays.is_number_integer() && subrays.get<int64_t>() >= 1 && subrays.get<int64_t>() <= recon::kMaxSubrays) {
+    return subrays.get<int>();
+  }
+  throw std::invalid_argument("preprocessing.subrays must be a count in [1, " + std::to_string(recon::kMaxSubrays) +
+                              "] or \"bin\" (as many as the bin factor), got " + subrays.dump());
+}
+
 // The keys of the design-space baselines' sections.
 template <class Options>
 auto iterations_and_tv(Options& o) {
@@ -192,8 +204,10 @@ ReconConfig parse_recon_config(const json& j) {
                [&](Section& s) {
                  std::vector<int64_t> crop{0, 0, 0, 0};
                  json bin = bin_json(c.window.bin);
-                 s.field("crop", crop).field("bin", bin);
+                 json subrays = subrays_json(c.window.subrays);
+                 s.field("crop", crop).field("bin", bin).field("subrays", subrays);
                  c.window.bin = parse_bin(bin);
+                 c.window.subrays = parse_subrays(subrays);
                  if (crop.size() != 4) {
                    throw std::invalid_argument("preprocessing.crop must be [row0, col0, rows, cols]");
                  }
@@ -306,7 +320,8 @@ json to_json(const ReconConfig& c) {
                 {"final_offline_run", c.live.final_offline_run}}},
               {"preprocessing",
                {{"crop", {c.window.row0, c.window.col0, c.window.rows, c.window.cols}},
-                {"bin", bin_json(c.window.bin)}}}};
+                {"bin", bin_json(c.window.bin)},
+                {"subrays", subrays_json(c.window.subrays)}}}};
 }
 
 std::string effective_config_text(const std::optional<std::filesystem::path>& config) {

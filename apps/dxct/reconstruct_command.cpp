@@ -87,6 +87,7 @@ void run_reconstruct(const ReconstructCommand& c) {
   storage::Scan scan = storage::read_scan_folder(c.scan);
   resolve_auto_bin(config, scan.header);
   if (!config.window.is_identity()) apply_window(scan, config.window);
+  scan.header.geometry.subrays = preprocessing::resolved_subrays(config.window);
   const auto& h = scan.header;
   if (scan.invalid.total() > 0) {
     spdlog::warn("{} of {} detector pixels are invalid and left out of the loss ({} NaN/inf, {} "
@@ -115,6 +116,7 @@ void run_reconstruct(const ReconstructCommand& c) {
   summary["projections"] = h.geometry.projection_count();
   summary["invalid_pixels"] = scan.invalid.total();
   summary["detector_bin"] = config.window.bin;
+  summary["subrays"] = h.geometry.subrays;
   at::Tensor labels;
   int iterations = 0;
   const auto t0 = Clock::now();

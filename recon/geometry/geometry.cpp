@@ -87,6 +87,10 @@ void ProjectionGeometry::validate() const {
     throw std::invalid_argument("a 2D geometry has one detector row; drop "
                                 "geometry.detector.rows or use a 3D type");
   }
+  if (subrays < 1 || subrays > kMaxSubrays) {
+    throw std::invalid_argument("subrays " + std::to_string(subrays) + " must be in [1, " +
+                                std::to_string(kMaxSubrays) + "] (rays per pixel side)");
+  }
   for (size_t p = 0; p < vectors.size(); ++p) {
     const auto& v = vectors[p];
     if (!finite_vector(v)) {

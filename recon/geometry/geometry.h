@@ -42,10 +42,18 @@ struct VolumeGeometry {
 // One projection: 12 numbers, [ray_or_src(3), det(3), u(3), v(3)].
 using ProjectionVector = std::array<double, 12>;
 
+constexpr int kMaxSubrays = 16;
+
 struct ProjectionGeometry {
   GeometryType type = GeometryType::parallel2d;
   int64_t rows = 1, cols = 0;
   std::vector<ProjectionVector> vectors;
+  // Rays per detector pixel along each of its sides (2D: along u only): a
+  // pixel's value is the mean of the line integrals through the centres of
+  // its subrays x subrays (2D: subrays) equal parts, so a pixel wider than
+  // the voxels (a binned detector) averages what its width covers, as the
+  // measurement did. 1: the pixel centre's ray alone. At most kMaxSubrays.
+  int subrays = 1;
 
   int64_t projection_count() const {
     return static_cast<int64_t>(vectors.size());

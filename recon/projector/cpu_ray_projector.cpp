@@ -9,6 +9,7 @@
 #include <tbb/task_arena.h>
 
 #include "recon/projector/kernel_geometry.h"
+#include "recon/projector/pixel_row.h"
 
 namespace dxct::recon {
 
@@ -31,6 +32,7 @@ at::Tensor CpuRayProjector::forward(const at::Tensor& volume_in) const {
   at::Tensor out = at::empty({g.projection_count(), g.rows, g.cols}, x.options());
   const int64_t rays = g.ray_count();
   const int64_t per_proj = g.rows * g.cols;
+  const int su = subrays_u(g), sv = subrays_v(g);
   AT_DISPATCH_FLOATING_TYPES(x.scalar_type(), "cpu_ray_forward", [&] {
     const scalar_t* xp = x.data_ptr<scalar_t>();
     scalar_t* yp = out.data_ptr<scalar_t>();
@@ -39,13 +41,9 @@ at::Tensor CpuRayProjector::forward(const at::Tensor& volume_in) const {
         [&](const tbb::blocked_range<int64_t>& range) {
           for (int64_t r = range.begin(); r != range.end(); ++r) {
             const int64_t p = r / per_proj, rc = r % per_proj;
-            const kernel::Ray ray = kernel::make_ray(
-                projections_[p], parallel_, rc / g.cols, rc % g.cols, g.rows,
-                g.cols);
             double sum = 0.0;
-            kernel::trace(grid_, ray, [&](int64_t i, double len) {
-              sum += len * static_cast<double>(xp[i]);
-            });
+            kernel::trace_pixel(grid_, projections_[p], parallel_, rc / g.cols, rc % g.cols, g.rows, g.cols, su,
+                                sv, [&](int64_t i, double len) { sum += len * static_cast<double>(xp[i]); });
             yp[r] = static_cast<scalar_t>(sum);
           }
         });
@@ -60,6 +58,9 @@ at::Tensor CpuRayProjector::back_impl(const at::Tensor& y) const {
   const int64_t n = vol.voxel_count();
   const int64_t rays = g.ray_count();
   const int64_t per_proj = g.rows * g.cols;
+  const int su = subrays_u(g), sv = subrays_v(g);
+  // Squared lengths need each voxel's length summed over the sub-rays first.
+  const bool merge = Squared && su * sv > 1;
   const T* yp = y.data_ptr<T>();
 
   const int threads = tbb::this_task_arena::max_concurrency();
@@ -69,21 +70,25 @@ at::Tensor CpuRayProjector::back_impl(const at::Tensor& y) const {
 
   tbb::enumerable_thread_specific<std::vector<double>> buffers(
       [n] { return std::vector<double>(static_cast<size_t>(n), 0.0); });
+  tbb::enumerable_thread_specific<std::vector<std::pair<int64_t, double>>> rows_of_pixel;
   arena.execute([&] {
     tbb::parallel_for(
         tbb::blocked_range<int64_t>(0, rays, kRayGrain),
         [&](const tbb::blocked_range<int64_t>& range) {
           std::vector<double>& acc = buffers.local();
+          auto& pixel_row = rows_of_pixel.local();
           for (int64_t r = range.begin(); r != range.end(); ++r) {
             const double w = static_cast<double>(yp[r]);
             if (w == 0.0) continue;
             const int64_t p = r / per_proj, rc = r % per_proj;
-            const kernel::Ray ray = kernel::make_ray(
-                projections_[p], parallel_, rc / g.cols, rc % g.cols, g.rows,
-                g.cols);
-            kernel::trace(grid_, ray, [&](int64_t i, double len) {
-              acc[i] += Squared ? w * len * len : w * len;
-            });
+            if (merge) {
+              trace_pixel_row(grid_, projections_[p], parallel_, rc / g.cols, rc % g.cols, g.rows, g.cols, su, sv,
+                              pixel_row);
+              for (const auto& [i, len] : pixel_row) acc[i] += w * len * len;
+              continue;
+            }
+            kernel::trace_pixel(grid_, projections_[p], parallel_, rc / g.cols, rc % g.cols, g.rows, g.cols, su,
+                                sv, [&](int64_t i, double len) { acc[i] += Squared ? w * len * len : w * len; });
           }
         });
   });

@@ -1,12 +1,15 @@
 #include "recon/projector/matrix_rows.h"
 
+#include <algorithm>
 #include <limits>
 #include <stdexcept>
 
 #include <tbb/blocked_range.h>
+#include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_for.h>
 
 #include "recon/projector/kernel_geometry.h"
+#include "recon/projector/pixel_row.h"
 #include "recon/projector/ray_tracing.h"
 
 namespace dxct::recon {
@@ -16,7 +19,12 @@ constexpr size_t kRayGrain = 64;
 }  // namespace
 
 double estimate_matrix_nonzeros(const ProjectionGeometry& geometry, const VolumeGeometry& volume) {
-  return static_cast<double>(geometry.ray_count()) * static_cast<double>(volume.nx + volume.ny + volume.nz);
+  // A pixel of several sub-rays covers a strip: its merged row holds at
+  // most the sub-rays' voxels, and about twice one ray's when the pixel is
+  // a voxel wide (auto binning), so count up to 4 rays' worth.
+  const int subrays = subrays_u(geometry) * subrays_v(geometry);
+  return static_cast<double>(geometry.ray_count()) * static_cast<double>(volume.nx + volume.ny + volume.nz) *
+         static_cast<double>(std::min(subrays, 4));
 }
 
 MatrixRows trace_matrix_rows(const ProjectionGeometry& geometry, const VolumeGeometry& volume) {
@@ -31,9 +39,14 @@ MatrixRows trace_matrix_rows(const ProjectionGeometry& geometry, const VolumeGeo
   const int64_t rays = geometry.ray_count();
   const int64_t per_proj = geometry.rows * geometry.cols;
   const int64_t rows = geometry.rows, cols = geometry.cols;
-  auto ray_of = [&](int64_t r) {
+  const int su = subrays_u(geometry), sv = subrays_v(geometry);
+  // Ray r's row: its pixel's sub-rays merged per voxel (pixel_row.h).
+  tbb::enumerable_thread_specific<std::vector<std::pair<int64_t, double>>> buffers;
+  auto row_of = [&](int64_t r) -> const std::vector<std::pair<int64_t, double>>& {
     const int64_t p = r / per_proj, rc = r % per_proj;
-    return kernel::make_ray(projections[p], parallel, rc / cols, rc % cols, rows, cols);
+    auto& row = buffers.local();
+    trace_pixel_row(grid, projections[p], parallel, rc / cols, rc % cols, rows, cols, su, sv, row);
+    return row;
   };
 
   // Pass 1: nonzeros per ray; pass 2: fill.
@@ -41,9 +54,7 @@ MatrixRows trace_matrix_rows(const ProjectionGeometry& geometry, const VolumeGeo
   m.start.assign(static_cast<size_t>(rays) + 1, 0);
   tbb::parallel_for(tbb::blocked_range<int64_t>(0, rays, kRayGrain), [&](const tbb::blocked_range<int64_t>& range) {
     for (int64_t r = range.begin(); r != range.end(); ++r) {
-      int64_t count = 0;
-      kernel::trace(grid, ray_of(r), [&](int64_t, double) { ++count; });
-      m.start[r + 1] = count;
+      m.start[r + 1] = static_cast<int64_t>(row_of(r).size());
     }
   });
   for (int64_t r = 0; r < rays; ++r) m.start[r + 1] += m.start[r];
@@ -53,11 +64,11 @@ MatrixRows trace_matrix_rows(const ProjectionGeometry& geometry, const VolumeGeo
   tbb::parallel_for(tbb::blocked_range<int64_t>(0, rays, kRayGrain), [&](const tbb::blocked_range<int64_t>& range) {
     for (int64_t r = range.begin(); r != range.end(); ++r) {
       int64_t k = m.start[r];
-      kernel::trace(grid, ray_of(r), [&](int64_t i, double len) {
+      for (const auto& [i, len] : row_of(r)) {
         m.columns[k] = static_cast<int32_t>(i);
         m.values[k] = static_cast<float>(len);
         ++k;
-      });
+      }
     }
   });
   return m;

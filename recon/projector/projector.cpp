@@ -86,6 +86,11 @@ std::unique_ptr<Projector> make_projector(const ProjectionGeometry& geometry,
     case ProjectorKind::matrix:
       return std::make_unique<CpuMatrixProjector>(geometry, volume);
     case ProjectorKind::cuda:
+      if (geometry.subrays > 1) {
+        throw std::invalid_argument("projector 'cuda' traces one ray per pixel, and this geometry has " +
+                                    std::to_string(geometry.subrays) +
+                                    " sub-rays per pixel side; use --projector auto (a CPU projector)");
+      }
 #if DXCT_WITH_CUDA
       if (!cuda_projector_available()) {
         throw std::runtime_error("projector 'cuda' asked for, but no CUDA "

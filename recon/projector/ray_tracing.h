@@ -46,13 +46,10 @@ DXCT_HD inline double dot3(const double* a, const double* b) {
   return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
 }
 
-// The ray through detector pixel (row, col). Parallel rays are whole lines;
-// divergent rays run from the source to the pixel centre.
-DXCT_HD inline Ray make_ray(const ProjectionDesc& p, bool parallel,
-                            int64_t row, int64_t col, int64_t rows,
-                            int64_t cols) {
-  const double a = static_cast<double>(col) - 0.5 * static_cast<double>(cols - 1);
-  const double b = static_cast<double>(row) - 0.5 * static_cast<double>(rows - 1);
+// The ray through the detector point det + a u + b v (a, b in pixels from
+// the detector centre). Parallel rays are whole lines; divergent rays run
+// from the source to that point.
+DXCT_HD inline Ray make_ray_through(const ProjectionDesc& p, bool parallel, double a, double b) {
   double pixel[3];
   for (int k = 0; k < 3; ++k) pixel[k] = p.det[k] + a * p.u[k] + b * p.v[k];
   Ray r;
@@ -76,6 +73,14 @@ DXCT_HD inline Ray make_ray(const ProjectionDesc& p, bool parallel,
     r.t_max = len;
   }
   return r;
+}
+
+// The ray through the centre of detector pixel (row, col).
+DXCT_HD inline Ray make_ray(const ProjectionDesc& p, bool parallel,
+                            int64_t row, int64_t col, int64_t rows,
+                            int64_t cols) {
+  return make_ray_through(p, parallel, static_cast<double>(col) - 0.5 * static_cast<double>(cols - 1),
+                          static_cast<double>(row) - 0.5 * static_cast<double>(rows - 1));
 }
 
 // Calls visit(voxel_index, length_mm) for every voxel the ray crosses with a
@@ -153,6 +158,30 @@ DXCT_HD inline void trace(const GridDesc& g, const Ray& r, Visit&& visit) {
     --remaining[a];
     index += stride[a];
     t_next[a] += t_delta[a];
+  }
+}
+
+// Detector pixel (row, col) as su x sv sub-rays (ProjectionGeometry::subrays:
+// su along u, sv along v; 1 x 1 is the centre ray): calls visit(voxel_index,
+// length_mm / (su sv)) for every voxel each sub-ray crosses, so the visits
+// sum to the mean of the sub-rays' line integrals. A voxel that several
+// sub-rays cross is visited once per sub-ray (pixel_row.h merges them).
+template <class Visit>
+DXCT_HD inline void trace_pixel(const GridDesc& g, const ProjectionDesc& p, bool parallel, int64_t row,
+                                int64_t col, int64_t rows, int64_t cols, int su, int sv, Visit&& visit) {
+  if (su == 1 && sv == 1) {
+    trace(g, make_ray(p, parallel, row, col, rows, cols), visit);
+    return;
+  }
+  const double a0 = static_cast<double>(col) - 0.5 * static_cast<double>(cols - 1);
+  const double b0 = static_cast<double>(row) - 0.5 * static_cast<double>(rows - 1);
+  const double w = 1.0 / (static_cast<double>(su) * static_cast<double>(sv));
+  for (int j = 0; j < sv; ++j) {
+    const double b = b0 + (static_cast<double>(j) + 0.5) / static_cast<double>(sv) - 0.5;
+    for (int i = 0; i < su; ++i) {
+      const double a = a0 + (static_cast<double>(i) + 0.5) / static_cast<double>(su) - 0.5;
+      trace(g, make_ray_through(p, parallel, a, b), [&](int64_t index, double len) { visit(index, w * len); });
+    }
   }
 }
 

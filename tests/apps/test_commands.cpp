@@ -123,9 +123,9 @@ TEST_F(Commands, RefinedGridSegmentsAnObjectFinerThanTheGrid) {
 TEST_F(Commands, CroppedAndBinnedDetector) {
   // A fan-beam detector three times finer than the voxels (216 pixels of
   // 0.5 mm): binned by 3 and cropped to the object's shadow it is as good as
-  // a native 1.5 mm detector. Coarse features: a binned pixel averages the
-  // line integrals over its width, which the centre-ray model matches only
-  // away from edges.
+  // a native 1.5 mm detector. A binned pixel averages the line integrals
+  // over its width, which its sub-rays model (the default) and its centre
+  // ray matches only away from edges.
   PhantomCommand p;
   p.out = dir_ / "phantom";
   p.size = 48;
@@ -160,11 +160,22 @@ TEST_F(Commands, CroppedAndBinnedDetector) {
   EXPECT_EQ(read_json(r.out / "summary.json")["detector_bin"], 3);
 
   // auto: pixels a third of a voxel wide at the axis are binned by 3.
-  std::ofstream(config) << R"({"preprocessing": {"bin": "auto"}})";
+  std::ofstream(config) << R"({"preprocessing": {"bin": "auto", "subrays": 1}})";  // the centre ray
   r.out = dir_ / "auto";
   run_reconstruct(r);
   EXPECT_EQ(read_json(r.out / "summary.json")["detector_bin"], 3);
+  EXPECT_EQ(read_json(r.out / "summary.json")["subrays"], 1);
+  const double centre_ray = read_json(r.out / "summary.json")["residual"].get<double>();
   EXPECT_GT(read_json(r.out / "summary.json")["accuracy"].get<double>(), 0.98);
+  // Each binned pixel as its own 3 rays (the default, "subrays": "bin"): the
+  // model matches the binned data (noise-free, made by the same rays), so
+  // the labels fit them far better.
+  std::ofstream(config) << R"({"preprocessing": {"bin": "auto"}})";
+  r.out = dir_ / "subrays";
+  run_reconstruct(r);
+  EXPECT_EQ(read_json(r.out / "summary.json")["subrays"], 3);
+  EXPECT_GT(read_json(r.out / "summary.json")["accuracy"].get<double>(), 0.98);
+  EXPECT_LT(read_json(r.out / "summary.json")["residual"].get<double>(), 0.5 * centre_ray);
 
   std::ofstream(config) << R"({"preprocessing": {"crop": [0, 100, 0, 130]}})";
   r.out = dir_ / "refused";

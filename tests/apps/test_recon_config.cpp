@@ -87,6 +87,25 @@ TEST(ReconConfig, DetectorBinIsAFactorOrAuto) {
   }
 }
 
+TEST(ReconConfig, SubraysAreACountOrBin) {
+  const ReconConfig a = parse_recon_config(nlohmann::json{{"preprocessing", {{"subrays", "bin"}}}});
+  EXPECT_EQ(a.window.subrays, preprocessing::kSubraysPerBin);
+  EXPECT_EQ(to_json(a)["preprocessing"]["subrays"], "bin");
+  EXPECT_EQ(parse_recon_config(to_json(a)).window.subrays, preprocessing::kSubraysPerBin);
+  EXPECT_EQ(parse_recon_config(nlohmann::json{{"preprocessing", {{"subrays", 3}}}}).window.subrays, 3);
+  EXPECT_EQ(ReconConfig{}.window.subrays, preprocessing::kSubraysPerBin);
+  for (const nlohmann::json& bad : {nlohmann::json("auto"), nlohmann::json(0), nlohmann::json(17),
+                                    nlohmann::json(1.5)}) {
+    try {
+      parse_recon_config(nlohmann::json{{"preprocessing", {{"subrays", bad}}}});
+      FAIL() << bad.dump();
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find("preprocessing.subrays"), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find("bin"), std::string::npos) << e.what();
+    }
+  }
+}
+
 TEST(ReconConfig, CommandsOnTheScanGridRefuseARefinedGrid) {
   ReconConfig c;
   EXPECT_NO_THROW(require_scan_grid(c, "live"));

@@ -118,6 +118,22 @@ TEST(DetectorWindow, PixelWidthAtTheAxisDividesByTheMagnification) {
   EXPECT_NEAR(pixel_width_at_axis_mm(GeometryType::fan2d, 1, tall), 0.125, 1e-12);
 }
 
+TEST(DetectorWindow, SubraysAreTheBinFactorOrAsGiven) {
+  DetectorWindow w;  // by default as many as the bin factor
+  EXPECT_EQ(resolved_subrays(w), 1);
+  w.bin = 4;
+  EXPECT_EQ(resolved_subrays(w), 4);
+  w.subrays = 1;  // the centre ray
+  EXPECT_EQ(resolved_subrays(w), 1);
+  w.subrays = kSubraysPerBin;
+  w.bin = 8;
+  EXPECT_EQ(resolved_subrays(w), kBinSubraysCap);
+  w.subrays = 3;
+  EXPECT_EQ(resolved_subrays(w), 3);
+  w.bin = kAutoBin;
+  EXPECT_THROW(resolved_subrays(w), std::logic_error);
+}
+
 TEST(DetectorWindow, AutoBinMakesPixelsAsWideAsVoxels) {
   using recon::GeometryType;
   DetectorWindow w;

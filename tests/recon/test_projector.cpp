@@ -67,7 +67,7 @@ std::vector<std::unique_ptr<Projector>> projectors_for(const Case& c) {
   out.push_back(std::make_unique<CpuRayProjector>(c.geometry, c.volume));
   out.push_back(std::make_unique<CpuMatrixProjector>(c.geometry, c.volume));
   out.push_back(make_view_rows_projector(c.geometry, c.volume));
-  if (cuda_projector_available()) {
+  if (cuda_projector_available() && c.geometry.subrays == 1) {  // one ray per pixel
     ProjectorOptions o;
     o.kind = ProjectorKind::cuda;
     out.push_back(make_projector(c.geometry, c.volume, o));
@@ -101,26 +101,35 @@ double box_chord(const kernel::Ray& r, const double lo[3], const double hi[3]) {
   return t1 > t0 ? t1 - t0 : 0.0;
 }
 
-// Naive dense system matrix: every ray against every voxel box.
+// Naive dense system matrix: every ray against every voxel box. With
+// g.subrays > 1 a pixel's entry is the mean over its sub-rays, the rays
+// through the centres of its subrays x subrays (2D: subrays) equal parts.
 std::vector<double> naive_matrix(const ProjectionGeometry& g, const VolumeGeometry& v) {
   const auto grid = grid_desc(v);
   const auto projs = projection_descs(g);
   const int64_t n = v.voxel_count();
+  const int su = g.subrays, sv = is_2d(g.type) ? 1 : g.subrays;
   std::vector<double> a(static_cast<size_t>(g.ray_count() * n), 0.0);
   int64_t r = 0;
   for (size_t p = 0; p < projs.size(); ++p) {
     for (int64_t row = 0; row < g.rows; ++row) {
       for (int64_t col = 0; col < g.cols; ++col, ++r) {
-        const auto ray = kernel::make_ray(projs[p], is_parallel(g.type), row, col, g.rows, g.cols);
-        for (int64_t k = 0; k < v.nz; ++k)
-          for (int64_t i = 0; i < v.ny; ++i)
-            for (int64_t j = 0; j < v.nx; ++j) {
-              const int64_t iy = v.ny - 1 - i;
-              double lo[3] = {grid.lo[0] + j * grid.v[0], grid.lo[1] + iy * grid.v[1],
-                              grid.lo[2] + k * grid.v[2]};
-              double hi[3] = {lo[0] + grid.v[0], lo[1] + grid.v[1], lo[2] + grid.v[2]};
-              a[r * n + (k * v.ny + i) * v.nx + j] = box_chord(ray, lo, hi);
-            }
+        for (int t = 0; t < sv; ++t) {
+          for (int s = 0; s < su; ++s) {
+            const double du = (s + 0.5) / su - 0.5, dv = (t + 0.5) / sv - 0.5;
+            const auto ray = kernel::make_ray_through(projs[p], is_parallel(g.type),
+                                                      col - 0.5 * (g.cols - 1) + du, row - 0.5 * (g.rows - 1) + dv);
+            for (int64_t k = 0; k < v.nz; ++k)
+              for (int64_t i = 0; i < v.ny; ++i)
+                for (int64_t j = 0; j < v.nx; ++j) {
+                  const int64_t iy = v.ny - 1 - i;
+                  double lo[3] = {grid.lo[0] + j * grid.v[0], grid.lo[1] + iy * grid.v[1],
+                                  grid.lo[2] + k * grid.v[2]};
+                  double hi[3] = {lo[0] + grid.v[0], lo[1] + grid.v[1], lo[2] + grid.v[2]};
+                  a[r * n + (k * v.ny + i) * v.nx + j] += box_chord(ray, lo, hi) / (su * sv);
+                }
+          }
+        }
       }
     }
   }
@@ -188,8 +197,9 @@ TEST(Projector, DiskChordsApproachAnalyticLength) {
   }
 }
 
-TEST(Projector, MatchesNaiveReferenceForEveryGeometry) {
-  for (const auto& c : all_cases()) {
+// Forward, back and squared back projection against the naive dense matrix.
+void expect_naive_reference(const Case& c) {
+  {
     const auto a = naive_matrix(c.geometry, c.volume);
     const int64_t n = c.volume.voxel_count(), m = c.geometry.ray_count();
     auto x = at::rand({n}, at::kDouble);
@@ -217,14 +227,72 @@ TEST(Projector, MatchesNaiveReferenceForEveryGeometry) {
         ASSERT_NEAR(b[i].item<double>(), b_ref[i], tol * (1 + std::abs(b_ref[i])))
             << c.name << " " << p->name() << " voxel " << i;
         ASSERT_NEAR(sq[i].item<double>(), c_ref[i], tol * (1 + std::abs(c_ref[i])))
-            << c.name << " " << p->name() << " voxel " << i;
+            << c.name << " " << p->name() << " subrays " << c.geometry.subrays << " voxel " << i;
       }
     }
   }
 }
 
+TEST(Projector, MatchesNaiveReferenceForEveryGeometry) {
+  for (const auto& c : all_cases()) expect_naive_reference(c);
+}
+
+// A pixel of several sub-rays (a binned detector whose pixels are wider
+// than the voxels): forward, back and the squared back projection, whose
+// rows must hold each voxel once with the sub-rays' mean length (the square
+// of the sum, not the sum of the squares), on every CPU projector.
+TEST(Projector, SubRaysMatchTheNaiveMeanOfTheirRaysForEveryGeometry) {
+  for (auto c : all_cases()) {
+    c.geometry.subrays = 3;
+    expect_naive_reference(c);
+  }
+}
+
+// A pixel of S sub-rays measures what S x S (2D: S) pixels of a detector S
+// times finer average, which is what binning them does.
+TEST(Projector, SubRaysOfAPixelAreTheMeanOfAFinerDetector) {
+  constexpr int kS = 2;
+  for (auto c : all_cases()) {
+    ProjectionGeometry fine = c.geometry;
+    fine.cols *= kS;
+    if (!is_2d(fine.type)) fine.rows *= kS;
+    for (auto& v : fine.vectors) {
+      for (int k = 6; k < 12; ++k) v[k] /= kS;
+    }
+    c.geometry.subrays = kS;
+    const auto x = at::rand({c.volume.voxel_count()}, at::kDouble);
+    const at::Tensor coarse = CpuRayProjector(c.geometry, c.volume).forward(x);
+    at::Tensor averaged = CpuRayProjector(fine, c.volume).forward(x);
+    const int64_t sv = is_2d(fine.type) ? 1 : kS;
+    averaged = averaged.reshape({fine.projection_count(), c.geometry.rows, sv, c.geometry.cols, kS}).mean({2, 4});
+    EXPECT_LT((coarse.reshape({-1}) - averaged.reshape({-1})).abs().max().item<double>(), 1e-9) << c.name;
+  }
+}
+
+TEST(Projector, SubRaysAreCheckedAndTheCudaProjectorRefusesThem) {
+  auto c = all_cases()[0];
+  for (int bad : {0, -1, kMaxSubrays + 1}) {
+    c.geometry.subrays = bad;
+    EXPECT_THROW(CpuRayProjector(c.geometry, c.volume), std::invalid_argument) << bad;
+  }
+  c.geometry.subrays = 2;
+  ProjectorOptions o;
+  o.kind = ProjectorKind::cuda;
+  try {
+    make_projector(c.geometry, c.volume, o);
+    FAIL() << "expected a refusal";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("sub-rays"), std::string::npos) << e.what();
+  }
+}
+
 TEST(Projector, AdjointIdentityForEveryGeometry) {
-  for (const auto& c : all_cases()) {
+  std::vector<Case> cases = all_cases();
+  for (auto c : all_cases()) {  // and with sub-rays (CPU projectors)
+    c.geometry.subrays = 2;
+    cases.push_back(c);
+  }
+  for (const auto& c : cases) {
     for (auto& p : projectors_for(c)) {
       for (auto dtype : {at::kDouble, at::kFloat}) {
         const auto o = opts_for(*p, dtype);
