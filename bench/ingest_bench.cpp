@@ -8,8 +8,10 @@
 // counted. --bin B bins the views B x B for the refinement (the config's
 // preprocessing.bin; default auto, which takes 8 here: 0.2 mm pixels
 // magnified 1.6x against 1 mm voxels), the stored frames stay 1024^2.
+// --subrays S models each binned pixel by S x S rays (preprocessing.subrays;
+// default bin: as many as the bin factor, at most 4).
 //
-//   build/bench/dxct_ingest_bench [FRAMES] [FOLDER] [--pipeline] [--bin B|auto]
+//   build/bench/dxct_ingest_bench [FRAMES] [FOLDER] [--pipeline] [--bin B|auto] [--subrays S|bin]
 #include <algorithm>
 #include <atomic>
 #include <chrono>
@@ -27,24 +29,41 @@
 
 namespace protocol = dxct::acquisition::protocol;
 
+namespace {
+
+// Removes `flag VALUE` from args: VALUE is `keyword` (out = keyword_value) or
+// a count in [1, max]; absent, out = keyword_value. False (with a message)
+// on a missing or bad value.
+bool take_option(std::vector<std::string>& args, const char* flag, const char* keyword, int keyword_value, int max,
+                 int& out) {
+  out = keyword_value;
+  const auto it = std::find(args.begin(), args.end(), flag);
+  if (it == args.end()) return true;
+  if (it + 1 == args.end()) {
+    std::fprintf(stderr, "%s needs a count or %s\n", flag, keyword);
+    return false;
+  }
+  if (*(it + 1) != keyword) {
+    out = std::atoi((it + 1)->c_str());
+    if (out < 1 || out > max) {
+      std::fprintf(stderr, "%s must be %s or a count in [1, %d], got %s\n", flag, keyword, max, (it + 1)->c_str());
+      return false;
+    }
+  }
+  args.erase(it, it + 2);
+  return true;
+}
+
+}  // namespace
+
 int main(int argc, char** argv) {
   std::vector<std::string> args(argv + 1, argv + argc);
   const bool with_pipeline = std::find(args.begin(), args.end(), "--pipeline") != args.end();
   args.erase(std::remove(args.begin(), args.end(), "--pipeline"), args.end());
-  int bin = dxct::preprocessing::kAutoBin;
-  if (const auto it = std::find(args.begin(), args.end(), "--bin"); it != args.end()) {
-    if (it + 1 == args.end()) {
-      std::fprintf(stderr, "--bin needs a factor or auto, e.g. --bin 8\n");
-      return 2;
-    }
-    if (*(it + 1) != "auto") {
-      bin = std::atoi((it + 1)->c_str());
-      if (bin < 1 || bin > 64) {
-        std::fprintf(stderr, "--bin must be auto or a factor in [1, 64], got %s\n", (it + 1)->c_str());
-        return 2;
-      }
-    }
-    args.erase(it, it + 2);
+  int bin = 0, subrays = 0;
+  if (!take_option(args, "--bin", "auto", dxct::preprocessing::kAutoBin, 64, bin) ||
+      !take_option(args, "--subrays", "bin", dxct::preprocessing::kSubraysPerBin, dxct::recon::kMaxSubrays, subrays)) {
+    return 2;
   }
   const int frames = args.size() > 0 ? std::stoi(args[0]) : 200;
   const std::filesystem::path folder =
@@ -84,6 +103,7 @@ int main(int argc, char** argv) {
   dxct::pipeline::LivePipelineOptions po;
   po.refiner.round_iterations = 5;
   po.window.bin = bin;
+  po.window.subrays = subrays;
   std::atomic<int> rounds{0};
   std::unique_ptr<dxct::pipeline::LivePipeline> pipeline;
   if (with_pipeline) {
@@ -102,9 +122,10 @@ int main(int argc, char** argv) {
     const int taken = pipeline->window().bin;
     pipeline->stop();
     std::printf(
-        "pipeline attached (views binned %dx%d%s): %lld views prepared, %lld frames deferred to the store, "
-        "%d rounds by the end\n",
-        taken, taken, bin == dxct::preprocessing::kAutoBin ? ", auto" : "", static_cast<long long>(st.views_prepared),
+        "pipeline attached (views binned %dx%d%s, %d sub-rays per side): %lld views prepared, %lld frames deferred "
+        "to the store, %d rounds by the end\n",
+        taken, taken, bin == dxct::preprocessing::kAutoBin ? ", auto" : "",
+        dxct::preprocessing::resolved_subrays(pipeline->window()), static_cast<long long>(st.views_prepared),
         static_cast<long long>(st.frames_deferred), rounds.load());
   }
   const double mb = static_cast<double>(frames + 2) * n * n * 2 / 1e6;
