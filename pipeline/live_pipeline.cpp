@@ -74,7 +74,9 @@ void LivePipeline::on_recording(const storage::ScanHeader& header,
     }
     options_.window = preprocessing::resolved_window(options_.window, header.geometry.type, header.geometry.rows,
                                                      header.geometry.cols, views, header.volume);
-    spdlog::info("preprocessing.bin auto: views binned {} to 1 per axis for the live refinement", options_.window.bin);
+    spdlog::info("preprocessing.bin auto: views binned {} to 1 per axis for the live refinement, {} rays per "
+                 "binned pixel side (preprocessing.subrays)",
+                 options_.window.bin, preprocessing::resolved_subrays(options_.window));
   }
   preprocessing::CorrectionOptions co;
   co.saturation_counts = header.saturation_counts;

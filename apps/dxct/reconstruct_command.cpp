@@ -65,7 +65,9 @@ void resolve_auto_bin(ReconConfig& config, const storage::ScanHeader& h) {
   config.window = preprocessing::resolved_window(config.window, h.geometry.type, h.geometry.rows, h.geometry.cols,
                                                  h.geometry.vectors,
                                                  recon::refined_volume(h.volume, config.grid_refinement));
-  spdlog::info("preprocessing.bin auto: views binned {} to 1 per axis", config.window.bin);
+  spdlog::info("preprocessing.bin auto: views binned {} to 1 per axis, {} rays per binned pixel side "
+               "(preprocessing.subrays)",
+               config.window.bin, preprocessing::resolved_subrays(config.window));
 }
 
 }  // namespace
