@@ -49,9 +49,35 @@ MatrixRows trace_matrix_rows(const ProjectionGeometry& geometry, const VolumeGeo
     return row;
   };
 
-  // Pass 1: nonzeros per ray; pass 2: fill.
   MatrixRows m;
   m.start.assign(static_cast<size_t>(rays) + 1, 0);
+  const auto fill = [&m](int64_t r, const std::vector<std::pair<int64_t, double>>& row) {
+    int64_t k = m.start[r];
+    for (const auto& [i, len] : row) {
+      m.columns[k] = static_cast<int32_t>(i);
+      m.values[k] = static_cast<float>(len);
+      ++k;
+    }
+  };
+  if (su * sv > 1) {
+    // Sub-rays: trace and merge each pixel once, keep its row, then pack
+    // (merging costs more than holding the rows for a moment).
+    std::vector<std::vector<std::pair<int64_t, double>>> kept(static_cast<size_t>(rays));
+    tbb::parallel_for(tbb::blocked_range<int64_t>(0, rays, kRayGrain), [&](const tbb::blocked_range<int64_t>& range) {
+      for (int64_t r = range.begin(); r != range.end(); ++r) {
+        kept[r] = row_of(r);
+        m.start[r + 1] = static_cast<int64_t>(kept[r].size());
+      }
+    });
+    for (int64_t r = 0; r < rays; ++r) m.start[r + 1] += m.start[r];
+    m.columns.resize(static_cast<size_t>(m.start[rays]));
+    m.values.resize(static_cast<size_t>(m.start[rays]));
+    tbb::parallel_for(tbb::blocked_range<int64_t>(0, rays, kRayGrain), [&](const tbb::blocked_range<int64_t>& range) {
+      for (int64_t r = range.begin(); r != range.end(); ++r) fill(r, kept[r]);
+    });
+    return m;
+  }
+  // One ray a pixel: pass 1 counts the nonzeros per ray, pass 2 fills.
   tbb::parallel_for(tbb::blocked_range<int64_t>(0, rays, kRayGrain), [&](const tbb::blocked_range<int64_t>& range) {
     for (int64_t r = range.begin(); r != range.end(); ++r) {
       m.start[r + 1] = static_cast<int64_t>(row_of(r).size());
@@ -62,14 +88,7 @@ MatrixRows trace_matrix_rows(const ProjectionGeometry& geometry, const VolumeGeo
   m.columns.resize(static_cast<size_t>(nnz));
   m.values.resize(static_cast<size_t>(nnz));
   tbb::parallel_for(tbb::blocked_range<int64_t>(0, rays, kRayGrain), [&](const tbb::blocked_range<int64_t>& range) {
-    for (int64_t r = range.begin(); r != range.end(); ++r) {
-      int64_t k = m.start[r];
-      for (const auto& [i, len] : row_of(r)) {
-        m.columns[k] = static_cast<int32_t>(i);
-        m.values[k] = static_cast<float>(len);
-        ++k;
-      }
-    }
+    for (int64_t r = range.begin(); r != range.end(); ++r) fill(r, row_of(r));
   });
   return m;
 }
