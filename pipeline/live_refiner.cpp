@@ -61,11 +61,7 @@ bool LiveRefiner::add_view(PreparedView view) {
   v->weights = at::from_blob(view.weights.data(), {pixels}, at::kFloat).clone();
   // This view's share of c = (A o A)^T w: one single-view back projection,
   // with its matrix rows when they are kept.
-  recon::ProjectionGeometry g;
-  g.type = header_.geometry.type;
-  g.rows = header_.geometry.rows;
-  g.cols = header_.geometry.cols;
-  g.subrays = header_.geometry.subrays;
+  recon::ProjectionGeometry g = header_.geometry;  // type, detector, sub-rays
   g.vectors = {view.vector};
   bool keep;
   {
@@ -147,11 +143,8 @@ RoundResult LiveRefiner::run_round(bool final, const recon::ProgressCallback& pr
   views_in_last_round_ = static_cast<int64_t>(views.size());
   if (views.empty()) throw std::runtime_error("no projection has been received yet");
 
-  recon::ProjectionGeometry g;
-  g.type = header_.geometry.type;
-  g.rows = header_.geometry.rows;
-  g.cols = header_.geometry.cols;
-  g.subrays = header_.geometry.subrays;
+  recon::ProjectionGeometry g = header_.geometry;  // type, detector, sub-rays
+  g.vectors.clear();
   std::vector<at::Tensor> taus, weights;
   for (const auto& v : views) {
     g.vectors.push_back(v->vector);

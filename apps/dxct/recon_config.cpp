@@ -77,26 +77,28 @@ class Section {
   std::set<std::string> allowed_;
 };
 
-// preprocessing.bin: a factor, or "auto" (preprocessing::kAutoBin).
-json bin_json(int bin) { return bin == preprocessing::kAutoBin ? json("auto") : json(bin); }
+// A key that holds a count in [1, max] or a keyword standing for keyword_value
+// (preprocessing.bin: "auto"; preprocessing.subrays: "bin").
+struct CountOrKeyword {
+  const char* key;
+  const char* noun;  // what the count is, for the error message
+  const char* keyword;
+  int keyword_value;
+  int max;
+  const char* meaning;  // of the keyword, for the error message
 
-int parse_bin(const json& bin) {
-  if (bin.is_string() && bin.get<std::string>() == "auto") return preprocessing::kAutoBin;
-  if (bin.is_number_integer() && bin.get<int64_t>() >= 1 && bin.get<int64_t>() <= 64) return bin.get<int>();
-  throw std::invalid_argument("preprocessing.bin must be a factor in [1, 64] or \"auto\", got " + bin.dump());
-}
-
-// preprocessing.subrays: rays per pixel side, or "bin" (kSubraysPerBin).
-json subrays_json(int subrays) { return subrays == preprocessing::kSubraysPerBin ? json("bin") : json(subrays); }
-
-int parse_subrays(const json& subrays) {
-  if (subrays.is_string() && subrays.get<std::string>() == "bin") return preprocessing::kSubraysPerBin;
-  if (subrays.is_number_integer() && subrays.get<int64_t>() >= 1 && subrays.get<int64_t>() <= recon::kMaxSubrays) {
-    return subrays.get<int>();
+  json to_json(int value) const { return value == keyword_value ? json(keyword) : json(value); }
+  int parse(const json& value) const {
+    if (value.is_string() && value.get<std::string>() == keyword) return keyword_value;
+    if (value.is_number_integer() && value.get<int64_t>() >= 1 && value.get<int64_t>() <= max) return value.get<int>();
+    throw std::invalid_argument(std::string(key) + " must be a " + noun + " in [1, " + std::to_string(max) + "] or \"" +
+                                keyword + "\" (" + meaning + "), got " + value.dump());
   }
-  throw std::invalid_argument("preprocessing.subrays must be a count in [1, " + std::to_string(recon::kMaxSubrays) +
-                              "] or \"bin\" (as many as the bin factor), got " + subrays.dump());
-}
+};
+
+const CountOrKeyword kBin{"preprocessing.bin", "factor", "auto", preprocessing::kAutoBin, 64, "as wide as a voxel"};
+const CountOrKeyword kSubrays{"preprocessing.subrays", "count", "bin", preprocessing::kSubraysPerBin, recon::kMaxSubrays,
+                              "as many as the bin factor"};
 
 // The keys of the design-space baselines' sections.
 template <class Options>
@@ -203,11 +205,11 @@ ReconConfig parse_recon_config(const json& j) {
       .section("preprocessing",
                [&](Section& s) {
                  std::vector<int64_t> crop{0, 0, 0, 0};
-                 json bin = bin_json(c.window.bin);
-                 json subrays = subrays_json(c.window.subrays);
+                 json bin = kBin.to_json(c.window.bin);
+                 json subrays = kSubrays.to_json(c.window.subrays);
                  s.field("crop", crop).field("bin", bin).field("subrays", subrays);
-                 c.window.bin = parse_bin(bin);
-                 c.window.subrays = parse_subrays(subrays);
+                 c.window.bin = kBin.parse(bin);
+                 c.window.subrays = kSubrays.parse(subrays);
                  if (crop.size() != 4) {
                    throw std::invalid_argument("preprocessing.crop must be [row0, col0, rows, cols]");
                  }
@@ -320,8 +322,8 @@ json to_json(const ReconConfig& c) {
                 {"final_offline_run", c.live.final_offline_run}}},
               {"preprocessing",
                {{"crop", {c.window.row0, c.window.col0, c.window.rows, c.window.cols}},
-                {"bin", bin_json(c.window.bin)},
-                {"subrays", subrays_json(c.window.subrays)}}}};
+                {"bin", kBin.to_json(c.window.bin)},
+                {"subrays", kSubrays.to_json(c.window.subrays)}}}};
 }
 
 std::string effective_config_text(const std::optional<std::filesystem::path>& config) {

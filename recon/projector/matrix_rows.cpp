@@ -59,28 +59,24 @@ MatrixRows trace_matrix_rows(const ProjectionGeometry& geometry, const VolumeGeo
       ++k;
     }
   };
-  if (su * sv > 1) {
-    // Sub-rays: trace and merge each pixel once, keep its row, then pack
-    // (merging costs more than holding the rows for a moment).
-    std::vector<std::vector<std::pair<int64_t, double>>> kept(static_cast<size_t>(rays));
-    tbb::parallel_for(tbb::blocked_range<int64_t>(0, rays, kRayGrain), [&](const tbb::blocked_range<int64_t>& range) {
-      for (int64_t r = range.begin(); r != range.end(); ++r) {
-        kept[r] = row_of(r);
-        m.start[r + 1] = static_cast<int64_t>(kept[r].size());
-      }
-    });
-    for (int64_t r = 0; r < rays; ++r) m.start[r + 1] += m.start[r];
-    m.columns.resize(static_cast<size_t>(m.start[rays]));
-    m.values.resize(static_cast<size_t>(m.start[rays]));
-    tbb::parallel_for(tbb::blocked_range<int64_t>(0, rays, kRayGrain), [&](const tbb::blocked_range<int64_t>& range) {
-      for (int64_t r = range.begin(); r != range.end(); ++r) fill(r, kept[r]);
-    });
-    return m;
-  }
-  // One ray a pixel: pass 1 counts the nonzeros per ray, pass 2 fills.
+  // Pass 1 counts the nonzeros per ray, pass 2 fills. A pixel of sub-rays
+  // keeps its merged row from pass 1 (merging costs more than holding the
+  // rows for a moment); a one-ray pixel just counts its visits, and traces
+  // again in pass 2.
+  const bool keep = su * sv > 1;
+  std::vector<std::vector<std::pair<int64_t, double>>> kept(keep ? static_cast<size_t>(rays) : 0);
   tbb::parallel_for(tbb::blocked_range<int64_t>(0, rays, kRayGrain), [&](const tbb::blocked_range<int64_t>& range) {
     for (int64_t r = range.begin(); r != range.end(); ++r) {
-      m.start[r + 1] = static_cast<int64_t>(row_of(r).size());
+      if (keep) {
+        kept[r] = row_of(r);
+        m.start[r + 1] = static_cast<int64_t>(kept[r].size());
+      } else {
+        const int64_t p = r / per_proj, rc = r % per_proj;
+        int64_t count = 0;
+        kernel::trace(grid, kernel::make_ray(projections[p], parallel, rc / cols, rc % cols, rows, cols),
+                      [&](int64_t, double) { ++count; });
+        m.start[r + 1] = count;
+      }
     }
   });
   for (int64_t r = 0; r < rays; ++r) m.start[r + 1] += m.start[r];
@@ -88,7 +84,7 @@ MatrixRows trace_matrix_rows(const ProjectionGeometry& geometry, const VolumeGeo
   m.columns.resize(static_cast<size_t>(nnz));
   m.values.resize(static_cast<size_t>(nnz));
   tbb::parallel_for(tbb::blocked_range<int64_t>(0, rays, kRayGrain), [&](const tbb::blocked_range<int64_t>& range) {
-    for (int64_t r = range.begin(); r != range.end(); ++r) fill(r, row_of(r));
+    for (int64_t r = range.begin(); r != range.end(); ++r) fill(r, keep ? kept[r] : row_of(r));
   });
   return m;
 }

@@ -69,22 +69,27 @@ TEST(ReconConfig, RefinementSectionIsReadAndChecked) {
   }
 }
 
+// Each value of preprocessing.KEY in `bad` is refused naming the key and `keyword`.
+void expect_preprocessing_refused(const std::string& key, std::initializer_list<nlohmann::json> bad,
+                                  const std::string& keyword) {
+  for (const nlohmann::json& value : bad) {
+    try {
+      parse_recon_config(nlohmann::json{{"preprocessing", {{key, value}}}});
+      ADD_FAILURE() << key << " " << value.dump();
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find("preprocessing." + key), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find(keyword), std::string::npos) << e.what();
+    }
+  }
+}
+
 TEST(ReconConfig, DetectorBinIsAFactorOrAuto) {
   const ReconConfig a = parse_recon_config(nlohmann::json{{"preprocessing", {{"bin", "auto"}}}});
   EXPECT_TRUE(a.window.is_auto());
   EXPECT_EQ(to_json(a)["preprocessing"]["bin"], "auto");
   EXPECT_TRUE(parse_recon_config(to_json(a)).window.is_auto());
   EXPECT_EQ(parse_recon_config(nlohmann::json{{"preprocessing", {{"bin", 4}}}}).window.bin, 4);
-  for (const nlohmann::json& bad : {nlohmann::json("fast"), nlohmann::json(0), nlohmann::json(65),
-                                    nlohmann::json(2.5)}) {
-    try {
-      parse_recon_config(nlohmann::json{{"preprocessing", {{"bin", bad}}}});
-      FAIL() << bad.dump();
-    } catch (const std::invalid_argument& e) {
-      EXPECT_NE(std::string(e.what()).find("preprocessing.bin"), std::string::npos) << e.what();
-      EXPECT_NE(std::string(e.what()).find("auto"), std::string::npos) << e.what();
-    }
-  }
+  expect_preprocessing_refused("bin", {"fast", 0, 65, 2.5}, "auto");
 }
 
 TEST(ReconConfig, SubraysAreACountOrBin) {
@@ -94,16 +99,7 @@ TEST(ReconConfig, SubraysAreACountOrBin) {
   EXPECT_EQ(parse_recon_config(to_json(a)).window.subrays, preprocessing::kSubraysPerBin);
   EXPECT_EQ(parse_recon_config(nlohmann::json{{"preprocessing", {{"subrays", 3}}}}).window.subrays, 3);
   EXPECT_EQ(ReconConfig{}.window.subrays, preprocessing::kSubraysPerBin);
-  for (const nlohmann::json& bad : {nlohmann::json("auto"), nlohmann::json(0), nlohmann::json(17),
-                                    nlohmann::json(1.5)}) {
-    try {
-      parse_recon_config(nlohmann::json{{"preprocessing", {{"subrays", bad}}}});
-      FAIL() << bad.dump();
-    } catch (const std::invalid_argument& e) {
-      EXPECT_NE(std::string(e.what()).find("preprocessing.subrays"), std::string::npos) << e.what();
-      EXPECT_NE(std::string(e.what()).find("bin"), std::string::npos) << e.what();
-    }
-  }
+  expect_preprocessing_refused("subrays", {"auto", 0, 17, 1.5}, "bin");
 }
 
 TEST(ReconConfig, CommandsOnTheScanGridRefuseARefinedGrid) {
