@@ -11,8 +11,39 @@ namespace protocol = acquisition::protocol;
 using acquisition::tcp::ConnectionInfo;
 using acquisition::tcp::SinkResult;
 
-ScanStoreSink::ScanStoreSink(std::filesystem::path scan_folder, StoreListener* listener)
-    : folder_(std::move(scan_folder)), listener_(listener) {}
+ScanStoreSink::ScanStoreSink(std::filesystem::path scan_folder, StoreListener* listener, int writers)
+    : folder_(std::move(scan_folder)), listener_(listener) {
+  if (writers < 1) throw std::invalid_argument("the scan store needs at least 1 writer thread");
+  for (int k = 0; k < writers; ++k) writers_.emplace_back([this] { writer_loop(); });
+}
+
+ScanStoreSink::~ScanStoreSink() {
+  {
+    std::lock_guard<std::mutex> lock(jobs_mutex_);
+    closing_ = true;
+  }
+  jobs_cv_.notify_all();
+  for (auto& t : writers_) t.join();
+}
+
+void ScanStoreSink::writer_loop() {
+  for (;;) {
+    Job job;
+    {
+      std::unique_lock<std::mutex> lock(jobs_mutex_);
+      jobs_cv_.wait(lock, [&] { return closing_ || !jobs_.empty(); });
+      if (jobs_.empty()) return;  // closing, every job done
+      job = std::move(jobs_.front());
+      jobs_.pop_front();
+    }
+    job.done(store_projection(job.projection));
+    {
+      std::lock_guard<std::mutex> lock(jobs_mutex_);
+      --unfinished_;
+    }
+    idle_cv_.notify_all();
+  }
+}
 
 void ScanStoreSink::open_store(const std::string& header_json) {
   store_.emplace(folder_, header_json);
@@ -66,7 +97,111 @@ SinkResult ScanStoreSink::on_scan_header(const ConnectionInfo&, const protocol::
   }
 }
 
+ScanStoreSink::Projection ScanStoreSink::copy_projection(const protocol::FrameMessage& frame) {
+  Projection p;
+  p.received = Clock::now();
+  p.index = frame.index;
+  p.angle_rad = frame.angle_rad;
+  if (frame.geometry_vector) {
+    recon::ProjectionVector v{};
+    std::copy(frame.geometry_vector->begin(), frame.geometry_vector->end(), v.begin());
+    p.vector = v;
+  }
+  const int type = frame.dtype == protocol::PixelType::uint16 ? CV_16U : CV_32F;
+  p.pixels = cv::Mat(static_cast<int>(frame.rows), static_cast<int>(frame.cols), type);
+  std::memcpy(p.pixels.data, frame.pixels.data(), frame.pixels.size());
+  return p;
+}
+
+void ScanStoreSink::on_frame_async(const ConnectionInfo& from, const protocol::FrameMessage& frame,
+                                   Completion done) {
+  if (frame.kind != protocol::FrameKind::projection) {
+    done(on_frame(from, frame));
+    return;
+  }
+  Job job;
+  try {
+    job.projection = copy_projection(frame);
+  } catch (const std::exception& e) {
+    done(SinkResult::refused(std::string("projection could not be buffered: ") + e.what()));
+    return;
+  }
+  job.done = std::move(done);
+  {
+    std::lock_guard<std::mutex> lock(jobs_mutex_);
+    jobs_.push_back(std::move(job));
+    ++unfinished_;
+  }
+  jobs_cv_.notify_one();
+}
+
+SinkResult ScanStoreSink::store_projection(const Projection& projection) {
+  std::unique_lock<std::mutex> lock(mutex_);
+  if (!store_) return SinkResult::refused("a frame arrived before the scan header");
+  try {
+    writing_cv_.wait(lock, [&] { return writing_.count(projection.index) == 0; });
+    const auto pending =
+        store_->begin_projection(projection.index, projection.angle_rad, projection.vector, projection.pixels);
+    if (!pending) return SinkResult::stored();  // a duplicate
+    writing_.insert(projection.index);
+    struct Done {  // the index is free again however this ends (under the lock)
+      ScanStoreSink& sink;
+      std::unique_lock<std::mutex>& lock;
+      int64_t index;
+      ~Done() {
+        if (!lock.owns_lock()) lock.lock();
+        sink.writing_.erase(index);
+        sink.writing_cv_.notify_all();
+      }
+    } writing_done{*this, lock, projection.index};
+    lock.unlock();
+    storage::ScanStore::write_pending(*pending, projection.pixels);  // the slow part, in parallel
+    auto listing = std::make_shared<Listing>();
+    listing->projection = *pending;
+    {
+      std::lock_guard<std::mutex> queued(listing_mutex_);
+      to_list_.push_back(listing);
+    }
+    lock.lock();
+    if (!listing->done) list_written(lock);
+    if (!listing->error.empty()) return SinkResult::refused(listing->error);
+    StoredFrame stored;
+    stored.kind = StoredKind::projection;
+    stored.index = projection.index;
+    stored.pixels = projection.pixels;
+    stored.received = projection.received;
+    stored.vector = pending->vector;
+    stored.file = store_->projection_file(projection.index);
+    stored.stored = Clock::now();
+    if (listener_) listener_->on_stored(std::move(stored));
+    return SinkResult::stored();
+  } catch (const std::exception& e) {
+    return SinkResult::refused(e.what());
+  }
+}
+
+void ScanStoreSink::list_written(std::unique_lock<std::mutex>&) {
+  std::vector<std::shared_ptr<Listing>> batch;
+  {
+    std::lock_guard<std::mutex> queued(listing_mutex_);
+    batch.swap(to_list_);
+  }
+  std::vector<storage::ScanStore::PendingProjection> projections;
+  for (const auto& l : batch) projections.push_back(l->projection);
+  std::vector<std::string> failed;
+  try {
+    failed = store_->finish_projections(projections);
+  } catch (const std::exception& e) {
+    failed.assign(batch.size(), e.what());
+  }
+  for (size_t k = 0; k < batch.size(); ++k) {
+    batch[k]->error = failed[k];
+    batch[k]->done = true;
+  }
+}
+
 SinkResult ScanStoreSink::on_frame(const ConnectionInfo&, const protocol::FrameMessage& frame) {
+  if (frame.kind == protocol::FrameKind::projection) return store_projection(copy_projection(frame));
   const auto received = Clock::now();
   std::lock_guard<std::mutex> lock(mutex_);
   if (!store_) return SinkResult::refused("a frame arrived before the scan header");
@@ -89,19 +224,8 @@ SinkResult ScanStoreSink::on_frame(const ConnectionInfo&, const protocol::FrameM
         stored.kind = StoredKind::flat;
         what = store_->store_flat(frame.index, pixels);
         break;
-      case protocol::FrameKind::projection: {
-        std::optional<recon::ProjectionVector> vector;
-        if (frame.geometry_vector) {
-          recon::ProjectionVector v{};
-          std::copy(frame.geometry_vector->begin(), frame.geometry_vector->end(), v.begin());
-          vector = v;
-        }
-        stored.kind = StoredKind::projection;
-        what = store_->store_projection(frame.index, frame.angle_rad, vector, pixels);
-        stored.vector = store_->projections().at(frame.index);
-        stored.file = store_->projection_file(frame.index);
-        break;
-      }
+      case protocol::FrameKind::projection:
+        break;  // store_projection
     }
     stored.stored = Clock::now();
     if (listener_ && what == Stored::added) listener_->on_stored(std::move(stored));
@@ -112,6 +236,11 @@ SinkResult ScanStoreSink::on_frame(const ConnectionInfo&, const protocol::FrameM
 }
 
 SinkResult ScanStoreSink::on_end_of_scan(const ConnectionInfo&, const protocol::EndOfScanMessage& end) {
+  {
+    // Frames of other connections still being stored count too.
+    std::unique_lock<std::mutex> jobs(jobs_mutex_);
+    idle_cv_.wait(jobs, [&] { return unfinished_ == 0; });
+  }
   std::lock_guard<std::mutex> lock(mutex_);
   if (!store_) return SinkResult::refused("end of scan before the scan header");
   if (store_->projection_count() < end.projection_count || store_->dark_count() < end.dark_count ||

@@ -406,7 +406,22 @@ void parse_data(const json& root, ScanHeader& header) {
                           "add data with kind and projections");
   expect_object(d, "data", "kind, projections, flat, dark");
   check_keys(d, "data",
-             {"kind", "projections", "flat", "dark", "saturation_counts"});
+             {"kind", "projections", "flat", "dark", "saturation_counts", "projection_indices"});
+  if (const json* indices = find(d, "projection_indices")) {
+    const char* hint = "; give one frame index per projection, increasing, or remove the key";
+    if (!indices->is_array()) {
+      throw ScanError("data.projection_indices must be an array of integers, found " + show(*indices) + hint);
+    }
+    for (size_t k = 0; k < indices->size(); ++k) {
+      const json& v = (*indices)[k];
+      if (!v.is_number_integer() || v.get<int64_t>() < 0 ||
+          (k > 0 && v.get<int64_t>() <= header.projection_indices.back())) {
+        throw ScanError(index_path("data.projection_indices", k) + " is " + show(v) +
+                        ", not an integer >= 0 above the one before" + hint);
+      }
+      header.projection_indices.push_back(v.get<int64_t>());
+    }
+  }
   header.data_kind = nonempty_string(
       require(d, "data", "kind", "use one of: log, intensity"), "data.kind",
       "log or intensity");
@@ -833,6 +848,12 @@ ScanHeader parse_scan_header(const json& scan_json) {
   header.volume = parse_volume(scan_json, header.geometry.type);
   header.materials = parse_materials(scan_json);
   parse_data(scan_json, header);
+  if (!header.projection_indices.empty() &&
+      header.projection_indices.size() != header.geometry.vectors.size()) {
+    throw ScanError("data.projection_indices has " + std::to_string(header.projection_indices.size()) +
+                    " entries but the geometry has " + std::to_string(header.geometry.vectors.size()) +
+                    " projections; give one frame index per projection, or remove the key");
+  }
   if (const json* truth = find(scan_json, "truth")) {
     if (!truth->is_null()) {
       header.truth = nonempty_string(*truth, "truth",
@@ -887,6 +908,7 @@ json to_json(const ScanHeader& header) {
   json data;
   data["kind"] = header.data_kind;
   data["projections"] = header.projections;
+  if (!header.projection_indices.empty()) data["projection_indices"] = header.projection_indices;
   if (header.data_kind == "intensity") {
     data["flat"] = header.flat;
     data["dark"] = header.dark;

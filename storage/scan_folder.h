@@ -45,6 +45,10 @@ struct ScanHeader {
   // data.saturation_counts (intensity only): raw counts at or above it are
   // invalid; infinity (the default) when absent.
   double saturation_counts = std::numeric_limits<double>::infinity();
+  // data.projection_indices (optional): each projection's frame index, one
+  // per geometry vector, increasing; the scan store records them so that a
+  // restart knows which frame file each listed geometry belongs to.
+  std::vector<int64_t> projection_indices;
 };
 
 // A scan ready for reconstruction: optical depths and per-pixel weights.

@@ -153,17 +153,47 @@ void ScanStore::resume() {
   }
   const fs::path scan_json = folder_ / "scan.json";
   std::vector<recon::ProjectionVector> vectors;
+  std::vector<int64_t> listed;  // data.projection_indices
   if (fs::exists(scan_json)) {
     std::ifstream in(scan_json);
     std::stringstream text;
     text << in.rdbuf();
-    vectors = parse_scan_header(parse_json(text.str(), scan_json.string())).geometry.vectors;
+    const ScanHeader recorded = parse_scan_header(parse_json(text.str(), scan_json.string()));
+    vectors = recorded.geometry.vectors;
+    listed = recorded.projection_indices;
   }
   std::vector<int64_t> indices;
   for (const auto& entry : fs::directory_iterator(folder_ / "projections")) {
     if (const auto index = frame_index(entry.path())) indices.push_back(*index);
   }
   std::sort(indices.begin(), indices.end());
+  if (!listed.empty()) {
+    // scan.json names each listed frame: a listed frame still pending was
+    // being moved into place (finish it); anything not listed was not
+    // acknowledged (drop it; the sender resends it).
+    for (size_t k = 0; k < listed.size(); ++k) {
+      const int64_t index = listed[k];
+      if (!std::binary_search(indices.begin(), indices.end(), index)) {
+        const auto in_flight = pending.find(index);
+        if (in_flight == pending.end()) {
+          throw ScanError("the scan store '" + folder_.string() + "' is inconsistent: scan.json lists projection " +
+                          std::to_string(index) + " but neither projections/ nor pending/ holds it; record into "
+                          "another --out");
+        }
+        rename_durably(in_flight->second, projection_file(index));
+        pending.erase(in_flight);
+      }
+      projections_[index] = vectors[k];
+    }
+    for (const auto& [index, file] : pending) fs::remove(file);
+    for (const int64_t index : indices) {
+      if (projections_.count(index) == 0) fs::remove(projection_file(index));
+    }
+    load_calibration();
+    return;
+  }
+  // Stores written before data.projection_indices existed listed one frame
+  // at a time:
   // A frame goes to pending/ (synced), then scan.json lists it, then it
   // moves to projections/ (store_projection). So scan.json lists either the
   // stored files or those plus the one pending frame of a store killed
@@ -195,6 +225,10 @@ void ScanStore::resume() {
       fs::remove(folder_ / "projections" / frame_name(indices[k]));
     }
   }
+  load_calibration();
+}
+
+void ScanStore::load_calibration() {
   auto load = [&](const char* file, std::map<int64_t, cv::Mat>& frames) {
     if (!fs::exists(folder_ / file)) return;
     const auto pages = read_tiff_pages(folder_ / file);
@@ -262,7 +296,11 @@ void ScanStore::write_scan_json() {
   if (projections_.empty()) return;
   ScanHeader h = header_;
   h.geometry.vectors.clear();
-  for (const auto& [index, vector] : projections_) h.geometry.vectors.push_back(vector);
+  h.projection_indices.clear();
+  for (const auto& [index, vector] : projections_) {
+    h.geometry.vectors.push_back(vector);
+    h.projection_indices.push_back(index);
+  }
   h.projections = "projections";
   if (h.data_kind == "intensity") {
     h.flat = "flat.tif";
@@ -274,6 +312,16 @@ void ScanStore::write_scan_json() {
 ScanStore::Stored ScanStore::store_projection(int64_t index, std::optional<double> angle_rad,
                                               std::optional<recon::ProjectionVector> vector,
                                               const cv::Mat& pixels) {
+  const auto projection = begin_projection(index, angle_rad, vector, pixels);
+  if (!projection) return Stored::duplicate;
+  write_pending(*projection, pixels);
+  finish_projection(*projection);
+  return Stored::added;
+}
+
+std::optional<ScanStore::PendingProjection> ScanStore::begin_projection(
+    int64_t index, std::optional<double> angle_rad, std::optional<recon::ProjectionVector> vector,
+    const cv::Mat& pixels) {
   if (index < 0 || index > 999999) throw ScanError("projection index must be in [0, 999999]");
   if (angle_rad.has_value() == vector.has_value()) {
     throw ScanError("a projection needs exactly one of an angle or a geometry vector");
@@ -291,7 +339,7 @@ ScanStore::Stored ScanStore::store_projection(int64_t index, std::optional<doubl
     v = *vector;
     if (recon::is_2d(header_.geometry.type)) v[11] = 1.0;
   }
-  const fs::path file = folder_ / "projections" / frame_name(index);
+  const fs::path file = projection_file(index);
   const fs::path pending = folder_ / "pending" / frame_name(index);
   const auto it = projections_.find(index);
   if (it != projections_.end()) {
@@ -299,32 +347,61 @@ ScanStore::Stored ScanStore::store_projection(int64_t index, std::optional<doubl
     // acknowledged); finish it now, so the resend is answered.
     if (!fs::exists(file) && fs::exists(pending)) rename_durably(pending, file);
     const auto stored = read_tiff_pages(file);
-    if (it->second == v && stored.size() == 1 && same_pixels(stored[0], pixels)) return Stored::duplicate;
+    if (it->second == v && stored.size() == 1 && same_pixels(stored[0], pixels)) return std::nullopt;
     throw ScanError("projection " + std::to_string(index) +
                     " was already stored with different data or geometry");
   }
+  return PendingProjection{index, v, pending};
+}
+
+void ScanStore::write_pending(const PendingProjection& projection, const cv::Mat& pixels) {
   // Synced under pending/, listed in scan.json, then moved into place: a
   // crash at any point leaves a state that resume() reads without guessing
   // which file a listed geometry belongs to (out-of-order frames).
   try {
-    write_tiff_pages_in_place(pending, {pixels});
-    sync_file(folder_ / "pending");
+    write_tiff_pages_in_place(projection.pending, {pixels});
+    sync_file(projection.pending.parent_path());
   } catch (...) {
-    std::error_code ignored;
-    fs::remove(pending, ignored);
+    abandon_projection(projection);
     throw;
   }
-  projections_[index] = v;
+}
+
+void ScanStore::abandon_projection(const PendingProjection& projection) {
+  std::error_code ignored;
+  fs::remove(projection.pending, ignored);
+}
+
+void ScanStore::finish_projection(const PendingProjection& projection) {
+  const std::vector<std::string> failed = finish_projections({projection});
+  if (!failed.front().empty()) throw ScanError(failed.front());
+}
+
+std::vector<std::string> ScanStore::finish_projections(const std::vector<PendingProjection>& batch) {
+  for (const auto& p : batch) projections_[p.index] = p.vector;
   try {
     write_scan_json();
   } catch (...) {
-    projections_.erase(index);
-    std::error_code ignored;
-    fs::remove(pending, ignored);
+    for (const auto& p : batch) {
+      projections_.erase(p.index);
+      abandon_projection(p);
+    }
     throw;
   }
-  rename_durably(pending, file);
-  return Stored::added;
+  std::vector<std::string> failed(batch.size());
+  bool moved = false;
+  for (size_t k = 0; k < batch.size(); ++k) {
+    std::error_code ec;
+    fs::rename(batch[k].pending, projection_file(batch[k].index), ec);
+    if (ec) {
+      failed[k] = "cannot move projection " + std::to_string(batch[k].index) + " into '" +
+                  (folder_ / "projections").string() + "': " + ec.message();
+    }
+    moved = moved || !ec;
+  }
+  // One sync of the folder makes every move survive a power cut.
+  if (moved) sync_file(folder_ / "projections");
+  return failed;
 }
 
 ScanStore::Stored ScanStore::store_calibration(std::map<int64_t, cv::Mat>& frames, int64_t index,

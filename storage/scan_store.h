@@ -16,8 +16,8 @@
 //
 // A projection is written and synced as pending/NNNNNN.tif, then scan.json
 // lists its geometry, then it moves to projections/: after a crash at any
-// step a restart knows which file each listed geometry belongs to, also when
-// frames came out of order (a frame listed but still pending is moved in, a
+// step a restart knows which file each listed geometry belongs to
+// (scan.json's data.projection_indices), also when frames came out of order (a frame listed but still pending is moved in, a
 // pending frame not listed is dropped: it was not acknowledged). If only the
 // last move fails, store_projection throws (no acknowledgement) and a resend
 // of the frame finishes the move.
@@ -25,7 +25,12 @@
 // Every file is written atomically and synced before store_* returns, so a
 // frame is on disk before it is acknowledged. Storing the same frame again
 // is a no-op when identical and an error when it differs. Opening a folder
-// that already holds a recording resumes it. Not thread-safe: one writer.
+// that already holds a recording resumes it. Not thread-safe: one writer,
+// except that the pending files of several projections may be written at
+// once (begin_projection / write_pending / finish_projection; the ingest
+// stage does, pipeline/store_sink.h). Listing and moving stays one
+// projection at a time, so at most one listed frame is still pending after
+// a crash.
 // Tests: tests/storage/test_scan_store.cpp.
 #pragma once
 
@@ -58,6 +63,33 @@ class ScanStore {
   // Exactly one of angle_rad / vector gives the projection's geometry.
   Stored store_projection(int64_t index, std::optional<double> angle_rad,
                           std::optional<recon::ProjectionVector> vector, const cv::Mat& pixels);
+
+  // store_projection in three steps, so that the slow one (writing and
+  // syncing the pixels) can run for several projections at once:
+  // begin_projection checks the frame and answers a duplicate (nullopt: an
+  // identical frame is stored; a different one throws); write_pending (any
+  // thread, touches no ScanStore state) writes and syncs pending/NNNNNN.tif;
+  // finish_projection lists it in scan.json and moves it into place. The
+  // caller serializes begin and finish (one thread or a lock) and never has
+  // the same index between begin and finish twice; abandon_projection after
+  // a failed write_pending removes the pending file.
+  struct PendingProjection {
+    int64_t index = 0;
+    recon::ProjectionVector vector{};
+    std::filesystem::path pending;  // pending/NNNNNN.tif
+  };
+  std::optional<PendingProjection> begin_projection(int64_t index, std::optional<double> angle_rad,
+                                                    std::optional<recon::ProjectionVector> vector,
+                                                    const cv::Mat& pixels);
+  static void write_pending(const PendingProjection& projection, const cv::Mat& pixels);
+  void finish_projection(const PendingProjection& projection);
+  // finish_projection for several at once: one scan.json write and one
+  // folder sync for the batch (the writers' group commit). Throws ScanError
+  // when the listing fails (none listed, their pending files removed); else
+  // per projection an empty string or why its move failed (listed but still
+  // pending, not to be acknowledged: a resend finishes the move).
+  std::vector<std::string> finish_projections(const std::vector<PendingProjection>& batch);
+  static void abandon_projection(const PendingProjection& projection);
   Stored store_dark(int64_t index, const cv::Mat& pixels);
   Stored store_flat(int64_t index, const cv::Mat& pixels);
 
@@ -100,6 +132,7 @@ class ScanStore {
   Stored store_calibration(std::map<int64_t, cv::Mat>& frames, int64_t index, const cv::Mat& pixels,
                            const char* file);
   void resume();
+  void load_calibration();
 
   std::filesystem::path folder_;
   std::string header_text_;

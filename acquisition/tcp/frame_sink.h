@@ -22,9 +22,19 @@
 //   order they were sent, SCAN_HEADER first (the server refuses a frame that
 //   comes before it). Frames may come in any kind and index order.
 //
+// * Frames may be stored concurrently: the server hands each frame to
+//   on_frame_async, which may store it on another thread and call `done`
+//   later; the server goes on reading and handing over further frames (up to
+//   TcpServerOptions::max_frames_in_flight per connection), acknowledges each
+//   frame when its `done` comes, in whatever order, and hands over a
+//   connection's SCAN_HEADER or END_OF_SCAN only once every frame before it
+//   on that connection is done. The default on_frame_async stores at once
+//   through on_frame.
+//
 // Threading: every call comes from the server's one network thread, one call
 // at a time, so a sink used by a single TcpServer needs no locking of its own
-// against the server. Whatever the sink shares with other threads (a queue to
+// against the server (work that on_frame_async moves to other threads must
+// lock what it shares). Whatever the sink shares with other threads (a queue to
 // the preprocessing stage, counters read by a monitor) it must protect
 // itself. A slow call delays every connection of that server (the network
 // thread waits for it); the sink should not block indefinitely, because
@@ -34,6 +44,8 @@
 #pragma once
 
 #include <cstdint>
+#include <exception>
+#include <functional>
 #include <string>
 #include <utility>
 
@@ -79,6 +91,21 @@ class MessageSink {
   // DARK, FLAT or PROJECTION (frame.kind).
   virtual SinkResult on_frame(const ConnectionInfo& from,
                               const protocol::FrameMessage& frame) = 0;
+  // Stores `frame` now or later: `done` is called exactly once, with what
+  // on_frame would have returned, from any thread (the server posts it back
+  // to its network thread). Must not throw. `frame` is valid during the call
+  // only: copy what is kept.
+  using Completion = std::function<void(SinkResult)>;
+  virtual void on_frame_async(const ConnectionInfo& from, const protocol::FrameMessage& frame,
+                              Completion done) {
+    SinkResult result = SinkResult::refused({});
+    try {
+      result = on_frame(from, frame);
+    } catch (const std::exception& e) {
+      result = SinkResult::refused(std::string("the frame could not be stored: ") + e.what());
+    }
+    done(std::move(result));
+  }
   virtual SinkResult on_end_of_scan(const ConnectionInfo& from,
                                     const protocol::EndOfScanMessage& end) = 0;
   // The connection is gone (closed by the peer, refused, idle, or the server

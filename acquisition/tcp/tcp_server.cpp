@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <condition_variable>
 #include <exception>
 #include <mutex>
 #include <optional>
@@ -55,6 +56,10 @@ void validate(const TcpServerOptions& options) {
         "TCP server idle_timeout is " +
         std::to_string(options.idle_timeout.count()) +
         " ms; give a positive timeout, e.g. 60000 ms");
+  if (options.max_frames_in_flight == 0)
+    throw std::invalid_argument(
+        "TCP server max_frames_in_flight is 0; allow at least 1 frame being "
+        "stored per connection");
   if (options.error_linger.count() < 0)
     throw std::invalid_argument(
         "TCP server error_linger is negative; give 0 ms or more");
@@ -81,6 +86,10 @@ class TcpServer::Impl {
   void on_accept(const error_code& ec, asio_tcp::socket socket);
   void close_all(const char* why);
   void remove(const std::shared_ptr<Connection>& connection, bool counted);
+  // Frames handed to the sink whose completion has not come yet (all
+  // connections); stop() waits for them.
+  bool frame_started();  // false once stopping
+  void frame_finished();
 
   MessageSink& sink_;
   const TcpServerOptions options_;
@@ -100,6 +109,10 @@ class TcpServer::Impl {
 
   std::mutex error_mutex_;
   std::exception_ptr thread_error_;
+
+  std::mutex frames_mutex_;
+  std::condition_variable frames_cv_;
+  size_t frames_in_flight_ = 0;
 
   struct Counters {
     std::atomic<uint64_t> accepted{0}, open{0}, stored{0}, refused{0},
@@ -169,8 +182,14 @@ class Connection : public std::enable_shared_from_this<Connection> {
         });
   }
 
+  // Frames the sink is storing, or a SCAN_HEADER / END_OF_SCAN waiting for
+  // them: the connection stops decoding (and reading) until they are done.
+  bool busy_storing() const {
+    return held_.has_value() || frames_in_flight_ >= server_.options_.max_frames_in_flight;
+  }
+
   void maybe_read() {
-    if (reading_ || failing_ || closed_) return;
+    if (reading_ || failing_ || closed_ || busy_storing()) return;
     if (pending_.size() + writing_.size() >= kMaxPendingWriteBytes) return;
     do_read();
   }
@@ -215,6 +234,7 @@ class Connection : public std::enable_shared_from_this<Connection> {
   bool process() {
     for (;;) {
       if (server_.stopping_) return false;
+      if (busy_storing()) return true;
       std::error_code pec;
       std::optional<Message> message = decoder_.next(pec);
       if (pec) {
@@ -223,6 +243,11 @@ class Connection : public std::enable_shared_from_this<Connection> {
         return false;
       }
       if (!message) return true;
+      const MessageType type = protocol::message_type(*message);
+      if ((type == MessageType::scan_header || type == MessageType::end_of_scan) && frames_in_flight_ > 0) {
+        held_ = std::move(message);  // after the frames before it
+        return true;
+      }
       if (!handle(*message)) return false;
     }
   }
@@ -247,6 +272,7 @@ class Connection : public std::enable_shared_from_this<Connection> {
           " before SCAN_HEADER; send SCAN_HEADER first on every connection");
     }
 
+    if (const auto* frame = std::get_if<protocol::FrameMessage>(&message)) return store_frame(*frame);
     SinkResult result = SinkResult::refused({});
     try {
       result = std::visit(
@@ -254,8 +280,6 @@ class Connection : public std::enable_shared_from_this<Connection> {
             using T = std::decay_t<decltype(m)>;
             if constexpr (std::is_same_v<T, protocol::ScanHeaderMessage>)
               return server_.sink_.on_scan_header(info_, m);
-            else if constexpr (std::is_same_v<T, protocol::FrameMessage>)
-              return server_.sink_.on_frame(info_, m);
             else if constexpr (std::is_same_v<T, protocol::EndOfScanMessage>)
               return server_.sink_.on_end_of_scan(info_, m);
             else
@@ -268,29 +292,79 @@ class Connection : public std::enable_shared_from_this<Connection> {
       result = SinkResult::refused(describe(message) +
                                    " could not be stored: " + e.what());
     }
+    return acknowledge(result, protocol::AckMessage{type, 0}, describe(message));
+  }
+
+  // Hands a frame to the sink. A sink that stores it at once (on this
+  // thread) is answered here, as a sink call always was; a completion from
+  // another thread comes back through the network thread (frame_stored).
+  // False once the connection is failing.
+  bool store_frame(const protocol::FrameMessage& frame) {
+    if (!server_.frame_started()) return false;  // stopping: not stored, not acknowledged
+    ++frames_in_flight_;
+    TcpServer::Impl* server = &server_;
+    const protocol::AckMessage ack = protocol::ack_for(frame);
+    std::string what = log_->should_log(spdlog::level::debug) ? describe(protocol::Message(frame))
+                                                              : protocol::to_string(ack.acked) + " " +
+                                                                    std::to_string(ack.index);
+    auto at_once = std::make_shared<std::optional<SinkResult>>();
+    auto called = std::make_shared<std::atomic<bool>>(false);
+    auto done = [self = shared_from_this(), server, ack, what, at_once, called](SinkResult result) mutable {
+      if (called->exchange(true)) return;  // once (or after the sink threw)
+      if (std::this_thread::get_id() == server->thread_.get_id()) {
+        *at_once = std::move(result);  // within on_frame_async, on the network thread
+      } else {
+        asio::post(server->io_, [self, ack, what = std::move(what), result = std::move(result)] {
+          self->frame_stored(result, ack, what);
+        });
+      }
+      server->frame_finished();
+    };
+    try {
+      server_.sink_.on_frame_async(info_, frame, std::move(done));
+    } catch (const std::exception& e) {
+      // Breaks the sink contract; answered as a refusal unless done came.
+      log_->error("sink failed on {} from connection {}: {}", what, info_.id, e.what());
+      if (!called->exchange(true)) {
+        server_.frame_finished();
+        *at_once = SinkResult::refused(what + " could not be stored: " + e.what());
+      }
+    }
+    if (!at_once->has_value()) return true;
+    --frames_in_flight_;
+    return acknowledge(**at_once, ack, what);
+  }
+
+  void frame_stored(const SinkResult& result, const protocol::AckMessage& ack, const std::string& what) {
+    --frames_in_flight_;
+    if (closed_ || failing_) return;  // the sender resends what it missed
+    if (!acknowledge(result, ack, what)) return;
+    if (held_ && frames_in_flight_ == 0) {
+      const Message message = std::move(*held_);
+      held_.reset();
+      if (!handle(message)) return;
+    }
+    if (!process()) return;
+    maybe_read();
+  }
+
+  // ACK for a stored message; ERROR (and false) for a refused one.
+  bool acknowledge(const SinkResult& result, const protocol::AckMessage& ack, const std::string& what) {
     if (!result.is_stored())
-      return refuse_message(
-          result.reason().empty()
-              ? describe(message) + " was refused by the server's store"
-              : result.reason());
+      return refuse_message(result.reason().empty() ? what + " was refused by the server's store"
+                                                    : result.reason());
     if (server_.stopping_) {
-      log_->debug("connection {}: {} stored, not acknowledged: stopping",
-                  info_.id, describe(message));
+      log_->debug("connection {}: {} stored, not acknowledged: stopping", info_.id, what);
       return false;
     }
-
-    protocol::AckMessage ack{type, 0};
-    if (const auto* frame = std::get_if<protocol::FrameMessage>(&message))
-      ack = protocol::ack_for(*frame);
+    const MessageType type = ack.acked;
     if (type == MessageType::scan_header) state_ = State::in_scan;
     if (type == MessageType::end_of_scan) state_ = State::awaiting_header;
     ++server_.counters_.stored;
-    if (type == MessageType::dark || type == MessageType::flat ||
-        type == MessageType::projection) {
-      if (log_->should_log(spdlog::level::debug))
-        log_->debug("connection {}: stored {}", info_.id, describe(message));
+    if (type == MessageType::dark || type == MessageType::flat || type == MessageType::projection) {
+      log_->debug("connection {}: stored {}", info_.id, what);
     } else {
-      log_->info("connection {}: stored {}", info_.id, describe(message));
+      log_->info("connection {}: stored {}", info_.id, what);
     }
     queue(protocol::encode(ack));
     return true;
@@ -372,6 +446,8 @@ class Connection : public std::enable_shared_from_this<Connection> {
     if (timer_.expiry() > asio::steady_timer::clock_type::now()) return;
     if (lingering_) {
       close_now("closed after ERROR (peer did not close)");
+    } else if (frames_in_flight_ > 0 || held_) {
+      arm_timer(server_.options_.idle_timeout);  // storing, not idle
     } else if (!failing_) {
       fail("no data for " +
            std::to_string(server_.options_.idle_timeout.count()) +
@@ -389,6 +465,8 @@ class Connection : public std::enable_shared_from_this<Connection> {
   std::vector<uint8_t> pending_;  // encoded ACK/ERROR not yet being written
   std::vector<uint8_t> writing_;  // the buffer of the write in flight
   State state_ = State::awaiting_header;
+  size_t frames_in_flight_ = 0;   // handed to the sink, not done
+  std::optional<Message> held_;   // SCAN_HEADER / END_OF_SCAN after them
   const bool counted_;
   bool reading_ = false;
   bool writing_active_ = false;
@@ -524,6 +602,19 @@ void TcpServer::Impl::remove(const std::shared_ptr<Connection>& connection,
   counters_.open = connections_.size();
 }
 
+bool TcpServer::Impl::frame_started() {
+  std::lock_guard<std::mutex> lock(frames_mutex_);
+  if (stopping_) return false;
+  ++frames_in_flight_;
+  return true;
+}
+
+void TcpServer::Impl::frame_finished() {
+  std::lock_guard<std::mutex> lock(frames_mutex_);
+  --frames_in_flight_;
+  frames_cv_.notify_all();
+}
+
 void TcpServer::Impl::close_all(const char* why) {
   error_code ec;
   acceptor_.close(ec);
@@ -534,7 +625,13 @@ void TcpServer::Impl::close_all(const char* why) {
 
 void TcpServer::Impl::stop() {
   if (thread_.joinable()) {
-    stopping_ = true;
+    {
+      // No new frame goes to the sink; those being stored finish (their
+      // completions post to io_, which still runs).
+      std::unique_lock<std::mutex> lock(frames_mutex_);
+      stopping_ = true;
+      frames_cv_.wait(lock, [this] { return frames_in_flight_ == 0; });
+    }
     asio::post(io_, [this] { close_all("server stopping"); });
     thread_.join();
     log_->info("stopped listening on {}", listen_text_);

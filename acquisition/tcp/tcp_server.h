@@ -55,6 +55,10 @@ struct TcpServerOptions {
   // After an ERROR, how long the server waits for the peer to close before
   // closing itself (so the peer can read the ERROR before a reset).
   std::chrono::milliseconds error_linger{1'000};
+  // Frames of one connection handed to the sink and not yet stored: the
+  // server reads on while a sink stores frames on other threads
+  // (MessageSink::on_frame_async) and pauses the connection at this many.
+  size_t max_frames_in_flight = 16;
 };
 // Throws std::invalid_argument naming a bad option and the fix.
 void validate(const TcpServerOptions& options);

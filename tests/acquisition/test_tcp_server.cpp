@@ -2,7 +2,9 @@
 // server on loopback, driven by a raw protocol client (docs/protocol.md).
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <atomic>
+#include <mutex>
 #include <chrono>
 #include <cstdint>
 #include <optional>
@@ -353,6 +355,96 @@ TEST(TcpServer, SinkRefusalSendsErrorWithItsReasonAndNoAck) {
   EXPECT_FALSE(sink.frame(FrameKind::projection, 2).has_value());
   EXPECT_FALSE(sink.frame(FrameKind::projection, 3).has_value());
   EXPECT_EQ(server.stats().messages_refused, 1u);
+}
+
+// A sink that stores projections later, on another thread (as the scan
+// store's writers do): the server keeps reading up to max_frames_in_flight
+// frames ahead, acknowledges each when it is done, in any order, and hands
+// END_OF_SCAN over only after every frame before it is done.
+class DeferringSink : public MemorySink {
+ public:
+  void on_frame_async(const ConnectionInfo& from, const FrameMessage& frame, Completion done) override {
+    if (frame.kind != FrameKind::projection) {
+      MemorySink::on_frame_async(from, frame, std::move(done));
+      return;
+    }
+    std::lock_guard<std::mutex> lock(mutex_);
+    waiting_.push_back({from, frame, std::move(done)});
+    most_waiting_ = std::max(most_waiting_, waiting_.size());
+  }
+  SinkResult on_end_of_scan(const ConnectionInfo& from, const EndOfScanMessage& end) override {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      waiting_at_end_ = waiting_.size();
+    }
+    return MemorySink::on_end_of_scan(from, end);
+  }
+  size_t waiting() const {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return waiting_.size();
+  }
+  size_t most_waiting() const {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return most_waiting_;
+  }
+  size_t waiting_at_end() const {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return waiting_at_end_;
+  }
+  // Stores the frame that came last and completes it from another thread.
+  void complete_newest() {
+    Waiting w;
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      w = std::move(waiting_.back());
+      waiting_.pop_back();
+    }
+    std::thread([&] { w.done(MemorySink::on_frame(w.from, w.frame)); }).join();
+  }
+
+ private:
+  struct Waiting {
+    ConnectionInfo from;
+    FrameMessage frame;
+    Completion done;
+  };
+  mutable std::mutex mutex_;
+  std::vector<Waiting> waiting_;
+  size_t most_waiting_ = 0;
+  size_t waiting_at_end_ = 99;
+};
+
+TEST(TcpServer, FramesStoredOnOtherThreadsAreAcknowledgedInAnyOrderAndEndWaitsForThem) {
+  DeferringSink sink;
+  TcpServerOptions options = test_options();
+  options.max_frames_in_flight = 3;
+  TcpServer server(sink, options);
+  server.start();
+  LoopbackClient client(server.port());
+  const std::vector<Message> scan = small_scan(6);  // header, 2 darks, 2 flats, 6 projections, end
+  for (const auto& m : scan) ASSERT_TRUE(client.send(m));
+  for (size_t i = 0; i < 5; ++i) expect_ack(client, scan[i]);  // stored at once
+  ASSERT_TRUE(wait_until([&] { return sink.waiting() == 3; }));
+  std::this_thread::sleep_for(50ms);
+  EXPECT_EQ(sink.most_waiting(), 3u) << "the server read past max_frames_in_flight";
+  std::vector<uint32_t> acked;
+  while (acked.size() < 6) {
+    ASSERT_TRUE(wait_until([&] { return sink.waiting() > 0; })) << "after " << acked.size() << " ACKs";
+    sink.complete_newest();
+    const auto m = client.read();
+    ASSERT_TRUE(m && std::holds_alternative<AckMessage>(*m));
+    const AckMessage ack = std::get<AckMessage>(*m);
+    ASSERT_EQ(ack.acked, MessageType::projection);
+    acked.push_back(ack.index);
+  }
+  EXPECT_EQ(acked.front(), 2u) << "the third frame, completed first, is acknowledged first";
+  std::vector<uint32_t> sorted = acked;
+  std::sort(sorted.begin(), sorted.end());
+  EXPECT_EQ(sorted, (std::vector<uint32_t>{0, 1, 2, 3, 4, 5}));
+  expect_ack(client, scan.back());
+  EXPECT_EQ(sink.waiting_at_end(), 0u);
+  EXPECT_LE(sink.most_waiting(), 3u);
+  for (uint32_t i = 0; i < 6; ++i) EXPECT_TRUE(sink.frame(FrameKind::projection, i).has_value());
 }
 
 TEST(TcpServer, SinkExceptionBecomesErrorAndServerKeepsServing) {

@@ -224,6 +224,28 @@ TEST(ParseScanHeader, IntensityFieldsAndTruth) {
   EXPECT_EQ(h.truth, "truth.tif");
 }
 
+// data.projection_indices (the scan store's record of each frame's index):
+// one per projection, increasing, round-tripped by to_json; anything else is
+// refused with the key's name.
+TEST(ParseScanHeader, ProjectionIndicesOnePerProjectionIncreasing) {
+  json j = base_2d();  // 4 projections
+  j["data"]["projection_indices"] = {0, 2, 7, 9};
+  const ScanHeader h = parse_scan_header(j);
+  EXPECT_EQ(h.projection_indices, (std::vector<int64_t>{0, 2, 7, 9}));
+  EXPECT_EQ(to_json(h)["data"]["projection_indices"], json({0, 2, 7, 9}));
+  EXPECT_FALSE(to_json(parse_scan_header(base_2d()))["data"].contains("projection_indices"));
+  for (const json& bad : {json({0, 2, 7}), json({0, 2, 2, 9}), json({0, -1, 7, 9}), json({0, 1.5, 7, 9}),
+                          json("0,1,2,3")}) {
+    j["data"]["projection_indices"] = bad;
+    try {
+      parse_scan_header(j);
+      ADD_FAILURE() << "accepted " << bad.dump();
+    } catch (const ScanError& e) {
+      EXPECT_NE(std::string(e.what()).find("data.projection_indices"), std::string::npos) << e.what();
+    }
+  }
+}
+
 TEST(ToJson, WritesVectorsWithSixOrTwelveNumbers) {
   json j2 = to_json(parse_scan_header(base_2d()));
   EXPECT_FALSE(j2["geometry"].contains("angles_rad"));

@@ -142,6 +142,64 @@ TEST_F(ScanStoreTest, AKillWhileStoringAnOutOfOrderFrameLosesNoAcknowledgedFrame
   EXPECT_THROW(ScanStore(scan, header()), ScanError);
 }
 
+// Several frames written at once (the ingest stage's writers) and listed as
+// one batch: scan.json's data.projection_indices says which file each listed
+// geometry is, so a kill with many pending files loses no listed frame and
+// keeps no unlisted one; a store recorded before the key existed still
+// resumes by the one-pending-frame rule.
+TEST_F(ScanStoreTest, AKillAmidABatchOfFramesKeepsExactlyTheListedOnes) {
+  const fs::path scan = dir_ / "scan";
+  fs::remove_all(scan);
+  {
+    ScanStore store(scan, header());
+    store.store_dark(0, cv::Mat(1, 8, CV_16U, cv::Scalar(100)));
+    store.store_flat(0, cv::Mat(1, 8, CV_16U, cv::Scalar(2000)));
+    for (int64_t i : {0, 1, 5}) store.store_projection(i, 0.1 * i, std::nullopt, counts(500 + 10 * i));
+    std::vector<ScanStore::PendingProjection> batch;
+    for (int64_t i : {4, 3, 7}) {
+      const auto p = store.begin_projection(i, 0.1 * i, std::nullopt, counts(500 + 10 * i));
+      ASSERT_TRUE(p.has_value());
+      ScanStore::write_pending(*p, counts(500 + 10 * i));
+      if (i != 7) batch.push_back(*p);
+    }
+    const auto failed = store.finish_projections(batch);
+    EXPECT_EQ(failed, std::vector<std::string>(2));
+    // Killed after listing 3 and 4, before their moves; 7 written, unlisted.
+    for (int64_t i : {3, 4}) {
+      fs::rename(scan / "projections" / ("00000" + std::to_string(i) + ".tif"),
+                 scan / "pending" / ("00000" + std::to_string(i) + ".tif"));
+    }
+  }
+  const auto listed = nlohmann::json::parse(std::ifstream(scan / "scan.json"))["data"]["projection_indices"];
+  EXPECT_EQ(listed, nlohmann::json({0, 1, 3, 4, 5}));
+  {
+    ScanStore again(scan, header());
+    EXPECT_EQ(again.projection_count(), 5);
+    for (int64_t i : {0, 1, 3, 4, 5}) {
+      EXPECT_EQ(again.store_projection(i, 0.1 * i, std::nullopt, counts(500 + 10 * i)),
+                ScanStore::Stored::duplicate)
+          << "frame " << i << " came back with other pixels or geometry";
+    }
+    EXPECT_EQ(again.projections().count(7), 0u);
+    EXPECT_TRUE(fs::is_empty(scan / "pending"));
+    // The recorded folder reads as a scan, in index order.
+    EXPECT_EQ(read_scan_folder(scan).header.geometry.vectors.size(), 5u);
+  }
+  // The same folder as an older store wrote it (no projection_indices) and a
+  // kill between listing 6 and moving it: the one pending frame is moved in.
+  {
+    ScanStore store(scan, header());
+    store.store_projection(6, 0.6, std::nullopt, counts(560));
+  }
+  fs::rename(scan / "projections" / "000006.tif", scan / "pending" / "000006.tif");
+  auto j = nlohmann::json::parse(std::ifstream(scan / "scan.json"));
+  j["data"].erase("projection_indices");
+  std::ofstream(scan / "scan.json") << j.dump(2);
+  ScanStore old(scan, header());
+  EXPECT_EQ(old.projection_count(), 6);
+  EXPECT_EQ(old.store_projection(6, 0.6, std::nullopt, counts(560)), ScanStore::Stored::duplicate);
+}
+
 // A frame listed in scan.json whose final move into projections/ failed (it
 // was not acknowledged) is moved when the sender sends it again.
 TEST_F(ScanStoreTest, AResentFrameWhoseMoveFailedIsFinishedAndAcknowledged) {

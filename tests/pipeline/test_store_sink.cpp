@@ -1,0 +1,124 @@
+// Tests for pipeline/store_sink.cpp: the storage stage's writer threads. The
+// end-to-end path (server, sink, store) is tested in tests/apps/test_live.cpp.
+#include "pipeline/store_sink.h"
+
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <mutex>
+#include <set>
+#include <vector>
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+#include "tests/support/temp_dir_test.h"
+
+namespace dxct::pipeline {
+namespace {
+
+namespace fs = std::filesystem;
+using acquisition::protocol::FrameKind;
+using acquisition::protocol::FrameMessage;
+using acquisition::protocol::PixelType;
+using acquisition::tcp::ConnectionInfo;
+using acquisition::tcp::SinkResult;
+
+std::string header() {
+  return nlohmann::json{
+      {"geometry",
+       {{"type", "parallel2d"}, {"detector", {{"cols", 16}, {"spacing_mm", 1.0}}}}},
+      {"volume", {{"shape", {8, 8}}, {"voxel_mm", 1.0}}},
+      {"materials", {{{"name", "air"}, {"mu_per_mm", 0.0}}, {{"name", "pla"}, {"mu_per_mm", 0.02}}}},
+      {"data", {{"kind", "intensity"}}}}
+      .dump();
+}
+
+FrameMessage frame(FrameKind kind, uint32_t index, uint16_t level) {
+  FrameMessage f;
+  f.kind = kind;
+  f.index = index;
+  f.rows = 1;
+  f.cols = 16;
+  f.dtype = PixelType::uint16;
+  f.pixels.resize(32);
+  for (int j = 0; j < 16; ++j) {
+    const uint16_t v = static_cast<uint16_t>(level + j);
+    std::memcpy(f.pixels.data() + 2 * j, &v, 2);
+  }
+  if (kind == FrameKind::projection) f.angle_rad = 0.05 * index;
+  return f;
+}
+
+class CountingListener : public StoreListener {
+ public:
+  void on_recording(const storage::ScanHeader&, const std::optional<recon::ProjectionVector>&) override {}
+  void on_stored(StoredFrame f) override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (f.kind == StoredKind::projection) projections.insert(f.index);
+  }
+  void on_ended(int64_t n) override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    ended_with = n;
+    stored_at_end = static_cast<int64_t>(projections.size());
+  }
+  std::mutex mutex_;
+  std::set<int64_t> projections;
+  int64_t ended_with = -1, stored_at_end = -1;
+};
+
+class StoreSinkTest : public dxct::test_support::TempDirTest {};
+
+// Sixty projections handed over at once, an identical resend among them and
+// one with other pixels: each is stored once, the resend answered stored, the
+// conflict refused; END_OF_SCAN right after them waits for the writers, and
+// scan.json lists every frame with its index.
+TEST_F(StoreSinkTest, WritersStoreFramesAtOnceAndTheEndWaitsForThem) {
+  CountingListener listener;
+  ScanStoreSink sink(dir_ / "scan", &listener, 4);
+  const ConnectionInfo from{1, "test"};
+  ASSERT_TRUE(sink.on_scan_header(from, {header()}).is_stored());
+  ASSERT_TRUE(sink.on_frame(from, frame(FrameKind::dark, 0, 100)).is_stored());
+  ASSERT_TRUE(sink.on_frame(from, frame(FrameKind::flat, 0, 5000)).is_stored());
+  std::mutex mutex;
+  std::vector<std::pair<uint32_t, SinkResult>> results;
+  auto send = [&](const FrameMessage& f) {
+    sink.on_frame_async(from, f, [&, index = f.index](SinkResult r) {
+      std::lock_guard<std::mutex> lock(mutex);
+      results.emplace_back(index, std::move(r));
+    });
+  };
+  const int n = 60;
+  for (uint32_t i = 0; i < n; ++i) {
+    send(frame(FrameKind::projection, i, static_cast<uint16_t>(1000 + i)));
+    if (i == 10) send(frame(FrameKind::projection, 3, 1003));  // identical resend
+    if (i == 20) send(frame(FrameKind::projection, 4, 7777));  // conflicting pixels
+  }
+  EXPECT_TRUE(sink.on_end_of_scan(from, {n, 1, 1}).is_stored());
+  {
+    std::lock_guard<std::mutex> lock(mutex);
+    ASSERT_EQ(results.size(), static_cast<size_t>(n + 2)) << "END_OF_SCAN was answered before the writers were done";
+    int refused = 0;
+    for (const auto& [index, r] : results) {
+      if (r.is_stored()) continue;
+      ++refused;
+      EXPECT_EQ(index, 4u);
+      EXPECT_NE(r.reason().find("different"), std::string::npos) << r.reason();
+    }
+    EXPECT_EQ(refused, 1);
+  }
+  EXPECT_EQ(sink.projections_stored(), n);
+  EXPECT_EQ(listener.stored_at_end, n);
+  EXPECT_EQ(listener.ended_with, n);
+  const auto scan_json = nlohmann::json::parse(std::ifstream(dir_ / "scan" / "scan.json"));
+  std::vector<int64_t> expected(n);
+  for (int i = 0; i < n; ++i) expected[i] = i;
+  EXPECT_EQ(scan_json["data"]["projection_indices"].get<std::vector<int64_t>>(), expected);
+  EXPECT_TRUE(fs::is_empty(dir_ / "scan" / "pending"));
+  const auto scan = storage::read_scan_folder(dir_ / "scan");
+  EXPECT_EQ(scan.header.geometry.vectors.size(), static_cast<size_t>(n));
+  EXPECT_THROW(ScanStoreSink(dir_ / "other", nullptr, 0), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace dxct::pipeline
