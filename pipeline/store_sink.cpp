@@ -107,10 +107,15 @@ ScanStoreSink::Projection ScanStoreSink::copy_projection(const protocol::FrameMe
     std::copy(frame.geometry_vector->begin(), frame.geometry_vector->end(), v.begin());
     p.vector = v;
   }
-  const int type = frame.dtype == protocol::PixelType::uint16 ? CV_16U : CV_32F;
-  p.pixels = cv::Mat(static_cast<int>(frame.rows), static_cast<int>(frame.cols), type);
-  std::memcpy(p.pixels.data, frame.pixels.data(), frame.pixels.size());
+  p.pixels = copy_pixels(frame);
   return p;
+}
+
+cv::Mat ScanStoreSink::copy_pixels(const protocol::FrameMessage& frame) {
+  const int type = frame.dtype == protocol::PixelType::uint16 ? CV_16U : CV_32F;
+  cv::Mat pixels(static_cast<int>(frame.rows), static_cast<int>(frame.cols), type);
+  std::memcpy(pixels.data, frame.pixels.data(), frame.pixels.size());
+  return pixels;
 }
 
 void ScanStoreSink::on_frame_async(const ConnectionInfo& from, const protocol::FrameMessage& frame,
@@ -126,9 +131,14 @@ void ScanStoreSink::on_frame_async(const ConnectionInfo& from, const protocol::F
     done(SinkResult::refused(std::string("projection could not be buffered: ") + e.what()));
     return;
   }
-  job.done = std::move(done);
   {
-    std::lock_guard<std::mutex> lock(jobs_mutex_);
+    std::unique_lock<std::mutex> lock(jobs_mutex_);
+    if (closing_) {
+      lock.unlock();
+      done(SinkResult::refused("the scan store is closing; resend the frame to the next server"));
+      return;
+    }
+    job.done = std::move(done);
     jobs_.push_back(std::move(job));
     ++unfinished_;
   }
@@ -186,13 +196,15 @@ void ScanStoreSink::list_written(std::unique_lock<std::mutex>&) {
     std::lock_guard<std::mutex> queued(listing_mutex_);
     batch.swap(to_list_);
   }
-  std::vector<storage::ScanStore::PendingProjection> projections;
-  for (const auto& l : batch) projections.push_back(l->projection);
   std::vector<std::string> failed;
   try {
+    std::vector<storage::ScanStore::PendingProjection> projections;
+    for (const auto& l : batch) projections.push_back(l->projection);
     failed = store_->finish_projections(projections);
   } catch (const std::exception& e) {
-    failed.assign(batch.size(), e.what());
+    failed.assign(batch.size(), std::string("projection not listed in scan.json: ") + e.what());
+  } catch (...) {
+    failed.assign(batch.size(), "projection not listed in scan.json");
   }
   for (size_t k = 0; k < batch.size(); ++k) {
     batch[k]->error = failed[k];
@@ -206,9 +218,7 @@ SinkResult ScanStoreSink::on_frame(const ConnectionInfo&, const protocol::FrameM
   std::lock_guard<std::mutex> lock(mutex_);
   if (!store_) return SinkResult::refused("a frame arrived before the scan header");
   try {
-    const int type = frame.dtype == protocol::PixelType::uint16 ? CV_16U : CV_32F;
-    cv::Mat pixels(static_cast<int>(frame.rows), static_cast<int>(frame.cols), type);
-    std::memcpy(pixels.data, frame.pixels.data(), frame.pixels.size());
+    const cv::Mat pixels = copy_pixels(frame);
     using Stored = storage::ScanStore::Stored;
     StoredFrame stored;
     stored.index = frame.index;
@@ -237,7 +247,8 @@ SinkResult ScanStoreSink::on_frame(const ConnectionInfo&, const protocol::FrameM
 
 SinkResult ScanStoreSink::on_end_of_scan(const ConnectionInfo&, const protocol::EndOfScanMessage& end) {
   {
-    // Frames of other connections still being stored count too.
+    // Frames of other connections still being stored count too (the
+    // network thread waits here until the writers are idle).
     std::unique_lock<std::mutex> jobs(jobs_mutex_);
     idle_cv_.wait(jobs, [&] { return unfinished_ == 0; });
   }

@@ -81,6 +81,7 @@ class ScanStoreSink final : public acquisition::tcp::MessageSink {
   };
   void open_store(const std::string& header_json);
   static Projection copy_projection(const acquisition::protocol::FrameMessage& frame);
+  static cv::Mat copy_pixels(const acquisition::protocol::FrameMessage& frame);
   // Stores one projection; any thread. Waits while another thread writes
   // the same index.
   acquisition::tcp::SinkResult store_projection(const Projection& projection);

@@ -414,10 +414,10 @@ void parse_data(const json& root, ScanHeader& header) {
     }
     for (size_t k = 0; k < indices->size(); ++k) {
       const json& v = (*indices)[k];
-      if (!v.is_number_integer() || v.get<int64_t>() < 0 ||
+      if (!v.is_number_integer() || v.get<int64_t>() < 0 || v.get<int64_t>() > 999999 ||
           (k > 0 && v.get<int64_t>() <= header.projection_indices.back())) {
         throw ScanError(index_path("data.projection_indices", k) + " is " + show(v) +
-                        ", not an integer >= 0 above the one before" + hint);
+                        ", not an integer in [0, 999999] above the one before" + hint);
       }
       header.projection_indices.push_back(v.get<int64_t>());
     }

@@ -382,10 +382,10 @@ std::vector<std::string> ScanStore::finish_projections(const std::vector<Pending
   try {
     write_scan_json();
   } catch (...) {
-    for (const auto& p : batch) {
-      projections_.erase(p.index);
-      abandon_projection(p);
-    }
+    // Not acknowledged. The pending files stay: scan.json may list them
+    // after all (its folder sync failed after the rename), and resume()
+    // moves a listed one in and drops an unlisted one.
+    for (const auto& p : batch) projections_.erase(p.index);
     throw;
   }
   std::vector<std::string> failed(batch.size());

@@ -28,9 +28,9 @@
 // that already holds a recording resumes it. Not thread-safe: one writer,
 // except that the pending files of several projections may be written at
 // once (begin_projection / write_pending / finish_projection; the ingest
-// stage does, pipeline/store_sink.h). Listing and moving stays one
-// projection at a time, so at most one listed frame is still pending after
-// a crash.
+// stage does, pipeline/store_sink.h), then listed and moved in batches;
+// scan.json's data.projection_indices tells a restart which listed frames
+// are still pending.
 // Tests: tests/storage/test_scan_store.cpp.
 #pragma once
 
@@ -84,8 +84,9 @@ class ScanStore {
   static void write_pending(const PendingProjection& projection, const cv::Mat& pixels);
   void finish_projection(const PendingProjection& projection);
   // finish_projection for several at once: one scan.json write and one
-  // folder sync for the batch (the writers' group commit). Throws ScanError
-  // when the listing fails (none listed, their pending files removed); else
+  // folder sync for the batch (the writers' group commit). Throws when the
+  // listing fails (none to be acknowledged; the pending files stay for
+  // resume() to sort out, and a resend rewrites them); else
   // per projection an empty string or why its move failed (listed but still
   // pending, not to be acknowledged: a resend finishes the move).
   std::vector<std::string> finish_projections(const std::vector<PendingProjection>& batch);

@@ -112,7 +112,7 @@ class TcpServer::Impl {
 
   std::mutex frames_mutex_;
   std::condition_variable frames_cv_;
-  size_t frames_in_flight_ = 0;
+  size_t frames_in_sink_ = 0;
 
   struct Counters {
     std::atomic<uint64_t> accepted{0}, open{0}, stored{0}, refused{0},
@@ -300,8 +300,6 @@ class Connection : public std::enable_shared_from_this<Connection> {
   // another thread comes back through the network thread (frame_stored).
   // False once the connection is failing.
   bool store_frame(const protocol::FrameMessage& frame) {
-    if (!server_.frame_started()) return false;  // stopping: not stored, not acknowledged
-    ++frames_in_flight_;
     TcpServer::Impl* server = &server_;
     const protocol::AckMessage ack = protocol::ack_for(frame);
     std::string what = log_->should_log(spdlog::level::debug) ? describe(protocol::Message(frame))
@@ -309,27 +307,42 @@ class Connection : public std::enable_shared_from_this<Connection> {
                                                                     std::to_string(ack.index);
     auto at_once = std::make_shared<std::optional<SinkResult>>();
     auto called = std::make_shared<std::atomic<bool>>(false);
-    auto done = [self = shared_from_this(), server, ack, what, at_once, called](SinkResult result) mutable {
+    auto in_call = std::make_shared<std::atomic<bool>>(true);
+    auto self = shared_from_this();
+    auto done = [self, server, ack, what, at_once, called, in_call](SinkResult result) mutable {
       if (called->exchange(true)) return;  // once (or after the sink threw)
-      if (std::this_thread::get_id() == server->thread_.get_id()) {
+      if (*in_call && std::this_thread::get_id() == server->thread_.get_id()) {
         *at_once = std::move(result);  // within on_frame_async, on the network thread
       } else {
-        asio::post(server->io_, [self, ack, what = std::move(what), result = std::move(result)] {
+        // The handler holds the connection; this callable keeps nothing of
+        // the server's once frame_finished() lets stop() go on.
+        asio::post(server->io_, [self = std::move(self), ack, what = std::move(what), result = std::move(result)] {
           self->frame_stored(result, ack, what);
         });
       }
       server->frame_finished();
     };
+    self.reset();
+    if (!server_.frame_started()) return false;  // stopping: not stored, not acknowledged
+    ++frames_in_flight_;
     try {
       server_.sink_.on_frame_async(info_, frame, std::move(done));
-    } catch (const std::exception& e) {
+    } catch (...) {
       // Breaks the sink contract; answered as a refusal unless done came.
-      log_->error("sink failed on {} from connection {}: {}", what, info_.id, e.what());
+      std::string why = "unknown error";
+      try {
+        throw;
+      } catch (const std::exception& e) {
+        why = e.what();
+      } catch (...) {
+      }
+      log_->error("sink failed on {} from connection {}: {}", what, info_.id, why);
       if (!called->exchange(true)) {
         server_.frame_finished();
-        *at_once = SinkResult::refused(what + " could not be stored: " + e.what());
+        *at_once = SinkResult::refused(what + " could not be stored: " + why);
       }
     }
+    *in_call = false;
     if (!at_once->has_value()) return true;
     --frames_in_flight_;
     return acknowledge(**at_once, ack, what);
@@ -605,13 +618,13 @@ void TcpServer::Impl::remove(const std::shared_ptr<Connection>& connection,
 bool TcpServer::Impl::frame_started() {
   std::lock_guard<std::mutex> lock(frames_mutex_);
   if (stopping_) return false;
-  ++frames_in_flight_;
+  ++frames_in_sink_;
   return true;
 }
 
 void TcpServer::Impl::frame_finished() {
   std::lock_guard<std::mutex> lock(frames_mutex_);
-  --frames_in_flight_;
+  --frames_in_sink_;
   frames_cv_.notify_all();
 }
 
@@ -630,7 +643,7 @@ void TcpServer::Impl::stop() {
       // completions post to io_, which still runs).
       std::unique_lock<std::mutex> lock(frames_mutex_);
       stopping_ = true;
-      frames_cv_.wait(lock, [this] { return frames_in_flight_ == 0; });
+      frames_cv_.wait(lock, [this] { return frames_in_sink_ == 0; });
     }
     asio::post(io_, [this] { close_all("server stopping"); });
     thread_.join();

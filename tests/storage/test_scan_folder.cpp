@@ -234,7 +234,7 @@ TEST(ParseScanHeader, ProjectionIndicesOnePerProjectionIncreasing) {
   EXPECT_EQ(h.projection_indices, (std::vector<int64_t>{0, 2, 7, 9}));
   EXPECT_EQ(to_json(h)["data"]["projection_indices"], json({0, 2, 7, 9}));
   EXPECT_FALSE(to_json(parse_scan_header(base_2d()))["data"].contains("projection_indices"));
-  for (const json& bad : {json({0, 2, 7}), json({0, 2, 2, 9}), json({0, -1, 7, 9}), json({0, 1.5, 7, 9}),
+  for (const json& bad : {json({0, 2, 7}), json({0, 2, 2, 9}), json({0, -1, 7, 9}), json({0, 1.5, 7, 9}), json({0, 1, 2, 1000000}),
                           json("0,1,2,3")}) {
     j["data"]["projection_indices"] = bad;
     try {
