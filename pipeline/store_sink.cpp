@@ -166,15 +166,15 @@ SinkResult ScanStoreSink::store_projection(const Projection& projection) {
     } writing_done{*this, lock, projection.index};
     lock.unlock();
     storage::ScanStore::write_pending(*pending, projection.pixels);  // the slow part, in parallel
-    auto listing = std::make_shared<Listing>();
-    listing->projection = *pending;
+    Listing listing;
+    listing.projection = *pending;
     {
       std::lock_guard<std::mutex> queued(listing_mutex_);
-      to_list_.push_back(listing);
+      to_list_.push_back(&listing);
     }
     lock.lock();
-    if (!listing->done) list_written(lock);
-    if (!listing->error.empty()) return SinkResult::refused(listing->error);
+    if (!listing.done) list_written(lock);
+    if (!listing.error.empty()) return SinkResult::refused(listing.error);
     StoredFrame stored;
     stored.kind = StoredKind::projection;
     stored.index = projection.index;
@@ -191,7 +191,7 @@ SinkResult ScanStoreSink::store_projection(const Projection& projection) {
 }
 
 void ScanStoreSink::list_written(std::unique_lock<std::mutex>&) {
-  std::vector<std::shared_ptr<Listing>> batch;
+  std::vector<Listing*> batch;
   {
     std::lock_guard<std::mutex> queued(listing_mutex_);
     batch.swap(to_list_);
@@ -224,19 +224,9 @@ SinkResult ScanStoreSink::on_frame(const ConnectionInfo&, const protocol::FrameM
     stored.index = frame.index;
     stored.pixels = pixels;
     stored.received = received;
-    Stored what = Stored::duplicate;
-    switch (frame.kind) {
-      case protocol::FrameKind::dark:
-        stored.kind = StoredKind::dark;
-        what = store_->store_dark(frame.index, pixels);
-        break;
-      case protocol::FrameKind::flat:
-        stored.kind = StoredKind::flat;
-        what = store_->store_flat(frame.index, pixels);
-        break;
-      case protocol::FrameKind::projection:
-        break;  // store_projection
-    }
+    const bool dark = frame.kind == protocol::FrameKind::dark;
+    stored.kind = dark ? StoredKind::dark : StoredKind::flat;
+    const Stored what = dark ? store_->store_dark(frame.index, pixels) : store_->store_flat(frame.index, pixels);
     stored.stored = Clock::now();
     if (listener_ && what == Stored::added) listener_->on_stored(std::move(stored));
     return SinkResult::stored();

@@ -104,7 +104,8 @@ class ScanStoreSink final : public acquisition::tcp::MessageSink {
     std::string error;   // why it was not stored
   };
   std::mutex listing_mutex_;
-  std::vector<std::shared_ptr<Listing>> to_list_;  // listing_mutex_
+  // Each writer's own entry, on its stack: it waits (on mutex_) until done.
+  std::vector<Listing*> to_list_;  // listing_mutex_
   void list_written(std::unique_lock<std::mutex>& lock);
 
   std::mutex jobs_mutex_;

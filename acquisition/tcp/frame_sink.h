@@ -93,18 +93,13 @@ class MessageSink {
                               const protocol::FrameMessage& frame) = 0;
   // Stores `frame` now or later: `done` is called exactly once, with what
   // on_frame would have returned, from any thread (the server posts it back
-  // to its network thread). Must not throw. `frame` is valid during the call
-  // only: copy what is kept.
+  // to its network thread). A throw before `done` is answered as a refusal
+  // (like a throw from on_frame); `done` must then not be called. `frame` is
+  // valid during the call only: copy what is kept.
   using Completion = std::function<void(SinkResult)>;
   virtual void on_frame_async(const ConnectionInfo& from, const protocol::FrameMessage& frame,
                               Completion done) {
-    SinkResult result = SinkResult::refused({});
-    try {
-      result = on_frame(from, frame);
-    } catch (const std::exception& e) {
-      result = SinkResult::refused(std::string("the frame could not be stored: ") + e.what());
-    }
-    done(std::move(result));
+    done(on_frame(from, frame));
   }
   virtual SinkResult on_end_of_scan(const ConnectionInfo& from,
                                     const protocol::EndOfScanMessage& end) = 0;

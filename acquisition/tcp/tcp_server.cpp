@@ -328,7 +328,7 @@ class Connection : public std::enable_shared_from_this<Connection> {
     try {
       server_.sink_.on_frame_async(info_, frame, std::move(done));
     } catch (...) {
-      // Breaks the sink contract; answered as a refusal unless done came.
+      // Answered as a refusal (unless done came after all).
       std::string why = "unknown error";
       try {
         throw;
