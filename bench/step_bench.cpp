@@ -11,6 +11,7 @@
 #include <ATen/Parallel.h>
 #include <benchmark/benchmark.h>
 
+#include "recon/projector/matrix_rows.h"
 #include "recon/projector/projector.h"
 #include "recon/projector/view_rows_projector.h"
 #include "recon/solvers/categorical_solver.h"
@@ -166,7 +167,26 @@ void BM_MatrixBuild2d(benchmark::State& state) {
   for (auto _ : state) benchmark::DoNotOptimize(make_scene(false, ProjectorKind::matrix));
 }
 
+// One view's matrix rows as the live pipeline traces them for a binned
+// detector (dxct_ingest_bench --pipeline: 1024^2 frames of 0.2 mm pixels
+// binned 8 x 8, each binned pixel 4 x 4 sub-rays, 64^3 voxels of 1 mm).
+void BM_ViewRowsSubrays3d(benchmark::State& state) {
+  CircularGeometry c;
+  c.type = GeometryType::cone3d;
+  c.cols = c.rows = 128;
+  c.spacing_u_mm = c.spacing_v_mm = 1.6;
+  c.source_origin_mm = 500;
+  c.origin_detector_mm = 300;
+  c.angles_rad = {0.3};
+  ProjectionGeometry g = expand(c);
+  g.subrays = 4;
+  VolumeGeometry v;
+  v.nz = v.ny = v.nx = 64;
+  for (auto _ : state) benchmark::DoNotOptimize(trace_matrix_rows(g, v));
+}
+
 BENCHMARK(BM_MatrixBuild2d)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_ViewRowsSubrays3d)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_SirtStep2d)->Unit(benchmark::kMillisecond)->MinTime(2.0);
 BENCHMARK(BM_CategoricalStep2d)->Unit(benchmark::kMillisecond)->MinTime(2.0);
 BENCHMARK(BM_CategoricalUpdate2d)->Unit(benchmark::kMillisecond)->MinTime(2.0);

@@ -9,14 +9,16 @@ function(dxct_add_test name)
   cmake_parse_arguments(ARG "" "SERIAL" "SOURCES;LIBS" ${ARGN})
   add_executable(${name} ${ARG_SOURCES})
   target_link_libraries(${name} PRIVATE ${ARG_LIBS} GTest::gtest_main)
-  set(environment ENVIRONMENT "DXCT_SOURCE_DIR=${PROJECT_SOURCE_DIR}")
+  # A hung test fails after 5 minutes instead of holding CI to its limit
+  # (the slowest test takes about 40 s on 2 cores).
+  set(properties ENVIRONMENT "DXCT_SOURCE_DIR=${PROJECT_SOURCE_DIR}" TIMEOUT 300)
   if(ARG_SERIAL)
     gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 TEST_FILTER "${ARG_SERIAL}"
-      PROPERTIES ${environment} RUN_SERIAL TRUE)
+      PROPERTIES ${properties} RUN_SERIAL TRUE)
     gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 TEST_FILTER "-${ARG_SERIAL}"
-      PROPERTIES ${environment})
+      PROPERTIES ${properties})
   else()
-    gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES ${environment})
+    gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES ${properties})
   endif()
 endfunction()
 

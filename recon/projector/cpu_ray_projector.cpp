@@ -70,7 +70,7 @@ at::Tensor CpuRayProjector::back_impl(const at::Tensor& y) const {
 
   tbb::enumerable_thread_specific<std::vector<double>> buffers(
       [n] { return std::vector<double>(static_cast<size_t>(n), 0.0); });
-  tbb::enumerable_thread_specific<std::vector<std::pair<int64_t, double>>> rows_of_pixel;
+  tbb::enumerable_thread_specific<PixelRow> rows_of_pixel;
   arena.execute([&] {
     tbb::parallel_for(
         tbb::blocked_range<int64_t>(0, rays, kRayGrain),
@@ -82,9 +82,8 @@ at::Tensor CpuRayProjector::back_impl(const at::Tensor& y) const {
             if (w == 0.0) continue;
             const int64_t p = r / per_proj, rc = r % per_proj;
             if (merge) {
-              trace_pixel_row(grid_, projections_[p], parallel_, rc / g.cols, rc % g.cols, g.rows, g.cols, su, sv,
-                              pixel_row);
-              for (const auto& [i, len] : pixel_row) acc[i] += w * len * len;
+              pixel_row.trace(grid_, projections_[p], parallel_, rc / g.cols, rc % g.cols, g.rows, g.cols, su, sv);
+              for (const auto& [i, len] : pixel_row.entries()) acc[i] += w * len * len;
               continue;
             }
             kernel::trace_pixel(grid_, projections_[p], parallel_, rc / g.cols, rc % g.cols, g.rows, g.cols, su,

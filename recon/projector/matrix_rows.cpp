@@ -41,17 +41,17 @@ MatrixRows trace_matrix_rows(const ProjectionGeometry& geometry, const VolumeGeo
   const int64_t rows = geometry.rows, cols = geometry.cols;
   const int su = subrays_u(geometry), sv = subrays_v(geometry);
   // Ray r's row: its pixel's sub-rays merged per voxel (pixel_row.h).
-  tbb::enumerable_thread_specific<std::vector<std::pair<int64_t, double>>> buffers;
-  auto row_of = [&](int64_t r) -> const std::vector<std::pair<int64_t, double>>& {
+  tbb::enumerable_thread_specific<PixelRow> buffers;
+  auto row_of = [&](int64_t r) -> const std::vector<PixelRow::Entry>& {
     const int64_t p = r / per_proj, rc = r % per_proj;
-    auto& row = buffers.local();
-    trace_pixel_row(grid, projections[p], parallel, rc / cols, rc % cols, rows, cols, su, sv, row);
-    return row;
+    PixelRow& row = buffers.local();
+    row.trace(grid, projections[p], parallel, rc / cols, rc % cols, rows, cols, su, sv);
+    return row.entries();
   };
 
   MatrixRows m;
   m.start.assign(static_cast<size_t>(rays) + 1, 0);
-  const auto fill = [&m](int64_t r, const std::vector<std::pair<int64_t, double>>& row) {
+  const auto fill = [&m](int64_t r, const std::vector<PixelRow::Entry>& row) {
     int64_t k = m.start[r];
     for (const auto& [i, len] : row) {
       m.columns[k] = static_cast<int32_t>(i);
@@ -64,7 +64,7 @@ MatrixRows trace_matrix_rows(const ProjectionGeometry& geometry, const VolumeGeo
   // rows for a moment); a one-ray pixel just counts its visits, and traces
   // again in pass 2.
   const bool keep = su * sv > 1;
-  std::vector<std::vector<std::pair<int64_t, double>>> kept(keep ? static_cast<size_t>(rays) : 0);
+  std::vector<std::vector<PixelRow::Entry>> kept(keep ? static_cast<size_t>(rays) : 0);
   tbb::parallel_for(tbb::blocked_range<int64_t>(0, rays, kRayGrain), [&](const tbb::blocked_range<int64_t>& range) {
     for (int64_t r = range.begin(); r != range.end(); ++r) {
       if (keep) {

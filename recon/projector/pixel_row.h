@@ -4,6 +4,13 @@
 // once, with the mean of the sub-rays' lengths. The squared-length back
 // projection (A o A)^T w needs the merged row (the square of a sum is not the
 // sum of the squares); the matrix rows store it. CPU only.
+//
+// The visits are summed per voxel in a small open-addressing table as they
+// come (in sub-ray order, so the sums are the same on every run), and only
+// the distinct voxels are sorted: 4 x 4 sub-rays through 64^3 voxels visit
+// each voxel of the pixel's strip about 8 times, and sorting every visit
+// took most of a live view's preparation (BM_ViewRowsSubrays3d,
+// bench/step_bench.cpp).
 #pragma once
 
 #include <algorithm>
@@ -20,26 +27,76 @@ namespace dxct::recon {
 inline int subrays_u(const ProjectionGeometry& g) { return g.subrays; }
 inline int subrays_v(const ProjectionGeometry& g) { return is_2d(g.type) ? 1 : g.subrays; }
 
-// Fills `row` with (voxel, length), each voxel once: sorted by voxel, or in
-// order along the ray when the pixel is one ray.
-// `row` is the caller's buffer (cleared first), reused across pixels.
-inline void trace_pixel_row(const kernel::GridDesc& grid, const kernel::ProjectionDesc& projection,
-                            bool parallel, int64_t r, int64_t c, int64_t rows, int64_t cols, int su, int sv,
-                            std::vector<std::pair<int64_t, double>>& row) {
-  row.clear();
-  kernel::trace_pixel(grid, projection, parallel, r, c, rows, cols, su, sv,
-                      [&](int64_t i, double len) { row.emplace_back(i, len); });
-  if (su * sv == 1) return;  // one ray visits each voxel once
-  std::sort(row.begin(), row.end(), [](const auto& x, const auto& y) { return x.first < y.first; });
-  size_t out = 0;
-  for (size_t k = 0; k < row.size(); ++k) {
-    if (out > 0 && row[out - 1].first == row[k].first) {
-      row[out - 1].second += row[k].second;
-    } else {
-      row[out++] = row[k];
+// A reusable buffer (one per thread) that traces one pixel's row at a time.
+class PixelRow {
+ public:
+  using Entry = std::pair<int64_t, double>;  // (voxel, length in mm)
+
+  // Traces pixel (r, c) as su x sv sub-rays; entries() then holds each voxel
+  // once, sorted by voxel, or in order along the ray when the pixel is one
+  // ray.
+  void trace(const kernel::GridDesc& grid, const kernel::ProjectionDesc& projection, bool parallel, int64_t r,
+             int64_t c, int64_t rows, int64_t cols, int su, int sv) {
+    clear();
+    if (su * sv == 1) {  // one ray visits each voxel once
+      kernel::trace_pixel(grid, projection, parallel, r, c, rows, cols, 1, 1,
+                          [&](int64_t i, double len) { entries_.emplace_back(i, len); });
+      return;
+    }
+    if (table_.empty()) table_.assign(kInitialSlots, 0);
+    kernel::trace_pixel(grid, projection, parallel, r, c, rows, cols, su, sv,
+                        [&](int64_t i, double len) { add(i, len); });
+    std::sort(entries_.begin(), entries_.end(), [](const Entry& x, const Entry& y) { return x.first < y.first; });
+  }
+
+  const std::vector<Entry>& entries() const { return entries_; }
+
+ private:
+  static constexpr size_t kInitialSlots = 1024;  // a power of two
+
+  size_t home(int64_t voxel) const {
+    // Fibonacci hashing: the high bits of the product, table_.size() a power of two.
+    const uint64_t h = static_cast<uint64_t>(voxel) * 0x9E3779B97F4A7C15ull;
+    return static_cast<size_t>(h >> 32) & (table_.size() - 1);
+  }
+
+  void add(int64_t voxel, double len) {
+    size_t s = home(voxel);
+    for (; table_[s] != 0; s = (s + 1) & (table_.size() - 1)) {
+      Entry& e = entries_[table_[s] - 1];
+      if (e.first == voxel) {
+        e.second += len;
+        return;
+      }
+    }
+    entries_.emplace_back(voxel, len);
+    table_[s] = static_cast<uint32_t>(entries_.size());
+    slots_.push_back(s);
+    if (2 * entries_.size() > table_.size()) grow();
+  }
+
+  // Twice the slots, every entry placed again (at most half full).
+  void grow() {
+    table_.assign(2 * table_.size(), 0);
+    slots_.clear();
+    for (size_t k = 0; k < entries_.size(); ++k) {
+      size_t s = home(entries_[k].first);
+      while (table_[s] != 0) s = (s + 1) & (table_.size() - 1);
+      table_[s] = static_cast<uint32_t>(k + 1);
+      slots_.push_back(s);
     }
   }
-  row.resize(out);
-}
+
+  // Empties the slots the last pixel used, not the whole table.
+  void clear() {
+    for (size_t s : slots_) table_[s] = 0;
+    slots_.clear();
+    entries_.clear();
+  }
+
+  std::vector<Entry> entries_;
+  std::vector<uint32_t> table_;  // entry position + 1; 0: empty
+  std::vector<size_t> slots_;    // the slots in use
+};
 
 }  // namespace dxct::recon

@@ -1,6 +1,8 @@
 // Projector tests: analytic chord lengths, naive per-voxel reference, exact
 // adjoint pair, squared-length back projection, misses and grazing rays.
+#include <algorithm>
 #include <cmath>
+#include <map>
 #include <random>
 
 #include <ATen/ATen.h>
@@ -9,6 +11,7 @@
 #include "recon/projector/cpu_matrix_projector.h"
 #include "recon/projector/cpu_ray_projector.h"
 #include "recon/projector/kernel_geometry.h"
+#include "recon/projector/pixel_row.h"
 #include "recon/projector/view_rows_projector.h"
 #include "recon/projector/projector.h"
 
@@ -266,6 +269,48 @@ TEST(Projector, SubRaysOfAPixelAreTheMeanOfAFinerDetector) {
     const int64_t sv = is_2d(fine.type) ? 1 : kS;
     averaged = averaged.reshape({fine.projection_count(), c.geometry.rows, sv, c.geometry.cols, kS}).mean({2, 4});
     EXPECT_LT((coarse.reshape({-1}) - averaged.reshape({-1})).abs().max().item<double>(), 1e-9) << c.name;
+  }
+}
+
+// PixelRow merges the sub-rays' visits in a table that grows as a pixel
+// covers more voxels: each voxel once, sorted, with the sum of its visits'
+// lengths, and nothing left over from the pixel traced before.
+TEST(PixelRow, MergesTheVisitsOfManySubRaysPerVoxel) {
+  VolumeGeometry vol;
+  vol.nz = 8;
+  vol.ny = vol.nx = 160;
+  CircularGeometry wide;  // pixels 40 voxels wide: ~5000 voxels per pixel
+  wide.type = GeometryType::cone3d;
+  wide.cols = 3;
+  wide.rows = 2;
+  wide.spacing_u_mm = 40;
+  wide.spacing_v_mm = 3;
+  wide.source_origin_mm = 400;
+  wide.origin_detector_mm = 100;
+  wide.angles_rad = {0.4};
+  const ProjectionGeometry g = expand(wide);
+  const kernel::GridDesc grid = grid_desc(vol);
+  const auto views = projection_descs(g);
+  PixelRow row;
+  for (const int s : {kMaxSubrays, 4, 1}) {
+    for (int64_t c = 0; c < g.cols; ++c) {
+      std::map<int64_t, double> expected;
+      kernel::trace_pixel(grid, views[0], false, 1, c, g.rows, g.cols, s, s,
+                          [&](int64_t i, double len) { expected[i] += len; });
+      row.trace(grid, views[0], false, 1, c, g.rows, g.cols, s, s);
+      std::vector<PixelRow::Entry> got = row.entries();
+      ASSERT_EQ(got.size(), expected.size()) << s << " sub-rays, column " << c;
+      const auto by_voxel = [](const auto& x, const auto& y) { return x.first < y.first; };
+      if (s > 1) EXPECT_TRUE(std::is_sorted(got.begin(), got.end(), by_voxel));
+      std::sort(got.begin(), got.end(), by_voxel);  // one ray: in order along it
+      auto it = expected.begin();
+      for (const auto& [voxel, len] : got) {
+        EXPECT_EQ(voxel, it->first);
+        EXPECT_NEAR(len, it->second, 1e-12 * it->second);
+        ++it;
+      }
+      if (s == kMaxSubrays) EXPECT_GT(row.entries().size(), 2000u);  // the table grew twice
+    }
   }
 }
 
