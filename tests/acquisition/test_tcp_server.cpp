@@ -419,6 +419,14 @@ TEST(TcpServer, FramesStoredOnOtherThreadsAreAcknowledgedInAnyOrderAndEndWaitsFo
   TcpServerOptions options = test_options();
   options.max_frames_in_flight = 3;
   TcpServer server(sink, options);
+  // A failed assertion leaves frames waiting, and stop() waits for them:
+  // complete them before the server goes, so the test fails instead of hanging.
+  struct CompleteLeftOver {
+    DeferringSink& sink;
+    ~CompleteLeftOver() {
+      while (sink.waiting() > 0) sink.complete_newest();
+    }
+  } left_over{sink};
   server.start();
   LoopbackClient client(server.port());
   const std::vector<Message> scan = small_scan(6);  // header, 2 darks, 2 flats, 6 projections, end
