@@ -4,14 +4,18 @@ target_link_libraries(dxct_simulation PUBLIC dxct_geometry)
 target_include_directories(dxct_simulation PUBLIC ${PROJECT_SOURCE_DIR})
 
 # Wire protocol codec for live scans (docs/protocol.md): messages, encoder
-# and incremental decoder; no networking. CRC-32 from zlib (~5 GB/s, where
-# Boost.CRC's table loop gives ~0.3 GB/s, too close to the 200 MB/s ingest
-# target).
-find_package(ZLIB REQUIRED)
+# and incremental decoder; no networking. CRC-32 from Intel's ISA-L
+# (crc32_gzip_refl, the same CRC as zlib's; it picks its carry-less multiply
+# kernels at run time). The sender and the server each check every byte: on
+# loopback zlib's CRC took 11% of dxct_ingest_bench's CPU (perf), and ISA-L
+# took 0.5 s of user time off its 200 frames (README, "Live pipeline").
+# Boost.CRC's byte-table loop is slower than either.
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(ISAL REQUIRED IMPORTED_TARGET libisal)
 add_library(dxct_protocol protocol/protocol_error.cpp protocol/wire.cpp
   protocol/messages.cpp protocol/decoder.cpp)
 target_include_directories(dxct_protocol PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(dxct_protocol PRIVATE ZLIB::ZLIB
+target_link_libraries(dxct_protocol PRIVATE PkgConfig::ISAL
   nlohmann_json::nlohmann_json)
 
 # TCP transport of the live pipeline (docs/protocol.md): the server that

@@ -1,6 +1,6 @@
 #include "acquisition/protocol/wire.h"
 
-#include <zlib.h>
+#include <isa-l/crc.h>
 
 #include <cmath>
 #include <limits>
@@ -22,9 +22,8 @@ size_t geometry_bytes(GeometryKind kind) {
 }
 
 uint32_t crc32(const uint8_t* data, size_t n) {
-  uLong crc = ::crc32_z(0L, Z_NULL, 0);
-  if (n > 0) crc = ::crc32_z(crc, data, n);
-  return static_cast<uint32_t>(crc);
+  // ISA-L takes a 64-bit length; zero bytes give 0, as zlib's crc32 does.
+  return n == 0 ? 0u : ::crc32_gzip_refl(0, data, static_cast<uint64_t>(n));
 }
 
 Header read_header(const uint8_t* bytes) {
