@@ -102,6 +102,9 @@ ScanStore::ScanStore(fs::path folder, const std::string& header_json)
     }
     circular_.source_origin_mm = gj.value("source_origin_mm", 0.0);
     circular_.origin_detector_mm = gj.value("origin_detector_mm", 0.0);
+    json geometry = gj;
+    geometry.erase("angles_rad");
+    circular_geometry_ = geometry.dump();
   }
 
   header_text_ = h.dump(2) + "\n";
@@ -154,13 +157,18 @@ void ScanStore::resume() {
   const fs::path scan_json = folder_ / "scan.json";
   std::vector<recon::ProjectionVector> vectors;
   std::vector<int64_t> listed;  // data.projection_indices
+  std::vector<double> angles;   // geometry.angles_rad, when recorded by angle
   if (fs::exists(scan_json)) {
     std::ifstream in(scan_json);
     std::stringstream text;
     text << in.rdbuf();
-    const ScanHeader recorded = parse_scan_header(parse_json(text.str(), scan_json.string()));
+    const json recorded_json = parse_json(text.str(), scan_json.string());
+    const ScanHeader recorded = parse_scan_header(recorded_json);
     vectors = recorded.geometry.vectors;
     listed = recorded.projection_indices;
+    if (has_circular_ && recorded_json["geometry"].contains("angles_rad")) {
+      angles = recorded_json["geometry"]["angles_rad"].get<std::vector<double>>();
+    }
   }
   std::vector<int64_t> indices;
   for (const auto& entry : fs::directory_iterator(folder_ / "projections")) {
@@ -184,6 +192,7 @@ void ScanStore::resume() {
         pending.erase(in_flight);
       }
       projections_[index] = vectors[k];
+      if (k < angles.size()) angles_[index] = angles[k];
     }
     for (const auto& [index, file] : pending) fs::remove(file);
     for (const int64_t index : indices) {
@@ -294,11 +303,20 @@ void ScanStore::write_scan_json() {
   // Also before dark and flat frames exist (the folder is then not yet a
   // readable scan): scan.json is where the projections' geometry is kept.
   if (projections_.empty()) return;
+  // Every projection by its angle: the header's circular geometry and
+  // angles_rad (expanded on reading exactly as view_at did). Otherwise one
+  // vector per projection.
+  const bool by_angle = has_circular_ && angles_.size() == projections_.size();
   ScanHeader h = header_;
   h.geometry.vectors.clear();
   h.projection_indices.clear();
+  json angles = json::array();
   for (const auto& [index, vector] : projections_) {
-    h.geometry.vectors.push_back(vector);
+    if (by_angle) {
+      angles.push_back(angles_.at(index));
+    } else {
+      h.geometry.vectors.push_back(vector);
+    }
     h.projection_indices.push_back(index);
   }
   h.projections = "projections";
@@ -306,7 +324,12 @@ void ScanStore::write_scan_json() {
     h.flat = "flat.tif";
     h.dark = "dark.tif";
   }
-  write_text_atomic(folder_ / "scan.json", to_json(h).dump(2) + "\n");
+  json scan = to_json(h);
+  if (by_angle) {
+    scan["geometry"] = json::parse(circular_geometry_);
+    scan["geometry"]["angles_rad"] = std::move(angles);
+  }
+  write_text_atomic(folder_ / "scan.json", scan.dump(2) + "\n");
 }
 
 ScanStore::Stored ScanStore::store_projection(int64_t index, std::optional<double> angle_rad,
@@ -351,7 +374,7 @@ std::optional<ScanStore::PendingProjection> ScanStore::begin_projection(
     throw ScanError("projection " + std::to_string(index) +
                     " was already stored with different data or geometry");
   }
-  return PendingProjection{index, v, pending};
+  return PendingProjection{index, v, angle_rad, pending};
 }
 
 void ScanStore::write_pending(const PendingProjection& projection, const cv::Mat& pixels) {
@@ -378,14 +401,20 @@ void ScanStore::finish_projection(const PendingProjection& projection) {
 }
 
 std::vector<std::string> ScanStore::finish_projections(const std::vector<PendingProjection>& batch) {
-  for (const auto& p : batch) projections_[p.index] = p.vector;
+  for (const auto& p : batch) {
+    projections_[p.index] = p.vector;
+    if (p.angle_rad) angles_[p.index] = *p.angle_rad;
+  }
   try {
     write_scan_json();
   } catch (...) {
     // Not acknowledged. The pending files stay: scan.json may list them
     // after all (its folder sync failed after the rename), and resume()
     // moves a listed one in and drops an unlisted one.
-    for (const auto& p : batch) projections_.erase(p.index);
+    for (const auto& p : batch) {
+      projections_.erase(p.index);
+      angles_.erase(p.index);
+    }
     throw;
   }
   std::vector<std::string> failed(batch.size());

@@ -76,7 +76,8 @@ class ScanStore {
   struct PendingProjection {
     int64_t index = 0;
     recon::ProjectionVector vector{};
-    std::filesystem::path pending;  // pending/NNNNNN.tif
+    std::optional<double> angle_rad;  // when the frame gave an angle
+    std::filesystem::path pending;    // pending/NNNNNN.tif
   };
   std::optional<PendingProjection> begin_projection(int64_t index, std::optional<double> angle_rad,
                                                     std::optional<recon::ProjectionVector> vector,
@@ -140,8 +141,16 @@ class ScanStore {
   ScanHeader header_;              // geometry.vectors = stored projections
   recon::CircularGeometry circular_;  // to expand angles
   bool has_circular_ = false;
+  // The header's geometry object as JSON text (has_circular_ only):
+  // scan.json's geometry, with the projections' angles_rad added, while
+  // every stored projection came with an angle. Each batch of frames
+  // rewrites scan.json, so its size grows with the scan: listing one more
+  // frame of 3600 takes 9.1 ms by angle (136 KB), 19.6 ms by vector (1.0 MB;
+  // build/bench/dxct_storage_bench).
+  std::string circular_geometry_;
   bool ended_ = false;
   std::map<int64_t, recon::ProjectionVector> projections_;
+  std::map<int64_t, double> angles_;  // of the projections that came with one
   std::map<int64_t, cv::Mat> darks_, flats_;
 };
 

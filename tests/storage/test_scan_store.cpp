@@ -94,6 +94,48 @@ TEST_F(ScanStoreTest, ResumesAfterARestartAndRefusesAnotherScan) {
   EXPECT_THROW(ScanStore(dir_ / "scan", header("log")), ScanError);
 }
 
+// A circular scan's frames come with angles: scan.json then lists angles_rad
+// (one number per projection, not a 6- or 12-number vector; each batch of
+// frames rewrites it), which read back as exactly the vectors the store
+// compared resends with. One frame with its own vector turns the listing
+// into vectors, the same ones.
+TEST_F(ScanStoreTest, ScanJsonListsAnglesWhileEveryFrameCameWithOne) {
+  const auto scan_json = [&] {
+    std::ifstream in(dir_ / "scan" / "scan.json");
+    return nlohmann::json::parse(in);
+  };
+  const std::vector<double> angles{2.0943951023931957, 0.1, 1.0e-7 + 0.7853981633974483};
+  std::vector<recon::ProjectionVector> by_angle;
+  {
+    ScanStore store(dir_ / "scan", header());
+    store.store_dark(0, cv::Mat(1, 8, CV_16U, cv::Scalar(100)));
+    store.store_flat(0, cv::Mat(1, 8, CV_16U, cv::Scalar(2000)));
+    for (int p : {2, 0, 1}) store.store_projection(p, angles[p], std::nullopt, counts(500 + 10 * p));
+    const nlohmann::json j = scan_json();
+    EXPECT_EQ(j["geometry"]["angles_rad"], nlohmann::json(angles));
+    EXPECT_FALSE(j["geometry"].contains("vectors"));
+    EXPECT_EQ(j["data"]["projection_indices"], nlohmann::json({0, 1, 2}));
+    by_angle = read_scan_folder(dir_ / "scan").header.geometry.vectors;
+    ASSERT_EQ(by_angle.size(), 3u);
+  }
+  ScanStore again(dir_ / "scan", header());
+  for (int p : {0, 1, 2}) {
+    EXPECT_EQ(again.store_projection(p, angles[p], std::nullopt, counts(500 + 10 * p)),
+              ScanStore::Stored::duplicate)
+        << p;
+  }
+  again.store_projection(4, 3.0, std::nullopt, counts(540));
+  EXPECT_EQ(scan_json()["geometry"]["angles_rad"].size(), 4u) << "the angles survive a restart";
+  const recon::ProjectionVector own = *again.nominal_view();
+  again.store_projection(3, std::nullopt, own, counts(530));
+  const nlohmann::json j = scan_json();
+  EXPECT_FALSE(j["geometry"].contains("angles_rad"));
+  ASSERT_EQ(j["geometry"]["vectors"].size(), 5u);
+  const auto vectors = read_scan_folder(dir_ / "scan").header.geometry.vectors;
+  for (size_t k = 0; k < 3; ++k) EXPECT_EQ(vectors[k], by_angle[k]) << k;
+  EXPECT_EQ(vectors[3], own);
+}
+
 TEST_F(ScanStoreTest, ProjectionsStoredBeforeDarkAndFlatSurviveARestart) {
   {
     ScanStore store(dir_ / "scan", header());
