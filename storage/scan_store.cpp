@@ -5,6 +5,7 @@
 #include <cstdio>
 #include <fstream>
 #include <sstream>
+#include <stdexcept>
 
 #include <nlohmann/json.hpp>
 
@@ -105,6 +106,14 @@ ScanStore::ScanStore(fs::path folder, const std::string& header_json)
     json geometry = gj;
     geometry.erase("angles_rad");
     circular_geometry_ = geometry.dump();
+    // scan.json's angles are expanded by the scan folder's reader, the
+    // frames' by view_at: they must agree exactly, or a resend after a
+    // restart would be refused as a different geometry.
+    json probe = check;
+    probe["geometry"]["angles_rad"] = json::array({1.0});
+    if (parse_scan_header(probe).geometry.vectors.front() != view_at(1.0)) {
+      throw std::logic_error("the scan store expands angles unlike the scan folder reader");
+    }
   }
 
   header_text_ = h.dump(2) + "\n";
@@ -166,8 +175,8 @@ void ScanStore::resume() {
     const ScanHeader recorded = parse_scan_header(recorded_json);
     vectors = recorded.geometry.vectors;
     listed = recorded.projection_indices;
-    if (has_circular_ && recorded_json["geometry"].contains("angles_rad")) {
-      angles = recorded_json["geometry"]["angles_rad"].get<std::vector<double>>();
+    if (has_circular_ && recorded_json.at("geometry").contains("angles_rad")) {
+      angles = recorded_json.at("geometry").at("angles_rad").get<std::vector<double>>();
     }
   }
   std::vector<int64_t> indices;

@@ -8,9 +8,10 @@
 //   DIR/pending/NNNNNN.tif     a projection on its way in (see below)
 //   DIR/dark.tif, DIR/flat.tif all dark / flat frames, one page each
 //   DIR/end.json               written when the scan has ended
-//   DIR/scan.json              rewritten with every stored projection: the
-//                              geometry vectors of the stored projections in
-//                              index order; a complete scan folder at every
+//   DIR/scan.json              rewritten with every stored projection: their
+//                              angles (while every frame came with one) or
+//                              geometry vectors, and their indices, in index
+//                              order; a complete scan folder at every
 //                              moment once one projection (and, for
 //                              intensity data, a dark and a flat) is stored
 //
@@ -143,10 +144,8 @@ class ScanStore {
   bool has_circular_ = false;
   // The header's geometry object as JSON text (has_circular_ only):
   // scan.json's geometry, with the projections' angles_rad added, while
-  // every stored projection came with an angle. Each batch of frames
-  // rewrites scan.json, so its size grows with the scan: listing one more
-  // frame of 3600 takes 9.1 ms by angle (136 KB), 19.6 ms by vector (1.0 MB;
-  // build/bench/dxct_storage_bench).
+  // every stored projection came with an angle: one number per projection
+  // in a file that each batch of frames rewrites (docs/live.md, "Storage").
   std::string circular_geometry_;
   bool ended_ = false;
   std::map<int64_t, recon::ProjectionVector> projections_;

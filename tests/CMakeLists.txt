@@ -10,7 +10,7 @@ function(dxct_add_test name)
   add_executable(${name} ${ARG_SOURCES})
   target_link_libraries(${name} PRIVATE ${ARG_LIBS} GTest::gtest_main)
   # A hung test fails after 5 minutes instead of holding CI to its limit
-  # (the slowest test takes about 40 s on 2 cores).
+  # (the slowest tests take 40-65 s on 2 cores).
   set(properties ENVIRONMENT "DXCT_SOURCE_DIR=${PROJECT_SOURCE_DIR}" TIMEOUT 300)
   if(ARG_SERIAL)
     gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 TEST_FILTER "${ARG_SERIAL}"

@@ -14,6 +14,7 @@
 #pragma once
 
 #include <algorithm>
+#include <cstddef>
 #include <cstdint>
 #include <utility>
 #include <vector>
@@ -55,7 +56,8 @@ class PixelRow {
   static constexpr size_t kInitialSlots = 1024;  // a power of two
 
   size_t home(int64_t voxel) const {
-    // Fibonacci hashing: the high bits of the product, table_.size() a power of two.
+    // Multiplicative (Fibonacci) hashing: bits 32 and up of the product,
+    // which mix every bit of the voxel index; table_.size() is a power of two.
     const uint64_t h = static_cast<uint64_t>(voxel) * 0x9E3779B97F4A7C15ull;
     return static_cast<size_t>(h >> 32) & (table_.size() - 1);
   }
@@ -95,7 +97,9 @@ class PixelRow {
   }
 
   std::vector<Entry> entries_;
-  std::vector<uint32_t> table_;  // entry position + 1; 0: empty
+  // Entry position + 1; 0: empty. A pixel's distinct voxels are at most
+  // kMaxSubrays^2 rays' worth (a few million), far below 2^32.
+  std::vector<uint32_t> table_;
   std::vector<size_t> slots_;    // the slots in use
 };
 

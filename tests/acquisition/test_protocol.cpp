@@ -242,6 +242,32 @@ TEST(ProtocolWire, Crc32IsTheIeeeCrc) {
   EXPECT_EQ(wire::crc32(nullptr, 0), 0u);
 }
 
+// The bit-by-bit definition (reflected, polynomial 0xEDB88320) against the
+// library's kernels, which differ by length and alignment.
+TEST(ProtocolWire, Crc32MatchesTheBitwiseDefinitionAtEveryLengthAndAlignment) {
+  const auto reference = [](const uint8_t* data, size_t n) {
+    uint32_t crc = 0xFFFFFFFFu;
+    for (size_t i = 0; i < n; ++i) {
+      crc ^= data[i];
+      for (int b = 0; b < 8; ++b) crc = (crc >> 1) ^ (0xEDB88320u & (0u - (crc & 1u)));
+    }
+    return ~crc;
+  };
+  std::vector<uint8_t> bytes((1u << 20) + 64);
+  uint32_t state = 12345;
+  for (auto& b : bytes) {
+    state = state * 1664525u + 1013904223u;
+    b = static_cast<uint8_t>(state >> 24);
+  }
+  for (size_t offset = 0; offset < 16; ++offset) {
+    for (size_t n = 0; n <= 1100; ++n) {
+      ASSERT_EQ(wire::crc32(bytes.data() + offset, n), reference(bytes.data() + offset, n))
+          << "offset " << offset << ", " << n << " bytes";
+    }
+  }
+  EXPECT_EQ(wire::crc32(bytes.data() + 3, 1u << 20), reference(bytes.data() + 3, 1u << 20));
+}
+
 TEST(ProtocolWire, HeaderLayoutIsAsDocumented) {
   const Bytes b = encode(EndOfScanMessage{0x01020304, 5, 6});
   ASSERT_EQ(b.size(), 28u + 12u);

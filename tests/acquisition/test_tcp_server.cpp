@@ -368,9 +368,15 @@ class DeferringSink : public MemorySink {
       MemorySink::on_frame_async(from, frame, std::move(done));
       return;
     }
-    std::lock_guard<std::mutex> lock(mutex_);
-    waiting_.push_back({from, frame, std::move(done)});
-    most_waiting_ = std::max(most_waiting_, waiting_.size());
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      if (!released_) {
+        waiting_.push_back({from, frame, std::move(done)});
+        most_waiting_ = std::max(most_waiting_, waiting_.size());
+        return;
+      }
+    }
+    MemorySink::on_frame_async(from, frame, std::move(done));
   }
   SinkResult on_end_of_scan(const ConnectionInfo& from, const EndOfScanMessage& end) override {
     {
@@ -401,6 +407,15 @@ class DeferringSink : public MemorySink {
     }
     std::thread([&] { w.done(MemorySink::on_frame(w.from, w.frame)); }).join();
   }
+  // Stops deferring: completes the frames waiting, and later frames are
+  // stored at once.
+  void release() {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      released_ = true;
+    }
+    while (waiting() > 0) complete_newest();
+  }
 
  private:
   struct Waiting {
@@ -412,6 +427,7 @@ class DeferringSink : public MemorySink {
   std::vector<Waiting> waiting_;
   size_t most_waiting_ = 0;
   size_t waiting_at_end_ = 99;
+  bool released_ = false;
 };
 
 TEST(TcpServer, FramesStoredOnOtherThreadsAreAcknowledgedInAnyOrderAndEndWaitsForThem) {
@@ -419,14 +435,13 @@ TEST(TcpServer, FramesStoredOnOtherThreadsAreAcknowledgedInAnyOrderAndEndWaitsFo
   TcpServerOptions options = test_options();
   options.max_frames_in_flight = 3;
   TcpServer server(sink, options);
-  // A failed assertion leaves frames waiting, and stop() waits for them:
-  // complete them before the server goes, so the test fails instead of hanging.
-  struct CompleteLeftOver {
+  // A failed assertion leaves frames waiting (and more may still come in),
+  // and stop() waits for them: release the sink before the server goes, so
+  // the test fails instead of hanging.
+  struct Release {
     DeferringSink& sink;
-    ~CompleteLeftOver() {
-      while (sink.waiting() > 0) sink.complete_newest();
-    }
-  } left_over{sink};
+    ~Release() { sink.release(); }
+  } release{sink};
   server.start();
   LoopbackClient client(server.port());
   const std::vector<Message> scan = small_scan(6);  // header, 2 darks, 2 flats, 6 projections, end

@@ -292,7 +292,7 @@ TEST(PixelRow, MergesTheVisitsOfManySubRaysPerVoxel) {
   const kernel::GridDesc grid = grid_desc(vol);
   const auto views = projection_descs(g);
   PixelRow row;
-  for (const int s : {kMaxSubrays, 4, 1}) {
+  for (const int s : {kMaxSubrays, 4, 1, 3}) {  // and back from one ray
     for (int64_t c = 0; c < g.cols; ++c) {
       std::map<int64_t, double> expected;
       kernel::trace_pixel(grid, views[0], false, 1, c, g.rows, g.cols, s, s,
