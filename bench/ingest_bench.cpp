@@ -10,15 +10,22 @@
 // magnified 1.6x against 1 mm voxels), the stored frames stay 1024^2.
 // --subrays S models each binned pixel by S x S rays (preprocessing.subrays;
 // default bin: as many as the bin factor, at most 4).
+// --vectors sends each projection's geometry vector instead of its angle
+// (scan.json then lists vectors). The frames are made and sent 100 at a
+// time (one connection each), so a scan of thousands of frames fits in
+// memory.
 //
-//   build/bench/dxct_ingest_bench [FRAMES] [FOLDER] [--pipeline] [--bin B|auto] [--subrays S|bin]
+//   build/bench/dxct_ingest_bench [FRAMES] [FOLDER] [--pipeline] [--bin B|auto] [--subrays S|bin] [--vectors]
 #include <algorithm>
+#include <array>
 #include <atomic>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <string>
+#include <vector>
 
 #include <nlohmann/json.hpp>
 
@@ -60,6 +67,8 @@ int main(int argc, char** argv) {
   std::vector<std::string> args(argv + 1, argv + argc);
   const bool with_pipeline = std::find(args.begin(), args.end(), "--pipeline") != args.end();
   args.erase(std::remove(args.begin(), args.end(), "--pipeline"), args.end());
+  const bool with_vectors = std::find(args.begin(), args.end(), "--vectors") != args.end();
+  args.erase(std::remove(args.begin(), args.end(), "--vectors"), args.end());
   int bin = 0, subrays = 0;
   if (!take_option(args, "--bin", "auto", dxct::preprocessing::kAutoBin, 64, bin) ||
       !take_option(args, "--subrays", "bin", dxct::preprocessing::kSubraysPerBin, dxct::recon::kMaxSubrays, subrays)) {
@@ -80,7 +89,6 @@ int main(int argc, char** argv) {
       {"volume", {{"shape", {64, 64, 64}}, {"voxel_mm", 1.0}}},
       {"materials", {{{"name", "air"}, {"mu_per_mm", 0.0}}, {{"name", "al"}, {"mu_per_mm", 0.05}}}},
       {"data", {{"kind", "intensity"}}}};
-  std::vector<protocol::Message> messages{protocol::ScanHeaderMessage{header.dump()}};
   auto frame = [&](protocol::FrameKind kind, uint32_t index, uint16_t level) {
     protocol::FrameMessage f;
     f.kind = kind;
@@ -92,13 +100,32 @@ int main(int argc, char** argv) {
       const uint16_t v = static_cast<uint16_t>(level + (i * 7 + index) % 1000);
       std::memcpy(f.pixels.data() + 2 * i, &v, 2);
     }
-    if (kind == protocol::FrameKind::projection) f.angle_rad = 0.01 * index;
+    if (kind == protocol::FrameKind::projection) {
+      const double a = 0.01 * index;  // the header's cone geometry at that angle
+      if (with_vectors) {
+        f.geometry_vector = std::array<double, 12>{500 * std::sin(a), -500 * std::cos(a), 0, -300 * std::sin(a),
+                                                   300 * std::cos(a), 0, 0.2 * std::cos(a), 0.2 * std::sin(a), 0,
+                                                   0, 0, 0.2};
+      } else {
+        f.angle_rad = a;
+      }
+    }
     return f;
   };
-  messages.push_back(frame(protocol::FrameKind::dark, 0, 100));
-  messages.push_back(frame(protocol::FrameKind::flat, 0, 50000));
-  for (int p = 0; p < frames; ++p) messages.push_back(frame(protocol::FrameKind::projection, p, 20000));
-  messages.push_back(protocol::EndOfScanMessage{static_cast<uint32_t>(frames), 1, 1});
+  // Scan messages [first, last) of the projections, a chunk of the scan.
+  constexpr int kChunk = 100;
+  auto chunk = [&](int first) {
+    std::vector<protocol::Message> messages{protocol::ScanHeaderMessage{header.dump()}};
+    if (first == 0) {
+      messages.push_back(frame(protocol::FrameKind::dark, 0, 100));
+      messages.push_back(frame(protocol::FrameKind::flat, 0, 50000));
+    }
+    for (int p = first; p < std::min(frames, first + kChunk); ++p) {
+      messages.push_back(frame(protocol::FrameKind::projection, p, 20000));
+    }
+    if (first + kChunk >= frames) messages.push_back(protocol::EndOfScanMessage{static_cast<uint32_t>(frames), 1, 1});
+    return messages;
+  };
 
   dxct::pipeline::LivePipelineOptions po;
   po.refiner.round_iterations = 5;
@@ -113,9 +140,14 @@ int main(int argc, char** argv) {
   dxct::acquisition::tcp::TcpServer server(sink, {});
   server.start();
   dxct::acquisition::tcp::TcpSender sender("127.0.0.1", server.port());
-  const auto t0 = std::chrono::steady_clock::now();
-  const auto report = sender.send_all(messages);
-  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  // Frames are made before each chunk's clock starts: only sending counts.
+  double seconds = 0;
+  for (int first = 0; first < frames; first += kChunk) {
+    const std::vector<protocol::Message> messages = chunk(first);
+    const auto t0 = std::chrono::steady_clock::now();
+    sender.send_all(messages);
+    seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  }
   server.stop();
   if (pipeline) {
     const auto st = pipeline->status();
@@ -130,10 +162,9 @@ int main(int argc, char** argv) {
   }
   const double mb = static_cast<double>(frames + 2) * n * n * 2 / 1e6;
   const bool complete = sink.projections_stored() == frames;
-  std::printf("frames %d (1024x1024 uint16), %.1f MB in %.2f s: %.1f MB/s acknowledged, stored %lld/%d%s\n",
-              frames + 2, mb, seconds, mb / seconds, static_cast<long long>(sink.projections_stored()), frames,
-              complete ? "" : "  FRAMES MISSING");
-  (void)report;
+  std::printf("frames %d (1024x1024 uint16, %s), %.1f MB in %.2f s: %.1f MB/s acknowledged, stored %lld/%d%s\n",
+              frames + 2, with_vectors ? "vectors" : "angles", mb, seconds, mb / seconds,
+              static_cast<long long>(sink.projections_stored()), frames, complete ? "" : "  FRAMES MISSING");
   std::filesystem::remove_all(folder);
   return complete ? 0 : 1;
 }
