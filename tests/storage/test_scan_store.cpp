@@ -257,6 +257,23 @@ TEST_F(ScanStoreTest, AResentFrameWhoseMoveFailedIsFinishedAndAcknowledged) {
   EXPECT_THROW(store.store_projection(2, 0.2, std::nullopt, counts(530)), ScanError);
 }
 
+// A listing that fails takes its frames back out entirely: the next one
+// still lists the stored frames by angle.
+TEST_F(ScanStoreTest, AFailedListingLeavesTheAngleListingAsItWas) {
+  const fs::path scan = dir_ / "scan";
+  ScanStore store(scan, header());
+  store.store_projection(0, 0.1, std::nullopt, counts(500));
+  fs::remove(scan / "scan.json");
+  fs::create_directories(scan / "scan.json" / "in-the-way");  // the rename onto it fails
+  EXPECT_ANY_THROW(store.store_projection(1, 0.2, std::nullopt, counts(510)));
+  fs::remove_all(scan / "scan.json");
+  store.store_projection(2, 0.3, std::nullopt, counts(520));
+  std::ifstream in(scan / "scan.json");
+  const nlohmann::json j = nlohmann::json::parse(in);
+  EXPECT_EQ(j["geometry"]["angles_rad"], nlohmann::json({0.1, 0.3}));
+  EXPECT_EQ(j["data"]["projection_indices"], nlohmann::json({0, 2}));
+}
+
 TEST_F(ScanStoreTest, AResumeRemovesTheTemporariesOfAKilledRecorder) {
   {
     ScanStore store(dir_ / "scan", header());
