@@ -17,10 +17,8 @@
 //
 //   build/bench/dxct_ingest_bench [FRAMES] [FOLDER] [--pipeline] [--bin B|auto] [--subrays S|bin] [--vectors]
 #include <algorithm>
-#include <array>
 #include <atomic>
 #include <chrono>
-#include <cmath>
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
@@ -33,6 +31,7 @@
 #include "acquisition/tcp/tcp_server.h"
 #include "pipeline/live_pipeline.h"
 #include "pipeline/store_sink.h"
+#include "recon/geometry/geometry.h"
 
 namespace protocol = dxct::acquisition::protocol;
 
@@ -101,11 +100,16 @@ int main(int argc, char** argv) {
       std::memcpy(f.pixels.data() + 2 * i, &v, 2);
     }
     if (kind == protocol::FrameKind::projection) {
-      const double a = 0.01 * index;  // the header's cone geometry at that angle
-      if (with_vectors) {
-        f.geometry_vector = std::array<double, 12>{500 * std::sin(a), -500 * std::cos(a), 0, -300 * std::sin(a),
-                                                   300 * std::cos(a), 0, 0.2 * std::cos(a), 0.2 * std::sin(a), 0,
-                                                   0, 0, 0.2};
+      const double a = 0.01 * index;
+      if (with_vectors) {  // the header's cone geometry at that angle
+        dxct::recon::CircularGeometry c;
+        c.type = dxct::recon::GeometryType::cone3d;
+        c.rows = c.cols = n;
+        c.spacing_u_mm = c.spacing_v_mm = 0.2;
+        c.source_origin_mm = 500;
+        c.origin_detector_mm = 300;
+        c.angles_rad = {a};
+        f.geometry_vector = dxct::recon::expand(c).vectors.front();
       } else {
         f.angle_rad = a;
       }

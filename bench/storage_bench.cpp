@@ -5,15 +5,14 @@
 // their own geometry vectors list 12 numbers each.
 //
 //   build/bench/dxct_storage_bench [--benchmark_filter=...]
-#include <cmath>
 #include <filesystem>
-#include <optional>
 #include <string>
 #include <vector>
 
 #include <benchmark/benchmark.h>
 #include <nlohmann/json.hpp>
 
+#include "recon/geometry/geometry.h"
 #include "storage/scan_store.h"
 
 namespace {
@@ -38,12 +37,18 @@ std::string header(bool circular) {
       .dump();
 }
 
-// Frame p's angle, or its vector (what a circular scan at that angle gives).
-std::optional<double> angle_of(int64_t p) { return 0.001745329251994 * static_cast<double>(p); }
+// Frame p's angle, or its vector (the header's circular geometry at that
+// angle).
+double angle_of(int64_t p) { return 0.001745329251994 * static_cast<double>(p); }
 dxct::recon::ProjectionVector vector_of(int64_t p) {
-  const double a = *angle_of(p);
-  return {500 * std::sin(a), -500 * std::cos(a), 0, -300 * std::sin(a), 300 * std::cos(a), 0,
-          0.5 * std::cos(a), 0.5 * std::sin(a), 0, 0, 0, 0.5};
+  dxct::recon::CircularGeometry c;
+  c.type = dxct::recon::GeometryType::cone3d;
+  c.rows = c.cols = kDetector;
+  c.spacing_u_mm = c.spacing_v_mm = 0.5;
+  c.source_origin_mm = 500;
+  c.origin_detector_mm = 300;
+  c.angles_rad = {angle_of(p)};
+  return dxct::recon::expand(c).vectors.front();
 }
 
 // A store holding `state.range(0)` projections (listed in one batch); each

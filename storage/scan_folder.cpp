@@ -127,7 +127,9 @@ const json& nonempty_array(const json& value, const std::string& path,
 // ---------------------------------------------------------------------------
 // scan.json sections.
 
-recon::ProjectionGeometry parse_geometry(const json& root) {
+// circular_out gets the circular parameters (angles included) when the
+// geometry gives angles_rad.
+recon::ProjectionGeometry parse_geometry(const json& root, std::optional<recon::CircularGeometry>& circular_out) {
   const json& g = require(root, "", "geometry",
                           "add a geometry object with type, detector and "
                           "angles_rad or vectors");
@@ -245,6 +247,7 @@ recon::ProjectionGeometry parse_geometry(const json& root) {
     } catch (const std::invalid_argument& e) {
       throw ScanError(std::string("geometry: ") + e.what());
     }
+    circular_out = std::move(circular);
   } else {
     for (const char* key : {"source_origin_mm", "origin_detector_mm"}) {
       if (find(g, key) != nullptr) {
@@ -844,7 +847,7 @@ ScanHeader parse_scan_header(const json& scan_json) {
   check_keys(scan_json, "",
              {"geometry", "volume", "materials", "data", "truth"});
   ScanHeader header;
-  header.geometry = parse_geometry(scan_json);
+  header.geometry = parse_geometry(scan_json, header.circular);
   header.volume = parse_volume(scan_json, header.geometry.type);
   header.materials = parse_materials(scan_json);
   parse_data(scan_json, header);

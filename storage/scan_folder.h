@@ -16,6 +16,7 @@
 #include <cstdint>
 #include <filesystem>
 #include <limits>
+#include <optional>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -36,6 +37,10 @@ class ScanError : public std::runtime_error {
 // What scan.json describes, without the pixel data.
 struct ScanHeader {
   recon::ProjectionGeometry geometry;
+  // The circular parameters geometry.vectors were expanded from (angles
+  // included), when scan.json gave angles_rad; unset for vectors. Not
+  // written by to_json, which writes vectors.
+  std::optional<recon::CircularGeometry> circular;
   recon::VolumeGeometry volume;
   std::vector<recon::Material> materials;
   std::string data_kind;    // "log" or "intensity"

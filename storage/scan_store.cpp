@@ -5,7 +5,6 @@
 #include <cstdio>
 #include <fstream>
 #include <sstream>
-#include <stdexcept>
 
 #include <nlohmann/json.hpp>
 
@@ -90,31 +89,15 @@ ScanStore::ScanStore(fs::path folder, const std::string& header_json)
   header_ = parse_scan_header(check);
   header_.geometry.vectors.clear();
   if (has_circular_) {
-    const json& gj = check["geometry"];
-    const json& det = gj["detector"];
-    circular_.type = header_.geometry.type;
-    circular_.cols = header_.geometry.cols;
-    circular_.rows = header_.geometry.rows;
-    if (det["spacing_mm"].is_array()) {
-      circular_.spacing_v_mm = det["spacing_mm"][0].get<double>();
-      circular_.spacing_u_mm = det["spacing_mm"][1].get<double>();
-    } else {
-      circular_.spacing_u_mm = circular_.spacing_v_mm = det["spacing_mm"].get<double>();
-    }
-    circular_.source_origin_mm = gj.value("source_origin_mm", 0.0);
-    circular_.origin_detector_mm = gj.value("origin_detector_mm", 0.0);
-    json geometry = gj;
+    // The reader's own parameters: view_at expands a frame's angle exactly
+    // as reading scan.json's angles_rad back does.
+    circular_ = *header_.circular;
+    circular_.angles_rad.clear();
+    json geometry = check["geometry"];
     geometry.erase("angles_rad");
     circular_geometry_ = geometry.dump();
-    // scan.json's angles are expanded by the scan folder's reader, the
-    // frames' by view_at: they must agree exactly, or a resend after a
-    // restart would be refused as a different geometry.
-    json probe = check;
-    probe["geometry"]["angles_rad"] = json::array({1.0});
-    if (parse_scan_header(probe).geometry.vectors.front() != view_at(1.0)) {
-      throw std::logic_error("the scan store expands angles unlike the scan folder reader");
-    }
   }
+  header_.circular.reset();
 
   header_text_ = h.dump(2) + "\n";
   std::error_code ec;
