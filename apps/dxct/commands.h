@@ -54,10 +54,14 @@ struct ReconstructCommand {
   std::optional<int> iterations;
   std::optional<std::filesystem::path> config;
   std::optional<std::string> projector;
-  std::optional<int> grid_refinement;  // --refine (overrides the config)
+  std::optional<int> grid_refinement;  // --refine (overrides the config; parse_grid_refinement)
   bool progress = true;  // a progress bar when stderr is a terminal
 };
 void run_reconstruct(const ReconstructCommand& command);
+// --refine and the config's grid_refinement: "auto" (kAutoGridRefinement,
+// recon_config.h) or a factor in [1, kMaxGridRefinement]; throws
+// std::invalid_argument naming `where`.
+int parse_grid_refinement(const std::string& text, const std::string& where);
 
 // dxct live: serve a scan over TCP (docs/protocol.md), record it into
 // DIR/scan/ (a scan folder, every frame synced before it is acknowledged),

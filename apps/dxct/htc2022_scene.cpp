@@ -174,7 +174,7 @@ Htc2022Run reconstruct_htc2022(const storage::Htc2022Sinogram& data, const std::
   po.kind = recon::parse_projector_kind(scene.recon.projector);
   // The grid the solver works on: the scan's, or refined (recon.grid_refinement;
   // labels come back by block majority at the end).
-  const int refine = scene.recon.grid_refinement;
+  const int refine = fixed_grid_refinement(scene.recon);  // "auto": the scan's grid
   const recon::VolumeGeometry grid = recon::refined_volume(full.volume, refine);
   std::unique_ptr<recon::Projector> projector = recon::make_projector(geometry, grid, po);
   Htc2022Run run;

@@ -55,9 +55,12 @@ int main(int argc, char** argv) {
   reconstruct->add_option("--iterations", rc.iterations, "iterations (overrides the config)");
   reconstruct->add_option("--config", rc.config, "JSON config (see configs/default.json)");
   reconstruct->add_option("--projector", rc.projector, "auto, ray, matrix, cuda");
-  reconstruct->add_option("--refine", rc.grid_refinement,
-                          "reconstruct on a grid N times finer per axis, labels by block majority "
-                          "(for objects finer than the grid; about N^2 (2D) / N^3 (3D) times the time)");
+  std::string refine_text;
+  reconstruct->add_option("--refine", refine_text,
+                          "N: reconstruct on a grid N times finer per axis, labels by block majority "
+                          "(for objects finer than the grid; about N^2 (2D) / N^3 (3D) times the time); "
+                          "auto: the categorical method tries 2 and keeps it only when it fits the "
+                          "data far better (default 1, the scan's grid)");
   reconstruct->add_flag("--no-progress", no_progress, "no progress bar");
 
   LiveCommand live_cmd;
@@ -232,6 +235,7 @@ int main(int argc, char** argv) {
     if (*scanner) run_scanner(scanner_cmd);
     if (*reconstruct) {
       rc.progress = !no_progress;
+      if (!refine_text.empty()) rc.grid_refinement = parse_grid_refinement(refine_text, "--refine");
       run_reconstruct(rc);
     }
   } catch (const std::exception& e) {

@@ -1,5 +1,6 @@
 #include "apps/dxct/methods.h"
 
+#include <cmath>
 #include <stdexcept>
 #include <string>
 
@@ -136,7 +137,12 @@ MethodRun run_method_refined(const std::string& name, const recon::Problem& prob
                              const recon::ProjectionGeometry& geometry, const recon::VolumeGeometry& volume,
                              const recon::ProjectorOptions& projector_options, const ReconConfig& config,
                              const recon::ProgressCallback& progress) {
-  const int f = config.grid_refinement;
+  // "auto": the categorical method tries 2 and keeps it only when it fits
+  // the data far better (recon/solvers/grid_refinement.h); the other methods
+  // and runs with offsets stay on the scan's grid.
+  const bool automatic = config.grid_refinement == kAutoGridRefinement;
+  const bool try_auto = automatic && name == "categorical" && !config.categorical.offsets.enabled;
+  const int f = automatic ? (try_auto ? 2 : 1) : config.grid_refinement;
   if (f == 1) {
     MethodRun run = run_method(name, problem, config, progress);
     run.details["grid_refinement"] = 1;
@@ -157,8 +163,21 @@ MethodRun run_method_refined(const std::string& name, const recon::Problem& prob
   MethodRun run;
   if (name == "categorical") {
     // Coarse to fine: the scan-grid run, continued on the refined grid.
-    run = from_categorical(recon::run_categorical_refined(problem, refined, f, categorical_options(config),
-                                                          config.refinement, progress));
+    recon::GridRefinementOptions options = config.refinement;
+    options.automatic = automatic;
+    recon::RefinementTest test;
+    run = from_categorical(recon::run_categorical_refined(problem, refined, f, categorical_options(config), options,
+                                                          progress, &test));
+    if (automatic) {
+      const auto number = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); };
+      run.details["refinement_test"] = {{"kept", test.kept},
+                                        {"probe_ratio", number(test.probe_ratio)},
+                                        {"final_ratio", number(test.final_ratio)},
+                                        {"fine_iterations", test.fine_iterations},
+                                        {"seconds_on_fine", test.seconds_on_fine}};
+      run.details["grid_refinement"] = test.kept ? f : 1;
+      return run;
+    }
   } else {
     run = run_method(name, refined, config, progress);
     const std::vector<uint8_t> coarse =

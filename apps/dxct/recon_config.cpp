@@ -96,6 +96,8 @@ struct CountOrKeyword {
   }
 };
 
+const CountOrKeyword kGridRefinement{"grid_refinement", "factor", "auto", kAutoGridRefinement, kMaxGridRefinement,
+                                     "the categorical method refined 2x when that fits the data far better"};
 const CountOrKeyword kBin{"preprocessing.bin", "factor", "auto", preprocessing::kAutoBin, 64, "as wide as a voxel"};
 const CountOrKeyword kSubrays{"preprocessing.subrays", "count", "bin", preprocessing::kSubraysPerBin, recon::kMaxSubrays,
                               "as many as the bin factor"};
@@ -114,15 +116,35 @@ json iterations_and_tv_json(const Options& o) {
 }  // namespace
 
 void check_grid_refinement(int factor) {
-  if (factor < 1 || factor > kMaxGridRefinement) {
+  if (factor != kAutoGridRefinement && (factor < 1 || factor > kMaxGridRefinement)) {
     throw std::invalid_argument("grid_refinement " + std::to_string(factor) + " must be in [1, " +
                                 std::to_string(kMaxGridRefinement) +
-                                "] (1: the scan's grid; 2: voxels split in 2 per axis)");
+                                "] (1: the scan's grid; 2: voxels split in 2 per axis) or \"auto\"");
   }
 }
 
+int parse_grid_refinement(const std::string& text, const std::string& where) {
+  if (text == "auto") return kAutoGridRefinement;
+  size_t used = 0;
+  int factor = 0;
+  try {
+    factor = std::stoi(text, &used);
+  } catch (const std::exception&) {
+    used = 0;
+  }
+  if (used == 0 || used != text.size() || factor < 1 || factor > kMaxGridRefinement) {
+    throw std::invalid_argument(where + " must be \"auto\" or a factor in [1, " + std::to_string(kMaxGridRefinement) +
+                                "], got '" + text + "'");
+  }
+  return factor;
+}
+
+int fixed_grid_refinement(const ReconConfig& config) {
+  return config.grid_refinement == kAutoGridRefinement ? 1 : config.grid_refinement;
+}
+
 void require_scan_grid(const ReconConfig& config, const std::string& command) {
-  if (config.grid_refinement != 1) {
+  if (fixed_grid_refinement(config) != 1) {
     throw std::invalid_argument("grid_refinement " + std::to_string(config.grid_refinement) + ": dxct " +
                                 command + " runs on the scan's grid; set grid_refinement to 1 (refined grids: "
                                 "dxct reconstruct --refine N)");
@@ -131,10 +153,11 @@ void require_scan_grid(const ReconConfig& config, const std::string& command) {
 
 ReconConfig parse_recon_config(const json& j) {
   ReconConfig c;
+  json grid_refinement = kGridRefinement.to_json(c.grid_refinement);
   Section(j, "config")
       .ignore("comment")
       .field("projector", c.projector)
-      .field("grid_refinement", c.grid_refinement)
+      .field("grid_refinement", grid_refinement)
       .section("categorical",
                [&](Section& s) {
                  auto& o = c.categorical;
@@ -167,7 +190,10 @@ ReconConfig parse_recon_config(const json& j) {
                [&](Section& s) {
                  s.field("iterations", c.refinement.iterations)
                      .field("tv_factor", c.refinement.tv_factor)
-                     .field("start", c.refinement.start);
+                     .field("start", c.refinement.start)
+                     .field("probe_iterations", c.refinement.probe_iterations)
+                     .field("probe_ratio", c.refinement.probe_ratio)
+                     .field("keep_ratio", c.refinement.keep_ratio);
                })
       .section("sirt", [&](Section& s) { s.field("iterations", c.sirt.iterations); })
       .section("dart",
@@ -220,7 +246,7 @@ ReconConfig parse_recon_config(const json& j) {
                })
       .finish();
   recon::parse_projector_kind(c.projector);
-  check_grid_refinement(c.grid_refinement);
+  c.grid_refinement = kGridRefinement.parse(grid_refinement);
   c.refinement.validate();
   c.categorical.validate();
   if (c.sirt.iterations < 0) throw std::invalid_argument("sirt.iterations must be >= 0");
@@ -266,7 +292,7 @@ recon::CategoricalOptions categorical_options(const ReconConfig& config) {
 json to_json(const ReconConfig& c) {
   const auto& o = c.categorical;
   return json{{"projector", c.projector},
-              {"grid_refinement", c.grid_refinement},
+              {"grid_refinement", kGridRefinement.to_json(c.grid_refinement)},
               {"categorical",
                {{"iterations", o.iterations},
                 {"learning_rate", o.learning_rate},
@@ -294,7 +320,10 @@ json to_json(const ReconConfig& c) {
               {"refinement",
                {{"iterations", c.refinement.iterations},
                 {"tv_factor", c.refinement.tv_factor},
-                {"start", c.refinement.start}}},
+                {"start", c.refinement.start},
+                {"probe_iterations", c.refinement.probe_iterations},
+                {"probe_ratio", c.refinement.probe_ratio},
+                {"keep_ratio", c.refinement.keep_ratio}}},
               {"sirt", {{"iterations", c.sirt.iterations}}},
               {"dart",
                {{"sirt_start_iterations", c.dart.sirt_start_iterations},

@@ -4,11 +4,16 @@
 //
 // {
 //   "projector": "auto" | "ray" | "matrix" | "cuda",
-//   "grid_refinement": 1 | 2 | 3 | 4   (reconstruct on a finer grid, methods.h
-//                                        run_method_refined: dxct reconstruct and
-//                                        the HTC2022 scene; live, bench and tune
-//                                        refuse anything but 1)
-//   "refinement": { "iterations", "tv_factor", "start" }
+//   "grid_refinement": "auto" | 1 | 2 | 3 | 4   (reconstruct on a finer grid,
+//                                        methods.h run_method_refined: dxct
+//                                        reconstruct and the HTC2022 scene; live,
+//                                        bench and tune refuse a factor but 1;
+//                                        "auto": the categorical method tries 2
+//                                        and keeps it only when it fits the
+//                                        data far better, other methods 1;
+//                                        the default is 1)
+//   "refinement": { "iterations", "tv_factor", "start", "probe_iterations",
+//                   "probe_ratio", "keep_ratio" }
 //                  (how the categorical method refines: recon/solvers/grid_refinement.h)
 //   "categorical": { "iterations", "learning_rate", "tv_weight",
 //                    "tv_epsilon", "surrogate", "gradient", "simplex", "optimizer",
@@ -73,10 +78,12 @@ inline recon::CategoricalOptions default_categorical() {
 }
 
 inline constexpr int kMaxGridRefinement = 4;
+// grid_refinement "auto" (recon/solvers/grid_refinement.h, automatic).
+inline constexpr int kAutoGridRefinement = 0;
 
 struct ReconConfig {
   std::string projector = "auto";
-  int grid_refinement = 1;  // 1..kMaxGridRefinement
+  int grid_refinement = 1;  // 1..kMaxGridRefinement or kAutoGridRefinement
   recon::GridRefinementOptions refinement;
   recon::CategoricalOptions categorical = default_categorical();
   recon::SirtOptions sirt;
@@ -97,11 +104,14 @@ ReconConfig parse_recon_config(const nlohmann::json& json);
 // start's settings from config.tvr_dart (its iterations stay
 // init_tvr_dart_iterations), so that the start is the configured baseline.
 recon::CategoricalOptions categorical_options(const ReconConfig& config);
-// Throws std::invalid_argument unless 1 <= factor <= kMaxGridRefinement.
+// Throws std::invalid_argument unless 1 <= factor <= kMaxGridRefinement or
+// factor is kAutoGridRefinement.
 void check_grid_refinement(int factor);
+// The factor of the scan grid's commands and of binning: "auto" is 1.
+int fixed_grid_refinement(const ReconConfig& config);
 // For the commands that run on the scan's grid only (live, bench, tune):
 // throws std::invalid_argument naming `command` when the config asks for a
-// refined grid, rather than ignoring it.
+// refined grid, rather than ignoring it ("auto" runs on the scan's grid there).
 void require_scan_grid(const ReconConfig& config, const std::string& command);
 ReconConfig load_recon_config(const std::filesystem::path& path);
 nlohmann::json to_json(const ReconConfig& config);

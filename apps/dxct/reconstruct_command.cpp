@@ -64,7 +64,7 @@ void resolve_auto_bin(ReconConfig& config, const storage::ScanHeader& h) {
   if (!config.window.is_auto()) return;
   config.window = preprocessing::resolved_window(config.window, h.geometry.type, h.geometry.rows, h.geometry.cols,
                                                  h.geometry.vectors,
-                                                 recon::refined_volume(h.volume, config.grid_refinement));
+                                                 recon::refined_volume(h.volume, fixed_grid_refinement(config)));
   spdlog::info("preprocessing.bin auto: views binned {} to 1 per axis, {} rays per binned pixel side "
                "(preprocessing.subrays)",
                config.window.bin, preprocessing::resolved_subrays(config.window));

@@ -1,8 +1,10 @@
 #include "recon/solvers/grid_refinement.h"
 
+#include <chrono>
 #include <cmath>
 #include <stdexcept>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <ATen/ATen.h>
@@ -16,6 +18,52 @@ namespace {
 // Slices are refined too in 3D (refined_volume); a 2D image only in-plane.
 int slice_factor(const VolumeGeometry& coarse, int factor) { return coarse.nz > 1 ? factor : 1; }
 
+// The fine run's result `out` as the whole run's: both runs' iterations and
+// losses, the labels back on the scan's grid.
+CategoricalResult joined(CategoricalResult out, const CategoricalResult& first, const VolumeGeometry& grid,
+                         int factor) {
+  out.iterations += first.iterations;
+  out.loss_history.insert(out.loss_history.begin(), first.loss_history.begin(), first.loss_history.end());
+  out.labels = block_labels(out.theta, grid, factor);
+  return out;
+}
+
+// The automatic test (grid_refinement.h) over the fine run of `refined`,
+// which starts from `first`, the scan grid's result.
+CategoricalResult run_automatic(CategoricalSolver& refined, const CategoricalResult& first, const VolumeGeometry& grid,
+                                int factor, const GridRefinementOptions& options, const ProgressCallback& report,
+                                int total, const ProgressCallback& progress, RefinementTest* test) {
+  RefinementTest measured;
+  const auto t0 = std::chrono::steady_clock::now();
+  const double on_grid = first.residual;
+  bool stopped = false, cancelled = false;
+  if (!(on_grid > 0)) {  // the scan grid fits the data exactly: nothing to explain
+    if (test != nullptr) *test = measured;
+    if (progress) progress(total, total);
+    return first;
+  }
+  CategoricalResult out = refined.run([&](int it, int n) {
+    cancelled = !report(it, n);
+    if (!cancelled && it == options.probe_iterations && it < n) {
+      measured.probe_ratio = refined.label_residual() / on_grid;
+      stopped = measured.probe_ratio > options.probe_ratio;
+    }
+    return !cancelled && !stopped;
+  });
+  measured.fine_iterations = out.iterations;
+  if (!stopped && !cancelled && out.finite) {
+    measured.final_ratio = out.residual / on_grid;
+    measured.kept = measured.final_ratio <= options.keep_ratio;
+  }
+  measured.seconds_on_fine = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  if (test != nullptr) *test = measured;
+  if (!measured.kept) {
+    if (stopped && progress) progress(total, total);  // the bar ends where the run does
+    return first;
+  }
+  return joined(std::move(out), first, grid, factor);
+}
+
 }  // namespace
 
 void GridRefinementOptions::validate() const {
@@ -25,6 +73,16 @@ void GridRefinementOptions::validate() const {
   }
   if (start != "continue" && start != "fresh") {
     throw std::invalid_argument("refinement.start '" + start + "' is not one of: continue, fresh");
+  }
+  if (probe_iterations < 0) throw std::invalid_argument("refinement.probe_iterations must be >= 0");
+  for (const auto& [name, value] : {std::pair{"probe_ratio", probe_ratio}, std::pair{"keep_ratio", keep_ratio}}) {
+    if (!(value > 0) || !std::isfinite(value)) {
+      throw std::invalid_argument(std::string("refinement.") + name + " must be finite and > 0");
+    }
+  }
+  if (automatic && start != "continue") {
+    throw std::invalid_argument("grid_refinement \"auto\" continues the scan grid's run; set refinement.start "
+                                "to \"continue\" or grid_refinement to a factor");
   }
 }
 
@@ -57,7 +115,7 @@ at::Tensor block_labels(const at::Tensor& fine_theta, const VolumeGeometry& coar
 CategoricalResult run_categorical_refined(const Problem& coarse, const Problem& fine, int factor,
                                           const CategoricalOptions& categorical,
                                           const GridRefinementOptions& options,
-                                          const ProgressCallback& progress) {
+                                          const ProgressCallback& progress, RefinementTest* test) {
   options.validate();
   if (factor < 1) throw std::invalid_argument("grid_refinement must be >= 1");
   if (categorical.offsets.enabled) {
@@ -101,11 +159,9 @@ CategoricalResult run_categorical_refined(const Problem& coarse, const Problem& 
   if (scan_grid.start() == InitKind::tvr_dart) o.tv_weight *= tvr_dart_start_tv_factor(categorical, grid);
   CategoricalSolver refined(fine, o);
   refined.set_theta(upsample_theta(first.theta, grid, factor));
-  CategoricalResult out = refined.run(report(categorical.iterations));
-  out.iterations += first.iterations;
-  out.loss_history.insert(out.loss_history.begin(), first.loss_history.begin(), first.loss_history.end());
-  out.labels = block_labels(out.theta, grid, factor);
-  return out;
+  if (options.automatic) return run_automatic(refined, first, grid, factor, options, report(categorical.iterations),
+                                              total, progress, test);
+  return joined(refined.run(report(categorical.iterations)), first, grid, factor);
 }
 
 }  // namespace dxct::recon

@@ -26,8 +26,24 @@
 // tv_factor 1 / 1.5 / 2 / 3 / 4, and a second, fresh run keeping the lower
 // objective (at 20 views the lower objective was the worse segmentation:
 // seed 2 92.91% against 99.91%). Tests: tests/recon/test_grid_refinement.cpp.
+//
+// Automatic (`grid_refinement` "auto", `dxct reconstruct --refine auto`): steps
+// 1-3 run, but the fine grid is kept only when it explains
+// the data far better than the scan's grid, measured by the residual of the
+// hard labels (CategoricalSolver::label_residual) on each grid:
+//   - after `probe_iterations` fine steps, a fine residual above
+//     `probe_ratio` x the scan grid's ends the fine run (it saves time: the
+//     decision is the next check's);
+//   - after all of them, the fine labels are kept if their residual is at
+//     most `keep_ratio` x the scan grid's, else the scan grid's result is
+//     returned unchanged.
+// Noise and the model's other errors (beam hardening, scatter) stay in the
+// residual on any grid, so only an object whose detail the scan grid cannot
+// hold gives a tenfold drop. The thresholds and what they decide on phantoms
+// and on the real gel phantom: README "Method and defaults".
 #pragma once
 
+#include <cmath>
 #include <string>
 
 #include <ATen/Tensor.h>
@@ -49,7 +65,21 @@ struct GridRefinementOptions {
   // much worse with few views (20 views, seeds 1 / 2: 83.33 / 92.54%
   // against 99.77 / 99.79%).
   std::string start = "continue";
+  // The automatic test (above); needs start "continue".
+  bool automatic = false;
+  int probe_iterations = 200;
+  double probe_ratio = 0.3;
+  double keep_ratio = 0.1;
   void validate() const;  // throws std::invalid_argument naming the field
+};
+
+// What the automatic test measured (run_categorical_refined, automatic).
+struct RefinementTest {
+  bool kept = false;               // the fine grid's labels were returned
+  double probe_ratio = NAN;        // fine / scan-grid residual after probe_iterations (NaN: not reached)
+  double final_ratio = NAN;        // after every fine step (NaN: stopped at the probe)
+  int fine_iterations = 0;         // fine steps run
+  double seconds_on_fine = 0.0;    // spent on the fine grid, kept or not
 };
 
 // Theta [N_coarse, m] of `coarse` copied into the fine voxels of the grid
@@ -68,10 +98,15 @@ at::Tensor block_labels(const at::Tensor& fine_theta, const VolumeGeometry& coar
 // and on the grid refined by `factor` (their projectors' volumes must say
 // so; factor 1 runs step 1 only and ignores `fine`). The result's labels are on the scan's grid; theta, confidence and
 // residual are the fine grid's; iterations counts both runs. Offsets are not
-// supported (refused). Progress reports both runs as one.
+// supported (refused). Progress reports both runs as one. With
+// options.automatic the result is the scan grid's run (iterations, theta,
+// residual, loss history: its own) unless the fine grid is kept; `test`
+// (optional) receives what was measured. Cancelled during the fine run, the
+// automatic mode returns the scan grid's result.
 CategoricalResult run_categorical_refined(const Problem& coarse, const Problem& fine, int factor,
                                           const CategoricalOptions& categorical,
                                           const GridRefinementOptions& options,
-                                          const ProgressCallback& progress = {});
+                                          const ProgressCallback& progress = {},
+                                          RefinementTest* test = nullptr);
 
 }  // namespace dxct::recon

@@ -1,5 +1,6 @@
 // End to end in-process: phantom -> simulate -> reconstruct, and bad input.
 #include "apps/dxct/commands.h"
+#include "apps/dxct/recon_config.h"
 
 #include <filesystem>
 #include <fstream>
@@ -94,6 +95,7 @@ TEST_F(Commands, RefinedGridSegmentsAnObjectFinerThanTheGrid) {
   sim.out = dir_ / "scan";
   run_simulate(sim);
   double accuracy[3] = {0, 0, 0};
+  nlohmann::json refined_summary;
   for (int f : {1, 2}) {
     ReconstructCommand r;
     r.scan = sim.out;
@@ -104,6 +106,7 @@ TEST_F(Commands, RefinedGridSegmentsAnObjectFinerThanTheGrid) {
     const auto summary = read_json(r.out / "summary.json");
     EXPECT_EQ(summary["grid_refinement"], f);
     accuracy[f] = summary["accuracy"].get<double>();
+    if (f == 2) refined_summary = summary;
     const auto labels = storage::read_label_tiff(r.out / "labels.tif");
     EXPECT_EQ(labels.ny, 64);
     EXPECT_EQ(labels.nx, 64);
@@ -112,10 +115,29 @@ TEST_F(Commands, RefinedGridSegmentsAnObjectFinerThanTheGrid) {
   EXPECT_GT(accuracy[2], accuracy[1] + 0.03);
   EXPECT_GT(accuracy[2], 0.99);
 
+  // --refine auto keeps the 2x grid here: its labels fit the data far better.
+  ReconstructCommand a;
+  a.scan = sim.out;
+  a.out = dir_ / "refine-auto";
+  a.grid_refinement = kAutoGridRefinement;
+  a.progress = false;
+  run_reconstruct(a);
+  const auto summary = read_json(a.out / "summary.json");
+  EXPECT_EQ(summary["grid_refinement"], 2);
+  EXPECT_EQ(summary["config"]["grid_refinement"], "auto");
+  EXPECT_EQ(summary["refinement_test"]["kept"], true) << summary["refinement_test"].dump();
+  EXPECT_LE(summary["refinement_test"]["final_ratio"].get<double>(), 0.1);
+  EXPECT_EQ(summary["accuracy"], refined_summary["accuracy"]);
+  // SIRT stays on the scan's grid under auto.
+  a.out = dir_ / "sirt-auto";
+  a.method = "sirt";
+  run_reconstruct(a);
+  EXPECT_EQ(read_json(a.out / "summary.json")["grid_refinement"], 1);
+
   ReconstructCommand bad;
   bad.scan = sim.out;
   bad.out = dir_ / "refused";
-  bad.grid_refinement = 0;
+  bad.grid_refinement = -1;
   EXPECT_THROW(run_reconstruct(bad), std::invalid_argument);
   EXPECT_FALSE(fs::exists(bad.out));
 }

@@ -1,4 +1,5 @@
 #include "apps/dxct/recon_config.h"
+#include "apps/dxct/commands.h"
 
 #include <cstdlib>
 #include <filesystem>
@@ -49,17 +50,43 @@ TEST(ReconConfig, GridRefinementIsReadAndBounded) {
       EXPECT_NE(std::string(e.what()).find("grid_refinement"), std::string::npos) << e.what();
     }
   }
+  // "auto": the automatic test (recon/solvers/grid_refinement.h).
+  const ReconConfig a = parse_recon_config(nlohmann::json{{"grid_refinement", "auto"}});
+  EXPECT_EQ(a.grid_refinement, kAutoGridRefinement);
+  EXPECT_EQ(to_json(a)["grid_refinement"], "auto");
+  EXPECT_EQ(parse_recon_config(to_json(a)).grid_refinement, kAutoGridRefinement);
+  EXPECT_EQ(fixed_grid_refinement(a), 1);
+  EXPECT_NO_THROW(require_scan_grid(a, "live"));
+  EXPECT_THROW(parse_recon_config(nlohmann::json{{"grid_refinement", "fine"}}), std::invalid_argument);
+  // --refine.
+  EXPECT_EQ(parse_grid_refinement("auto", "--refine"), kAutoGridRefinement);
+  EXPECT_EQ(parse_grid_refinement("3", "--refine"), 3);
+  for (const char* bad : {"0", "5", "-1", "two", "2x", ""}) {
+    try {
+      parse_grid_refinement(bad, "--refine");
+      FAIL() << bad;
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find("--refine must be \"auto\" or a factor in [1, 4]"), std::string::npos)
+          << e.what();
+    }
+  }
 }
 
 TEST(ReconConfig, RefinementSectionIsReadAndChecked) {
-  const ReconConfig c = parse_recon_config(
-      nlohmann::json{{"refinement", {{"iterations", 7}, {"tv_factor", 3.0}, {"start", "fresh"}}}});
+  const ReconConfig c = parse_recon_config(nlohmann::json{
+      {"refinement",
+       {{"iterations", 7}, {"tv_factor", 3.0}, {"start", "fresh"}, {"probe_iterations", 50}, {"probe_ratio", 0.5},
+        {"keep_ratio", 0.2}}}});
   EXPECT_EQ(c.refinement.iterations, 7);
   EXPECT_EQ(c.refinement.tv_factor, 3.0);
   EXPECT_EQ(c.refinement.start, "fresh");
   EXPECT_EQ(parse_recon_config(to_json(c)).refinement.iterations, 7);
+  EXPECT_EQ(c.refinement.probe_iterations, 50);
+  EXPECT_EQ(c.refinement.probe_ratio, 0.5);
+  EXPECT_EQ(parse_recon_config(to_json(c)).refinement.keep_ratio, 0.2);
   for (const auto& [key, value] : {std::pair<std::string, nlohmann::json>{"iterations", -1},
-                                   {"tv_factor", -1.0}, {"start", "scratch"}}) {
+                                   {"tv_factor", -1.0}, {"start", "scratch"}, {"probe_iterations", -1},
+                                   {"probe_ratio", 0.0}, {"keep_ratio", -0.1}}) {
     try {
       parse_recon_config(nlohmann::json{{"refinement", {{key, value}}}});
       FAIL() << key;

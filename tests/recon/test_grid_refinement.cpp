@@ -137,6 +137,82 @@ TEST(GridRefinement, CoarseToFineFitsAnObjectFinerThanTheGrid) {
   EXPECT_GT(a2, 0.99);
 }
 
+// The automatic test (grid_refinement.h): the fine grid is kept only when
+// its labels fit the data far better than the scan grid's.
+TEST(GridRefinement, AutomaticKeepsTheFineGridForAnObjectFinerThanTheGrid) {
+  FineScene s = fine_scene(32, 16);
+  auto [o, r] = steps(600, 300);
+  const CategoricalResult always = run_categorical_refined(s.coarse, s.fine, 2, o, r);
+  r.automatic = true;
+  r.probe_iterations = 100;
+  RefinementTest test;
+  const CategoricalResult automatic = run_categorical_refined(s.coarse, s.fine, 2, o, r, {}, &test);
+  EXPECT_TRUE(test.kept);
+  EXPECT_EQ(test.fine_iterations, 300);
+  EXPECT_LE(test.probe_ratio, r.probe_ratio);
+  EXPECT_LE(test.final_ratio, r.keep_ratio);
+  EXPECT_GT(test.seconds_on_fine, 0.0);
+  // The probe only measures: the result is the plain refinement's.
+  EXPECT_TRUE(at::equal(automatic.labels, always.labels));
+  EXPECT_EQ(automatic.iterations, 900);
+  EXPECT_GT(test_scenes::accuracy(automatic.labels, s.truth), 0.99);
+}
+
+TEST(GridRefinement, AutomaticStaysOnTheScanGridForAnObjectMadeOfItsVoxels) {
+  // The same scene's block-majority labels rendered on the scan's grid: the
+  // scan grid holds the object exactly.
+  FineScene s = fine_scene(32, 16);
+  const at::Tensor mu = at::tensor(std::vector<float>(s.coarse.mu_per_mm.begin(), s.coarse.mu_per_mm.end()));
+  const at::Tensor exact = s.coarse_projector->forward(mu.index_select(0, s.truth)).reshape({-1});
+  const auto use_data = [&s](const at::Tensor& tau) {
+    for (Problem* p : {&s.coarse, &s.fine}) {
+      p->tau = tau;
+      p->squared_backprojection = at::Tensor();
+      *p = prepared(*p);
+    }
+  };
+  auto [o, r] = steps(600, 300);
+  r.automatic = true;
+  r.probe_iterations = 100;
+  RefinementTest test;
+  // Exact data that the scan grid's labels fit with residual 0: no fine step.
+  use_data(exact);
+  const CategoricalResult exact_fit = run_categorical_refined(s.coarse, s.fine, 2, o, r, {}, &test);
+  ASSERT_EQ(exact_fit.residual, 0.0);
+  EXPECT_FALSE(test.kept);
+  EXPECT_EQ(test.fine_iterations, 0);
+  EXPECT_EQ(exact_fit.iterations, 600);
+  // With a little noise (what every scan has) the fine grid fits no better.
+  at::manual_seed(5);
+  use_data(exact + 2e-3 * at::randn_like(exact));
+  std::vector<std::pair<int, int>> calls;
+  const CategoricalResult automatic = run_categorical_refined(s.coarse, s.fine, 2, o, r, [&](int it, int total) {
+    calls.emplace_back(it, total);
+    return true;
+  }, &test);
+  const CategoricalResult on_grid = CategoricalSolver(s.coarse, o).run();
+  EXPECT_FALSE(test.kept);
+  EXPECT_GT(test.probe_ratio, r.probe_ratio);
+  EXPECT_TRUE(std::isnan(test.final_ratio));
+  EXPECT_EQ(test.fine_iterations, 100);  // stopped at the probe
+  // The scan grid's result, unchanged; the progress bar ends at its total.
+  EXPECT_TRUE(at::equal(automatic.labels, on_grid.labels));
+  EXPECT_EQ(automatic.iterations, 600);
+  EXPECT_EQ(automatic.theta.size(0), 32 * 32);
+  EXPECT_DOUBLE_EQ(automatic.residual, on_grid.residual);
+  ASSERT_FALSE(calls.empty());
+  EXPECT_EQ(calls.back(), std::make_pair(900, 900));
+  EXPECT_EQ(calls[calls.size() - 2], std::make_pair(700, 900));
+  // Past the probe, the final check decides alone: with a keep ratio no fit
+  // reaches, the scan grid's result after every fine step.
+  r.probe_ratio = 1e9;
+  r.keep_ratio = 1e-12;
+  run_categorical_refined(s.coarse, s.fine, 2, o, r, {}, &test);
+  EXPECT_FALSE(test.kept);
+  EXPECT_EQ(test.fine_iterations, 300);
+  EXPECT_GT(test.final_ratio, r.keep_ratio);
+}
+
 TEST(GridRefinement, ReportsProgressOverBothRunsAndStopsWhenCancelled) {
   FineScene s = fine_scene(16, 8);
   const auto [o, r] = steps(20, 10);
@@ -172,7 +248,14 @@ TEST(GridRefinement, RefusesWhatItCannotDo) {
   for (Edit bad : {Edit{[](GridRefinementOptions& g) { g.iterations = -1; }},
                    Edit{[](GridRefinementOptions& g) { g.tv_factor = -1; }},
                    Edit{[](GridRefinementOptions& g) { g.tv_factor = NAN; }},
-                   Edit{[](GridRefinementOptions& g) { g.start = "scratch"; }}}) {
+                   Edit{[](GridRefinementOptions& g) { g.start = "scratch"; }},
+                   Edit{[](GridRefinementOptions& g) { g.probe_iterations = -1; }},
+                   Edit{[](GridRefinementOptions& g) { g.probe_ratio = 0; }},
+                   Edit{[](GridRefinementOptions& g) { g.keep_ratio = NAN; }},
+                   Edit{[](GridRefinementOptions& g) {
+                     g.automatic = true;
+                     g.start = "fresh";
+                   }}}) {
     GridRefinementOptions g;
     bad(g);
     EXPECT_THROW(g.validate(), std::invalid_argument);
