@@ -54,7 +54,7 @@ struct ReconstructCommand {
   std::optional<int> iterations;
   std::optional<std::filesystem::path> config;
   std::optional<std::string> projector;
-  std::optional<int> grid_refinement;  // --refine (overrides the config; parse_grid_refinement)
+  std::optional<int> grid_refinement;  // --refine (overrides the config): a factor or kAutoGridRefinement
   bool progress = true;  // a progress bar when stderr is a terminal
 };
 void run_reconstruct(const ReconstructCommand& command);

@@ -82,6 +82,10 @@ Htc2022Scene parse_htc2022_scene(const json& j) {
   // A "recon" section is a whole reconstruct config: the keys it leaves out
   // take configs/default.json's values.
   if (j.contains("recon")) s.recon = parse_recon_config(j["recon"]);
+  if (s.recon.grid_refinement == kAutoGridRefinement) {
+    throw std::invalid_argument("the HTC2022 scene's recon.grid_refinement must be a factor (\"auto\" is dxct "
+                                "reconstruct's)");
+  }
   if (j.contains("support")) {
     const json& p = j["support"];
     if (!p.is_object()) throw std::invalid_argument("scene key 'support' must be an object");
@@ -174,7 +178,7 @@ Htc2022Run reconstruct_htc2022(const storage::Htc2022Sinogram& data, const std::
   po.kind = recon::parse_projector_kind(scene.recon.projector);
   // The grid the solver works on: the scan's, or refined (recon.grid_refinement;
   // labels come back by block majority at the end).
-  const int refine = fixed_grid_refinement(scene.recon);  // "auto": the scan's grid
+  const int refine = scene.recon.grid_refinement;
   const recon::VolumeGeometry grid = recon::refined_volume(full.volume, refine);
   std::unique_ptr<recon::Projector> projector = recon::make_projector(geometry, grid, po);
   Htc2022Run run;

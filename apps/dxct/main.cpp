@@ -55,7 +55,7 @@ int main(int argc, char** argv) {
   reconstruct->add_option("--iterations", rc.iterations, "iterations (overrides the config)");
   reconstruct->add_option("--config", rc.config, "JSON config (see configs/default.json)");
   reconstruct->add_option("--projector", rc.projector, "auto, ray, matrix, cuda");
-  std::string refine_text;
+  std::optional<std::string> refine_text;
   reconstruct->add_option("--refine", refine_text,
                           "N: reconstruct on a grid N times finer per axis, labels by block majority "
                           "(for objects finer than the grid; about N^2 (2D) / N^3 (3D) times the time); "
@@ -235,7 +235,7 @@ int main(int argc, char** argv) {
     if (*scanner) run_scanner(scanner_cmd);
     if (*reconstruct) {
       rc.progress = !no_progress;
-      if (!refine_text.empty()) rc.grid_refinement = parse_grid_refinement(refine_text, "--refine");
+      if (refine_text) rc.grid_refinement = parse_grid_refinement(*refine_text, "--refine");
       run_reconstruct(rc);
     }
   } catch (const std::exception& e) {

@@ -138,10 +138,16 @@ MethodRun run_method_refined(const std::string& name, const recon::Problem& prob
                              const recon::ProjectorOptions& projector_options, const ReconConfig& config,
                              const recon::ProgressCallback& progress) {
   // "auto": the categorical method tries 2 and keeps it only when it fits
-  // the data far better (recon/solvers/grid_refinement.h); the other methods
-  // and runs with offsets stay on the scan's grid.
+  // the data far better (recon/solvers/grid_refinement.h); the other methods,
+  // runs with offsets and volumes whose 2x grid is too big stay on the scan's.
+  constexpr int64_t kMaxRefinedVoxels = int64_t{512} * 512 * 512;
   const bool automatic = config.grid_refinement == kAutoGridRefinement;
-  const bool try_auto = automatic && name == "categorical" && !config.categorical.offsets.enabled;
+  const bool try_auto = automatic && name == "categorical" && !config.categorical.offsets.enabled &&
+                        recon::refined_volume(volume, 2).voxel_count() <= kMaxRefinedVoxels;
+  if (automatic && name == "categorical" && !try_auto) {
+    spdlog::info("grid_refinement auto: staying on the scan's grid ({})",
+                 config.categorical.offsets.enabled ? "offsets are on" : "its 2x grid would exceed 512^3 voxels");
+  }
   const int f = automatic ? (try_auto ? 2 : 1) : config.grid_refinement;
   if (f == 1) {
     MethodRun run = run_method(name, problem, config, progress);
@@ -149,7 +155,6 @@ MethodRun run_method_refined(const std::string& name, const recon::Problem& prob
     return run;
   }
   const recon::VolumeGeometry fine = recon::refined_volume(volume, f);
-  constexpr int64_t kMaxRefinedVoxels = int64_t{512} * 512 * 512;
   if (fine.voxel_count() > kMaxRefinedVoxels) {
     throw std::invalid_argument("grid_refinement " + std::to_string(f) + " makes the " +
                                 std::to_string(volume.nz) + " x " + std::to_string(volume.ny) + " x " +

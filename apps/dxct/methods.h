@@ -48,8 +48,11 @@ MethodRun run_method(const std::string& name, const recon::Problem& problem, con
 // voxel (README "Accuracy"). The categorical method runs coarse to fine
 // (recon/solvers/grid_refinement.h, config.refinement); the other methods run
 // on the fine grid alone and their labels come back by block majority. f = 1
-// is run_method. details gains "grid_refinement". problem: recon::prepared,
-// its projector on volume.
+// is run_method. "auto" (kAutoGridRefinement): the categorical method tries
+// f = 2 with the automatic test, everything else runs on the scan's grid;
+// details gains "refinement_test". details gains "grid_refinement" (the
+// factor whose labels were returned). problem: recon::prepared, its
+// projector on volume.
 MethodRun run_method_refined(const std::string& name, const recon::Problem& problem,
                              const recon::ProjectionGeometry& geometry, const recon::VolumeGeometry& volume,
                              const recon::ProjectorOptions& projector_options, const ReconConfig& config,

@@ -116,38 +116,28 @@ json iterations_and_tv_json(const Options& o) {
 }  // namespace
 
 void check_grid_refinement(int factor) {
-  if (factor != kAutoGridRefinement && (factor < 1 || factor > kMaxGridRefinement)) {
-    throw std::invalid_argument("grid_refinement " + std::to_string(factor) + " must be in [1, " +
-                                std::to_string(kMaxGridRefinement) +
-                                "] (1: the scan's grid; 2: voxels split in 2 per axis) or \"auto\"");
-  }
+  kGridRefinement.parse(factor == kAutoGridRefinement ? json("auto") : json(factor));
 }
 
 int parse_grid_refinement(const std::string& text, const std::string& where) {
-  if (text == "auto") return kAutoGridRefinement;
-  size_t used = 0;
-  int factor = 0;
-  try {
-    factor = std::stoi(text, &used);
-  } catch (const std::exception&) {
-    used = 0;
-  }
-  if (used == 0 || used != text.size() || factor < 1 || factor > kMaxGridRefinement) {
-    throw std::invalid_argument(where + " must be \"auto\" or a factor in [1, " + std::to_string(kMaxGridRefinement) +
-                                "], got '" + text + "'");
-  }
-  return factor;
+  const bool digits = !text.empty() && text.size() < 4 && text.find_first_not_of("0123456789") == std::string::npos;
+  CountOrKeyword flag = kGridRefinement;
+  flag.key = where.c_str();
+  return flag.parse(digits ? json(std::stoi(text)) : json(text));
 }
 
-int fixed_grid_refinement(const ReconConfig& config) {
-  return config.grid_refinement == kAutoGridRefinement ? 1 : config.grid_refinement;
+void check_refinement(const ReconConfig& config) {
+  if (config.grid_refinement == kAutoGridRefinement && config.refinement.start != "continue") {
+    throw std::invalid_argument("grid_refinement \"auto\" continues the scan grid's run; set refinement.start "
+                                "to \"continue\" or grid_refinement to a factor");
+  }
 }
 
 void require_scan_grid(const ReconConfig& config, const std::string& command) {
-  if (fixed_grid_refinement(config) != 1) {
-    throw std::invalid_argument("grid_refinement " + std::to_string(config.grid_refinement) + ": dxct " +
-                                command + " runs on the scan's grid; set grid_refinement to 1 (refined grids: "
-                                "dxct reconstruct --refine N)");
+  if (config.grid_refinement != 1) {
+    throw std::invalid_argument("grid_refinement " + kGridRefinement.to_json(config.grid_refinement).dump() +
+                                ": dxct " + command + " runs on the scan's grid; set grid_refinement to 1 "
+                                "(refined grids: dxct reconstruct --refine N|auto)");
   }
 }
 
@@ -248,6 +238,7 @@ ReconConfig parse_recon_config(const json& j) {
   recon::parse_projector_kind(c.projector);
   c.grid_refinement = kGridRefinement.parse(grid_refinement);
   c.refinement.validate();
+  check_refinement(c);
   c.categorical.validate();
   if (c.sirt.iterations < 0) throw std::invalid_argument("sirt.iterations must be >= 0");
   c.dart.validate();

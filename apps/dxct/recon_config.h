@@ -7,7 +7,8 @@
 //   "grid_refinement": "auto" | 1 | 2 | 3 | 4   (reconstruct on a finer grid,
 //                                        methods.h run_method_refined: dxct
 //                                        reconstruct and the HTC2022 scene; live,
-//                                        bench and tune refuse a factor but 1;
+//                                        bench and tune refuse anything but 1,
+//                                        the HTC2022 scene "auto";
 //                                        "auto": the categorical method tries 2
 //                                        and keeps it only when it fits the
 //                                        data far better, other methods 1;
@@ -107,11 +108,12 @@ recon::CategoricalOptions categorical_options(const ReconConfig& config);
 // Throws std::invalid_argument unless 1 <= factor <= kMaxGridRefinement or
 // factor is kAutoGridRefinement.
 void check_grid_refinement(int factor);
-// The factor of the scan grid's commands and of binning: "auto" is 1.
-int fixed_grid_refinement(const ReconConfig& config);
+// Throws std::invalid_argument when "auto" meets refinement.start "fresh"
+// (auto continues the scan grid's run).
+void check_refinement(const ReconConfig& config);
 // For the commands that run on the scan's grid only (live, bench, tune):
 // throws std::invalid_argument naming `command` when the config asks for a
-// refined grid, rather than ignoring it ("auto" runs on the scan's grid there).
+// refined grid or "auto", rather than ignoring it.
 void require_scan_grid(const ReconConfig& config, const std::string& command);
 ReconConfig load_recon_config(const std::filesystem::path& path);
 nlohmann::json to_json(const ReconConfig& config);

@@ -58,13 +58,18 @@ void apply_window(storage::Scan& scan, const preprocessing::DetectorWindow& wind
   g.cols = size.cols;
 }
 
-// preprocessing.bin "auto" against the grid the method runs on (the scan's,
-// or the refined one with --refine).
+// The grid preprocessing.bin "auto" is chosen for: the refined one with
+// --refine N, the scan's with --refine auto (whose fine grid may not be kept).
+int binning_grid_refinement(const ReconConfig& config) {
+  return config.grid_refinement == kAutoGridRefinement ? 1 : config.grid_refinement;
+}
+
+// preprocessing.bin "auto" against the grid the method runs on.
 void resolve_auto_bin(ReconConfig& config, const storage::ScanHeader& h) {
   if (!config.window.is_auto()) return;
   config.window = preprocessing::resolved_window(config.window, h.geometry.type, h.geometry.rows, h.geometry.cols,
                                                  h.geometry.vectors,
-                                                 recon::refined_volume(h.volume, fixed_grid_refinement(config)));
+                                                 recon::refined_volume(h.volume, binning_grid_refinement(config)));
   spdlog::info("preprocessing.bin auto: views binned {} to 1 per axis, {} rays per binned pixel side "
                "(preprocessing.subrays)",
                config.window.bin, preprocessing::resolved_subrays(config.window));
@@ -79,6 +84,7 @@ void run_reconstruct(const ReconstructCommand& c) {
     check_grid_refinement(*c.grid_refinement);
     config.grid_refinement = *c.grid_refinement;
   }
+  check_refinement(config);
   const recon::ProjectorKind projector_kind = recon::parse_projector_kind(config.projector);
   check_method_name(c.method);
   if (c.iterations) {

@@ -29,19 +29,15 @@ CategoricalResult joined(CategoricalResult out, const CategoricalResult& first, 
 }
 
 // The automatic test (grid_refinement.h) over the fine run of `refined`,
-// which starts from `first`, the scan grid's result.
+// which starts from `first`, the scan grid's result (residual > 0); t0: when
+// the work on the fine grid began.
 CategoricalResult run_automatic(CategoricalSolver& refined, const CategoricalResult& first, const VolumeGeometry& grid,
                                 int factor, const GridRefinementOptions& options, const ProgressCallback& report,
-                                int total, const ProgressCallback& progress, RefinementTest* test) {
+                                int total, const ProgressCallback& progress,
+                                std::chrono::steady_clock::time_point t0, RefinementTest* test) {
   RefinementTest measured;
-  const auto t0 = std::chrono::steady_clock::now();
   const double on_grid = first.residual;
   bool stopped = false, cancelled = false;
-  if (!(on_grid > 0)) {  // the scan grid fits the data exactly: nothing to explain
-    if (test != nullptr) *test = measured;
-    if (progress) progress(total, total);
-    return first;
-  }
   CategoricalResult out = refined.run([&](int it, int n) {
     cancelled = !report(it, n);
     if (!cancelled && it == options.probe_iterations && it < n) {
@@ -58,7 +54,7 @@ CategoricalResult run_automatic(CategoricalSolver& refined, const CategoricalRes
   measured.seconds_on_fine = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   if (test != nullptr) *test = measured;
   if (!measured.kept) {
-    if (stopped && progress) progress(total, total);  // the bar ends where the run does
+    if (!cancelled && progress) progress(total, total);  // the bar ends where the run does
     return first;
   }
   return joined(std::move(out), first, grid, factor);
@@ -116,6 +112,7 @@ CategoricalResult run_categorical_refined(const Problem& coarse, const Problem& 
                                           const CategoricalOptions& categorical,
                                           const GridRefinementOptions& options,
                                           const ProgressCallback& progress, RefinementTest* test) {
+  if (test != nullptr) *test = RefinementTest{};
   options.validate();
   if (factor < 1) throw std::invalid_argument("grid_refinement must be >= 1");
   if (categorical.offsets.enabled) {
@@ -152,6 +149,11 @@ CategoricalResult run_categorical_refined(const Problem& coarse, const Problem& 
   CategoricalSolver scan_grid(coarse, categorical);
   CategoricalResult first = scan_grid.run(report(0));
   if (factor == 1 || !first.finite || cancelled) return first;
+  const auto fine_start = std::chrono::steady_clock::now();
+  if (options.automatic && !(first.residual > 0)) {  // the scan grid fits exactly: nothing to explain
+    if (progress) progress(total, total);
+    return first;
+  }
 
   CategoricalOptions o = on_fine;
   o.iterations = options.iterations;
@@ -159,8 +161,10 @@ CategoricalResult run_categorical_refined(const Problem& coarse, const Problem& 
   if (scan_grid.start() == InitKind::tvr_dart) o.tv_weight *= tvr_dart_start_tv_factor(categorical, grid);
   CategoricalSolver refined(fine, o);
   refined.set_theta(upsample_theta(first.theta, grid, factor));
-  if (options.automatic) return run_automatic(refined, first, grid, factor, options, report(categorical.iterations),
-                                              total, progress, test);
+  if (options.automatic) {
+    return run_automatic(refined, first, grid, factor, options, report(categorical.iterations), total, progress,
+                         fine_start, test);
+  }
   return joined(refined.run(report(categorical.iterations)), first, grid, factor);
 }
 

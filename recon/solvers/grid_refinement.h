@@ -33,7 +33,7 @@
 // hard labels (CategoricalSolver::label_residual) on each grid:
 //   - after `probe_iterations` fine steps, a fine residual above
 //     `probe_ratio` x the scan grid's ends the fine run (it saves time: the
-//     decision is the next check's);
+//     decision is the next check's; 0 or at least `iterations`: no probe);
 //   - after all of them, the fine labels are kept if their residual is at
 //     most `keep_ratio` x the scan grid's, else the scan grid's result is
 //     returned unchanged.
@@ -79,7 +79,7 @@ struct RefinementTest {
   double probe_ratio = NAN;        // fine / scan-grid residual after probe_iterations (NaN: not reached)
   double final_ratio = NAN;        // after every fine step (NaN: stopped at the probe)
   int fine_iterations = 0;         // fine steps run
-  double seconds_on_fine = 0.0;    // spent on the fine grid, kept or not
+  double seconds_on_fine = 0.0;    // after the scan grid's run (the fine solver's set-up included), kept or not
 };
 
 // Theta [N_coarse, m] of `coarse` copied into the fine voxels of the grid
@@ -101,8 +101,10 @@ at::Tensor block_labels(const at::Tensor& fine_theta, const VolumeGeometry& coar
 // supported (refused). Progress reports both runs as one. With
 // options.automatic the result is the scan grid's run (iterations, theta,
 // residual, loss history: its own) unless the fine grid is kept; `test`
-// (optional) receives what was measured. Cancelled during the fine run, the
-// automatic mode returns the scan grid's result.
+// (optional) receives what was measured. A scan grid whose labels fit the
+// data exactly (residual 0) is kept without a fine step. Cancelled during the
+// fine run, or diverging there, the automatic mode returns the scan grid's
+// result.
 CategoricalResult run_categorical_refined(const Problem& coarse, const Problem& fine, int factor,
                                           const CategoricalOptions& categorical,
                                           const GridRefinementOptions& options,

@@ -336,6 +336,8 @@ TEST_F(RealDataCommands, SceneConfigShippedEqualsBuiltIn) {
   const Htc2022Scene shipped = load_htc2022_scene(fs::path(source) / "configs/htc2022.json");
   EXPECT_EQ(to_json(shipped), to_json(Htc2022Scene{}));
   EXPECT_THROW(parse_htc2022_scene(nlohmann::json{{"suport", {}}}), std::invalid_argument);
+  // "auto" is dxct reconstruct's; the scene takes a factor.
+  EXPECT_THROW(parse_htc2022_scene(nlohmann::json{{"recon", {{"grid_refinement", "auto"}}}}), std::invalid_argument);
   EXPECT_THROW(parse_htc2022_scene(nlohmann::json{{"support", {{"edge_tau", -1}}}}), std::invalid_argument);
   EXPECT_THROW(parse_htc2022_scene(nlohmann::json{{"recon", {{"categorical", {{"tv_weight", "x"}}}}}}),
                std::invalid_argument);

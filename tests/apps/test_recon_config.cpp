@@ -55,18 +55,24 @@ TEST(ReconConfig, GridRefinementIsReadAndBounded) {
   EXPECT_EQ(a.grid_refinement, kAutoGridRefinement);
   EXPECT_EQ(to_json(a)["grid_refinement"], "auto");
   EXPECT_EQ(parse_recon_config(to_json(a)).grid_refinement, kAutoGridRefinement);
-  EXPECT_EQ(fixed_grid_refinement(a), 1);
-  EXPECT_NO_THROW(require_scan_grid(a, "live"));
+  EXPECT_THROW(require_scan_grid(a, "live"), std::invalid_argument);
   EXPECT_THROW(parse_recon_config(nlohmann::json{{"grid_refinement", "fine"}}), std::invalid_argument);
+  // auto continues the scan grid's run: a fresh start is refused up front.
+  try {
+    parse_recon_config(nlohmann::json{{"grid_refinement", "auto"}, {"refinement", {{"start", "fresh"}}}});
+    FAIL();
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("refinement.start"), std::string::npos) << e.what();
+  }
   // --refine.
   EXPECT_EQ(parse_grid_refinement("auto", "--refine"), kAutoGridRefinement);
   EXPECT_EQ(parse_grid_refinement("3", "--refine"), 3);
-  for (const char* bad : {"0", "5", "-1", "two", "2x", ""}) {
+  for (const char* bad : {"0", "5", "-1", "+2", " 2", "two", "2x", "", "99999999999"}) {
     try {
       parse_grid_refinement(bad, "--refine");
       FAIL() << bad;
     } catch (const std::invalid_argument& e) {
-      EXPECT_NE(std::string(e.what()).find("--refine must be \"auto\" or a factor in [1, 4]"), std::string::npos)
+      EXPECT_NE(std::string(e.what()).find("--refine must be a factor in [1, 4] or \"auto\""), std::string::npos)
           << e.what();
     }
   }

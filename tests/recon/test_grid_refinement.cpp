@@ -156,6 +156,13 @@ TEST(GridRefinement, AutomaticKeepsTheFineGridForAnObjectFinerThanTheGrid) {
   EXPECT_TRUE(at::equal(automatic.labels, always.labels));
   EXPECT_EQ(automatic.iterations, 900);
   EXPECT_GT(test_scenes::accuracy(automatic.labels, s.truth), 0.99);
+  // Cancelled during the fine run: the scan grid's result.
+  const CategoricalResult cancelled =
+      run_categorical_refined(s.coarse, s.fine, 2, o, r, [](int it, int) { return it < 650; }, &test);
+  EXPECT_FALSE(test.kept);
+  EXPECT_EQ(test.fine_iterations, 50);
+  EXPECT_EQ(cancelled.iterations, 600);
+  EXPECT_EQ(cancelled.theta.size(0), 32 * 32);
 }
 
 TEST(GridRefinement, AutomaticStaysOnTheScanGridForAnObjectMadeOfItsVoxels) {
