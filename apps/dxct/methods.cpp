@@ -142,11 +142,14 @@ MethodRun run_method_refined(const std::string& name, const recon::Problem& prob
   // runs with offsets and volumes whose 2x grid is too big stay on the scan's.
   constexpr int64_t kMaxRefinedVoxels = int64_t{512} * 512 * 512;
   const bool automatic = config.grid_refinement == kAutoGridRefinement;
-  const bool try_auto = automatic && name == "categorical" && !config.categorical.offsets.enabled &&
-                        recon::refined_volume(volume, 2).voxel_count() <= kMaxRefinedVoxels;
-  if (automatic && name == "categorical" && !try_auto) {
-    spdlog::info("grid_refinement auto: staying on the scan's grid ({})",
-                 config.categorical.offsets.enabled ? "offsets are on" : "its 2x grid would exceed 512^3 voxels");
+  bool try_auto = automatic && name == "categorical";
+  if (try_auto) {
+    const char* why = config.categorical.offsets.enabled ? "offsets are on"
+                      : recon::refined_volume(volume, 2).voxel_count() > kMaxRefinedVoxels
+                          ? "its 2x grid would exceed 512^3 voxels"
+                          : nullptr;
+    if (why != nullptr) spdlog::info("grid_refinement auto: staying on the scan's grid ({})", why);
+    try_auto = why == nullptr;
   }
   const int f = automatic ? (try_auto ? 2 : 1) : config.grid_refinement;
   if (f == 1) {

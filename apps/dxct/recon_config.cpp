@@ -127,10 +127,9 @@ int parse_grid_refinement(const std::string& text, const std::string& where) {
 }
 
 void check_refinement(const ReconConfig& config) {
-  if (config.grid_refinement == kAutoGridRefinement && config.refinement.start != "continue") {
-    throw std::invalid_argument("grid_refinement \"auto\" continues the scan grid's run; set refinement.start "
-                                "to \"continue\" or grid_refinement to a factor");
-  }
+  recon::GridRefinementOptions options = config.refinement;
+  options.automatic = config.grid_refinement == kAutoGridRefinement;
+  options.validate();
 }
 
 void require_scan_grid(const ReconConfig& config, const std::string& command) {
@@ -237,7 +236,6 @@ ReconConfig parse_recon_config(const json& j) {
       .finish();
   recon::parse_projector_kind(c.projector);
   c.grid_refinement = kGridRefinement.parse(grid_refinement);
-  c.refinement.validate();
   check_refinement(c);
   c.categorical.validate();
   if (c.sirt.iterations < 0) throw std::invalid_argument("sirt.iterations must be >= 0");

@@ -108,8 +108,8 @@ recon::CategoricalOptions categorical_options(const ReconConfig& config);
 // Throws std::invalid_argument unless 1 <= factor <= kMaxGridRefinement or
 // factor is kAutoGridRefinement.
 void check_grid_refinement(int factor);
-// Throws std::invalid_argument when "auto" meets refinement.start "fresh"
-// (auto continues the scan grid's run).
+// config.refinement's validate(), with "auto" (which refuses
+// refinement.start "fresh": auto continues the scan grid's run).
 void check_refinement(const ReconConfig& config);
 // For the commands that run on the scan's grid only (live, bench, tune):
 // throws std::invalid_argument naming `command` when the config asks for a
