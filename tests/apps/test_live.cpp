@@ -132,7 +132,9 @@ TEST_F(Live, ReplayedIntensityScanIsRecordedRefinedAndReconstructed) {
   EXPECT_FALSE(warm["final"].get<bool>());
   EXPECT_EQ(warm["projections"], 24);
   EXPECT_FALSE(warm.contains("final_kept"));
-  if (rounds.back()["final_kept"] == "warm") EXPECT_EQ(rounds.back()["changed_voxels"], 0);
+  if (rounds.back()["final_kept"] == "warm") {
+    EXPECT_EQ(rounds.back()["changed_voxels"], 0);
+  }
   const auto live_summary = read_json(dir_ / "live" / "final" / "summary.json");
   EXPECT_EQ(live_summary, rounds.back());
 

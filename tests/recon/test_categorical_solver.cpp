@@ -353,7 +353,9 @@ TEST(CategoricalSolver, FixedVoxelsKeepTheirMaterialAndInformTheFreeOnes) {
     const at::Tensor one_hot = at::one_hot(s.truth.index_select(0, rows), 3).to(at::kFloat);
     EXPECT_TRUE(at::equal(r.theta.index_select(0, rows), one_hot)) << to_string(gradient);
     EXPECT_GT(free_accuracy(r.labels), free_accuracy(unfixed.labels) + 0.02) << to_string(gradient);
-    if (gradient == GradientKind::ideal) EXPECT_GT(free_accuracy(r.labels), 0.99);
+    if (gradient == GradientKind::ideal) {
+      EXPECT_GT(free_accuracy(r.labels), 0.99);
+    }
     if (test_support::verbose()) {
       std::printf("%s: free voxels %.4f fixed, %.4f unfixed\n", to_string(gradient).c_str(),
                   free_accuracy(r.labels), free_accuracy(unfixed.labels));
@@ -369,7 +371,7 @@ TEST(CategoricalSolver, FixedVoxelsKeepTheirMaterialAndInformTheFreeOnes) {
 TEST(CategoricalSolver, SurvivesMaskedRaysAndEmptyRays) {
   DiscScene s = small_scene(5);
   const int64_t rays = s.projector->geometry().ray_count();
-  Problem p{s.projector.get(), at::zeros({rays}), at::ones({rays}), s.problem.mu_per_mm};
+  Problem p{s.projector.get(), at::zeros({rays}), at::ones({rays}), s.problem.mu_per_mm, at::Tensor()};
   // Half the rays left out with NaN data: they must not matter.
   p.weights.slice(0, 0, rays / 2).fill_(0.0);
   p.tau.slice(0, 0, rays / 2).fill_(NAN);
@@ -384,7 +386,7 @@ TEST(CategoricalSolver, SurvivesMaskedRaysAndEmptyRays) {
 TEST(CategoricalSolver, RefusesDataWithoutAnyUsableRay) {
   DiscScene s = small_scene(3);
   const int64_t rays = s.projector->geometry().ray_count();
-  Problem p{s.projector.get(), at::zeros({rays}), at::zeros({rays}), s.problem.mu_per_mm};
+  Problem p{s.projector.get(), at::zeros({rays}), at::zeros({rays}), s.problem.mu_per_mm, at::Tensor()};
   EXPECT_THROW(CategoricalSolver(p, {}), std::invalid_argument);
 }
 

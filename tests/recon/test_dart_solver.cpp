@@ -30,7 +30,7 @@ TEST(Dart, KeepsUpWithSirtAndFixesInteriorVoxels) {
       if ((x - 6) * (x - 6) + (y + 6) * (y + 6) < 6) t[i * n + j] = 0;
     }
   const at::Tensor mu = at::tensor(std::vector<float>{0.0f, 0.02f, 0.04f});
-  Problem p{&a, a.forward(mu.index_select(0, truth)).reshape({-1}), {}, {0.0, 0.02, 0.04}};
+  Problem p{&a, a.forward(mu.index_select(0, truth)).reshape({-1}), {}, {0.0, 0.02, 0.04}, at::Tensor()};
   p.weights = at::ones_like(p.tau);
   auto acc = [&](const at::Tensor& l) {
     return (l.reshape({-1}).to(at::kLong) == truth).to(at::kDouble).mean().item<double>();

@@ -34,7 +34,7 @@ void check(GeometryType type, int64_t nz) {
         if (xx * xx + yy * yy < 20.0 * 20.0) acc[s][i][j] = 0.02f;
       }
   CpuRayProjector a(g, v);
-  Problem p{&a, a.forward(x).reshape({-1}), {}, {0.0, 0.02}};
+  Problem p{&a, a.forward(x).reshape({-1}), {}, {0.0, 0.02}, at::Tensor()};
   p.weights = at::ones_like(p.tau);
   const FbpResult r = reconstruct_fbp(p);
   const double centre = r.mu[nz / 2].slice(0, 24, 40).slice(1, 24, 40).mean().item<double>();

@@ -301,7 +301,9 @@ TEST(PixelRow, MergesTheVisitsOfManySubRaysPerVoxel) {
       std::vector<PixelRow::Entry> got = row.entries();
       ASSERT_EQ(got.size(), expected.size()) << s << " sub-rays, column " << c;
       const auto by_voxel = [](const auto& x, const auto& y) { return x.first < y.first; };
-      if (s > 1) EXPECT_TRUE(std::is_sorted(got.begin(), got.end(), by_voxel));
+      if (s > 1) {
+        EXPECT_TRUE(std::is_sorted(got.begin(), got.end(), by_voxel));
+      }
       std::sort(got.begin(), got.end(), by_voxel);  // one ray: in order along it
       auto it = expected.begin();
       for (const auto& [voxel, len] : got) {
@@ -309,7 +311,9 @@ TEST(PixelRow, MergesTheVisitsOfManySubRaysPerVoxel) {
         EXPECT_NEAR(len, it->second, 1e-12 * it->second);
         ++it;
       }
-      if (s == kMaxSubrays) EXPECT_GT(row.entries().size(), 2000u);  // the table grew twice
+      if (s == kMaxSubrays) {
+        EXPECT_GT(row.entries().size(), 2000u);  // the table grew twice
+      }
     }
   }
 }
