@@ -70,13 +70,15 @@ void LivePipeline::on_recording(const storage::ScanHeader& header,
     std::vector<recon::ProjectionVector> views = header.geometry.vectors;
     if (views.empty() && nominal_view) views.push_back(*nominal_view);
     if (views.empty()) {
-      spdlog::warn("preprocessing.bin auto: the scan header has no circular geometry, views are not binned");
+      spdlog::info("preprocessing.bin auto: the scan header has no circular geometry, views are not binned");
     }
     options_.window = preprocessing::resolved_window(options_.window, header.geometry.type, header.geometry.rows,
                                                      header.geometry.cols, views, header.volume);
-    spdlog::info("preprocessing.bin auto: views binned {} to 1 per axis for the live refinement, {} rays per "
-                 "binned pixel side (preprocessing.subrays)",
-                 options_.window.bin, preprocessing::resolved_subrays(options_.window));
+    if (options_.window.bin > 1) {
+      spdlog::info("preprocessing.bin auto: views binned {} to 1 per axis for the live refinement, {} rays per "
+                   "binned pixel side (preprocessing.subrays; \"bin\": 1 keeps every pixel)",
+                   options_.window.bin, preprocessing::resolved_subrays(options_.window));
+    }
   }
   preprocessing::CorrectionOptions co;
   co.saturation_counts = header.saturation_counts;

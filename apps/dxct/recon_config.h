@@ -34,7 +34,7 @@
 //   "continuous_rounding" | "entropy_relaxation" | "gumbel_softmax" |
 //   "multilabeling": { "iterations", "tv_weight" },
 //   "live": { "round_iterations", "final_iterations", "round_seconds" },  (dxct live)
-//   "preprocessing": { "crop": [row0, col0, rows, cols], "bin" }
+//   "preprocessing": { "crop": [row0, col0, rows, cols], "bin", "subrays" }
 //                   (detector window, preprocessing/detector_window.h;
 //                    rows/cols 0: to the edge; 2D: row0 0, rows 0)
 // }
@@ -90,7 +90,9 @@ struct ReconConfig {
   recon::SirtOptions sirt;
   recon::DartOptions dart;
   LiveConfig live;
-  preprocessing::DetectorWindow window;
+  // bin "auto" by default: a detector finer than the grid is binned to it
+  // (docs/live.md, "Config"); 1 where the pixels are as wide.
+  preprocessing::DetectorWindow window{0, 0, 0, 0, preprocessing::kAutoBin};
   recon::TvrDartOptions tvr_dart;
   // The design-space baselines of the paper's Fig. 4 (iterations and
   // tv_weight configurable; the rest as their headers say).

@@ -70,9 +70,11 @@ void resolve_auto_bin(ReconConfig& config, const storage::ScanHeader& h) {
   config.window = preprocessing::resolved_window(config.window, h.geometry.type, h.geometry.rows, h.geometry.cols,
                                                  h.geometry.vectors,
                                                  recon::refined_volume(h.volume, binning_grid_refinement(config)));
-  spdlog::info("preprocessing.bin auto: views binned {} to 1 per axis, {} rays per binned pixel side "
-               "(preprocessing.subrays)",
-               config.window.bin, preprocessing::resolved_subrays(config.window));
+  if (config.window.bin > 1) {
+    spdlog::info("preprocessing.bin auto: views binned {} to 1 per axis, {} rays per binned pixel side "
+                 "(preprocessing.subrays; \"bin\": 1 keeps every pixel)",
+                 config.window.bin, preprocessing::resolved_subrays(config.window));
+  }
 }
 
 }  // namespace

@@ -189,15 +189,23 @@ TEST_F(Commands, CroppedAndBinnedDetector) {
   EXPECT_EQ(read_json(r.out / "summary.json")["subrays"], 1);
   const double centre_ray = read_json(r.out / "summary.json")["residual"].get<double>();
   EXPECT_GT(read_json(r.out / "summary.json")["accuracy"].get<double>(), 0.98);
-  // Each binned pixel as its own 3 rays (the default, "subrays": "bin"): the
-  // model matches the binned data (noise-free, made by the same rays), so
-  // the labels fit them far better.
-  std::ofstream(config) << R"({"preprocessing": {"bin": "auto"}})";
+  // The defaults ("bin": "auto", "subrays": "bin"): binned by 3, each binned
+  // pixel as its own 3 rays; the model matches the binned data (noise-free,
+  // made by the same rays), so the labels fit them far better.
+  r.config.reset();
   r.out = dir_ / "subrays";
   run_reconstruct(r);
+  EXPECT_EQ(read_json(r.out / "summary.json")["detector_bin"], 3);
   EXPECT_EQ(read_json(r.out / "summary.json")["subrays"], 3);
   EXPECT_GT(read_json(r.out / "summary.json")["accuracy"].get<double>(), 0.98);
   EXPECT_LT(read_json(r.out / "summary.json")["residual"].get<double>(), 0.5 * centre_ray);
+  // "bin": 1 keeps every pixel.
+  std::ofstream(config) << R"({"preprocessing": {"bin": 1}})";
+  r.config = config;
+  r.out = dir_ / "unbinned";
+  run_reconstruct(r);
+  EXPECT_EQ(read_json(r.out / "summary.json")["detector_bin"], 1);
+  EXPECT_EQ(read_json(r.out / "summary.json")["subrays"], 1);
 
   std::ofstream(config) << R"({"preprocessing": {"crop": [0, 100, 0, 130]}})";
   r.out = dir_ / "refused";

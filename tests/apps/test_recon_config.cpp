@@ -117,6 +117,10 @@ void expect_preprocessing_refused(const std::string& key, std::initializer_list<
 }
 
 TEST(ReconConfig, DetectorBinIsAFactorOrAuto) {
+  // "auto" by default: 1 where the pixels are as wide as a voxel.
+  EXPECT_TRUE(ReconConfig{}.window.is_auto());
+  EXPECT_TRUE(parse_recon_config(nlohmann::json::object()).window.is_auto());
+  EXPECT_EQ(parse_recon_config(nlohmann::json{{"preprocessing", {{"bin", 1}}}}).window.bin, 1);
   const ReconConfig a = parse_recon_config(nlohmann::json{{"preprocessing", {{"bin", "auto"}}}});
   EXPECT_TRUE(a.window.is_auto());
   EXPECT_EQ(to_json(a)["preprocessing"]["bin"], "auto");
