@@ -54,6 +54,28 @@ std::vector<FrameMessage> frames_of(const std::vector<cv::Mat>& pages, int64_t r
   return out;
 }
 
+// The header's geometry: what a scanner knows before the first frame. For a
+// circular scan (scan.json gave angles_rad) that includes the pixel pitch
+// and the source distances, and each frame then brings its angle, as a
+// rotation stage's would: the server lists angles instead of vectors, and
+// preprocessing.bin "auto" resolves from the header.
+nlohmann::json header_geometry(const storage::ScanHeader& h) {
+  const bool two_d = recon::is_2d(h.geometry.type);
+  nlohmann::json detector{{"cols", h.geometry.cols}};
+  if (!two_d) detector["rows"] = h.geometry.rows;
+  nlohmann::json g{{"type", recon::to_string(h.geometry.type)}};
+  if (h.circular) {
+    const recon::CircularGeometry& c = *h.circular;
+    detector["spacing_mm"] = two_d ? nlohmann::json(c.spacing_u_mm) : nlohmann::json{c.spacing_v_mm, c.spacing_u_mm};
+    if (h.geometry.type == recon::GeometryType::fan2d || h.geometry.type == recon::GeometryType::cone3d) {
+      g["source_origin_mm"] = c.source_origin_mm;
+      g["origin_detector_mm"] = c.origin_detector_mm;
+    }
+  }
+  g["detector"] = std::move(detector);
+  return g;
+}
+
 }  // namespace
 
 std::vector<protocol::Message> scan_folder_messages(const fs::path& scan) {
@@ -70,12 +92,7 @@ std::vector<protocol::Message> scan_folder_messages(const fs::path& scan) {
   }
   const storage::ScanHeader h = storage::parse_scan_header(j);
 
-  // The header: what a scanner knows before the first frame.
-  nlohmann::json header{{"geometry",
-                         {{"type", recon::to_string(h.geometry.type)},
-                          {"detector", recon::is_2d(h.geometry.type)
-                                           ? nlohmann::json{{"cols", h.geometry.cols}}
-                                           : nlohmann::json{{"cols", h.geometry.cols}, {"rows", h.geometry.rows}}}}},
+  nlohmann::json header{{"geometry", header_geometry(h)},
                         {"volume", j.at("volume")},
                         {"materials", j.at("materials")},
                         {"data", {{"kind", h.data_kind}}}};
@@ -97,7 +114,11 @@ std::vector<protocol::Message> scan_folder_messages(const fs::path& scan) {
                              std::to_string(h.geometry.projection_count()));
   }
   for (size_t p = 0; p < projections.size(); ++p) {
-    projections[p].geometry_vector = h.geometry.vectors[p];
+    if (h.circular) {
+      projections[p].angle_rad = h.circular->angles_rad[p];
+    } else {
+      projections[p].geometry_vector = h.geometry.vectors[p];
+    }
     out.push_back(std::move(projections[p]));
   }
   out.push_back(protocol::EndOfScanMessage{static_cast<uint32_t>(h.geometry.projection_count()),

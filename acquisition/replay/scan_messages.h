@@ -1,6 +1,8 @@
 // A recorded scan folder as the protocol messages a scanner would send:
-// the scan header, every dark and flat frame, every projection (with its
-// geometry vector, in the folder's order) and the end of scan. The replay
+// the scan header, every dark and flat frame, every projection (in the
+// folder's order, with its angle when scan.json gives angles_rad, as a
+// rotation stage sends them, else with its geometry vector) and the end of
+// scan. The replay
 // source of `dxct replay`; raw counts travel as recorded (uint16 or float32).
 #pragma once
 

@@ -7,3 +7,6 @@ dxct_add_test(dxct_protocol_tests
 dxct_add_test(dxct_tcp_tests
   SOURCES test_tcp_server.cpp test_tcp_sender.cpp
   LIBS dxct_tcp)
+dxct_add_test(dxct_replay_tests
+  SOURCES test_scan_messages.cpp
+  LIBS dxct_replay dxct_storage)

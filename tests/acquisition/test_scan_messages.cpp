@@ -1,0 +1,113 @@
+// Tests for acquisition/replay/scan_messages.cpp: a recorded scan folder as
+// the messages `dxct replay` sends.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <string>
+#include <variant>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+
+#include "acquisition/replay/scan_messages.h"
+#include "storage/scan_folder.h"
+#include "storage/tiff_io.h"
+#include "tests/support/temp_dir_test.h"
+
+namespace dxct::acquisition {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+class ScanMessages : public test_support::TempDirTest {
+ protected:
+  // A 3-view cone scan of 4 x 6 pixels (log data) with the given geometry.
+  fs::path write_scan(const std::string& name, const json& geometry) {
+    const fs::path folder = dir_ / name;
+    fs::create_directories(folder);
+    std::vector<cv::Mat> pages;
+    for (int p = 0; p < 3; ++p) pages.emplace_back(4, 6, CV_32F, cv::Scalar(0.1 * p));
+    storage::write_tiff_pages(folder / "projections.tif", pages);
+    const json scan{{"geometry", geometry},
+                    {"volume", {{"shape", {4, 4, 4}}, {"voxel_mm", 1.0}}},
+                    {"materials", {{{"name", "air"}, {"mu_per_mm", 0.0}}, {{"name", "al"}, {"mu_per_mm", 0.05}}}},
+                    {"data", {{"kind", "log"}, {"projections", "projections.tif"}}}};
+    std::ofstream(folder / "scan.json") << scan.dump(2);
+    return folder;
+  }
+
+  static std::vector<protocol::FrameMessage> projections(const std::vector<protocol::Message>& messages) {
+    std::vector<protocol::FrameMessage> out;
+    for (const auto& m : messages) {
+      if (const auto* f = std::get_if<protocol::FrameMessage>(&m)) out.push_back(*f);
+    }
+    return out;
+  }
+};
+
+const json kCircular{{"type", "cone3d"},
+                     {"detector", {{"rows", 4}, {"cols", 6}, {"spacing_mm", {0.3, 0.25}}}},
+                     {"angles_rad", {0.0, 0.7, 2.1}},
+                     {"source_origin_mm", 50.0},
+                     {"origin_detector_mm", 30.0}};
+
+// A circular scan goes out as a rotation stage sends it: the header with
+// the pixel pitch and source distances, every frame with its angle; the
+// header plus the angles mean exactly the recorded rays.
+TEST_F(ScanMessages, ACircularScanSendsAnglesAndTheHeaderHoldsItsGeometry) {
+  const fs::path scan = write_scan("circular", kCircular);
+  const std::vector<protocol::Message> messages = scan_folder_messages(scan);
+  const auto* header = std::get_if<protocol::ScanHeaderMessage>(&messages.front());
+  ASSERT_NE(header, nullptr);
+  const json h = json::parse(header->json);
+  EXPECT_EQ(h["geometry"]["detector"]["spacing_mm"], json({0.3, 0.25}));
+  EXPECT_EQ(h["geometry"]["source_origin_mm"], 50.0);
+  EXPECT_EQ(h["geometry"]["origin_detector_mm"], 30.0);
+  EXPECT_FALSE(h["geometry"].contains("angles_rad"));  // they come with the frames
+  const std::vector<protocol::FrameMessage> frames = projections(messages);
+  ASSERT_EQ(frames.size(), 3u);
+  json geometry = h["geometry"];
+  geometry["angles_rad"] = json::array();
+  for (size_t p = 0; p < frames.size(); ++p) {
+    ASSERT_TRUE(frames[p].angle_rad.has_value()) << p;
+    EXPECT_FALSE(frames[p].geometry_vector.has_value()) << p;
+    EXPECT_EQ(frames[p].index, p);
+    geometry["angles_rad"].push_back(*frames[p].angle_rad);
+  }
+  json sent = json::parse(std::ifstream(scan / "scan.json"));
+  const storage::ScanHeader recorded = storage::parse_scan_header(sent);
+  sent["geometry"] = geometry;
+  const storage::ScanHeader rebuilt = storage::parse_scan_header(sent);
+  ASSERT_EQ(rebuilt.geometry.vectors.size(), recorded.geometry.vectors.size());
+  for (size_t p = 0; p < recorded.geometry.vectors.size(); ++p) {
+    for (size_t k = 0; k < 12; ++k) {
+      EXPECT_DOUBLE_EQ(rebuilt.geometry.vectors[p][k], recorded.geometry.vectors[p][k]) << p << ", " << k;
+    }
+  }
+}
+
+// A scan given by vectors sends each frame's vector and no pixel pitch.
+TEST_F(ScanMessages, AVectorScanSendsEachFramesVector) {
+  const storage::ScanHeader circular = storage::parse_scan_header(
+      json::parse(std::ifstream(write_scan("circular", kCircular) / "scan.json")));
+  const json vectors = storage::to_json(circular)["geometry"];
+  ASSERT_TRUE(vectors.contains("vectors"));
+  const std::vector<protocol::Message> messages = scan_folder_messages(write_scan("vectors", vectors));
+  const json h = json::parse(std::get<protocol::ScanHeaderMessage>(messages.front()).json);
+  EXPECT_FALSE(h["geometry"]["detector"].contains("spacing_mm"));
+  EXPECT_FALSE(h["geometry"].contains("source_origin_mm"));
+  const std::vector<protocol::FrameMessage> frames = projections(messages);
+  ASSERT_EQ(frames.size(), 3u);
+  for (size_t p = 0; p < frames.size(); ++p) {
+    EXPECT_FALSE(frames[p].angle_rad.has_value());
+    ASSERT_TRUE(frames[p].geometry_vector.has_value());
+    for (size_t k = 0; k < 12; ++k) EXPECT_DOUBLE_EQ((*frames[p].geometry_vector)[k], circular.geometry.vectors[p][k]);
+  }
+}
+
+}  // namespace
+}  // namespace dxct::acquisition
