@@ -67,7 +67,7 @@ nlohmann::json header_geometry(const storage::ScanHeader& h) {
   if (h.circular) {
     const recon::CircularGeometry& c = *h.circular;
     detector["spacing_mm"] = two_d ? nlohmann::json(c.spacing_u_mm) : nlohmann::json{c.spacing_v_mm, c.spacing_u_mm};
-    if (h.geometry.type == recon::GeometryType::fan2d || h.geometry.type == recon::GeometryType::cone3d) {
+    if (!recon::is_parallel(h.geometry.type)) {
       g["source_origin_mm"] = c.source_origin_mm;
       g["origin_detector_mm"] = c.origin_detector_mm;
     }
