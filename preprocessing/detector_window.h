@@ -51,6 +51,13 @@ struct DetectorWindow {
   bool is_auto() const { return bin == kAutoBin; }
 };
 
+// The whole detector, binned "auto" (the config's default).
+inline DetectorWindow auto_binned_window() {
+  DetectorWindow w;
+  w.bin = kAutoBin;
+  return w;
+}
+
 struct WindowedDetector {
   int64_t rows = 0, cols = 0;
 };

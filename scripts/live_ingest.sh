@@ -56,9 +56,7 @@ for r in $(seq 1 "$ROUNDS"); do
   SECONDS_SENT=$("$DXCT" replay "$WORK/scan" --to 127.0.0.1:$PORT 2>&1 | sed -n 's/.*resent, \([0-9.]*\) s).*/\1/p')
   kill -TERM $LIVE; wait $LIVE || true
   BIN=$(sed -n 's/.*views binned \([0-9]*\) to 1.*/\1/p' "$WORK/live.log" | head -1)
-  STORED=$(python3 -c "import json,sys; print(len(json.load(open(sys.argv[1]))['geometry']['angles_rad']))" \
-    "$WORK/live/scan/scan.json")
-  python3 -c "import sys; b, s = int(sys.argv[1]), float(sys.argv[2]); \
-print(f'round {sys.argv[3]}: {b / 1e6:.1f} MB in {s:.2f} s: {b / 1e6 / s:.1f} MB/s, {sys.argv[4]}/200 stored, views binned {sys.argv[5] or 1}')" \
-    "$BYTES" "$SECONDS_SENT" "$r" "$STORED" "$BIN"
+  STORED=$(ls "$WORK/live/scan/projections" | wc -l)  # one file per stored projection
+  awk -v b="$BYTES" -v s="$SECONDS_SENT" -v r="$r" -v n="$STORED" -v bin="${BIN:-1}" 'BEGIN {
+    printf "round %d: %.1f MB in %.2f s: %.1f MB/s, %d/200 stored, views binned %d\n", r, b / 1e6, s, b / 1e6 / s, n, bin }'
 done

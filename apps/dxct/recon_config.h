@@ -92,7 +92,7 @@ struct ReconConfig {
   LiveConfig live;
   // bin "auto" by default: a detector finer than the grid is binned to it
   // (docs/live.md, "Config"); 1 where the pixels are as wide.
-  preprocessing::DetectorWindow window{0, 0, 0, 0, preprocessing::kAutoBin};
+  preprocessing::DetectorWindow window = preprocessing::auto_binned_window();
   recon::TvrDartOptions tvr_dart;
   // The design-space baselines of the paper's Fig. 4 (iterations and
   // tv_weight configurable; the rest as their headers say).
