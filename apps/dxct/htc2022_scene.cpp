@@ -72,6 +72,7 @@ ReconConfig htc2022_recon_defaults() {
   c.categorical.tv_weight = 4.0;
   c.categorical.tv_epsilon = 0.02;
   c.categorical.learning_rate = 0.2;
+  c.grid_refinement = 1;  // the scan's grid unless the scene names a factor
   return c;
 }
 
@@ -80,8 +81,10 @@ Htc2022Scene parse_htc2022_scene(const json& j) {
   refuse_unknown(j, "", {"comment", "recon", "support", "beam_hardening", "init", "init_fill"});
   Htc2022Scene s;
   // A "recon" section is a whole reconstruct config: the keys it leaves out
-  // take configs/default.json's values.
+  // take configs/default.json's values, but grid_refinement is 1 (its "auto"
+  // is dxct reconstruct's).
   if (j.contains("recon")) s.recon = parse_recon_config(j["recon"]);
+  if (j.contains("recon") && !j["recon"].contains("grid_refinement")) s.recon.grid_refinement = 1;
   if (s.recon.grid_refinement == kAutoGridRefinement) {
     throw std::invalid_argument("the HTC2022 scene's recon.grid_refinement must be a factor (\"auto\" is dxct "
                                 "reconstruct's)");

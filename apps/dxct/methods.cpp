@@ -91,6 +91,26 @@ MethodRun from_categorical(const recon::CategoricalResult& r) {
   return out;
 }
 
+// One line on what the fine run did (the ratio: the fine labels' residual
+// over the scan grid's).
+void log_refinement(const recon::RefinementTest& test, const recon::GridRefinementOptions& options, int factor) {
+  if (test.ended == "cancelled") return;
+  if (!options.automatic) {
+    spdlog::info("refined {}x: {} fine steps ({})", factor, test.fine_iterations, test.ended);
+  } else if (test.kept) {
+    spdlog::info("grid_refinement auto: kept the {}x grid (residual ratio {:.3g} after {} fine steps, at most {})",
+                 factor, test.final_ratio, test.fine_iterations, options.keep_ratio);
+  } else if (test.ended == "probe") {
+    spdlog::info("grid_refinement auto: stayed on the scan's grid (residual ratio {:.3g} after {} fine steps, "
+                 "above the probe's {})", test.probe_ratio, test.fine_iterations, options.probe_ratio);
+  } else if (std::isfinite(test.final_ratio)) {
+    spdlog::info("grid_refinement auto: stayed on the scan's grid (residual ratio {:.3g} after {} fine steps, "
+                 "above {})", test.final_ratio, test.fine_iterations, options.keep_ratio);
+  } else {
+    spdlog::info("grid_refinement auto: stayed on the scan's grid (the fine run did not finish)");
+  }
+}
+
 }  // namespace
 
 MethodRun run_method(const std::string& name, const recon::Problem& problem, const ReconConfig& config,
@@ -140,13 +160,17 @@ MethodRun run_method_refined(const std::string& name, const recon::Problem& prob
   // "auto": the categorical method tries 2 and keeps it only when it fits
   // the data far better (recon/solvers/grid_refinement.h); the other methods,
   // runs with offsets and volumes whose 2x grid is too big stay on the scan's.
+  // "auto" is the default, so it refines only where the fine run's memory
+  // (Theta and the optimizer's state, a few GB at 2^24 voxels and 7
+  // materials) is no surprise; an explicit factor may go up to 512^3.
   constexpr int64_t kMaxRefinedVoxels = int64_t{512} * 512 * 512;
+  constexpr int64_t kMaxAutoRefinedVoxels = int64_t{1} << 24;
   const bool automatic = config.grid_refinement == kAutoGridRefinement;
   bool try_auto = automatic && name == "categorical";
   if (try_auto) {
     const char* why = config.categorical.offsets.enabled ? "offsets are on"
-                      : recon::refined_volume(volume, 2).voxel_count() > kMaxRefinedVoxels
-                          ? "its 2x grid would exceed 512^3 voxels"
+                      : recon::refined_volume(volume, 2).voxel_count() > kMaxAutoRefinedVoxels
+                          ? "its 2x grid would exceed 2^24 voxels; --refine 2 runs it anyway"
                           : nullptr;
     if (why != nullptr) spdlog::info("grid_refinement auto: staying on the scan's grid ({})", why);
     try_auto = why == nullptr;
@@ -176,16 +200,17 @@ MethodRun run_method_refined(const std::string& name, const recon::Problem& prob
     recon::RefinementTest test;
     run = from_categorical(recon::run_categorical_refined(problem, refined, f, categorical_options(config), options,
                                                           progress, &test));
-    if (automatic) {
-      const auto number = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); };
-      run.details["refinement_test"] = {{"kept", test.kept},
-                                        {"probe_ratio", number(test.probe_ratio)},
-                                        {"final_ratio", number(test.final_ratio)},
-                                        {"fine_iterations", test.fine_iterations},
-                                        {"seconds_on_fine", test.seconds_on_fine}};
-      run.details["grid_refinement"] = test.kept ? f : 1;
-      return run;
-    }
+    // What the fine run measured (an explicit factor always keeps it).
+    const auto number = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); };
+    run.details["refinement_test"] = {{"kept", test.kept},
+                                      {"probe_ratio", number(test.probe_ratio)},
+                                      {"final_ratio", number(test.final_ratio)},
+                                      {"fine_iterations", test.fine_iterations},
+                                      {"ended", test.ended},
+                                      {"seconds_on_fine", test.seconds_on_fine}};
+    run.details["grid_refinement"] = test.kept ? f : 1;
+    log_refinement(test, options, f);
+    return run;
   } else {
     run = run_method(name, refined, config, progress);
     const std::vector<uint8_t> coarse =

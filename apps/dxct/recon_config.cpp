@@ -133,10 +133,10 @@ void check_refinement(const ReconConfig& config) {
 }
 
 void require_scan_grid(const ReconConfig& config, const std::string& command) {
-  if (config.grid_refinement != 1) {
+  if (config.grid_refinement != 1 && config.grid_refinement != kAutoGridRefinement) {
     throw std::invalid_argument("grid_refinement " + kGridRefinement.to_json(config.grid_refinement).dump() +
                                 ": dxct " + command + " runs on the scan's grid; set grid_refinement to 1 "
-                                "(refined grids: dxct reconstruct --refine N|auto)");
+                                "or \"auto\" (refined grids: dxct reconstruct --refine N|auto)");
   }
 }
 
@@ -182,6 +182,8 @@ ReconConfig parse_recon_config(const json& j) {
                      .field("start", c.refinement.start)
                      .field("probe_iterations", c.refinement.probe_iterations)
                      .field("probe_ratio", c.refinement.probe_ratio)
+                     .field("check_iterations", c.refinement.check_iterations)
+                     .field("min_decline", c.refinement.min_decline)
                      .field("keep_ratio", c.refinement.keep_ratio);
                })
       .section("sirt", [&](Section& s) { s.field("iterations", c.sirt.iterations); })
@@ -236,7 +238,14 @@ ReconConfig parse_recon_config(const json& j) {
       .finish();
   recon::parse_projector_kind(c.projector);
   c.grid_refinement = kGridRefinement.parse(grid_refinement);
-  check_refinement(c);
+  // "auto" with a fresh start is refused where both are known: here when the
+  // file names grid_refinement, else once --refine is applied (the default
+  // "auto" may be overridden by a factor there).
+  if (j.contains("grid_refinement")) {
+    check_refinement(c);
+  } else {
+    c.refinement.validate();
+  }
   c.categorical.validate();
   if (c.sirt.iterations < 0) throw std::invalid_argument("sirt.iterations must be >= 0");
   c.dart.validate();
@@ -312,6 +321,8 @@ json to_json(const ReconConfig& c) {
                 {"start", c.refinement.start},
                 {"probe_iterations", c.refinement.probe_iterations},
                 {"probe_ratio", c.refinement.probe_ratio},
+                {"check_iterations", c.refinement.check_iterations},
+                {"min_decline", c.refinement.min_decline},
                 {"keep_ratio", c.refinement.keep_ratio}}},
               {"sirt", {{"iterations", c.sirt.iterations}}},
               {"dart",

@@ -7,14 +7,15 @@
 //   "grid_refinement": "auto" | 1 | 2 | 3 | 4   (reconstruct on a finer grid,
 //                                        methods.h run_method_refined: dxct
 //                                        reconstruct and the HTC2022 scene; live,
-//                                        bench and tune refuse anything but 1,
-//                                        the HTC2022 scene "auto";
+//                                        bench and tune refuse a factor but 1,
+//                                        the HTC2022 scene "auto" (its default: 1);
 //                                        "auto": the categorical method tries 2
 //                                        and keeps it only when it fits the
 //                                        data far better, other methods 1;
-//                                        the default is 1)
+//                                        the default; live, bench and tune
+//                                        take it as 1)
 //   "refinement": { "iterations", "tv_factor", "start", "probe_iterations",
-//                   "probe_ratio", "keep_ratio" }
+//                   "probe_ratio", "check_iterations", "min_decline", "keep_ratio" }
 //                  (how the categorical method refines: recon/solvers/grid_refinement.h)
 //   "categorical": { "iterations", "learning_rate", "tv_weight",
 //                    "tv_epsilon", "surrogate", "gradient", "simplex", "optimizer",
@@ -84,7 +85,9 @@ inline constexpr int kAutoGridRefinement = 0;
 
 struct ReconConfig {
   std::string projector = "auto";
-  int grid_refinement = 1;  // 1..kMaxGridRefinement or kAutoGridRefinement
+  // 1..kMaxGridRefinement or kAutoGridRefinement (the default: dxct
+  // reconstruct's categorical method tries 2; elsewhere the scan's grid).
+  int grid_refinement = kAutoGridRefinement;
   recon::GridRefinementOptions refinement;
   recon::CategoricalOptions categorical = default_categorical();
   recon::SirtOptions sirt;
@@ -115,7 +118,8 @@ void check_grid_refinement(int factor);
 void check_refinement(const ReconConfig& config);
 // For the commands that run on the scan's grid only (live, bench, tune):
 // throws std::invalid_argument naming `command` when the config asks for a
-// refined grid or "auto", rather than ignoring it.
+// refined grid, rather than ignoring it; "auto" (the default) means the
+// scan's grid there.
 void require_scan_grid(const ReconConfig& config, const std::string& command);
 ReconConfig load_recon_config(const std::filesystem::path& path);
 nlohmann::json to_json(const ReconConfig& config);

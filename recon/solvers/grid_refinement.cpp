@@ -28,35 +28,52 @@ CategoricalResult joined(CategoricalResult out, const CategoricalResult& first, 
   return out;
 }
 
-// The automatic test (grid_refinement.h) over the fine run of `refined`,
-// which starts from `first`, the scan grid's result (residual > 0); t0: when
-// the work on the fine grid began.
-CategoricalResult run_automatic(CategoricalSolver& refined, const CategoricalResult& first, const VolumeGeometry& grid,
-                                int factor, const GridRefinementOptions& options, const ProgressCallback& report,
-                                int total, const ProgressCallback& progress,
-                                std::chrono::steady_clock::time_point t0, RefinementTest* test) {
+// The fine run of `refined`, which starts from `first`, the scan grid's
+// result (residual > 0), with the checks of grid_refinement.h: convergence
+// always, the probe and the keep test when options.automatic; t0: when the
+// work on the fine grid began.
+CategoricalResult run_checked(CategoricalSolver& refined, const CategoricalResult& first, const VolumeGeometry& grid,
+                              int factor, const GridRefinementOptions& options, const ProgressCallback& report,
+                              int total, const ProgressCallback& progress, std::chrono::steady_clock::time_point t0,
+                              RefinementTest* test) {
   RefinementTest measured;
   const double on_grid = first.residual;
   bool stopped = false, cancelled = false;
+  double previous = NAN;  // the ratio at the last check (NaN: none yet, so no convergence)
+  const auto is_check = [&](int it) {
+    if (it == options.probe_iterations) return true;
+    return options.check_iterations > 0 && it > options.probe_iterations &&
+           (it - options.probe_iterations) % options.check_iterations == 0;
+  };
   CategoricalResult out = refined.run([&](int it, int n) {
     cancelled = !report(it, n);
-    if (!cancelled && it == options.probe_iterations && it < n) {
-      measured.probe_ratio = refined.label_residual() / on_grid;
-      stopped = measured.probe_ratio > options.probe_ratio;
+    if (cancelled || it >= n || !is_check(it)) return !cancelled;
+    const double ratio = refined.label_residual() / on_grid;
+    if (it == options.probe_iterations) {
+      measured.probe_ratio = ratio;
+      stopped = options.automatic && ratio > options.probe_ratio;
+      if (stopped) measured.ended = "probe";
+    } else if (ratio >= (1.0 - options.min_decline) * previous) {  // 0 after 0: converged too
+      measured.ended = "converged";
+      previous = ratio;
+      return false;
     }
-    return !cancelled && !stopped;
+    previous = ratio;
+    return !stopped;
   });
   measured.fine_iterations = out.iterations;
+  if (cancelled) measured.ended = "cancelled";
   if (!stopped && !cancelled && out.finite) {
     measured.final_ratio = out.residual / on_grid;
-    measured.kept = measured.final_ratio <= options.keep_ratio;
+    measured.kept = !options.automatic || measured.final_ratio <= options.keep_ratio;
   }
   measured.seconds_on_fine = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   if (test != nullptr) *test = measured;
-  if (!measured.kept) {
-    if (!cancelled && progress) progress(total, total);  // the bar ends where the run does
-    return first;
+  // The bar ends where the run does.
+  if (!cancelled && progress && (!measured.kept || measured.fine_iterations < options.iterations)) {
+    progress(total, total);
   }
+  if (!measured.kept) return first;
   return joined(std::move(out), first, grid, factor);
 }
 
@@ -71,6 +88,10 @@ void GridRefinementOptions::validate() const {
     throw std::invalid_argument("refinement.start '" + start + "' is not one of: continue, fresh");
   }
   if (probe_iterations < 0) throw std::invalid_argument("refinement.probe_iterations must be >= 0");
+  if (check_iterations < 0) throw std::invalid_argument("refinement.check_iterations must be >= 0");
+  if (!(min_decline >= 0 && min_decline < 1)) {
+    throw std::invalid_argument("refinement.min_decline must be in [0, 1)");
+  }
   for (const auto& [name, value] : {std::pair{"probe_ratio", probe_ratio}, std::pair{"keep_ratio", keep_ratio}}) {
     if (!(value > 0) || !std::isfinite(value)) {
       throw std::invalid_argument(std::string("refinement.") + name + " must be finite and > 0");
@@ -142,8 +163,15 @@ CategoricalResult run_categorical_refined(const Problem& coarse, const Problem& 
   CategoricalOptions on_fine = refined_grid_options(categorical, factor, grid);
   on_fine.tv_weight = categorical.tv_weight * options.tv_factor;
   if (fresh) {
+    const auto t0 = std::chrono::steady_clock::now();
     CategoricalResult out = CategoricalSolver(fine, on_fine).run(report(0));
     out.labels = block_labels(out.theta, grid, factor);
+    if (test != nullptr) {
+      test->kept = true;
+      test->fine_iterations = out.iterations;
+      test->ended = cancelled ? "cancelled" : "iterations";
+      test->seconds_on_fine = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    }
     return out;
   }
   CategoricalSolver scan_grid(coarse, categorical);
@@ -161,11 +189,8 @@ CategoricalResult run_categorical_refined(const Problem& coarse, const Problem& 
   if (scan_grid.start() == InitKind::tvr_dart) o.tv_weight *= tvr_dart_start_tv_factor(categorical, grid);
   CategoricalSolver refined(fine, o);
   refined.set_theta(upsample_theta(first.theta, grid, factor));
-  if (options.automatic) {
-    return run_automatic(refined, first, grid, factor, options, report(categorical.iterations), total, progress,
-                         fine_start, test);
-  }
-  return joined(refined.run(report(categorical.iterations)), first, grid, factor);
+  return run_checked(refined, first, grid, factor, options, report(categorical.iterations), total, progress, fine_start,
+                     test);
 }
 
 }  // namespace dxct::recon

@@ -11,9 +11,10 @@
 // SIRT). So the refinement here continues the scan-grid run instead:
 //   1. the categorical run on the scan's grid (its own start, iterations, TV);
 //   2. Theta copied into every fine voxel of its coarse voxel;
-//   3. `iterations` more steps on the fine grid, the TV weight times
+//   3. up to `iterations` more steps on the fine grid, the TV weight times
 //      `tv_factor` of the scan-grid run's (the TVR-DART start's factor
-//      included when that run started from TVR-DART);
+//      included when that run started from TVR-DART), until the residual of
+//      the fine labels stops falling (below);
 //   4. labels on the scan's grid by block majority of the fine labels
 //      (block_labels).
 // Chosen on the tuning seeds 1-4 (README "Method and defaults"): fan30fine
@@ -27,20 +28,30 @@
 // objective (at 20 views the lower objective was the worse segmentation:
 // seed 2 92.91% against 99.91%). Tests: tests/recon/test_grid_refinement.cpp.
 //
-// Automatic (`grid_refinement` "auto", `dxct reconstruct --refine auto`): steps
-// 1-3 run, but the fine grid is kept only when it explains
-// the data far better than the scan's grid, measured by the residual of the
-// hard labels (CategoricalSolver::label_residual) on each grid:
-//   - after `probe_iterations` fine steps, a fine residual above
-//     `probe_ratio` x the scan grid's ends the fine run (it saves time: the
-//     decision is the next check's; 0 or at least `iterations`: no probe);
-//   - after all of them, the fine labels are kept if their residual is at
-//     most `keep_ratio` x the scan grid's, else the scan grid's result is
-//     returned unchanged.
+// Convergence: the residual of the hard labels (CategoricalSolver::
+// label_residual) on the fine grid over the scan grid's, the ratio, is
+// measured after `probe_iterations` fine steps and then every
+// `check_iterations`; a ratio that fell by less than `min_decline` since the
+// previous check ends the fine run. Few views need many fine steps: on
+// fan30fine seed 102 the ratio fell 0.383 / 0.255 / 0.083 / 0.015 after
+// 250 / 1000 / 1500 / 2000 steps (96.42% after 1000, 99.69% at the end), on
+// seed 1 it was flat after 500.
+//
+// Automatic (`grid_refinement` "auto", the default of `dxct reconstruct`):
+// the fine grid is kept only when it explains the data far better than the
+// scan's grid:
+//   - a ratio above `probe_ratio` at the probe ends the fine run, not kept;
+//   - at the end the fine labels are kept if their ratio is at most
+//     `keep_ratio`, else the scan grid's result is returned unchanged.
 // Noise and the model's other errors (beam hardening, scatter) stay in the
 // residual on any grid, so only an object whose detail the scan grid cannot
-// hold gives a tenfold drop. The thresholds and what they decide on phantoms
-// and on the real gel phantom: README "Method and defaults".
+// hold drops it far. Measured ratios (probe / end; README "Method and
+// defaults"): phantoms 2x finer than the grid 0.03-0.38 / 0.007-0.017, 4x
+// finer 0.24 / 0.22-0.23 (kept, +1.8 to +2.3 points; one seed 0.48, not
+// kept); an object made of the grid's voxels at 20 views 0.55-10, at 5e4
+// photons 0.66-0.72, 45 views over 90 degrees 0.51-0.67 (all ended at the
+// probe); the real gel phantom 0.38-0.45 / 0.37-0.44 (not kept; refined it
+// loses 2-7 points).
 #pragma once
 
 #include <cmath>
@@ -56,7 +67,7 @@ namespace dxct::recon {
 
 // How to refine (the factor, how much, is the caller's: grid_refinement).
 struct GridRefinementOptions {
-  int iterations = 1000;  // steps on the fine grid after the scan-grid run
+  int iterations = 3000;  // at most this many steps on the fine grid after the scan-grid run
   double tv_factor = 2.0;  // the fine grid's TV weight over the scan grid's
   // "continue" (steps 1-4 above) or "fresh": the fine grid alone from the
   // method's own start (categorical iterations, the TV weight times
@@ -65,20 +76,25 @@ struct GridRefinementOptions {
   // much worse with few views (20 views, seeds 1 / 2: 83.33 / 92.54%
   // against 99.77 / 99.79%).
   std::string start = "continue";
-  // The automatic test (above); needs start "continue".
+  // The checks (above); automatic needs start "continue".
   bool automatic = false;
-  int probe_iterations = 200;
-  double probe_ratio = 0.3;
-  double keep_ratio = 0.1;
+  int probe_iterations = 250;
+  double probe_ratio = 0.5;
+  int check_iterations = 250;  // then every this many fine steps (0: no checks)
+  double min_decline = 0.05;   // a ratio that fell by less since the last check ends the fine run
+  double keep_ratio = 0.3;
   void validate() const;  // throws std::invalid_argument naming the field
 };
 
-// What the automatic test measured (run_categorical_refined, automatic).
+// What the fine run measured (run_categorical_refined, continued start).
 struct RefinementTest {
   bool kept = false;               // the fine grid's labels were returned
   double probe_ratio = NAN;        // fine / scan-grid residual after probe_iterations (NaN: not reached)
-  double final_ratio = NAN;        // after every fine step (NaN: stopped at the probe)
+  double final_ratio = NAN;        // at the fine run's end (NaN: stopped at the probe)
   int fine_iterations = 0;         // fine steps run
+  // Why the fine run ended: "iterations" (all of them), "probe", "converged"
+  // (a check found the ratio no longer falling), "cancelled".
+  std::string ended = "iterations";
   double seconds_on_fine = 0.0;    // after the scan grid's run (the fine solver's set-up included), kept or not
 };
 

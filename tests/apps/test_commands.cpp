@@ -115,18 +115,18 @@ TEST_F(Commands, RefinedGridSegmentsAnObjectFinerThanTheGrid) {
   EXPECT_GT(accuracy[2], accuracy[1] + 0.03);
   EXPECT_GT(accuracy[2], 0.99);
 
-  // --refine auto keeps the 2x grid here: its labels fit the data far better.
+  // --refine auto, the default, keeps the 2x grid here: its labels fit the
+  // data far better.
   ReconstructCommand a;
   a.scan = sim.out;
   a.out = dir_ / "refine-auto";
-  a.grid_refinement = kAutoGridRefinement;
   a.progress = false;
   run_reconstruct(a);
   const auto summary = read_json(a.out / "summary.json");
   EXPECT_EQ(summary["grid_refinement"], 2);
   EXPECT_EQ(summary["config"]["grid_refinement"], "auto");
   EXPECT_EQ(summary["refinement_test"]["kept"], true) << summary["refinement_test"].dump();
-  EXPECT_LE(summary["refinement_test"]["final_ratio"].get<double>(), 0.1);
+  EXPECT_LE(summary["refinement_test"]["final_ratio"].get<double>(), 0.3);
   EXPECT_EQ(summary["accuracy"], refined_summary["accuracy"]);
   // SIRT stays on the scan's grid under auto.
   a.out = dir_ / "sirt-auto";

@@ -40,7 +40,10 @@ TEST(ReconConfig, TheCategoricalTvrDartStartTakesTheTvrDartSection) {
 }
 
 TEST(ReconConfig, GridRefinementIsReadAndBounded) {
-  EXPECT_EQ(ReconConfig{}.grid_refinement, 1);
+  // "auto" by default (dxct reconstruct's categorical method tries 2).
+  EXPECT_EQ(ReconConfig{}.grid_refinement, kAutoGridRefinement);
+  EXPECT_EQ(parse_recon_config(nlohmann::json::object()).grid_refinement, kAutoGridRefinement);
+  EXPECT_EQ(parse_recon_config(nlohmann::json{{"grid_refinement", 1}}).grid_refinement, 1);
   EXPECT_EQ(parse_recon_config(nlohmann::json{{"grid_refinement", 2}}).grid_refinement, 2);
   for (int bad : {0, -1, kMaxGridRefinement + 1}) {
     try {
@@ -55,7 +58,6 @@ TEST(ReconConfig, GridRefinementIsReadAndBounded) {
   EXPECT_EQ(a.grid_refinement, kAutoGridRefinement);
   EXPECT_EQ(to_json(a)["grid_refinement"], "auto");
   EXPECT_EQ(parse_recon_config(to_json(a)).grid_refinement, kAutoGridRefinement);
-  EXPECT_THROW(require_scan_grid(a, "live"), std::invalid_argument);
   EXPECT_THROW(parse_recon_config(nlohmann::json{{"grid_refinement", "fine"}}), std::invalid_argument);
   // auto continues the scan grid's run: a fresh start is refused up front.
   try {
@@ -64,6 +66,12 @@ TEST(ReconConfig, GridRefinementIsReadAndBounded) {
   } catch (const std::invalid_argument& e) {
     EXPECT_NE(std::string(e.what()).find("refinement.start"), std::string::npos) << e.what();
   }
+  // A file that leaves grid_refinement to the default may still be run with
+  // --refine 2; the command checks the pair once the flag is applied.
+  ReconConfig fresh = parse_recon_config(nlohmann::json{{"refinement", {{"start", "fresh"}}}});
+  EXPECT_THROW(check_refinement(fresh), std::invalid_argument);
+  fresh.grid_refinement = 2;
+  EXPECT_NO_THROW(check_refinement(fresh));
   // --refine.
   EXPECT_EQ(parse_grid_refinement("auto", "--refine"), kAutoGridRefinement);
   EXPECT_EQ(parse_grid_refinement("3", "--refine"), 3);
@@ -80,9 +88,10 @@ TEST(ReconConfig, GridRefinementIsReadAndBounded) {
 
 TEST(ReconConfig, RefinementSectionIsReadAndChecked) {
   const ReconConfig c = parse_recon_config(nlohmann::json{
+      {"grid_refinement", 2},
       {"refinement",
        {{"iterations", 7}, {"tv_factor", 3.0}, {"start", "fresh"}, {"probe_iterations", 50}, {"probe_ratio", 0.5},
-        {"keep_ratio", 0.2}}}});
+        {"check_iterations", 40}, {"min_decline", 0.1}, {"keep_ratio", 0.2}}}});
   EXPECT_EQ(c.refinement.iterations, 7);
   EXPECT_EQ(c.refinement.tv_factor, 3.0);
   EXPECT_EQ(c.refinement.start, "fresh");
@@ -90,9 +99,12 @@ TEST(ReconConfig, RefinementSectionIsReadAndChecked) {
   EXPECT_EQ(c.refinement.probe_iterations, 50);
   EXPECT_EQ(c.refinement.probe_ratio, 0.5);
   EXPECT_EQ(parse_recon_config(to_json(c)).refinement.keep_ratio, 0.2);
+  EXPECT_EQ(parse_recon_config(to_json(c)).refinement.check_iterations, 40);
+  EXPECT_EQ(parse_recon_config(to_json(c)).refinement.min_decline, 0.1);
   for (const auto& [key, value] : {std::pair<std::string, nlohmann::json>{"iterations", -1},
                                    {"tv_factor", -1.0}, {"start", "scratch"}, {"probe_iterations", -1},
-                                   {"probe_ratio", 0.0}, {"keep_ratio", -0.1}}) {
+                                   {"probe_ratio", 0.0}, {"keep_ratio", -0.1}, {"check_iterations", -1},
+                                   {"min_decline", 1.0}}) {
     try {
       parse_recon_config(nlohmann::json{{"refinement", {{key, value}}}});
       FAIL() << key;
@@ -140,7 +152,9 @@ TEST(ReconConfig, SubraysAreACountOrBin) {
 }
 
 TEST(ReconConfig, CommandsOnTheScanGridRefuseARefinedGrid) {
-  ReconConfig c;
+  ReconConfig c;  // "auto", the default: the scan's grid there
+  EXPECT_NO_THROW(require_scan_grid(c, "live"));
+  c.grid_refinement = 1;
   EXPECT_NO_THROW(require_scan_grid(c, "live"));
   c.grid_refinement = 2;
   try {

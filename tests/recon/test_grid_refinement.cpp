@@ -165,6 +165,48 @@ TEST(GridRefinement, AutomaticKeepsTheFineGridForAnObjectFinerThanTheGrid) {
   EXPECT_EQ(cancelled.theta.size(0), 32 * 32);
 }
 
+// The fine run ends once the fine labels' residual stops falling
+// (min_decline between checks), with an explicit factor as in "auto".
+TEST(GridRefinement, FineRunEndsWhenItsResidualStopsFalling) {
+  FineScene s = fine_scene(32, 16);
+  auto [o, r] = steps(600, 2000);
+  r.probe_iterations = 100;
+  r.check_iterations = 100;
+  RefinementTest test;
+  std::vector<std::pair<int, int>> calls;
+  const CategoricalResult refined = run_categorical_refined(s.coarse, s.fine, 2, o, r, [&](int it, int total) {
+    calls.emplace_back(it, total);
+    return true;
+  }, &test);
+  EXPECT_TRUE(test.kept);
+  EXPECT_EQ(test.ended, "converged");
+  EXPECT_LT(test.fine_iterations, 2000);
+  EXPECT_GE(test.fine_iterations, 200);  // the probe, then at least one check
+  EXPECT_EQ(test.fine_iterations % 100, 0);
+  EXPECT_EQ(refined.iterations, 600 + test.fine_iterations);
+  EXPECT_GT(test_scenes::accuracy(refined.labels, s.truth), 0.99);
+  ASSERT_FALSE(calls.empty());
+  EXPECT_EQ(calls.back(), std::make_pair(2600, 2600));  // the bar ends where the run does
+  // Without checks every step runs.
+  r.check_iterations = 0;
+  r.iterations = 400;
+  run_categorical_refined(s.coarse, s.fine, 2, o, r, {}, &test);
+  EXPECT_EQ(test.ended, "iterations");
+  EXPECT_EQ(test.fine_iterations, 400);
+  // A decline that no run reaches between checks ends it early; "auto"
+  // decides on that run's labels.
+  r.check_iterations = 50;
+  r.min_decline = 0.999;
+  r.automatic = true;
+  r.probe_ratio = 1e9;
+  run_categorical_refined(s.coarse, s.fine, 2, o, r, {}, &test);
+  EXPECT_EQ(test.ended, "converged");
+  EXPECT_LT(test.fine_iterations, 400);
+  EXPECT_EQ(test.fine_iterations % 50, 0);
+  EXPECT_TRUE(std::isfinite(test.final_ratio));
+  EXPECT_EQ(test.kept, test.final_ratio <= r.keep_ratio);
+}
+
 TEST(GridRefinement, AutomaticStaysOnTheScanGridForAnObjectMadeOfItsVoxels) {
   // The same scene's block-majority labels rendered on the scan's grid: the
   // scan grid holds the object exactly.
@@ -258,6 +300,10 @@ TEST(GridRefinement, RefusesWhatItCannotDo) {
                    Edit{[](GridRefinementOptions& g) { g.start = "scratch"; }},
                    Edit{[](GridRefinementOptions& g) { g.probe_iterations = -1; }},
                    Edit{[](GridRefinementOptions& g) { g.probe_ratio = 0; }},
+                   Edit{[](GridRefinementOptions& g) { g.check_iterations = -1; }},
+                   Edit{[](GridRefinementOptions& g) { g.min_decline = 1; }},
+                   Edit{[](GridRefinementOptions& g) { g.min_decline = -0.1; }},
+                   Edit{[](GridRefinementOptions& g) { g.min_decline = NAN; }},
                    Edit{[](GridRefinementOptions& g) { g.keep_ratio = NAN; }},
                    Edit{[](GridRefinementOptions& g) {
                      g.automatic = true;
