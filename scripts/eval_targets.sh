@@ -3,7 +3,10 @@
 # on the command line, default 101 102 — not the seeds used for tuning) and
 # prints a markdown table: case, seed, categorical and SIRT accuracy, seconds.
 #   scripts/eval_targets.sh [DXCT_BINARY] [SEEDS...]
-# CASES="fan30fine par20-refine2 ..." runs only the named cases.
+# CASES="fan30fine par20-refine2 ..." runs only the named cases. The
+# categorical method runs with the defaults (grid_refinement "auto": the name
+# says which grid it kept); -grid rows with --refine 1 (the scan's grid),
+# -refine2 rows with --refine 2, -fresh2 with --refine 2 from a fresh start.
 set -euo pipefail
 DXCT=${1:-build/apps/dxct/dxct}
 shift || true
@@ -32,7 +35,7 @@ run_case() {
 import json, sys
 name, seed, d = sys.argv[1:4]
 c = json.load(open(f"{d}/cat/summary.json")); s = json.load(open(f"{d}/sirt/summary.json"))
-if "refinement_test" in c:  # --refine auto: which grid it kept
+if c["config"]["grid_refinement"] == "auto" and "refinement_test" in c:  # which grid auto kept
     name += " (2x kept)" if c["refinement_test"]["kept"] else " (scan grid kept)"
 print(f"| {name} | {seed} | {100*c['accuracy']:.2f} | {100*s['accuracy']:.2f} | "
       f"{100*(c['accuracy']-s['accuracy']):+.2f} | {c['seconds']:.1f} |")
@@ -44,24 +47,24 @@ echo "| case | seed | categorical % | SIRT % | gain | categorical s |"
 echo "|---|---|---|---|---|---|"
 for seed in $SEEDS; do
   run_case par20 "$seed" --size 128 --materials 5 --views 20 --angles golden
+  run_case par20-grid "$seed" --size 128 --materials 5 --views 20 --angles golden -- -- --refine 1
   run_case par20-refine2 "$seed" --size 128 --materials 5 --views 20 --angles golden -- -- --refine 2
-  run_case par20-auto "$seed" --size 128 --materials 5 --views 20 --angles golden -- -- --refine auto
   run_case arc120 "$seed" --size 128 --materials 5 --views 45 --angles arc --arc-deg 120
   run_case arc90 "$seed" --size 128 --materials 5 --views 45 --angles arc --arc-deg 90
   run_case poisson30 "$seed" --size 128 --materials 5 --views 30 --angles golden -- --photons 50000 --seed "$seed"
-  run_case poisson30-auto "$seed" --size 128 --materials 5 --views 30 --angles golden -- --photons 50000 \
-    --seed "$seed" -- --refine auto
   run_case fan30fine "$seed" --size 128 --materials 5 --views 30 --angles golden --geometry fan2d --supersample 2
+  run_case fan30fine-grid "$seed" --size 128 --materials 5 --views 30 --angles golden --geometry fan2d \
+    --supersample 2 -- -- --refine 1
   run_case fan30fine-refine2 "$seed" --size 128 --materials 5 --views 30 --angles golden --geometry fan2d \
     --supersample 2 -- -- --refine 2
   run_case fan30fine-fresh2 "$seed" --size 128 --materials 5 --views 30 --angles golden --geometry fan2d \
     --supersample 2 -- -- --refine 2 --config "$WORK/fresh.json"
-  run_case fan30fine-auto "$seed" --size 128 --materials 5 --views 30 --angles golden --geometry fan2d \
-    --supersample 2 -- -- --refine auto
   run_case fan30x4 "$seed" --size 128 --materials 5 --views 30 --angles golden --geometry fan2d --supersample 4
+  run_case fan30x4-grid "$seed" --size 128 --materials 5 --views 30 --angles golden --geometry fan2d \
+    --supersample 4 -- -- --refine 1
   run_case fan30x4-refine2 "$seed" --size 128 --materials 5 --views 30 --angles golden --geometry fan2d \
     --supersample 4 -- -- --refine 2
-  run_case fan30x4-auto "$seed" --size 128 --materials 5 --views 30 --angles golden --geometry fan2d \
-    --supersample 4 -- -- --refine auto
   run_case cone48 "$seed" --size 48 --materials 6 --dims 3 --views 12 --angles golden --geometry cone3d --feature-scale 2.67
+  run_case cone48-grid "$seed" --size 48 --materials 6 --dims 3 --views 12 --angles golden --geometry cone3d \
+    --feature-scale 2.67 -- -- --refine 1
 done
