@@ -19,7 +19,8 @@
 //      (block_labels).
 // Chosen on the tuning seeds 1-4 (README "Method and defaults"): fan30fine
 // (a phantom 2x finer than the 128^2 grid, 30 fan views) 95.32 / 95.82 /
-// 96.16 / 94.29% on the grid, 99.93 / 99.88 / 99.85 / 99.54% refined; at 20
+// 96.16 / 94.29% on the grid, 99.93 / 99.88 / 99.85 / 99.54% refined with
+// 1000 fine steps (99.93 / 99.88 / 99.85 / 99.93% run to convergence); at 20
 // parallel views on an object made of the grid's voxels 99.91 / 99.98 /
 // 99.91 / 81.56% on the grid, 99.77 / 99.79 / 99.97 / 81.41% refined (from
 // SIRT on the fine grid alone, start "fresh": 83.33 / 92.54% on seeds 1 / 2).
@@ -40,15 +41,16 @@
 // Automatic (`grid_refinement` "auto", the default of `dxct reconstruct`):
 // the fine grid is kept only when it explains the data far better than the
 // scan's grid:
-//   - a ratio above `probe_ratio` at the probe ends the fine run, not kept;
+//   - a ratio above `probe_ratio` at the probe ends the fine run, not kept
+//     (`probe_iterations` 0: no probe);
 //   - at the end the fine labels are kept if their ratio is at most
 //     `keep_ratio`, else the scan grid's result is returned unchanged.
 // Noise and the model's other errors (beam hardening, scatter) stay in the
 // residual on any grid, so only an object whose detail the scan grid cannot
 // hold drops it far. Measured ratios (probe / end; README "Method and
-// defaults"): phantoms 2x finer than the grid 0.03-0.38 / 0.007-0.017, 4x
-// finer 0.24 / 0.22-0.23 (kept, +1.8 to +2.3 points; one seed 0.48, not
-// kept); an object made of the grid's voxels at 20 views 0.55-10, at 5e4
+// defaults"): phantoms 2x finer than the grid 0.026-0.38 / 0.007-0.017, 4x
+// finer 0.24 / 0.22-0.23 (kept, +0.9 to +2.0 points; one seed 0.48 / 0.45,
+// not kept); an object made of the grid's voxels at 20 views 0.55-10, at 5e4
 // photons 0.66-0.72, 45 views over 90 degrees 0.51-0.67 (all ended at the
 // probe); the real gel phantom 0.38-0.45 / 0.37-0.44 (not kept; refined it
 // loses 2-7 points).
