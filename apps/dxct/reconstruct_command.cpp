@@ -1,3 +1,4 @@
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <stdexcept>
@@ -148,7 +149,14 @@ void run_reconstruct(const ReconstructCommand& c) {
   summary["iterations"] = iterations;
   summary["seconds"] = seconds;
   summary["setup_seconds"] = std::chrono::duration<double>(t0 - t_setup).count();
-  summary["seconds_per_iteration"] = iterations > 0 ? seconds / iterations : 0.0;
+  // Per returned iteration: a fine grid that "auto" did not keep is timed
+  // apart (refinement_test.seconds_on_fine).
+  double fine_seconds_not_kept = 0.0;
+  if (summary.contains("refinement_test") && !summary["refinement_test"]["kept"].get<bool>()) {
+    fine_seconds_not_kept = summary["refinement_test"]["seconds_on_fine"].get<double>();
+  }
+  summary["seconds_per_iteration"] =
+      iterations > 0 ? std::max(seconds - fine_seconds_not_kept, 0.0) / iterations : 0.0;
   const double residual = residual_of(problem, labels);
   const double data_norm = (problem.weights * problem.tau * problem.tau).sum().item<double>();
   summary["residual"] = residual;
@@ -166,8 +174,13 @@ void run_reconstruct(const ReconstructCommand& c) {
   write_labels_tiff(c.out / "labels.tif", out_labels, h.volume);
   summary["images"] = write_label_previews(c.out, out_labels, h.volume, static_cast<int>(h.materials.size()));
   storage::write_text_atomic(c.out / "summary.json", summary.dump(2) + "\n");
-  spdlog::info("{} finished: {} iterations in {:.2f} s; wrote {}", c.method, iterations, seconds,
-               (c.out / "labels.tif").string());
+  if (fine_seconds_not_kept > 0) {
+    spdlog::info("{} finished: {} iterations in {:.2f} s ({:.2f} s of them on the 2x grid, not kept); wrote {}",
+                 c.method, iterations, seconds, fine_seconds_not_kept, (c.out / "labels.tif").string());
+  } else {
+    spdlog::info("{} finished: {} iterations in {:.2f} s; wrote {}", c.method, iterations, seconds,
+                 (c.out / "labels.tif").string());
+  }
 }
 
 }  // namespace dxct::apps

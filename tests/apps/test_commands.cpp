@@ -43,6 +43,13 @@ TEST_F(Commands, PhantomSimulateReconstruct2d) {
     EXPECT_EQ(summary["method"], method);
     if (method == "categorical") {
       EXPECT_GT(summary["accuracy"].get<double>(), 0.95);
+      // grid_refinement "auto" by default: the fine run is reported, and a
+      // fine grid not kept is left out of the time per returned iteration.
+      ASSERT_TRUE(summary.contains("refinement_test"));
+      const auto& test = summary["refinement_test"];
+      const double on_grid = summary["seconds"].get<double>() -
+                             (test["kept"].get<bool>() ? 0.0 : test["seconds_on_fine"].get<double>());
+      EXPECT_NEAR(summary["seconds_per_iteration"].get<double>(), on_grid / summary["iterations"].get<int>(), 1e-12);
     }
     if (method == "sirt") {
       EXPECT_GT(summary["accuracy"].get<double>(), 0.7);
