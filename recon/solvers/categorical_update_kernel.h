@@ -125,33 +125,36 @@ DXCT_VECTOR_CLONES void update_row(const FusedUpdate& u, int64_t k, int64_t i, d
   for (int64_t c = 0; c < m; ++c) mu[c] = static_cast<float>(u.mu[c]);
   const int64_t row0 = (k * s.ny + i) * nx;
   const int64_t len = nx * m;  // the row's theta entries are contiguous
-  thread_local std::vector<float> g_row, next_row;
+  thread_local std::vector<float> g_row;
   g_row.resize(static_cast<size_t>(len));
-  next_row.resize(static_cast<size_t>(len));
   float* gr = g_row.data();
-  float* nr = next_row.data();
+  // The optimizer's step goes straight into the next Theta, projected there.
+  float* nr = u.theta_next + row0 * m;
   const float* th_row = u.theta + row0 * m;
 
   // 1. Gradient per voxel: closed-form data term, TV, minus <g, theta>.
+  // The closed form's per-voxel terms -2 b dbar - c v are the same for every
+  // material, so the subtraction of <g, theta> below removes them (sum theta
+  // = 1): the data term is s d_k (2 b + c d_k) alone, with no reduction over
+  // the materials (tests/recon/test_categorical_update.cpp checks the step
+  // against the full formula).
   const float sc = static_cast<float>(u.scale);
   for (int64_t j = 0; j < nx; ++j) {
     const int64_t idx = row0 + j;
-    const float* th = th_row + j * m;
     float* g = gr + j * m;
-    const float bi = u.b[idx], ci = u.c[idx], mh = u.mu_hat[idx];
-    float dbar = 0.0f, v = 0.0f;
+    const float bi2 = 2.0f * u.b[idx], ci = u.c[idx], mh = u.mu_hat[idx];
     for (int64_t c = 0; c < m; ++c) {
       if constexpr (Offsets) {
         d[c] = mu[c] + u.delta[idx * m + c] - mh;
       } else {
         d[c] = mu[c] - mh;
       }
-      dbar += th[c] * d[c];
-      v += th[c] * d[c] * d[c];
     }
-    for (int64_t c = 0; c < m; ++c) g[c] = sc * (2.0f * bi * (d[c] - dbar) + ci * (d[c] * d[c] - v));
+    for (int64_t c = 0; c < m; ++c) g[c] = sc * d[c] * (bi2 + ci * d[c]);
     // The offsets' step reads the old theta and delta of this voxel only.
-    if constexpr (Offsets) update_offsets<Kind>(u, idx, m, th, bi, offset_step_size, offset_sqrt_bias2);
+    if constexpr (Offsets) {
+      update_offsets<Kind>(u, idx, m, th_row + j * m, u.b[idx], offset_step_size, offset_sqrt_bias2);
+    }
   }
   if (u.inv_norm != nullptr) add_tv_row<M>(u, k, i, gr);
   for (int64_t j = 0; j < nx; ++j) {
@@ -181,14 +184,12 @@ DXCT_VECTOR_CLONES void update_row(const FusedUpdate& u, int64_t k, int64_t i, d
   }
 
   // 3. Back onto the simplex; the next expectation surrogate.
-  float* out_row = u.theta_next + row0 * m;
   if constexpr (M > 0) project_rows_to_simplex_batch<float, M>(nr, nx);
   for (int64_t j = 0; j < nx; ++j) {
-    float* next = nr + j * m;
-    if constexpr (M == 0) project_row_to_simplex<float, M>(next, m);
+    const float* next = nr + j * m;
+    if constexpr (M == 0) project_row_to_simplex<float, M>(nr + j * m, m);
     float expectation = 0.0f;
     for (int64_t c = 0; c < m; ++c) {
-      out_row[j * m + c] = next[c];
       if constexpr (Offsets) {
         expectation += next[c] * (mu[c] + u.delta[(row0 + j) * m + c]);
       } else {
