@@ -95,8 +95,13 @@ MethodRun from_categorical(const recon::CategoricalResult& r) {
 // over the scan grid's).
 void log_refinement(const recon::RefinementTest& test, const recon::GridRefinementOptions& options, int factor) {
   if (test.ended == "cancelled") return;
-  if (!options.automatic) {
+  if (test.ended == "diverged") {
+    spdlog::warn("the run on the {}x grid diverged after {} fine steps; the scan grid's result is returned",
+                 factor, test.fine_iterations);
+  } else if (!options.automatic) {
     spdlog::info("refined {}x: {} fine steps ({})", factor, test.fine_iterations, test.ended);
+  } else if (test.ended == "exact") {
+    spdlog::info("grid_refinement auto: stayed on the scan's grid (its labels fit the data exactly)");
   } else if (test.kept) {
     spdlog::info("grid_refinement auto: kept the {}x grid (residual ratio {:.3g} after {} fine steps, at most {})",
                  factor, test.final_ratio, test.fine_iterations, options.keep_ratio);

@@ -238,14 +238,10 @@ ReconConfig parse_recon_config(const json& j) {
       .finish();
   recon::parse_projector_kind(c.projector);
   c.grid_refinement = kGridRefinement.parse(grid_refinement);
-  // "auto" with a fresh start is refused where both are known: here when the
-  // file names grid_refinement, else once --refine is applied (the default
-  // "auto" may be overridden by a factor there).
-  if (j.contains("grid_refinement")) {
-    check_refinement(c);
-  } else {
-    c.refinement.validate();
-  }
+  // "auto" with a fresh start is refused once --refine is applied
+  // (check_refinement in dxct reconstruct), since a factor there may replace
+  // either "auto" of a file.
+  c.refinement.validate();
   c.categorical.validate();
   if (c.sirt.iterations < 0) throw std::invalid_argument("sirt.iterations must be >= 0");
   c.dart.validate();

@@ -175,7 +175,7 @@ void run_reconstruct(const ReconstructCommand& c) {
   summary["images"] = write_label_previews(c.out, out_labels, h.volume, static_cast<int>(h.materials.size()));
   storage::write_text_atomic(c.out / "summary.json", summary.dump(2) + "\n");
   if (fine_seconds_not_kept > 0) {
-    spdlog::info("{} finished: {} iterations in {:.2f} s ({:.2f} s of them on the 2x grid, not kept); wrote {}",
+    spdlog::info("{} finished: {} iterations in {:.2f} s ({:.2f} s of them on a finer grid, not kept); wrote {}",
                  c.method, iterations, seconds, fine_seconds_not_kept, (c.out / "labels.tif").string());
   } else {
     spdlog::info("{} finished: {} iterations in {:.2f} s; wrote {}", c.method, iterations, seconds,

@@ -186,8 +186,8 @@ DXCT_VECTOR_CLONES void update_row(const FusedUpdate& u, int64_t k, int64_t i, d
   // 3. Back onto the simplex; the next expectation surrogate.
   if constexpr (M > 0) project_rows_to_simplex_batch<float, M>(nr, nx);
   for (int64_t j = 0; j < nx; ++j) {
-    const float* next = nr + j * m;
-    if constexpr (M == 0) project_row_to_simplex<float, M>(nr + j * m, m);
+    float* next = nr + j * m;
+    if constexpr (M == 0) project_row_to_simplex<float, M>(next, m);
     float expectation = 0.0f;
     for (int64_t c = 0; c < m; ++c) {
       if constexpr (Offsets) {

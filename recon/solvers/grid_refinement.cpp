@@ -29,9 +29,9 @@ CategoricalResult joined(CategoricalResult out, const CategoricalResult& first, 
 }
 
 // The fine run of `refined`, which starts from `first`, the scan grid's
-// result (residual > 0), with the checks of grid_refinement.h: convergence
-// always, the probe and the keep test when options.automatic; t0: when the
-// work on the fine grid began.
+// result, with the checks of grid_refinement.h: convergence always, the
+// probe and the keep test when options.automatic (which needs the scan
+// grid's residual > 0); t0: when the work on the fine grid began.
 CategoricalResult run_checked(CategoricalSolver& refined, const CategoricalResult& first, const VolumeGeometry& grid,
                               int factor, const GridRefinementOptions& options, const ProgressCallback& report,
                               int total, const ProgressCallback& progress, std::chrono::steady_clock::time_point t0,
@@ -39,7 +39,9 @@ CategoricalResult run_checked(CategoricalSolver& refined, const CategoricalResul
   RefinementTest measured;
   const double on_grid = first.residual;
   bool stopped = false, cancelled = false;
-  double previous = NAN;  // the ratio at the last check (NaN: none yet, so no convergence)
+  // Convergence compares the fine residuals themselves (the ratio's fall is
+  // theirs, and a scan grid that fits exactly, residual 0, gives no ratio).
+  double previous = NAN;  // the fine residual at the last check (NaN: none yet)
   const auto is_check = [&](int it) {
     if (it == options.probe_iterations) return true;
     return options.check_iterations > 0 && it > options.probe_iterations &&
@@ -48,21 +50,21 @@ CategoricalResult run_checked(CategoricalSolver& refined, const CategoricalResul
   CategoricalResult out = refined.run([&](int it, int n) {
     cancelled = !report(it, n);
     if (cancelled || it >= n || !is_check(it)) return !cancelled;
-    const double ratio = refined.label_residual() / on_grid;
+    const double residual = refined.label_residual();
     if (it == options.probe_iterations) {
-      measured.probe_ratio = ratio;
-      stopped = options.automatic && ratio > options.probe_ratio;
+      measured.probe_ratio = residual / on_grid;
+      stopped = options.automatic && measured.probe_ratio > options.probe_ratio;
       if (stopped) measured.ended = "probe";
-    } else if (ratio >= (1.0 - options.min_decline) * previous) {  // 0 after 0: converged too
+    } else if (residual >= (1.0 - options.min_decline) * previous) {  // 0 after 0: converged too
       measured.ended = "converged";
-      previous = ratio;
       return false;
     }
-    previous = ratio;
+    previous = residual;
     return !stopped;
   });
   measured.fine_iterations = out.iterations;
   if (cancelled) measured.ended = "cancelled";
+  if (!cancelled && !out.finite) measured.ended = "diverged";
   if (!stopped && !cancelled && out.finite) {
     measured.final_ratio = out.residual / on_grid;
     measured.kept = !options.automatic || measured.final_ratio <= options.keep_ratio;
@@ -70,9 +72,7 @@ CategoricalResult run_checked(CategoricalSolver& refined, const CategoricalResul
   measured.seconds_on_fine = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   if (test != nullptr) *test = measured;
   // The bar ends where the run does.
-  if (!cancelled && progress && (!measured.kept || measured.fine_iterations < options.iterations)) {
-    progress(total, total);
-  }
+  if (!cancelled && progress && out.iterations < options.iterations) progress(total, total);
   if (!measured.kept) return first;
   return joined(std::move(out), first, grid, factor);
 }
@@ -166,19 +166,23 @@ CategoricalResult run_categorical_refined(const Problem& coarse, const Problem& 
     const auto t0 = std::chrono::steady_clock::now();
     CategoricalResult out = CategoricalSolver(fine, on_fine).run(report(0));
     out.labels = block_labels(out.theta, grid, factor);
-    if (test != nullptr) {
+    if (test != nullptr) {  // the fine grid's run is the only one: its labels are returned
       test->kept = true;
       test->fine_iterations = out.iterations;
-      test->ended = cancelled ? "cancelled" : "iterations";
+      test->ended = cancelled ? "cancelled" : !out.finite ? "diverged" : "iterations";
       test->seconds_on_fine = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     }
     return out;
   }
   CategoricalSolver scan_grid(coarse, categorical);
   CategoricalResult first = scan_grid.run(report(0));
-  if (factor == 1 || !first.finite || cancelled) return first;
+  if (factor == 1 || !first.finite || cancelled) {
+    if (test != nullptr) test->ended = cancelled ? "cancelled" : !first.finite ? "diverged" : "iterations";
+    return first;
+  }
   const auto fine_start = std::chrono::steady_clock::now();
   if (options.automatic && !(first.residual > 0)) {  // the scan grid fits exactly: nothing to explain
+    if (test != nullptr) test->ended = "exact";
     if (progress) progress(total, total);
     return first;
   }

@@ -32,8 +32,8 @@
 // Convergence: the residual of the hard labels (CategoricalSolver::
 // label_residual) on the fine grid over the scan grid's, the ratio, is
 // measured after `probe_iterations` fine steps and then every
-// `check_iterations`; a ratio that fell by less than `min_decline` since the
-// previous check ends the fine run. Few views need many fine steps: on
+// `check_iterations`; a ratio that fell by less than the fraction
+// `min_decline` since the previous check ends the fine run. Few views need many fine steps: on
 // fan30fine seed 102 the ratio fell 0.383 / 0.255 / 0.083 / 0.015 after
 // 250 / 1000 / 1500 / 2000 steps (96.42% after 1000, 99.69% at the end), on
 // seed 1 it was flat after 500.
@@ -88,16 +88,20 @@ struct GridRefinementOptions {
   void validate() const;  // throws std::invalid_argument naming the field
 };
 
-// What the fine run measured (run_categorical_refined, continued start).
+// What the fine run measured (run_categorical_refined).
 struct RefinementTest {
   bool kept = false;               // the fine grid's labels were returned
   double probe_ratio = NAN;        // fine / scan-grid residual after probe_iterations (NaN: not reached)
   double final_ratio = NAN;        // at the fine run's end (NaN: stopped at the probe)
   int fine_iterations = 0;         // fine steps run
   // Why the fine run ended: "iterations" (all of them), "probe", "converged"
-  // (a check found the ratio no longer falling), "cancelled".
+  // (a check found the ratio no longer falling), "cancelled", "diverged"
+  // (the fine run, or the scan grid's before it), "exact" (auto: the scan
+  // grid's labels fit the data exactly, no fine step).
   std::string ended = "iterations";
-  double seconds_on_fine = 0.0;    // after the scan grid's run (the fine solver's set-up included), kept or not
+  // After the scan grid's run, kept or not: the fine solver's set-up and
+  // steps (the fine projector is built before both runs, by the caller).
+  double seconds_on_fine = 0.0;
 };
 
 // Theta [N_coarse, m] of `coarse` copied into the fine voxels of the grid
@@ -121,8 +125,8 @@ at::Tensor block_labels(const at::Tensor& fine_theta, const VolumeGeometry& coar
 // residual, loss history: its own) unless the fine grid is kept; `test`
 // (optional) receives what was measured. A scan grid whose labels fit the
 // data exactly (residual 0) is kept without a fine step. Cancelled during the
-// fine run, or diverging there, the automatic mode returns the scan grid's
-// result.
+// continued fine run, or diverging there, either mode returns the scan grid's
+// result (test->kept false).
 CategoricalResult run_categorical_refined(const Problem& coarse, const Problem& fine, int factor,
                                           const CategoricalOptions& categorical,
                                           const GridRefinementOptions& options,

@@ -43,18 +43,37 @@ TEST_F(Commands, PhantomSimulateReconstruct2d) {
     EXPECT_EQ(summary["method"], method);
     if (method == "categorical") {
       EXPECT_GT(summary["accuracy"].get<double>(), 0.95);
-      // grid_refinement "auto" by default: the fine run is reported, and a
-      // fine grid not kept is left out of the time per returned iteration.
+      // grid_refinement "auto" by default: the fine run is reported.
       ASSERT_TRUE(summary.contains("refinement_test"));
-      const auto& test = summary["refinement_test"];
-      const double on_grid = summary["seconds"].get<double>() -
-                             (test["kept"].get<bool>() ? 0.0 : test["seconds_on_fine"].get<double>());
-      EXPECT_NEAR(summary["seconds_per_iteration"].get<double>(), on_grid / summary["iterations"].get<int>(), 1e-12);
+      EXPECT_EQ(summary["grid_refinement"], summary["refinement_test"]["kept"].get<bool>() ? 2 : 1);
     }
     if (method == "sirt") {
       EXPECT_GT(summary["accuracy"].get<double>(), 0.7);
     }
   }
+}
+
+// A fine grid that "auto" does not keep is timed apart: summary.json's
+// seconds_per_iteration is the scan grid's alone.
+TEST_F(Commands, AFineGridNotKeptIsLeftOutOfTheTimePerIteration) {
+  const fs::path scan = make_scan(2, "parallel2d");
+  const fs::path config = dir_ / "never_keep.json";
+  std::ofstream(config) << R"({"refinement": {"keep_ratio": 1e-12, "probe_ratio": 1e9}})";
+  ReconstructCommand r;
+  r.scan = scan;
+  r.out = dir_ / "out";
+  r.config = config;
+  r.iterations = 200;
+  r.progress = false;
+  run_reconstruct(r);
+  const auto summary = read_json(r.out / "summary.json");
+  const auto& test = summary["refinement_test"];
+  EXPECT_FALSE(test["kept"].get<bool>()) << test.dump();
+  EXPECT_EQ(summary["grid_refinement"], 1);
+  EXPECT_EQ(summary["iterations"], 200);
+  const double fine = test["seconds_on_fine"].get<double>();
+  EXPECT_GT(fine, 0.0);
+  EXPECT_NEAR(summary["seconds_per_iteration"].get<double>() * 200, summary["seconds"].get<double>() - fine, 1e-9);
 }
 
 TEST_F(Commands, NoisyIntensityFanBeam) {

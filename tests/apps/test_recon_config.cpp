@@ -59,19 +59,21 @@ TEST(ReconConfig, GridRefinementIsReadAndBounded) {
   EXPECT_EQ(to_json(a)["grid_refinement"], "auto");
   EXPECT_EQ(parse_recon_config(to_json(a)).grid_refinement, kAutoGridRefinement);
   EXPECT_THROW(parse_recon_config(nlohmann::json{{"grid_refinement", "fine"}}), std::invalid_argument);
-  // auto continues the scan grid's run: a fresh start is refused up front.
-  try {
-    parse_recon_config(nlohmann::json{{"grid_refinement", "auto"}, {"refinement", {{"start", "fresh"}}}});
-    FAIL();
-  } catch (const std::invalid_argument& e) {
-    EXPECT_NE(std::string(e.what()).find("refinement.start"), std::string::npos) << e.what();
+  // auto continues the scan grid's run: a fresh start is refused once the
+  // command has applied --refine (a factor there may replace the file's or
+  // the default "auto").
+  for (const nlohmann::json& file : {nlohmann::json{{"grid_refinement", "auto"}, {"refinement", {{"start", "fresh"}}}},
+                                     nlohmann::json{{"refinement", {{"start", "fresh"}}}}}) {
+    ReconConfig fresh = parse_recon_config(file);
+    try {
+      check_refinement(fresh);
+      FAIL() << file.dump();
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find("refinement.start"), std::string::npos) << e.what();
+    }
+    fresh.grid_refinement = 2;
+    EXPECT_NO_THROW(check_refinement(fresh));
   }
-  // A file that leaves grid_refinement to the default may still be run with
-  // --refine 2; the command checks the pair once the flag is applied.
-  ReconConfig fresh = parse_recon_config(nlohmann::json{{"refinement", {{"start", "fresh"}}}});
-  EXPECT_THROW(check_refinement(fresh), std::invalid_argument);
-  fresh.grid_refinement = 2;
-  EXPECT_NO_THROW(check_refinement(fresh));
   // --refine.
   EXPECT_EQ(parse_grid_refinement("auto", "--refine"), kAutoGridRefinement);
   EXPECT_EQ(parse_grid_refinement("3", "--refine"), 3);

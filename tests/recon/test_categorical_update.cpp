@@ -13,7 +13,11 @@
 namespace dxct::recon {
 namespace {
 
-void check(OptimizerKind kind, bool natural) {
+// mode: the surrogate values are the most likely material's mu (the mode
+// surrogate), whose per-voxel terms -2 b dbar - c v in the closed form are
+// not 0; the fused update leaves them out (the subtraction of <g, theta>
+// removes them), the reference keeps them.
+void check(OptimizerKind kind, bool natural, bool mode = false) {
   VolumeGeometry v;
   v.nz = 3;
   v.ny = 5;
@@ -45,7 +49,8 @@ void check(OptimizerKind kind, bool natural) {
     {
       at::NoGradGuard guard;
       const at::Tensor r = ref.detach();
-      at::Tensor g = modified_ideal_gradient(r, at::matmul(r, mu_t), b, c, mu, scale);
+      const at::Tensor values = mode ? mu_t.index_select(0, r.argmax(1)) : at::matmul(r, mu_t);
+      at::Tensor g = modified_ideal_gradient(r, values, b, c, mu, scale);
       total_variation_add_gradient(r, v, eps, tv_weight, g);
       const at::Tensor mean = (g * r).sum(1, true);
       g = natural ? r * (g - mean) : g - mean;
@@ -55,6 +60,7 @@ void check(OptimizerKind kind, bool natural) {
       project_rows_to_simplex_(rd);
     }
     total_variation_inverse_norms(th.data_ptr<float>(), v, m, eps, inv_norm.data());
+    if (mode) mu_hat = mu_t.index_select(0, th.argmax(1)).contiguous();
     FusedUpdate u;
     u.theta = th.data_ptr<float>();
     u.theta_next = next.data_ptr<float>();
@@ -86,6 +92,10 @@ void check(OptimizerKind kind, bool natural) {
 TEST(FusedCategoricalUpdate, MatchesTorchAdam) { check(OptimizerKind::adam, false); }
 TEST(FusedCategoricalUpdate, MatchesTorchSgd) { check(OptimizerKind::sgd, false); }
 TEST(FusedCategoricalUpdate, MatchesTorchMomentumNatural) { check(OptimizerKind::momentum, true); }
+TEST(FusedCategoricalUpdate, MatchesTheFullClosedFormWithTheModeSurrogate) {
+  check(OptimizerKind::adam, false, true);
+  check(OptimizerKind::sgd, true, true);
+}
 
 }  // namespace
 }  // namespace dxct::recon

@@ -193,18 +193,22 @@ TEST(GridRefinement, FineRunEndsWhenItsResidualStopsFalling) {
   run_categorical_refined(s.coarse, s.fine, 2, o, r, {}, &test);
   EXPECT_EQ(test.ended, "iterations");
   EXPECT_EQ(test.fine_iterations, 400);
-  // A decline that no run reaches between checks ends it early; "auto"
-  // decides on that run's labels.
+  // A decline that few checks see ends it early, at a check (probe 120, then
+  // every 50; a residual that falls to 0 goes on to the next); "auto" decides
+  // on that run's labels.
+  r.probe_iterations = 120;
   r.check_iterations = 50;
   r.min_decline = 0.999;
   r.automatic = true;
   r.probe_ratio = 1e9;
+  r.keep_ratio = 1e9;
   run_categorical_refined(s.coarse, s.fine, 2, o, r, {}, &test);
   EXPECT_EQ(test.ended, "converged");
+  EXPECT_GT(test.fine_iterations, 120);
   EXPECT_LT(test.fine_iterations, 400);
-  EXPECT_EQ(test.fine_iterations % 50, 0);
+  EXPECT_EQ((test.fine_iterations - 120) % 50, 0) << test.fine_iterations;
   EXPECT_TRUE(std::isfinite(test.final_ratio));
-  EXPECT_EQ(test.kept, test.final_ratio <= r.keep_ratio);
+  EXPECT_TRUE(test.kept);
 }
 
 TEST(GridRefinement, AutomaticStaysOnTheScanGridForAnObjectMadeOfItsVoxels) {
@@ -229,8 +233,19 @@ TEST(GridRefinement, AutomaticStaysOnTheScanGridForAnObjectMadeOfItsVoxels) {
   const CategoricalResult exact_fit = run_categorical_refined(s.coarse, s.fine, 2, o, r, {}, &test);
   ASSERT_EQ(exact_fit.residual, 0.0);
   EXPECT_FALSE(test.kept);
+  EXPECT_EQ(test.ended, "exact");
   EXPECT_EQ(test.fine_iterations, 0);
   EXPECT_EQ(exact_fit.iterations, 600);
+  // An explicit factor refines it anyway: there is no ratio to a residual of
+  // 0, and the convergence checks compare the fine residuals themselves.
+  GridRefinementOptions forced = r;
+  forced.automatic = false;
+  const CategoricalResult refined_anyway = run_categorical_refined(s.coarse, s.fine, 2, o, forced, {}, &test);
+  EXPECT_TRUE(test.kept);
+  EXPECT_TRUE(refined_anyway.finite);
+  EXPECT_FALSE(std::isfinite(test.final_ratio));
+  EXPECT_EQ(refined_anyway.iterations, 600 + test.fine_iterations);
+  EXPECT_EQ(refined_anyway.labels.numel(), 32 * 32);
   // With a little noise (what every scan has) the fine grid fits no better.
   at::manual_seed(5);
   use_data(exact + 2e-3 * at::randn_like(exact));
