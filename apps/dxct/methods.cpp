@@ -94,7 +94,8 @@ MethodRun from_categorical(const recon::CategoricalResult& r) {
 // One line on what the fine run did (the ratio: the fine labels' residual
 // over the scan grid's).
 void log_refinement(const recon::RefinementTest& test, const recon::GridRefinementOptions& options, int factor) {
-  if (test.ended == "cancelled") return;
+  // Cancelled, or the scan grid's own run diverged (no fine step): its result says so.
+  if (test.ended == "cancelled" || (test.fine_iterations == 0 && test.ended == "diverged")) return;
   if (test.ended == "diverged") {
     spdlog::warn("the run on the {}x grid diverged after {} fine steps; the scan grid's result is returned",
                  factor, test.fine_iterations);
@@ -108,11 +109,9 @@ void log_refinement(const recon::RefinementTest& test, const recon::GridRefineme
   } else if (test.ended == "probe") {
     spdlog::info("grid_refinement auto: stayed on the scan's grid (residual ratio {:.3g} after {} fine steps, "
                  "above the probe's {})", test.probe_ratio, test.fine_iterations, options.probe_ratio);
-  } else if (std::isfinite(test.final_ratio)) {
+  } else {
     spdlog::info("grid_refinement auto: stayed on the scan's grid (residual ratio {:.3g} after {} fine steps, "
                  "above {})", test.final_ratio, test.fine_iterations, options.keep_ratio);
-  } else {
-    spdlog::info("grid_refinement auto: stayed on the scan's grid (the fine run did not finish)");
   }
 }
 
@@ -205,7 +204,8 @@ MethodRun run_method_refined(const std::string& name, const recon::Problem& prob
     recon::RefinementTest test;
     run = from_categorical(recon::run_categorical_refined(problem, refined, f, categorical_options(config), options,
                                                           progress, &test));
-    // What the fine run measured (an explicit factor always keeps it).
+    // What the fine run measured (an explicit factor keeps it unless it was
+    // cancelled or diverged).
     const auto number = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); };
     run.details["refinement_test"] = {{"kept", test.kept},
                                       {"probe_ratio", number(test.probe_ratio)},

@@ -2,6 +2,7 @@
 #include <chrono>
 #include <cmath>
 #include <stdexcept>
+#include <string>
 
 #include <ATen/ATen.h>
 #include <nlohmann/json.hpp>
@@ -174,13 +175,11 @@ void run_reconstruct(const ReconstructCommand& c) {
   write_labels_tiff(c.out / "labels.tif", out_labels, h.volume);
   summary["images"] = write_label_previews(c.out, out_labels, h.volume, static_cast<int>(h.materials.size()));
   storage::write_text_atomic(c.out / "summary.json", summary.dump(2) + "\n");
-  if (fine_seconds_not_kept > 0) {
-    spdlog::info("{} finished: {} iterations in {:.2f} s ({:.2f} s of them on a finer grid, not kept); wrote {}",
-                 c.method, iterations, seconds, fine_seconds_not_kept, (c.out / "labels.tif").string());
-  } else {
-    spdlog::info("{} finished: {} iterations in {:.2f} s; wrote {}", c.method, iterations, seconds,
-                 (c.out / "labels.tif").string());
-  }
+  const std::string not_kept =
+      fine_seconds_not_kept > 0 ? fmt::format(" ({:.2f} s of them on a finer grid, not kept)", fine_seconds_not_kept)
+                                : "";
+  spdlog::info("{} finished: {} iterations in {:.2f} s{}; wrote {}", c.method, iterations, seconds, not_kept,
+               (c.out / "labels.tif").string());
 }
 
 }  // namespace dxct::apps

@@ -28,6 +28,12 @@ CategoricalResult joined(CategoricalResult out, const CategoricalResult& first, 
   return out;
 }
 
+// RefinementTest::ended of a run that was cancelled, diverged, or else ended
+// for `otherwise`.
+std::string ended_as(bool cancelled, bool finite, std::string otherwise) {
+  return cancelled ? "cancelled" : !finite ? "diverged" : otherwise;
+}
+
 // The fine run of `refined`, which starts from `first`, the scan grid's
 // result, with the checks of grid_refinement.h: convergence always, the
 // probe and the keep test when options.automatic (which needs the scan
@@ -63,8 +69,7 @@ CategoricalResult run_checked(CategoricalSolver& refined, const CategoricalResul
     return !stopped;
   });
   measured.fine_iterations = out.iterations;
-  if (cancelled) measured.ended = "cancelled";
-  if (!cancelled && !out.finite) measured.ended = "diverged";
+  measured.ended = ended_as(cancelled, out.finite, measured.ended);
   if (!stopped && !cancelled && out.finite) {
     measured.final_ratio = out.residual / on_grid;
     measured.kept = !options.automatic || measured.final_ratio <= options.keep_ratio;
@@ -169,7 +174,7 @@ CategoricalResult run_categorical_refined(const Problem& coarse, const Problem& 
     if (test != nullptr) {  // the fine grid's run is the only one: its labels are returned
       test->kept = true;
       test->fine_iterations = out.iterations;
-      test->ended = cancelled ? "cancelled" : !out.finite ? "diverged" : "iterations";
+      test->ended = ended_as(cancelled, out.finite, "iterations");
       test->seconds_on_fine = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     }
     return out;
@@ -177,7 +182,7 @@ CategoricalResult run_categorical_refined(const Problem& coarse, const Problem& 
   CategoricalSolver scan_grid(coarse, categorical);
   CategoricalResult first = scan_grid.run(report(0));
   if (factor == 1 || !first.finite || cancelled) {
-    if (test != nullptr) test->ended = cancelled ? "cancelled" : !first.finite ? "diverged" : "iterations";
+    if (test != nullptr) test->ended = ended_as(cancelled, first.finite, "iterations");
     return first;
   }
   const auto fine_start = std::chrono::steady_clock::now();

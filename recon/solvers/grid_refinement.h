@@ -34,9 +34,9 @@
 // measured after `probe_iterations` fine steps and then every
 // `check_iterations`; a ratio that fell by less than the fraction
 // `min_decline` since the previous check ends the fine run. Few views need many fine steps: on
-// fan30fine seed 102 the ratio fell 0.383 / 0.255 / 0.083 / 0.015 after
-// 250 / 1000 / 1500 / 2000 steps (96.42% after 1000, 99.69% at the end), on
-// seed 1 it was flat after 500.
+// fan30fine seed 102 the ratio falls 0.411 / 0.239 / 0.088 / 0.019 after
+// 250 / 1000 / 1500 / 2000 steps (96.75% after 1000, 99.63% after 2000), on
+// seed 1 it is flat after 500 (README "Method and defaults").
 //
 // Automatic (`grid_refinement` "auto", the default of `dxct reconstruct`):
 // the fine grid is kept only when it explains the data far better than the
