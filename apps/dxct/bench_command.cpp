@@ -155,6 +155,42 @@ Runner named(const std::string& method, const ReconConfig& config) {
   return [method, config](const recon::Problem& p) { return run_method(method, p, config); };
 }
 
+// The rows averaged over phantom seeds: one row per figure, scenario,
+// method, projection count and iteration budget, in first-seen order, with
+// the mean accuracy, mean IoU and seconds (seed: the first one's).
+std::vector<Row> seed_means(const std::vector<Row>& rows) {
+  std::vector<Row> out;
+  std::vector<int> counts;
+  for (const auto& r : rows) {
+    auto same = [&](const Row& o) {
+      return o.figure == r.figure && o.scenario == r.scenario && o.method == r.method && o.n_proj == r.n_proj &&
+             o.iterations == r.iterations;
+    };
+    const auto it = std::find_if(out.begin(), out.end(), same);
+    if (it == out.end()) {
+      out.push_back(r);
+      counts.push_back(1);
+      continue;
+    }
+    const size_t k = static_cast<size_t>(it - out.begin());
+    it->accuracy += r.accuracy;
+    it->mean_iou += r.mean_iou;
+    it->seconds += r.seconds;
+    ++counts[k];
+  }
+  for (size_t k = 0; k < out.size(); ++k) {
+    out[k].accuracy /= counts[k];
+    out[k].mean_iou /= counts[k];
+    out[k].seconds /= counts[k];
+  }
+  return out;
+}
+
+std::string seeds_note(const std::vector<uint64_t>& seeds) {
+  if (seeds.size() < 2) return "";
+  return " (mean of " + std::to_string(seeds.size()) + " phantoms)";
+}
+
 // Plots of one figure: accuracy (or IoU) against x per method, per scenario.
 void plot_rows(const fs::path& path, const std::vector<Row>& rows, const std::string& figure,
                const std::string& scenario, bool x_is_seconds, bool iou, const std::string& title) {
@@ -197,13 +233,15 @@ void figure7(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& co
   for (int dims : c.dims) {
     for (const auto& scenario : bench_scenarios()) {
       for (int views : dims == 2 ? plan.views_2d : plan.views_3d) {
-        const BenchScene s = fig7_scene(plan, scenario, dims, views, c.seed);
-        const BuiltScene built = build_bench_scene(s);
-        for (const auto& m : c.methods) table.add(run_one("fig7", s, built, m, named(m, config)));
+        for (uint64_t seed : c.seeds) {
+          const BenchScene s = fig7_scene(plan, scenario, dims, views, seed);
+          const BuiltScene built = build_bench_scene(s);
+          for (const auto& m : c.methods) table.add(run_one("fig7", s, built, m, named(m, config)));
+        }
       }
       const std::string label = scenario_label(scenario, dims);
-      plot_rows(c.out / ("fig7_" + label + ".png"), table.rows(), "fig7", label, false, false,
-                "Fig. 7 " + label + ": accuracy against projections");
+      plot_rows(c.out / ("fig7_" + label + ".png"), seed_means(table.rows()), "fig7", label, false, false,
+                "Fig. 7 " + label + ": accuracy against projections" + seeds_note(c.seeds));
     }
   }
 }
@@ -211,7 +249,7 @@ void figure7(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& co
 void figure11(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& config, ResultsTable& table) {
   for (int dims : c.dims) {
     const BenchScene s =
-        fig7_scene(plan, "limited120", dims, dims == 2 ? plan.fig11_views : plan.views_3d.back(), c.seed);
+        fig7_scene(plan, "limited120", dims, dims == 2 ? plan.fig11_views : plan.views_3d.back(), c.seeds.front());
     const BuiltScene built = build_bench_scene(s);
     for (const auto& m : c.methods) {
       const auto budgets = plan.fig11_budgets.find(m);
@@ -269,7 +307,7 @@ void figure4(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& gi
     s.size = plan.size_fig4;
     s.materials = 5;
     s.n_proj = views;
-    s.seed = c.seed;
+    s.seed = c.seeds.front();
     const BuiltScene built = build_bench_scene(s);
     for (const auto& [name, runner] : formulations) table.add(run_one("fig4", s, built, name, runner));
   }
@@ -288,7 +326,7 @@ void figure5(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& gi
   s.size = plan.size_fig5;
   s.materials = 5;
   s.n_proj = plan.fig5_views;
-  s.seed = c.seed;
+  s.seed = c.seeds.front();
   const BuiltScene built = build_bench_scene(s);
   std::ostringstream csv;
   csv << "simplex,optimizer,iteration,loss,accuracy,seconds,learning_rate\n";
@@ -367,9 +405,30 @@ std::string fmt_pct(double v) {
   return buf;
 }
 
+// The categorical method's accuracy minus the best other method's among one
+// seed's runs of a figure, scenario and projection count; nullopt without
+// both.
+std::optional<double> categorical_margin(const std::vector<Row>& runs, const std::string& figure,
+                                         const std::string& scenario, int n_proj, uint64_t seed) {
+  std::optional<double> categorical, best;
+  for (const auto& r : runs) {
+    if (r.figure != figure || r.scenario != scenario || r.n_proj != n_proj || r.seed != seed) continue;
+    if (r.method == "categorical") {
+      categorical = r.accuracy;
+    } else if (!best || r.accuracy > *best) {
+      best = r.accuracy;
+    }
+  }
+  if (!categorical || !best) return std::nullopt;
+  return *categorical - *best;
+}
+
 // results.md: one table per figure and scenario (accuracy %, methods as
-// columns, projections as rows), then the times.
-void write_markdown(const fs::path& path, const std::vector<Row>& rows, const std::string& command_line) {
+// columns, projections as rows), then the times. Runs on several phantom
+// seeds (Fig. 7, --seeds) show their mean, and a last column the seed where
+// the categorical method does worst against the best other method.
+void write_markdown(const fs::path& path, const std::vector<Row>& runs, const std::string& command_line) {
+  const std::vector<Row> rows = seed_means(runs);
   std::ostringstream md;
   md << "# dxct bench results\n\nMade by `" << command_line << "`. Accuracy in % of voxels; seconds are wall time"
      << " on this machine.\n";
@@ -390,10 +449,25 @@ void write_markdown(const fs::path& path, const std::vector<Row>& rows, const st
       if (std::find(xs.begin(), xs.end(), x) == xs.end()) xs.push_back(x);
       cell[{x, r.method}] = &r;
     }
-    md << "\n## " << figure << " " << scenario << "\n\n| " << (by_iterations ? "iterations" : "projections");
+    std::vector<uint64_t> seeds;
+    for (const auto& r : runs) {
+      if (r.figure == figure && r.scenario == scenario &&
+          std::find(seeds.begin(), seeds.end(), r.seed) == seeds.end()) {
+        seeds.push_back(r.seed);
+      }
+    }
+    const bool several = seeds.size() > 1;  // Fig. 7 with --seeds (its rows are projection counts)
+    md << "\n## " << figure << " " << scenario << "\n\n";
+    if (several) {
+      md << "Mean of " << seeds.size() << " phantoms (seeds";
+      for (uint64_t seed : seeds) md << ' ' << seed;
+      md << ").\n\n";
+    }
+    md << "| " << (by_iterations ? "iterations" : "projections");
     for (const auto& m : methods) md << " | " << m;
+    if (several) md << " | categorical − best other, worst seed";
     md << " |\n|---";
-    for (size_t k = 0; k < methods.size(); ++k) md << "|---";
+    for (size_t k = 0; k < methods.size() + (several ? 1 : 0); ++k) md << "|---";
     md << "|\n";
     for (int x : xs) {
       md << "| " << x;
@@ -406,6 +480,17 @@ void write_markdown(const fs::path& path, const std::vector<Row>& rows, const st
           std::snprintf(t, sizeof t, " (%.1f s)", it->second->seconds);
           md << " | " << fmt_pct(it->second->accuracy) << t;
         }
+      }
+      if (several) {
+        std::optional<std::pair<double, uint64_t>> worst;
+        for (uint64_t seed : seeds) {
+          const auto margin = categorical_margin(runs, figure, scenario, x, seed);
+          if (margin && (!worst || *margin < worst->first)) worst.emplace(*margin, seed);
+        }
+        char t[48] = "";
+        if (worst) std::snprintf(t, sizeof t, "%+.2f (seed %llu)", 100 * worst->first,
+                                 static_cast<unsigned long long>(worst->second));
+        md << " | " << t;
       }
       md << " |\n";
     }
@@ -427,6 +512,14 @@ void run_bench(const BenchCommand& c) {
   }
   const ReconConfig config = c.config ? load_recon_config(*c.config) : ReconConfig{};
   require_scan_grid(config, "bench");
+  BenchCommand with_seeds = c;
+  if (with_seeds.seeds.empty()) with_seeds.seeds = {c.seed};
+  for (size_t k = 0; k < with_seeds.seeds.size(); ++k) {
+    if (std::count(with_seeds.seeds.begin(), with_seeds.seeds.end(), with_seeds.seeds[k]) > 1) {
+      throw std::invalid_argument("--seeds names seed " + std::to_string(with_seeds.seeds[k]) +
+                                  " twice; give each phantom once");
+    }
+  }
   const BenchPlan plan = plan_for(c);
   std::error_code ec;
   fs::create_directories(c.out, ec);
@@ -434,10 +527,10 @@ void run_bench(const BenchCommand& c) {
   const auto t0 = Clock::now();
   ResultsTable table(c.out);
   auto wants = [&](const char* f) { return std::find(c.figures.begin(), c.figures.end(), f) != c.figures.end(); };
-  if (wants("7")) figure7(plan, c, config, table);
-  if (wants("11")) figure11(plan, c, config, table);
-  if (wants("4")) figure4(plan, c, config, table);
-  if (wants("5")) figure5(plan, c, config);
+  if (wants("7")) figure7(plan, with_seeds, config, table);
+  if (wants("11")) figure11(plan, with_seeds, config, table);
+  if (wants("4")) figure4(plan, with_seeds, config, table);
+  if (wants("5")) figure5(plan, with_seeds, config);
   write_markdown(c.out / "results.md", table.rows(), c.command_line.empty() ? "dxct bench" : c.command_line);
   spdlog::info("bench finished in {:.1f} s; wrote {}", std::chrono::duration<double>(Clock::now() - t0).count(),
                (c.out / "results.csv").string());

@@ -123,6 +123,9 @@ struct BenchCommand {
   std::vector<int> dims{2, 3};
   std::optional<std::filesystem::path> config;
   uint64_t seed = 101;  // phantom seed (the defaults were tuned on others)
+  // Fig. 7's phantom seeds (empty: {seed}); the other figures use the first.
+  // results.csv has a row per seed, results.md and the plots their mean.
+  std::vector<uint64_t> seeds;
   // Overrides of the plan (--quick or full): grid sizes and projection counts.
   std::optional<int64_t> size_2d, size_3d;
   std::vector<int> views_2d, views_3d;

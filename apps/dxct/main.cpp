@@ -183,7 +183,10 @@ int main(int argc, char** argv) {
   bench->add_option("--methods", bench_cmd.methods, "methods of Fig. 7 and 11 (default categorical sirt dart tvr-dart)");
   bench->add_option("--dims", bench_cmd.dims, "2 and/or 3 (default both)");
   bench->add_option("--config", bench_cmd.config, "JSON config for every method (default: configs/default.json)");
-  bench->add_option("--seed", bench_cmd.seed, "phantom seed");
+  auto* bench_seed = bench->add_option("--seed", bench_cmd.seed, "phantom seed (default 101)");
+  bench->add_option("--seeds", bench_cmd.seeds,
+                    "phantom seeds of Fig. 7 (tables and plots: their mean; other figures: the first)")
+      ->excludes(bench_seed);
   bench->add_option("--size", bench_cmd.size_2d, "2D grid size (overrides the plan)");
   bench->add_option("--size-3d", bench_cmd.size_3d, "3D grid size (overrides the plan)");
   bench->add_option("--views", bench_cmd.views_2d, "2D projection counts (overrides the plan)");

@@ -1,9 +1,13 @@
 // dxct bench on tiny grids: every figure's files, the results.csv columns
 // other programs read, and the ranking the paper reports on an easy case.
+#include <algorithm>
 #include <cmath>
 #include <fstream>
+#include <iterator>
 #include <map>
 #include <sstream>
+#include <string>
+#include <vector>
 
 #include <gtest/gtest.h>
 
@@ -152,6 +156,47 @@ TEST_F(Bench, Figure5LowersALearningRateThatDiverges) {
   }
   EXPECT_NEAR(rate, 0.1, 1e-6);
   EXPECT_LT(last, first);
+}
+
+// --seeds: a results.csv row per phantom, results.md the mean of each cell
+// and the seed where the categorical method does worst.
+TEST_F(Bench, Figure7OnSeveralPhantomsTablesTheirMean) {
+  BenchCommand c = tiny();
+  c.figures = {"7"};
+  c.dims = {2};
+  c.methods = {"categorical", "sirt"};
+  c.seeds = {5, 6};
+  c.config = dir_ / "config.json";
+  std::ofstream(*c.config) << R"({"categorical": {"tv_weight": 0.01, "iterations": 200}})";
+  run_bench(c);
+  const auto rows = read_csv(c.out / "results.csv");
+  ASSERT_EQ(rows.size(), 1u + 4 * 2 * 2);  // header + 4 scenarios x 2 seeds x 2 methods
+  std::map<std::string, double> by_seed;   // "scenario/method/seed" -> accuracy
+  for (size_t r = 1; r < rows.size(); ++r) by_seed[rows[r][0] + "/" + rows[r][1] + "/" + rows[r][10]] = std::stod(rows[r][3]);
+  ASSERT_EQ(by_seed.size(), 16u);
+  const double cat5 = by_seed["full360-2d/categorical/5"], cat6 = by_seed["full360-2d/categorical/6"];
+  const double sirt5 = by_seed["full360-2d/sirt/5"], sirt6 = by_seed["full360-2d/sirt/6"];
+  const double margin5 = cat5 - sirt5, margin6 = cat6 - sirt6;
+  std::ifstream in(c.out / "results.md");
+  const std::string md((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  const size_t section = md.find("## fig7 full360-2d");
+  ASSERT_NE(section, std::string::npos);
+  const std::string table = md.substr(section, md.find("## fig7", section + 1) - section);
+  EXPECT_NE(table.find("Mean of 2 phantoms (seeds 5 6)"), std::string::npos) << table;
+  const size_t row = table.find("| 48 |");
+  ASSERT_NE(row, std::string::npos) << table;
+  std::vector<std::string> cells;  // | 48 | categorical (s) | sirt (s) | worst margin (seed S) |
+  std::stringstream line(table.substr(row + 1, table.find('\n', row) - row - 1));
+  for (std::string cell; std::getline(line, cell, '|');) cells.push_back(cell);
+  ASSERT_EQ(cells.size(), 4u) << table;
+  // The csv holds 6 digits, the table the unrounded mean.
+  EXPECT_NEAR(std::stod(cells[1]), 50 * (cat5 + cat6), 0.006) << table;
+  EXPECT_NEAR(std::stod(cells[2]), 50 * (sirt5 + sirt6), 0.006) << table;
+  EXPECT_NEAR(std::stod(cells[3]), 100 * std::min(margin5, margin6), 0.006) << table;
+  EXPECT_NE(cells[3].find(margin5 <= margin6 ? "(seed 5)" : "(seed 6)"), std::string::npos) << table;
+
+  c.seeds = {5, 5};
+  EXPECT_THROW(run_bench(c), std::invalid_argument);
 }
 
 TEST_F(Bench, BadOptionsAreRefusedBeforeAnythingRuns) {
