@@ -35,6 +35,16 @@ void lower_this_thread_priority() {
   if (errno == 0) ::setpriority(PRIO_PROCESS, static_cast<id_t>(::syscall(SYS_gettid)), std::min(19, now + 10));
 }
 
+void log_bin(const preprocessing::DetectorWindow& window, const char* from) {
+  if (window.bin <= 1) {
+    spdlog::info("preprocessing.bin auto: views not binned ({})", from);
+    return;
+  }
+  spdlog::info("preprocessing.bin auto: views binned {} to 1 per axis for the live refinement ({}), {} rays per "
+               "binned pixel side (preprocessing.subrays; \"bin\": 1 keeps every pixel)",
+               window.bin, from, preprocessing::resolved_subrays(window));
+}
+
 double ms_between(Clock::time_point a, Clock::time_point b) {
   return std::chrono::duration<double, std::milli>(b - a).count();
 }
@@ -66,29 +76,32 @@ void LivePipeline::on_recording(const storage::ScanHeader& header,
                                 const std::optional<recon::ProjectionVector>& nominal_view) {
   std::lock_guard<std::mutex> lock(mutex_);
   if (refiner_) throw std::logic_error("the live pipeline serves one recording");
+  preprocessing::DetectorWindow start = options_.window;
   if (options_.window.is_auto()) {
     std::vector<recon::ProjectionVector> views = header.geometry.vectors;
     if (views.empty() && nominal_view) views.push_back(*nominal_view);
     if (views.empty()) {
-      spdlog::info("preprocessing.bin auto: the scan header has no circular geometry, views are not binned");
-    }
-    options_.window = preprocessing::resolved_window(options_.window, header.geometry.type, header.geometry.rows,
-                                                     header.geometry.cols, views, header.volume);
-    if (options_.window.bin > 1) {
-      spdlog::info("preprocessing.bin auto: views binned {} to 1 per axis for the live refinement, {} rays per "
-                   "binned pixel side (preprocessing.subrays; \"bin\": 1 keeps every pixel)",
-                   options_.window.bin, preprocessing::resolved_subrays(options_.window));
+      // The frames bring their vectors: the first one decides, as the
+      // recorded vectors do for `dxct reconstruct`. Until then (darks and
+      // flats) the window holds the crop alone.
+      unresolved_bin_ = header;
+      start.bin = 1;
+    } else {
+      options_.window = preprocessing::resolved_window(options_.window, header.geometry.type, header.geometry.rows,
+                                                       header.geometry.cols, views, header.volume);
+      start = options_.window;
+      log_bin(options_.window, "the scan header's geometry");
     }
   }
   preprocessing::CorrectionOptions co;
   co.saturation_counts = header.saturation_counts;
   preprocessor_ = std::make_unique<ViewPreprocessor>(header.data_kind, header.geometry.rows,
-                                                     header.geometry.cols, co, options_.window);
+                                                     header.geometry.cols, co, start);
   storage::ScanHeader windowed = header;
-  const auto size = preprocessing::windowed_size(options_.window, header.geometry.rows, header.geometry.cols);
+  const auto size = preprocessing::windowed_size(start, header.geometry.rows, header.geometry.cols);
   windowed.geometry.rows = size.rows;
   windowed.geometry.cols = size.cols;
-  windowed.geometry.subrays = preprocessing::resolved_subrays(options_.window);
+  windowed.geometry.subrays = preprocessing::resolved_subrays(start);
   refiner_ = std::make_unique<LiveRefiner>(windowed, options_.refiner);
   if (refiner_->load_checkpoint()) {
     spdlog::info("resuming the refinement from the checkpoint of round {}", refiner_->rounds_done());
@@ -249,6 +262,7 @@ void LivePipeline::preprocess_loop() {
         continue;
       }
       const auto t0 = Clock::now();
+      if (unresolved_bin_ && item.frame.kind == StoredKind::projection) resolve_bin_from(item.frame.vector);
       std::vector<PreparedView> views = preprocessor_->take(item.frame);
       int64_t invalid = 0, added = 0;
       Clock::time_point oldest = Clock::time_point::max();
@@ -270,6 +284,22 @@ void LivePipeline::preprocess_loop() {
   } catch (...) {
     fail(std::current_exception());
   }
+}
+
+void LivePipeline::resolve_bin_from(const recon::ProjectionVector& view) {
+  const storage::ScanHeader& h = *unresolved_bin_;
+  const preprocessing::DetectorWindow w =
+      preprocessing::resolved_window(options_.window, h.geometry.type, h.geometry.rows, h.geometry.cols, {view},
+                                     h.volume);
+  preprocessor_->set_window(w);
+  const auto size = preprocessing::windowed_size(w, h.geometry.rows, h.geometry.cols);
+  refiner_->set_detector(size.rows, size.cols, preprocessing::resolved_subrays(w));
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    options_.window = w;
+  }
+  unresolved_bin_.reset();
+  log_bin(w, "the first projection's geometry");
 }
 
 void LivePipeline::recon_loop() {

@@ -64,7 +64,9 @@ class LivePipeline final : public StoreListener {
 
   // StoreListener (called by the storage stage).
   // preprocessing.bin auto is resolved here: from the stored projections'
-  // vectors, else nominal_view, else 1 (logged).
+  // vectors, else nominal_view; frames that bring their own vectors under a
+  // header without a circular geometry: from the first projection's vector,
+  // once it reaches the preprocessing stage (logged either way).
   void on_recording(const storage::ScanHeader& header,
                     const std::optional<recon::ProjectionVector>& nominal_view) override;
   void on_stored(StoredFrame frame) override;
@@ -77,7 +79,8 @@ class LivePipeline final : public StoreListener {
   bool wait_final(std::chrono::milliseconds timeout);
   PipelineStatus status() const;
   // The crop and binning the views get (an auto bin resolved once the
-  // recording has started).
+  // recording has started, or once the first projection has been prepared
+  // when only that projection's vector can tell).
   preprocessing::DetectorWindow window() const;
 
  private:
@@ -88,8 +91,13 @@ class LivePipeline final : public StoreListener {
   std::optional<StoredFrame> take_deferred();
   void push(Item item);  // blocks while the queue is full; nothing once stopped
   void publish_status();
+  // The auto bin from the first projection's vector (preprocess thread).
+  void resolve_bin_from(const recon::ProjectionVector& view);
 
   LivePipelineOptions options_;
+  // The recording whose auto bin waits for its first projection (set by
+  // on_recording; then the preprocess thread's alone).
+  std::optional<storage::ScanHeader> unresolved_bin_;
   RoundHandler on_round_;
   StatusHandler on_status_;
   struct Queue;

@@ -43,6 +43,14 @@ LiveRefiner::LiveRefiner(storage::ScanHeader header, RefinerOptions options)
 
 LiveRefiner::~LiveRefiner() = default;
 
+void LiveRefiner::set_detector(int64_t rows, int64_t cols, int subrays) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  if (!views_.empty()) throw std::logic_error("the live refiner's detector changes only before its first view");
+  header_.geometry.rows = rows;
+  header_.geometry.cols = cols;
+  header_.geometry.subrays = subrays;
+}
+
 bool LiveRefiner::add_view(PreparedView view) {
   const int64_t pixels = header_.geometry.rows * header_.geometry.cols;
   if (static_cast<int64_t>(view.tau.size()) != pixels || static_cast<int64_t>(view.weights.size()) != pixels) {

@@ -110,6 +110,10 @@ class LiveRefiner {
 
   // Adds a view; false (and nothing changes) when its index is already in.
   bool add_view(PreparedView view);
+  // The detector the views have (rows x cols after the window, sub-rays per
+  // pixel side), set while no view has been added (a window resolved from
+  // the first projection); throws std::logic_error after that.
+  void set_detector(int64_t rows, int64_t cols, int subrays);
   int64_t view_count() const;
   // Views added since the last round started.
   int64_t pending_views() const;

@@ -14,6 +14,12 @@ ViewPreprocessor::ViewPreprocessor(std::string data_kind, int64_t rows, int64_t 
   }
 }
 
+void ViewPreprocessor::set_window(preprocessing::DetectorWindow window) {
+  if (prepared_any_) throw std::logic_error("the detector window changes only before the first projection");
+  preprocessing::windowed_size(window, rows_, cols_);  // throws when it does not fit
+  window_ = window;
+}
+
 void ViewPreprocessor::add_to(std::map<int64_t, cv::Mat>& frames, const StoredFrame& frame) {
   frames[frame.index] = frame.pixels;
 }
@@ -54,6 +60,7 @@ PreparedView ViewPreprocessor::prepare(const StoredFrame& frame) {
                                 std::to_string(frame.pixels.cols) + ", the detector " +
                                 std::to_string(rows_) + " x " + std::to_string(cols_));
   }
+  prepared_any_ = true;
   frame.pixels.convertTo(counts_, CV_32F);  // continuous: convertTo allocates it whole
   const bool windowed = !window_.is_identity();
   std::vector<float>& tau = windowed ? full_tau_ : v.tau;

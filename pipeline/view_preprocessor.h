@@ -43,6 +43,11 @@ class ViewPreprocessor {
   // itself, or projections that waited for calibration frames).
   std::vector<PreparedView> take(const StoredFrame& frame);
   size_t waiting() const { return waiting_.size(); }
+  // Replaces the window while no projection has been prepared yet (an auto
+  // bin resolved from the first projection's geometry); throws
+  // std::logic_error after that (every view of a scan has one window) and
+  // std::invalid_argument when it does not fit the detector.
+  void set_window(preprocessing::DetectorWindow window);
 
  private:
   PreparedView prepare(const StoredFrame& frame);
@@ -64,6 +69,7 @@ class ViewPreprocessor {
   // --bin 8`, with these 52-58 (README "Live pipeline").
   cv::Mat counts_;
   std::vector<float> full_tau_, full_weights_;
+  bool prepared_any_ = false;
 };
 
 }  // namespace dxct::pipeline

@@ -6,6 +6,7 @@
 
 #include <gtest/gtest.h>
 
+#include "preprocessing/detector_window.h"
 #include "storage/tiff_io.h"
 #include "tests/pipeline/live_scene.h"
 #include "tests/support/temp_dir_test.h"
@@ -206,10 +207,49 @@ TEST(LivePipeline, AnAutoBinIsResolvedFromTheHeadersGeometry) {
     p.on_recording(s.header, nominal);
     EXPECT_EQ(p.window().bin, 4);
   }
-  // Frames that bring their own vectors and none stored: not binned.
+  // Frames that bring their own vectors and none stored: the first
+  // projection's decides (AnAutoBinWaitsForTheFirstProjectionsVector).
   LivePipeline p(o, [](const RoundResult&) {});
   p.on_recording(s.header, std::nullopt);
-  EXPECT_EQ(p.window().bin, 1);
+  EXPECT_TRUE(p.window().is_auto());
+}
+
+// A header without a circular geometry, frames that bring their vectors: the
+// first projection's vector sets the auto bin, as the recorded vectors do for
+// `dxct reconstruct`. The detector here has four pixels for each of the
+// scene's, each a quarter voxel wide and holding the scene pixel's value, so
+// the views binned 4 to 1 are the scene's own and reconstruct it.
+TEST(LivePipeline, AnAutoBinWaitsForTheFirstProjectionsVector) {
+  auto s = make_live_scene(24, 32);
+  constexpr int kFine = 4;
+  ASSERT_NEAR(preprocessing::pixel_width_at_axis_mm(s.header.geometry.type, 1, s.views[0].vector),
+              s.header.volume.vx_mm, 1e-9);  // the scene's pixels are a voxel wide
+  storage::ScanHeader header = s.header;
+  header.geometry.vectors.clear();
+  header.geometry.cols *= kFine;
+  std::vector<StoredFrame> frames;
+  for (const auto& v : s.views) {
+    PreparedView fine = v;
+    fine.tau.clear();
+    for (float t : v.tau) fine.tau.insert(fine.tau.end(), kFine, t);
+    for (int d = 6; d < 12; ++d) fine.vector[static_cast<size_t>(d)] /= kFine;
+    frames.push_back(as_frame(fine, 1, header.geometry.cols));
+  }
+  Rounds rounds;
+  LivePipelineOptions o = options(40);
+  o.window.bin = preprocessing::kAutoBin;
+  LivePipeline p(o, [&](const RoundResult& r) { rounds.add(r); });
+  p.on_recording(header, std::nullopt);
+  EXPECT_TRUE(p.window().is_auto());  // nothing to tell from yet
+  for (auto& f : frames) p.on_stored(std::move(f));
+  p.on_ended(24);
+  ASSERT_TRUE(p.wait_final(60s));
+  p.stop();
+  EXPECT_EQ(p.window().bin, kFine);
+  EXPECT_EQ(p.status().views_prepared, 24);
+  ASSERT_FALSE(rounds.all.empty());
+  EXPECT_TRUE(rounds.all.back().final);
+  EXPECT_GE(test_scenes::accuracy(rounds.all.back().labels, s.disc.truth), 0.99);
 }
 
 }  // namespace
