@@ -86,6 +86,8 @@ void LivePipeline::on_recording(const storage::ScanHeader& header,
       // flats) the window holds the crop alone.
       unresolved_bin_ = header;
       start.bin = 1;
+      spdlog::info("preprocessing.bin auto: the scan header has no circular geometry; the first projection's "
+                   "geometry sets the binning");
     } else {
       options_.window = preprocessing::resolved_window(options_.window, header.geometry.type, header.geometry.rows,
                                                        header.geometry.cols, views, header.volume);

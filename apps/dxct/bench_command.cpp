@@ -512,12 +512,12 @@ void run_bench(const BenchCommand& c) {
   }
   const ReconConfig config = c.config ? load_recon_config(*c.config) : ReconConfig{};
   require_scan_grid(config, "bench");
-  BenchCommand with_seeds = c;
+  BenchCommand with_seeds = c;  // the figures read the phantoms from seeds alone
   if (with_seeds.seeds.empty()) with_seeds.seeds = {c.seed};
-  for (size_t k = 0; k < with_seeds.seeds.size(); ++k) {
-    if (std::count(with_seeds.seeds.begin(), with_seeds.seeds.end(), with_seeds.seeds[k]) > 1) {
-      throw std::invalid_argument("--seeds names seed " + std::to_string(with_seeds.seeds[k]) +
-                                  " twice; give each phantom once");
+  std::set<uint64_t> distinct;
+  for (uint64_t seed : with_seeds.seeds) {
+    if (!distinct.insert(seed).second) {
+      throw std::invalid_argument("--seeds names seed " + std::to_string(seed) + " twice; give each phantom once");
     }
   }
   const BenchPlan plan = plan_for(c);
