@@ -9,6 +9,7 @@
 #include <ATen/ATen.h>
 #include <nlohmann/json.hpp>
 
+#include "recon/geometry/label_grid.h"
 #include "recon/projector/view_rows_projector.h"
 #include "storage/atomic_file.h"
 
@@ -28,6 +29,11 @@ void RefinerOptions::validate() const {
   if (round_iterations < 1) throw std::invalid_argument("live.round_iterations must be >= 1");
   if (final_iterations < 0) throw std::invalid_argument("live.final_iterations must be >= 0");
   if (!(round_seconds >= 0)) throw std::invalid_argument("live.round_seconds must be >= 0 (0: no limit)");
+  if (final_offline_run && final_refinement_auto) {
+    recon::GridRefinementOptions automatic = refinement;
+    automatic.automatic = true;
+    automatic.validate();
+  }
 }
 
 LiveRefiner::LiveRefiner(storage::ScanHeader header, RefinerOptions options)
@@ -226,14 +232,49 @@ RoundResult LiveRefiner::run_round(bool final, const recon::ProgressCallback& pr
   const RoundResult warm = finish_round(r, false, r.iterations, projections, t0, oldest_new);
   if (on_warm_result) on_warm_result(warm);
   const auto t_offline = std::chrono::steady_clock::now();
-  recon::CategoricalSolver offline(problem, options_.categorical);
-  const recon::CategoricalResult o = offline.run([&](int it, int of) {
+  const auto offline_progress = [&](int it, int of) {
     return !progress || progress(co.iterations + it, co.iterations + of);
-  });
-  const bool better = o.finite && o.residual < r.residual;
+  };
+  std::string skipped;
+  const int factor = options_.final_refinement_auto
+                         ? recon::auto_refinement_factor(header_.volume, options_.categorical, &skipped)
+                         : 1;
+  recon::CategoricalResult o;
+  std::optional<recon::RefinementTest> test;
+  if (factor == 1) {
+    o = recon::CategoricalSolver(problem, options_.categorical).run(offline_progress);
+  } else {
+    recon::ProjectorOptions po = options_.projector;
+    const auto fine_projector = recon::make_projector(g, recon::refined_volume(header_.volume, factor), po);
+    recon::Problem fine = problem;
+    fine.projector = fine_projector.get();
+    fine.squared_backprojection = at::Tensor();  // of the scan's grid
+    recon::GridRefinementOptions ro = options_.refinement;
+    ro.automatic = true;
+    test.emplace();
+    o = recon::run_categorical_refined(problem, fine, factor, options_.categorical, ro, offline_progress, &*test);
+    if (test->kept) on_scan_grid(o, problem, factor);
+  }
+  const bool kept_fine = test && test->kept;
+  const bool better = o.finite && (kept_fine || o.residual < r.residual);
   RoundResult out = finish_round(better ? o : r, true, o.iterations, projections, t_offline, oldest_new);
   out.final_kept = better ? "offline" : "warm";
+  out.refinement_tried = factor;
+  out.refinement_skipped = skipped;
+  out.refinement_test = test;
+  out.grid_refinement = better && kept_fine ? factor : 1;
   return out;
+}
+
+void LiveRefiner::on_scan_grid(recon::CategoricalResult& fine, const recon::Problem& problem, int factor) const {
+  fine.theta = recon::block_mean_theta(fine.theta, header_.volume, factor);
+  const at::Tensor conf = std::get<0>(fine.theta.max(1));
+  fine.mean_confidence = conf.mean().item<double>();
+  fine.confident_fraction = (conf > 0.99).to(at::kFloat).mean().item<double>();
+  std::vector<float> mu(problem.mu_per_mm.begin(), problem.mu_per_mm.end());
+  const at::Tensor x = at::tensor(mu).index_select(0, fine.labels.reshape({-1}).to(at::kLong));
+  const at::Tensor e = problem.projector->forward(x).reshape({-1}) - problem.tau;
+  fine.residual = (problem.weights * e * e).sum().item<double>();
 }
 
 RoundResult LiveRefiner::finish_round(const recon::CategoricalResult& r, bool final, int iterations,

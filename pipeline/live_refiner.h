@@ -18,7 +18,8 @@
 // first), and the final round is then the run an offline `dxct reconstruct`
 // of the same views would make (the method's own start and
 // categorical.iterations) or the warm run, whichever fits the data better
-// (the lower residual of its labels): the warm start depends on how many views each round took in, which depends on
+// (the lower residual of its labels), with the grid refinement of `dxct
+// reconstruct` (final_refinement_auto): the warm start depends on how many views each round took in, which depends on
 // the machine's load, and on a busy machine it can end in a worse minimum
 // than the offline run's (48^2, 24 views at 5e4 photons: 95.31% against
 // 96.48% once, 100% when the rounds ran undisturbed).
@@ -38,6 +39,7 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -47,6 +49,7 @@
 #include "recon/projector/matrix_rows.h"
 #include "recon/projector/projector.h"
 #include "recon/solvers/categorical_solver.h"
+#include "recon/solvers/grid_refinement.h"
 #include "storage/scan_folder.h"
 
 namespace dxct::pipeline {
@@ -66,6 +69,15 @@ struct RefinerOptions {
   // The final round also makes the offline run and keeps the better fit
   // (above); false: the final round is the warm-started run alone.
   bool final_offline_run = true;
+  // That offline run refines the grid as dxct reconstruct's grid_refinement
+  // "auto" does (recon/solvers/grid_refinement.h): the scan grid's run
+  // continued on the 2x grid, whose labels (by block majority on the scan's
+  // grid) are kept only when they fit the data far better; false: the scan's
+  // grid alone (grid_refinement 1). A kept fine grid is the final round's
+  // result (it fits the data better than any run on the scan's grid by the
+  // keep test), and its Theta on the scan's grid the block mean.
+  bool final_refinement_auto = true;
+  recon::GridRefinementOptions refinement;  // automatic is set from final_refinement_auto
   recon::ProjectorOptions projector;
   std::filesystem::path checkpoint_dir;  // empty: no checkpoints
   void validate() const;                 // throws std::invalid_argument
@@ -99,7 +111,15 @@ struct RoundResult {
   // final_offline_run also the round before, published first) or "offline"
   // (final_offline_run's run fitted the data better); empty otherwise.
   std::string final_kept;
-  std::vector<uint8_t> labels;    // [nz][ny][nx]
+  // The final round's offline run with final_refinement_auto: the factor of
+  // the grid it tried (1: it stayed on the scan's grid, why in
+  // refinement_skipped) and what the fine run measured (grid_refinement: the
+  // factor whose labels these are).
+  int refinement_tried = 1;
+  std::string refinement_skipped;
+  std::optional<recon::RefinementTest> refinement_test;
+  int grid_refinement = 1;
+  std::vector<uint8_t> labels;    // [nz][ny][nx], the scan's grid
   std::vector<float> confidence;  // max_k theta, same layout
 };
 
@@ -145,6 +165,11 @@ class LiveRefiner {
   RoundResult finish_round(const recon::CategoricalResult& r, bool final, int iterations, int64_t projections,
                            std::chrono::steady_clock::time_point t0,
                            std::chrono::steady_clock::time_point oldest_new);
+  // A kept fine-grid result of the final offline run on the scan's grid:
+  // Theta the block mean, its confidence, the residual of its labels (block
+  // majority already) on `problem`, the scan grid's, as dxct reconstruct
+  // reports it.
+  void on_scan_grid(recon::CategoricalResult& fine, const recon::Problem& problem, int factor) const;
   void save_checkpoint(int64_t projections) const;
   void drop_rows_locked();  // mutex_ held
 

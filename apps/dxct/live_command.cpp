@@ -8,6 +8,7 @@
 
 #include "acquisition/tcp/tcp_server.h"
 #include "apps/dxct/commands.h"
+#include "apps/dxct/methods.h"
 #include "apps/dxct/outputs.h"
 #include "apps/dxct/recon_config.h"
 #include "pipeline/live_pipeline.h"
@@ -85,7 +86,11 @@ class RoundWriter {
                      {"stable_since_projections", r.stable_since_projections},
                      {"latency_s", r.latency_s},
                      {"converged", r.finite && r.confident_fraction >= 0.9}};
-    if (r.final) s["final_kept"] = r.final_kept;
+    if (r.final) {
+      s["final_kept"] = r.final_kept;
+      s["grid_refinement"] = r.grid_refinement;
+      if (r.refinement_test) s["refinement_test"] = refinement_test_json(*r.refinement_test);
+    }
     if (truth_) {
       const auto score = recon::score_segmentation(r.labels, truth_->labels, m);
       s["accuracy"] = score.accuracy;
@@ -211,6 +216,8 @@ void run_live(const LiveCommand& c) {
   po.refiner.final_iterations = config.live.final_iterations;
   po.refiner.round_seconds = config.live.round_seconds;
   po.refiner.final_offline_run = config.live.final_offline_run;
+  po.refiner.final_refinement_auto = config.grid_refinement == kAutoGridRefinement;
+  po.refiner.refinement = config.refinement;
   po.refiner.projector.kind = recon::parse_projector_kind(config.projector);
   po.refiner.checkpoint_dir = c.out / "checkpoint";
   po.window = config.window;
@@ -230,6 +237,14 @@ void run_live(const LiveCommand& c) {
     if (monitor) monitor->publish_status(to_monitor(s));
   };
   pipeline::LivePipeline live_pipeline(po, [&](const pipeline::RoundResult& r) {
+    if (r.final && !r.refinement_skipped.empty()) {
+      spdlog::info("grid_refinement auto: the final round stayed on the scan's grid ({})", r.refinement_skipped);
+    }
+    if (r.final && r.refinement_test) {
+      recon::GridRefinementOptions automatic = po.refiner.refinement;
+      automatic.automatic = true;
+      log_refinement(*r.refinement_test, automatic, r.refinement_tried);
+    }
     const auto s = writer.write(r);
     if (monitor) {
       const auto& h = writer.header();

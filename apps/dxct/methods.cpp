@@ -91,30 +91,6 @@ MethodRun from_categorical(const recon::CategoricalResult& r) {
   return out;
 }
 
-// One line on what the fine run did (the ratio: the fine labels' residual
-// over the scan grid's).
-void log_refinement(const recon::RefinementTest& test, const recon::GridRefinementOptions& options, int factor) {
-  // Cancelled, or the scan grid's own run diverged (no fine step): its result says so.
-  if (test.ended == "cancelled" || (test.fine_iterations == 0 && test.ended == "diverged")) return;
-  if (test.ended == "diverged") {
-    spdlog::warn("the run on the {}x grid diverged after {} fine steps; the scan grid's result is returned",
-                 factor, test.fine_iterations);
-  } else if (!options.automatic) {
-    spdlog::info("refined {}x: {} fine steps ({})", factor, test.fine_iterations, test.ended);
-  } else if (test.ended == "exact") {
-    spdlog::info("grid_refinement auto: stayed on the scan's grid (its labels fit the data exactly)");
-  } else if (test.kept) {
-    spdlog::info("grid_refinement auto: kept the {}x grid (residual ratio {:.3g} after {} fine steps, at most {})",
-                 factor, test.final_ratio, test.fine_iterations, options.keep_ratio);
-  } else if (test.ended == "probe") {
-    spdlog::info("grid_refinement auto: stayed on the scan's grid (residual ratio {:.3g} after {} fine steps, "
-                 "above the probe's {})", test.probe_ratio, test.fine_iterations, options.probe_ratio);
-  } else {
-    spdlog::info("grid_refinement auto: stayed on the scan's grid (residual ratio {:.3g} after {} fine steps, "
-                 "above {})", test.final_ratio, test.fine_iterations, options.keep_ratio);
-  }
-}
-
 }  // namespace
 
 MethodRun run_method(const std::string& name, const recon::Problem& problem, const ReconConfig& config,
@@ -162,24 +138,17 @@ MethodRun run_method_refined(const std::string& name, const recon::Problem& prob
                              const recon::ProjectorOptions& projector_options, const ReconConfig& config,
                              const recon::ProgressCallback& progress) {
   // "auto": the categorical method tries 2 and keeps it only when it fits
-  // the data far better (recon/solvers/grid_refinement.h); the other methods,
-  // runs with offsets and volumes whose 2x grid is too big stay on the scan's.
-  // "auto" is the default, so it refines only where the fine run's memory
-  // (Theta and the optimizer's state, a few GB at 2^24 voxels and 7
-  // materials) is no surprise; an explicit factor may go up to 512^3.
+  // the data far better (recon/solvers/grid_refinement.h,
+  // auto_refinement_factor); the other methods stay on the scan's grid. An
+  // explicit factor may go up to 512^3.
   constexpr int64_t kMaxRefinedVoxels = int64_t{512} * 512 * 512;
-  constexpr int64_t kMaxAutoRefinedVoxels = int64_t{1} << 24;
   const bool automatic = config.grid_refinement == kAutoGridRefinement;
-  bool try_auto = automatic && name == "categorical";
-  if (try_auto) {
-    const char* why = config.categorical.offsets.enabled ? "offsets are on"
-                      : recon::refined_volume(volume, 2).voxel_count() > kMaxAutoRefinedVoxels
-                          ? "its 2x grid would exceed 2^24 voxels; --refine 2 runs it anyway"
-                          : nullptr;
-    if (why != nullptr) spdlog::info("grid_refinement auto: staying on the scan's grid ({})", why);
-    try_auto = why == nullptr;
+  int f = config.grid_refinement;
+  if (automatic) {
+    std::string why_not;
+    f = name == "categorical" ? recon::auto_refinement_factor(volume, categorical_options(config), &why_not) : 1;
+    if (!why_not.empty()) spdlog::info("grid_refinement auto: staying on the scan's grid ({})", why_not);
   }
-  const int f = automatic ? (try_auto ? 2 : 1) : config.grid_refinement;
   if (f == 1) {
     MethodRun run = run_method(name, problem, config, progress);
     run.details["grid_refinement"] = 1;
@@ -206,13 +175,7 @@ MethodRun run_method_refined(const std::string& name, const recon::Problem& prob
                                                           progress, &test));
     // What the fine run measured (an explicit factor keeps it unless it was
     // cancelled or diverged).
-    const auto number = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); };
-    run.details["refinement_test"] = {{"kept", test.kept},
-                                      {"probe_ratio", number(test.probe_ratio)},
-                                      {"final_ratio", number(test.final_ratio)},
-                                      {"fine_iterations", test.fine_iterations},
-                                      {"ended", test.ended},
-                                      {"seconds_on_fine", test.seconds_on_fine}};
+    run.details["refinement_test"] = refinement_test_json(test);
     run.details["grid_refinement"] = test.kept ? f : 1;
     log_refinement(test, options, f);
     return run;
@@ -224,6 +187,39 @@ MethodRun run_method_refined(const std::string& name, const recon::Problem& prob
   }
   run.details["grid_refinement"] = f;
   return run;
+}
+
+nlohmann::json refinement_test_json(const recon::RefinementTest& test) {
+  const auto number = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); };
+  return {{"kept", test.kept},
+          {"probe_ratio", number(test.probe_ratio)},
+          {"final_ratio", number(test.final_ratio)},
+          {"fine_iterations", test.fine_iterations},
+          {"ended", test.ended},
+          {"seconds_on_fine", test.seconds_on_fine}};
+}
+
+// The ratio: the fine labels' residual over the scan grid's.
+void log_refinement(const recon::RefinementTest& test, const recon::GridRefinementOptions& options, int factor) {
+  // Cancelled, or the scan grid's own run diverged (no fine step): its result says so.
+  if (test.ended == "cancelled" || (test.fine_iterations == 0 && test.ended == "diverged")) return;
+  if (test.ended == "diverged") {
+    spdlog::warn("the run on the {}x grid diverged after {} fine steps; the scan grid's result is returned",
+                 factor, test.fine_iterations);
+  } else if (!options.automatic) {
+    spdlog::info("refined {}x: {} fine steps ({})", factor, test.fine_iterations, test.ended);
+  } else if (test.ended == "exact") {
+    spdlog::info("grid_refinement auto: stayed on the scan's grid (its labels fit the data exactly)");
+  } else if (test.kept) {
+    spdlog::info("grid_refinement auto: kept the {}x grid (residual ratio {:.3g} after {} fine steps, at most {})",
+                 factor, test.final_ratio, test.fine_iterations, options.keep_ratio);
+  } else if (test.ended == "probe") {
+    spdlog::info("grid_refinement auto: stayed on the scan's grid (residual ratio {:.3g} after {} fine steps, "
+                 "above the probe's {})", test.probe_ratio, test.fine_iterations, options.probe_ratio);
+  } else {
+    spdlog::info("grid_refinement auto: stayed on the scan's grid (residual ratio {:.3g} after {} fine steps, "
+                 "above {})", test.final_ratio, test.fine_iterations, options.keep_ratio);
+  }
 }
 
 }  // namespace dxct::apps

@@ -58,6 +58,13 @@ MethodRun run_method_refined(const std::string& name, const recon::Problem& prob
                              const recon::ProjectorOptions& projector_options, const ReconConfig& config,
                              const recon::ProgressCallback& progress = {});
 
+// What a categorical fine run measured, as summary.json's "refinement_test"
+// (NaN ratios as null), and the log line that says what was decided (none
+// for a cancelled run or a scan-grid run that diverged: their result says
+// so). dxct reconstruct and dxct live's final round.
+nlohmann::json refinement_test_json(const recon::RefinementTest& test);
+void log_refinement(const recon::RefinementTest& test, const recon::GridRefinementOptions& options, int factor);
+
 // Sets the iteration count of `name` in config (categorical iterations, SIRT
 // iterations, DART iterations).
 void set_method_iterations(ReconConfig& config, const std::string& name, int iterations);

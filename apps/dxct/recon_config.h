@@ -12,8 +12,9 @@
 //                                        "auto": the categorical method tries 2
 //                                        and keeps it only when it fits the
 //                                        data far better, other methods 1;
-//                                        the default; live, bench and tune
-//                                        take it as 1)
+//                                        the default; live's rounds and bench
+//                                        and tune take it as 1, live's final
+//                                        round as reconstruct does)
 //   "refinement": { "iterations", "tv_factor", "start", "probe_iterations",
 //                   "probe_ratio", "check_iterations", "min_decline", "keep_ratio" }
 //                  (how the categorical method refines: recon/solvers/grid_refinement.h)
@@ -86,7 +87,8 @@ inline constexpr int kAutoGridRefinement = 0;
 struct ReconConfig {
   std::string projector = "auto";
   // 1..kMaxGridRefinement or kAutoGridRefinement (the default: dxct
-  // reconstruct's categorical method tries 2; elsewhere the scan's grid).
+  // reconstruct's categorical method and dxct live's final round try 2;
+  // elsewhere the scan's grid).
   int grid_refinement = kAutoGridRefinement;
   recon::GridRefinementOptions refinement;
   recon::CategoricalOptions categorical = default_categorical();

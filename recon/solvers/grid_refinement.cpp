@@ -134,6 +134,29 @@ at::Tensor block_labels(const at::Tensor& fine_theta, const VolumeGeometry& coar
   return at::tensor(at::ArrayRef<uint8_t>(blocks), at::kByte).reshape({coarse.nz, coarse.ny, coarse.nx});
 }
 
+at::Tensor block_mean_theta(const at::Tensor& fine_theta, const VolumeGeometry& coarse, int factor) {
+  const VolumeGeometry fine = refined_volume(coarse, factor);
+  if (fine_theta.dim() != 2 || fine_theta.size(0) != fine.voxel_count()) {
+    throw std::invalid_argument("block_mean_theta: theta must have one row per voxel of the refined grid (" +
+                                std::to_string(fine.voxel_count()) + ")");
+  }
+  const int64_t m = fine_theta.size(1);
+  const int64_t fz = slice_factor(coarse, factor);
+  return fine_theta.reshape({coarse.nz, fz, coarse.ny, factor, coarse.nx, factor, m})
+      .mean(std::vector<int64_t>{1, 3, 5})
+      .reshape({-1, m})
+      .contiguous();
+}
+
+int auto_refinement_factor(const VolumeGeometry& volume, const CategoricalOptions& options, std::string* why_not) {
+  const char* why = options.offsets.enabled ? "offsets are on"
+                    : refined_volume(volume, 2).voxel_count() > kMaxAutoRefinedVoxels
+                        ? "its 2x grid would exceed 2^24 voxels; --refine 2 runs it anyway"
+                        : nullptr;
+  if (why_not != nullptr) *why_not = why != nullptr ? why : "";
+  return why != nullptr ? 1 : 2;
+}
+
 CategoricalResult run_categorical_refined(const Problem& coarse, const Problem& fine, int factor,
                                           const CategoricalOptions& categorical,
                                           const GridRefinementOptions& options,

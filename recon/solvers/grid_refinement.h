@@ -57,6 +57,7 @@
 #pragma once
 
 #include <cmath>
+#include <cstdint>
 #include <string>
 
 #include <ATen/Tensor.h>
@@ -104,6 +105,18 @@ struct RefinementTest {
   double seconds_on_fine = 0.0;
 };
 
+// grid_refinement "auto" (the default of dxct reconstruct and of dxct live's
+// final round) tries the factor 2 for a categorical run with `options` on
+// `volume`, or stays on the scan's grid (1) where offsets are on (not
+// supported on a refined grid) or the 2x grid would exceed
+// kMaxAutoRefinedVoxels: below it the fine run's memory (Theta and the
+// optimizer's state, a few GB at 2^24 voxels and 7 materials) is no
+// surprise, an explicit factor may go further. why_not (optional) receives
+// the reason for 1, for a log line; empty for 2.
+constexpr int64_t kMaxAutoRefinedVoxels = int64_t{1} << 24;
+int auto_refinement_factor(const VolumeGeometry& volume, const CategoricalOptions& options,
+                           std::string* why_not = nullptr);
+
 // Theta [N_coarse, m] of `coarse` copied into the fine voxels of the grid
 // refined by factor: [N_fine, m].
 at::Tensor upsample_theta(const at::Tensor& theta, const VolumeGeometry& coarse, int factor);
@@ -115,6 +128,11 @@ at::Tensor upsample_theta(const at::Tensor& theta, const VolumeGeometry& coarse,
 // 1 / 2: 99.46 / 99.41% against 99.93 / 99.88%; 30 views at 5e4 photons:
 // 99.07 / 99.19% against 98.85 / 98.99%).
 at::Tensor block_labels(const at::Tensor& fine_theta, const VolumeGeometry& coarse, int factor);
+
+// Theta on `coarse` from the fine Theta [N_fine, m]: the mean of each block's
+// rows ([N_coarse, m], on the simplex where the fine rows are), a voxel's
+// confidence on the scan's grid (dxct live's final round).
+at::Tensor block_mean_theta(const at::Tensor& fine_theta, const VolumeGeometry& coarse, int factor);
 
 // Steps 1-4 above. `coarse` and `fine` are the same data on the scan's grid
 // and on the grid refined by `factor` (their projectors' volumes must say

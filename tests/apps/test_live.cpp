@@ -150,6 +150,54 @@ TEST_F(Live, ReplayedIntensityScanIsRecordedRefinedAndReconstructed) {
   EXPECT_LE(live_summary["residual"].get<double>(), offline_summary["residual"].get<double>() * (1 + 1e-3) + 1e-6);
 }
 
+// An object finer than the grid: the final round refines the grid as
+// `dxct reconstruct` (grid_refinement "auto") does, and so gives its result,
+// where the rounds on the scan's grid cannot.
+TEST_F(Live, TheFinalRoundRefinesTheGridAsReconstructDoes) {
+  PhantomCommand p;  // 64^2 rings twice as fine as the grid, 30 fan views
+  p.out = dir_ / "phantom";
+  p.kind = "rings";
+  p.size = 64;
+  p.materials = 4;
+  p.supersample = 2;
+  p.geometry = "fan2d";
+  p.views = 30;
+  p.seed = 3;
+  run_phantom(p);
+  SimulateCommand sim;
+  sim.like = p.out;
+  sim.phantom = p.out / "labels.tif";
+  sim.out = dir_ / "recorded";
+  run_simulate(sim);
+  const fs::path recorded = sim.out;
+  fs::path config = dir_ / "config.json";
+  std::ofstream(config) << R"({"categorical": {"iterations": 1000}})";
+  LiveServer server(dir_ / "live", config, recorded / "truth.tif");
+  ReplayCommand replay;
+  replay.scan = recorded;
+  replay.to = server.endpoint();
+  EXPECT_NO_THROW(run_replay(replay));
+  server.join();
+  const auto live_summary = read_json(dir_ / "live" / "final" / "summary.json");
+  const auto offline_summary = reconstruct_offline(recorded, config);
+  ASSERT_EQ(offline_summary["grid_refinement"], 2);
+  EXPECT_EQ(live_summary["final_kept"], "offline");
+  EXPECT_EQ(live_summary["grid_refinement"], 2);
+  ASSERT_TRUE(live_summary.contains("refinement_test"));
+  EXPECT_TRUE(live_summary["refinement_test"]["kept"].get<bool>());
+  EXPECT_EQ(live_summary["iterations"], offline_summary["iterations"]);
+  // The same run on the same data; the projectors differ in summation order
+  // only, so a voxel or two may fall the other way.
+  EXPECT_NEAR(live_summary["accuracy"].get<double>(), offline_summary["accuracy"].get<double>(), 2.0 / (64 * 64));
+  EXPECT_NEAR(live_summary["residual"].get<double>(), offline_summary["residual"].get<double>(),
+              1e-3 * offline_summary["residual"].get<double>() + 1e-6);
+  // The warm run before it stayed on the scan's grid.
+  const int final_round = live_summary["round"].get<int>();
+  const auto warm = read_json(dir_ / "live" / "rounds" / round_folder(final_round - 1) / "summary.json");
+  EXPECT_FALSE(warm.contains("grid_refinement"));
+  EXPECT_GT(live_summary["accuracy"].get<double>(), warm["accuracy"].get<double>());
+}
+
 TEST_F(Live, VirtualScannerStreamsAPhantom) {
   make_scan(2, "parallel2d", std::nullopt, "recorded");  // writes the phantom and its template
   fs::path config = dir_ / "config.json";

@@ -2,6 +2,8 @@
 // pipeline receives: a scan header and one PreparedView per projection.
 #pragma once
 
+#include <string>
+#include <utility>
 #include <vector>
 
 #include "pipeline/view_preprocessor.h"
@@ -16,17 +18,19 @@ struct LiveScene {
   std::vector<PreparedView> views;
 };
 
-inline LiveScene make_live_scene(int views, int64_t n) {
-  LiveScene s;
-  s.disc = recon::test_scenes::make_disc_scene(recon::test_scenes::golden_angles(views), n);
-  const auto& g = s.disc.projector->geometry();
-  s.header.geometry = g;
-  s.header.volume = s.disc.projector->volume();
-  s.header.data_kind = "log";
-  for (size_t k = 0; k < s.disc.problem.mu_per_mm.size(); ++k) {
-    s.header.materials.push_back({"m" + std::to_string(k), s.disc.problem.mu_per_mm[k]});
+// A problem's data as the live pipeline receives it: its scan header (the
+// projector's geometry and volume, the materials) and one PreparedView per
+// projection.
+inline void split_into_views(const recon::Problem& problem, storage::ScanHeader& header,
+                             std::vector<PreparedView>& views) {
+  const auto& g = problem.projector->geometry();
+  header.geometry = g;
+  header.volume = problem.projector->volume();
+  header.data_kind = "log";
+  for (size_t k = 0; k < problem.mu_per_mm.size(); ++k) {
+    header.materials.push_back({"m" + std::to_string(k), problem.mu_per_mm[k]});
   }
-  const at::Tensor tau = s.disc.problem.tau.reshape({g.projection_count(), -1}).contiguous();
+  const at::Tensor tau = problem.tau.reshape({g.projection_count(), -1}).contiguous();
   for (int64_t j = 0; j < g.projection_count(); ++j) {
     PreparedView v;
     v.index = j;
@@ -34,8 +38,14 @@ inline LiveScene make_live_scene(int views, int64_t n) {
     const float* row = tau[j].data_ptr<float>();
     v.tau.assign(row, row + tau.size(1));
     v.weights.assign(v.tau.size(), 1.0f);
-    s.views.push_back(std::move(v));
+    views.push_back(std::move(v));
   }
+}
+
+inline LiveScene make_live_scene(int views, int64_t n) {
+  LiveScene s;
+  s.disc = recon::test_scenes::make_disc_scene(recon::test_scenes::golden_angles(views), n);
+  split_into_views(s.disc.problem, s.header, s.views);
   return s;
 }
 

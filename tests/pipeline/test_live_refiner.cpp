@@ -4,7 +4,9 @@
 #include <gtest/gtest.h>
 
 #include "recon/projector/view_rows_projector.h"
+#include "recon/solvers/grid_refinement.h"
 #include "tests/pipeline/live_scene.h"
+#include "tests/recon/fine_scene.h"
 #include "tests/support/temp_dir_test.h"
 
 namespace dxct::pipeline {
@@ -230,6 +232,74 @@ TEST(LiveRefiner, TheFinalRoundKeepsTheOfflineRunWhenItFitsBetter) {
   EXPECT_EQ(without.iterations, 0);
   EXPECT_GT(without.residual, 2 * with.residual);
   EXPECT_LT(accuracy(without.labels, s.disc.truth), accuracy(with.labels, s.disc.truth));
+}
+
+// The final round's offline run refines the grid as dxct reconstruct's
+// grid_refinement "auto" does: for an object finer than the scan's grid it
+// keeps the 2x grid, with the same labels as run_categorical_refined, its
+// Theta on the scan's grid (the block mean) and the labels' residual there.
+class RefinedFinal : public test_support::TempDirTest {};
+
+TEST_F(RefinedFinal, TheFinalRoundRefinesTheGridAsReconstructDoes) {
+  recon::test_scenes::FineScene fine = recon::test_scenes::fine_scene(32, 16);
+  storage::ScanHeader header;
+  std::vector<PreparedView> views;
+  test_scenes::split_into_views(fine.coarse, header, views);
+  RefinerOptions o = fast_options();
+  o.categorical.iterations = 600;
+  o.refinement.iterations = 300;
+  o.refinement.probe_iterations = 100;
+  o.checkpoint_dir = dir_ / "checkpoint";
+  const auto rounds_then_final = [&](const RefinerOptions& options) {
+    LiveRefiner refiner(header, options);
+    for (size_t k = 0; k < views.size(); ++k) {
+      refiner.add_view(views[k]);
+      if (k % 8 == 7) refiner.run_round(false);
+    }
+    return refiner.run_round(true);
+  };
+  const RoundResult refined = rounds_then_final(o);
+  recon::GridRefinementOptions ro = o.refinement;
+  ro.automatic = true;
+  recon::RefinementTest test;
+  const recon::CategoricalResult offline =
+      recon::run_categorical_refined(fine.coarse, fine.fine, 2, o.categorical, ro, {}, &test);
+  ASSERT_TRUE(test.kept);
+  EXPECT_EQ(refined.final_kept, "offline");
+  EXPECT_EQ(refined.grid_refinement, 2);
+  EXPECT_EQ(refined.refinement_tried, 2);
+  ASSERT_TRUE(refined.refinement_test.has_value());
+  EXPECT_TRUE(refined.refinement_test->kept);
+  EXPECT_EQ(refined.iterations, offline.iterations);
+  ASSERT_EQ(refined.labels.size(), 32u * 32u);
+  const double a = accuracy(refined.labels, fine.truth);
+  const std::vector<uint8_t> offline_labels(offline.labels.data_ptr<uint8_t>(),
+                                            offline.labels.data_ptr<uint8_t>() + offline.labels.numel());
+  // The live problem's projector differs from the test's in summation order
+  // only: a voxel or two may fall the other way.
+  EXPECT_NEAR(a, accuracy(offline_labels, fine.truth), 2.0 / (32 * 32));
+  EXPECT_GT(a, 0.99);
+  const at::Tensor mean_theta = recon::block_mean_theta(offline.theta, header.volume, 2);
+  EXPECT_NEAR(refined.mean_confidence, std::get<0>(mean_theta.max(1)).mean().item<double>(), 1e-3);
+  ASSERT_EQ(refined.confidence.size(), 32u * 32u);
+  // The residual is the labels' on the scan's grid (as reconstruct's summary).
+  std::vector<float> mu(fine.coarse.mu_per_mm.begin(), fine.coarse.mu_per_mm.end());
+  const at::Tensor x = at::tensor(mu).index_select(
+      0, at::tensor(at::ArrayRef<uint8_t>(refined.labels), at::kByte).to(at::kLong));
+  const at::Tensor e = fine.coarse_projector->forward(x).reshape({-1}) - fine.coarse.tau;
+  EXPECT_NEAR(refined.residual, (e * e).sum().item<double>(), 1e-4 * (1 + refined.residual));
+  // The checkpoint holds Theta on the scan's grid: a restart loads it.
+  LiveRefiner restarted(header, o);
+  EXPECT_TRUE(restarted.load_checkpoint());
+
+  // On the scan's grid alone (grid_refinement 1): the plain offline run.
+  o.final_refinement_auto = false;
+  o.checkpoint_dir.clear();
+  const RoundResult on_grid = rounds_then_final(o);
+  EXPECT_EQ(on_grid.grid_refinement, 1);
+  EXPECT_EQ(on_grid.refinement_tried, 1);
+  EXPECT_FALSE(on_grid.refinement_test.has_value());
+  EXPECT_LT(accuracy(on_grid.labels, fine.truth), a - 0.02);
 }
 
 TEST(LiveRefiner, OverTheMatrixBudgetRoundsProjectMatrixFreeWithTheSameResult) {

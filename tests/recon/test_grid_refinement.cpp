@@ -4,6 +4,7 @@
 #include <cmath>
 #include <memory>
 #include <stdexcept>
+#include <string>
 #include <vector>
 
 #include <ATen/ATen.h>
@@ -12,12 +13,13 @@
 #include "recon/projector/cpu_ray_projector.h"
 #include "recon/solvers/grid_refinement.h"
 #include "tests/recon/disc_scene.h"
+#include "tests/recon/fine_scene.h"
 
 namespace dxct::recon {
 namespace {
 
-using test_scenes::golden_angles;
-
+using test_scenes::fine_scene;
+using test_scenes::FineScene;
 using test_scenes::volume_of;
 
 // Options with the scan-grid run's and the fine grid's step counts.
@@ -66,50 +68,44 @@ TEST(GridRefinement, BlockLabelsAreTheMajorityOfTheFineLabels) {
   EXPECT_EQ(label({0, 1, 0, 0, 0, 1, 0, 0.6f, 0.4f, 0, 0.4f, 0.6f}), 1);
 }
 
-// A disc with two thin rings, rendered on a grid twice as fine as the scan's:
-// its boundaries cut the scan grid's voxels.
-struct FineScene {
-  std::unique_ptr<Projector> coarse_projector, fine_projector;
-  Problem coarse, fine;
-  at::Tensor truth;  // the fine phantom's block majority on the scan grid [n * n]
-};
-
-FineScene fine_scene(int64_t n, int views) {
-  CircularGeometry c;
-  c.type = GeometryType::parallel2d;
-  c.cols = 3 * n / 2;
-  c.angles_rad = golden_angles(views);
-  const VolumeGeometry v = volume_of(1, n, n), f = refined_volume(v, 2);
-  FineScene s;
-  s.coarse_projector = std::make_unique<CpuRayProjector>(expand(c), v);
-  s.fine_projector = std::make_unique<CpuRayProjector>(expand(c), f);
-  std::vector<uint8_t> phantom(f.voxel_count(), 0);
-  for (int64_t i = 0; i < f.ny; ++i)
-    for (int64_t j = 0; j < f.nx; ++j) {
-      const double x = (j - (f.nx - 1) / 2.0) * f.vx_mm, y = ((f.ny - 1) / 2.0 - i) * f.vy_mm;
-      const double r = std::hypot(x, y) / n;
-      uint8_t m = 0;
-      if (r < 0.42) m = 2;
-      if (r < 0.33) m = 1;
-      if (r < 0.27) m = 3;
-      if (std::abs(x - 0.07 * n) < 0.09 * n && std::abs(y + 0.03 * n) < 0.06 * n) m = 1;
-      phantom[i * f.nx + j] = m;
-    }
-  const std::vector<double> mu = {0.0, 0.01, 0.02, 0.03};
-  const at::Tensor fine_labels = at::tensor(at::ArrayRef<uint8_t>(phantom), at::kByte).to(at::kLong);
-  const at::Tensor mu_t = at::tensor(std::vector<float>(mu.begin(), mu.end()));
-  const at::Tensor tau = s.fine_projector->forward(mu_t.index_select(0, fine_labels)).reshape({-1});
-  s.truth = at::tensor(at::ArrayRef<uint8_t>(downsample_labels(phantom, 1, f.ny, f.nx, 2)), at::kByte)
-                .to(at::kLong);
-  for (auto [problem, projector] : {std::pair{&s.coarse, s.coarse_projector.get()},
-                                    std::pair{&s.fine, s.fine_projector.get()}}) {
-    problem->projector = projector;
-    problem->tau = tau;
-    problem->weights = at::ones_like(tau);
-    problem->mu_per_mm = mu;
-    *problem = prepared(*problem);
+TEST(GridRefinement, BlockMeanThetaAveragesEachBlocksRows) {
+  // 2D: slices are not refined; 3D: 2 x 2 x 2 blocks.
+  for (const VolumeGeometry& coarse : {volume_of(1, 2, 3), volume_of(2, 2, 1)}) {
+    const VolumeGeometry f = refined_volume(coarse, 2);
+    at::Tensor fine = at::rand({f.voxel_count(), 3});
+    fine = fine / fine.sum(1, true);
+    const at::Tensor mean = block_mean_theta(fine, coarse, 2);
+    ASSERT_EQ(mean.size(0), coarse.voxel_count());
+    ASSERT_EQ(mean.size(1), 3);
+    const auto t = fine.reshape({f.nz, f.ny, f.nx, 3});
+    const int64_t fz = coarse.nz > 1 ? 2 : 1;
+    for (int64_t z = 0; z < coarse.nz; ++z)
+      for (int64_t y = 0; y < coarse.ny; ++y)
+        for (int64_t x = 0; x < coarse.nx; ++x) {
+          const at::Tensor block = t.slice(0, z * fz, (z + 1) * fz).slice(1, 2 * y, 2 * y + 2).slice(2, 2 * x, 2 * x + 2);
+          const int64_t i = (z * coarse.ny + y) * coarse.nx + x;
+          EXPECT_TRUE(at::allclose(mean[i], block.reshape({-1, 3}).mean(0), 1e-6, 1e-6)) << "voxel " << i;
+        }
+    EXPECT_TRUE(at::allclose(mean.sum(1), at::ones({coarse.voxel_count()}), 1e-5, 1e-5));
+    // A block of one material keeps it: upsampled one-hot rows come back.
+    const at::Tensor one_hot = at::one_hot(at::arange(coarse.voxel_count()) % 3, 3).to(at::kFloat);
+    EXPECT_TRUE(at::allclose(block_mean_theta(upsample_theta(one_hot, coarse, 2), coarse, 2), one_hot));
   }
-  return s;
+  EXPECT_THROW(block_mean_theta(at::ones({5, 3}), volume_of(1, 2, 3), 2), std::invalid_argument);
+}
+
+// "auto" tries 2 unless offsets are on or the 2x grid is over 2^24 voxels.
+TEST(GridRefinement, AutoTriesTwiceFinerWhereItCan) {
+  CategoricalOptions o;
+  std::string why;
+  EXPECT_EQ(auto_refinement_factor(volume_of(1, 256, 256), o, &why), 2);
+  EXPECT_EQ(why, "");
+  EXPECT_EQ(auto_refinement_factor(volume_of(128, 128, 128), o, &why), 2);  // exactly 2^24 fine voxels
+  EXPECT_EQ(auto_refinement_factor(volume_of(129, 128, 128), o, &why), 1);
+  EXPECT_NE(why.find("2^24"), std::string::npos);
+  o.offsets.enabled = true;
+  EXPECT_EQ(auto_refinement_factor(volume_of(1, 64, 64), o, &why), 1);
+  EXPECT_EQ(why, "offsets are on");
 }
 
 TEST(GridRefinement, CoarseToFineFitsAnObjectFinerThanTheGrid) {
