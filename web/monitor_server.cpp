@@ -119,6 +119,7 @@ json round_json(const MonitorRound& r, uint64_t version) {
           {"latency_s", r.latency_s},
           {"accuracy", r.accuracy ? json(*r.accuracy) : json(nullptr)},
           {"seconds", r.seconds},
+          {"grid_refinement", r.grid_refinement},
           {"shape", r.shape},
           {"materials", r.materials},
           {"has_labels", !r.labels.empty()},

@@ -43,6 +43,9 @@ struct MonitorRound {
   double latency_s = 0.0;         // stored -> published, worst new view
   std::optional<double> accuracy; // when the scan has a truth
   double seconds = 0.0;           // wall time of the round
+  // The final round: the grid its labels were found on, refined this many
+  // times per axis (1: the scan's; labels are on the scan's grid either way).
+  int grid_refinement = 1;
   std::array<int64_t, 3> shape{1, 1, 1};  // nz, ny, nx
   int materials = 2;
   std::vector<uint8_t> labels;    // nz*ny*nx, label order of the scan's materials

@@ -155,6 +155,7 @@ web::MonitorRound to_monitor(const pipeline::RoundResult& r, const nlohmann::jso
   m.latency_s = r.latency_s;
   if (summary.contains("accuracy")) m.accuracy = summary["accuracy"].get<double>();
   m.seconds = r.seconds;
+  m.grid_refinement = r.grid_refinement;
   m.shape = {v.nz, v.ny, v.nx};
   m.materials = materials;
   m.labels = r.labels;

@@ -51,6 +51,7 @@ MonitorRound stripes_round(int number) {
 MonitorRound final_round(int number) {
   MonitorRound r = stripes_round(number);
   r.final = true;
+  r.grid_refinement = 2;
   for (int64_t y = 0; y < kSide; ++y)
     for (int64_t x = 0; x < kSide; ++x) r.labels[y * kSide + x] = x < kSide / 2 ? 1 : 2;
   return r;
@@ -141,6 +142,7 @@ TEST_F(MonitorBrowserTest, PageReceivesRoundsThroughServerSentEvents) {
   // The same page moves on as rounds are pushed.
   ASSERT_TRUE(page.wait_for(kRoundJs + " > " + std::to_string(first_round), 5s));
   EXPECT_EQ(element_text(page.dom(), "final"), "no");
+  EXPECT_EQ(element_text(page.dom(), "found-on"), "scan's grid");
 
   // A page opened later gets the history, then the final round.
   auto late = browser_.open(url_);
@@ -162,6 +164,7 @@ TEST_F(MonitorBrowserTest, PageReceivesRoundsThroughServerSentEvents) {
   const std::string done = late.dom();
   EXPECT_EQ(round_shown(done), last + 1);
   EXPECT_EQ(element_text(done, "frames"), "90 / 90");
+  EXPECT_EQ(element_text(done, "found-on"), "2× finer grid (block majority)");
   EXPECT_EQ(element_text(done, "invalid-pixels"), "17");
   EXPECT_EQ(element_text(done, "frames-deferred"), "4");
   EXPECT_EQ(element_text(done, "rounds-received"), std::to_string(last + 1));

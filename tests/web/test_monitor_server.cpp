@@ -224,11 +224,14 @@ TEST_F(MonitorServerTest, EventsSendTheHistoryThenNewRounds) {
 
   auto last = make_round(3, {1, 8, 8});
   last.final = true;
+  last.grid_refinement = 2;  // dxct live's final round kept the 2x grid
   server_.publish_round(last);
   ASSERT_TRUE(client.read_until([](const auto& e) { return rounds_in(e).size() == 3; }));
   rounds = rounds_in(client.events());
   EXPECT_EQ(rounds[2]["round"], 3);
   EXPECT_EQ(rounds[2]["final"], true);
+  EXPECT_EQ(rounds[2]["grid_refinement"], 2);
+  EXPECT_EQ(rounds[1]["grid_refinement"], 1);
 
   status.scan_ended = true;
   server_.publish_status(status);
