@@ -30,9 +30,12 @@ void RefinerOptions::validate() const {
   if (final_iterations < 0) throw std::invalid_argument("live.final_iterations must be >= 0");
   if (!(round_seconds >= 0)) throw std::invalid_argument("live.round_seconds must be >= 0 (0: no limit)");
   if (final_offline_run && final_refinement_auto) {
-    recon::GridRefinementOptions automatic = refinement;
-    automatic.automatic = true;
-    automatic.validate();
+    if (refinement.start != "continue") {
+      throw std::invalid_argument("refinement.start \"" + refinement.start + "\": the live final round's "
+                                  "grid_refinement \"auto\" continues the scan grid's run; set refinement.start "
+                                  "to \"continue\" or grid_refinement to 1");
+    }
+    refinement.validate();
   }
 }
 
@@ -205,7 +208,15 @@ RoundResult LiveRefiner::run_round(bool final, const recon::ProgressCallback& pr
   // final round) wait.
   const bool may_cut = !final && options_.round_seconds > 0;
   const bool offline_run = final && options_.final_offline_run;
-  const int offline_iterations = offline_run ? options_.categorical.iterations : 0;
+  // The offline run's grid: 2 with final_refinement_auto where it can
+  // (recon::auto_refinement_factor), its fine steps at most
+  // refinement.iterations.
+  std::string skipped;
+  const int factor = offline_run && options_.final_refinement_auto
+                         ? recon::auto_refinement_factor(header_.volume, options_.categorical, &skipped)
+                         : 1;
+  const int offline_iterations =
+      offline_run ? options_.categorical.iterations + (factor > 1 ? options_.refinement.iterations : 0) : 0;
   bool stopped = false;  // progress returned false
   recon::CategoricalResult r = solver.run([&](int it, int of) {
     if (progress && !progress(it, of + offline_iterations)) {
@@ -235,32 +246,40 @@ RoundResult LiveRefiner::run_round(bool final, const recon::ProgressCallback& pr
   const auto offline_progress = [&](int it, int of) {
     return !progress || progress(co.iterations + it, co.iterations + of);
   };
-  std::string skipped;
-  const int factor = options_.final_refinement_auto
-                         ? recon::auto_refinement_factor(header_.volume, options_.categorical, &skipped)
-                         : 1;
   recon::CategoricalResult o;
   std::optional<recon::RefinementTest> test;
-  if (factor == 1) {
-    o = recon::CategoricalSolver(problem, options_.categorical).run(offline_progress);
-  } else {
-    recon::ProjectorOptions po = options_.projector;
-    const auto fine_projector = recon::make_projector(g, recon::refined_volume(header_.volume, factor), po);
-    recon::Problem fine = problem;
-    fine.projector = fine_projector.get();
-    fine.squared_backprojection = at::Tensor();  // of the scan's grid
-    recon::GridRefinementOptions ro = options_.refinement;
-    ro.automatic = true;
-    test.emplace();
-    o = recon::run_categorical_refined(problem, fine, factor, options_.categorical, ro, offline_progress, &*test);
-    if (test->kept) on_scan_grid(o, problem, factor);
+  std::string failed;
+  if (factor > 1) {
+    try {
+      recon::ProjectorOptions po = options_.projector;
+      const auto fine_projector = recon::make_projector(g, recon::refined_volume(header_.volume, factor), po);
+      recon::Problem fine = problem;
+      fine.projector = fine_projector.get();
+      fine.squared_backprojection = at::Tensor();  // of the scan's grid
+      recon::GridRefinementOptions ro = options_.refinement;
+      ro.automatic = true;
+      test.emplace();
+      o = recon::run_categorical_refined(problem, fine, factor, options_.categorical, ro, offline_progress, &*test);
+    } catch (const std::exception& e) {
+      // Out of memory for the fine grid's projector, say: the final round
+      // stays on the scan's grid rather than losing the result.
+      failed = e.what();
+      test.reset();
+    }
   }
+  if (factor == 1 || !failed.empty()) {
+    o = recon::CategoricalSolver(problem, options_.categorical).run(offline_progress);
+  }
+  // Which labels fit the data better: a kept fine grid's on the fine grid
+  // (its residual until on_scan_grid), the others on the scan's.
   const bool kept_fine = test && test->kept;
-  const bool better = o.finite && (kept_fine || o.residual < r.residual);
+  const bool better = o.finite && o.residual < r.residual;
+  if (better && kept_fine) on_scan_grid(o, problem, factor);
   RoundResult out = finish_round(better ? o : r, true, o.iterations, projections, t_offline, oldest_new);
   out.final_kept = better ? "offline" : "warm";
   out.refinement_tried = factor;
   out.refinement_skipped = skipped;
+  out.refinement_failed = failed;
   out.refinement_test = test;
   out.grid_refinement = better && kept_fine ? factor : 1;
   return out;
@@ -268,13 +287,7 @@ RoundResult LiveRefiner::run_round(bool final, const recon::ProgressCallback& pr
 
 void LiveRefiner::on_scan_grid(recon::CategoricalResult& fine, const recon::Problem& problem, int factor) const {
   fine.theta = recon::block_mean_theta(fine.theta, header_.volume, factor);
-  const at::Tensor conf = std::get<0>(fine.theta.max(1));
-  fine.mean_confidence = conf.mean().item<double>();
-  fine.confident_fraction = (conf > 0.99).to(at::kFloat).mean().item<double>();
-  std::vector<float> mu(problem.mu_per_mm.begin(), problem.mu_per_mm.end());
-  const at::Tensor x = at::tensor(mu).index_select(0, fine.labels.reshape({-1}).to(at::kLong));
-  const at::Tensor e = problem.projector->forward(x).reshape({-1}) - problem.tau;
-  fine.residual = (problem.weights * e * e).sum().item<double>();
+  fine.residual = recon::labels_residual(problem, fine.labels);
 }
 
 RoundResult LiveRefiner::finish_round(const recon::CategoricalResult& r, bool final, int iterations,
@@ -289,20 +302,22 @@ RoundResult LiveRefiner::finish_round(const recon::CategoricalResult& r, bool fi
   out.projections = projections;
   out.iterations = iterations;
   out.residual = r.residual;
-  out.mean_confidence = r.mean_confidence;
-  out.confident_fraction = r.confident_fraction;
   const at::Tensor labels = r.labels.reshape({-1}).contiguous();
   out.labels.assign(labels.data_ptr<uint8_t>(), labels.data_ptr<uint8_t>() + labels.numel());
-  const at::Tensor conf = std::get<0>(r.theta.max(1)).contiguous();
+  // The confidence in each published label: theta_{i, label_i}, max_k theta_ik
+  // where the labels are Theta's argmax; a kept fine grid's block labels
+  // (majority) can differ from its block mean's argmax.
+  const at::Tensor conf = r.theta.gather(1, labels.to(at::kLong).reshape({-1, 1})).reshape({-1}).contiguous();
   out.confidence.assign(conf.data_ptr<float>(), conf.data_ptr<float>() + conf.numel());
+  out.mean_confidence = conf.mean().item<double>();
+  out.confident_fraction = (conf > 0.99).to(at::kFloat).mean().item<double>();
   if (last_labels_.size() == out.labels.size()) {
     for (size_t i = 0; i < out.labels.size(); ++i) out.changed_voxels += out.labels[i] != last_labels_[i];
   } else {
     out.changed_voxels = static_cast<int64_t>(out.labels.size());
   }
   last_labels_ = out.labels;
-  out.uncertain_voxels = static_cast<int64_t>(
-      std::llround((1.0 - r.confident_fraction) * static_cast<double>(out.labels.size())));
+  out.uncertain_voxels = (conf <= 0.99f).sum().item<int64_t>();
   history_.push_back({out.changed_voxels, out.uncertain_voxels, out.projections});
   if (history_.size() > static_cast<size_t>(kStableRounds)) history_.erase(history_.begin());
   const double n = static_cast<double>(out.labels.size());

@@ -17,10 +17,11 @@
 // final_offline_run that warm run becomes a round of its own (published
 // first), and the final round is then the run an offline `dxct reconstruct`
 // of the same views would make (the method's own start and
-// categorical.iterations) or the warm run, whichever fits the data better
-// (the lower residual of its labels), with the grid refinement of `dxct
-// reconstruct` (final_refinement_auto): the warm start depends on how many views each round took in, which depends on
-// the machine's load, and on a busy machine it can end in a worse minimum
+// categorical.iterations, and the grid refinement of its grid_refinement
+// "auto": final_refinement_auto) or the warm run, whichever fits the data
+// better (the lower residual of its labels; a kept fine grid's on the fine
+// grid): the warm start depends on how many views each round took in, which
+// depends on the machine's load, and on a busy machine it can end in a worse minimum
 // than the offline run's (48^2, 24 views at 5e4 photons: 95.31% against
 // 96.48% once, 100% when the rounds ran undisturbed).
 //
@@ -71,11 +72,14 @@ struct RefinerOptions {
   bool final_offline_run = true;
   // That offline run refines the grid as dxct reconstruct's grid_refinement
   // "auto" does (recon/solvers/grid_refinement.h): the scan grid's run
-  // continued on the 2x grid, whose labels (by block majority on the scan's
-  // grid) are kept only when they fit the data far better; false: the scan's
-  // grid alone (grid_refinement 1). A kept fine grid is the final round's
-  // result (it fits the data better than any run on the scan's grid by the
-  // keep test), and its Theta on the scan's grid the block mean.
+  // continued on the 2x grid, kept only when its labels fit the data far
+  // better than the scan grid's run (up to refinement.iterations more steps,
+  // on 8x the voxels in 3D); false: the scan's grid alone (grid_refinement
+  // 1). A kept fine grid that also fits better than the warm run is the
+  // final round: labels on the scan's grid by block majority, Theta there
+  // (state, checkpoint, confidence) the block mean. A fine grid that cannot
+  // be built or run (out of memory) leaves the offline run on the scan's
+  // grid (RoundResult::refinement_failed).
   bool final_refinement_auto = true;
   recon::GridRefinementOptions refinement;  // automatic is set from final_refinement_auto
   recon::ProjectorOptions projector;
@@ -88,15 +92,20 @@ struct RoundResult {
   bool final = false;
   int64_t projections = 0;
   int iterations = 0;
-  double residual = 0.0;  // sum_r w_r e_r^2 of the labels
+  // sum_r w_r e_r^2 of the labels on the scan's grid (a kept fine grid's
+  // block labels too, as dxct reconstruct reports them: they can fit worse
+  // than the warm run's, which the fine labels themselves beat).
+  double residual = 0.0;
+  // Confidence: theta of each voxel's label (max_k theta but for a kept fine
+  // grid's block labels, under its block mean); its mean, the share above 0.99.
   double mean_confidence = 0.0;
-  double confident_fraction = 0.0;  // max_k theta > 0.99
+  double confident_fraction = 0.0;
   int64_t changed_voxels = 0;       // against the previous round's labels
   double seconds = 0.0;
   // The longest wait of the views this round took in first: seconds from
   // the moment such a view was stored to the end of this round.
   double latency_s = 0.0;
-  // How many voxels could still change: max_k theta < 0.99.
+  // How many voxels could still change: confidence at most 0.99.
   int64_t uncertain_voxels = 0;
   // The segmentation has stopped changing with more views: for the last
   // kStableRounds rounds (this one included) at most 0.2% of the voxels
@@ -109,7 +118,9 @@ struct RoundResult {
   bool finite = true;
   // The final round: "warm" (the rounds' state, continued; with
   // final_offline_run also the round before, published first) or "offline"
-  // (final_offline_run's run fitted the data better); empty otherwise.
+  // (final_offline_run's run fitted the data better: its labels' residual,
+  // a kept fine grid's on the fine grid, below the warm run's); empty
+  // otherwise.
   std::string final_kept;
   // The final round's offline run with final_refinement_auto: the factor of
   // the grid it tried (1: it stayed on the scan's grid, why in
@@ -117,10 +128,13 @@ struct RoundResult {
   // factor whose labels these are).
   int refinement_tried = 1;
   std::string refinement_skipped;
+  // The 2x grid was tried and failed (out of memory, say): the error; the
+  // offline run then ran on the scan's grid.
+  std::string refinement_failed;
   std::optional<recon::RefinementTest> refinement_test;
   int grid_refinement = 1;
   std::vector<uint8_t> labels;    // [nz][ny][nx], the scan's grid
-  std::vector<float> confidence;  // max_k theta, same layout
+  std::vector<float> confidence;  // theta of the label, same layout
 };
 
 class LiveRefiner {

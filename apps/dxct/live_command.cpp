@@ -241,6 +241,10 @@ void run_live(const LiveCommand& c) {
     if (r.final && !r.refinement_skipped.empty()) {
       spdlog::info("grid_refinement auto: the final round stayed on the scan's grid ({})", r.refinement_skipped);
     }
+    if (r.final && !r.refinement_failed.empty()) {
+      spdlog::warn("grid_refinement auto: the final round's 2x grid failed ({}); its offline run stayed on the "
+                   "scan's grid (\"grid_refinement\": 1 skips the attempt)", r.refinement_failed);
+    }
     if (r.final && r.refinement_test) {
       recon::GridRefinementOptions automatic = po.refiner.refinement;
       automatic.automatic = true;

@@ -147,7 +147,10 @@ MethodRun run_method_refined(const std::string& name, const recon::Problem& prob
   if (automatic) {
     std::string why_not;
     f = name == "categorical" ? recon::auto_refinement_factor(volume, categorical_options(config), &why_not) : 1;
-    if (!why_not.empty()) spdlog::info("grid_refinement auto: staying on the scan's grid ({})", why_not);
+    if (!why_not.empty()) {
+      spdlog::info("grid_refinement auto: staying on the scan's grid ({}{})", why_not,
+                   why_not == "offsets are on" ? "" : "; --refine 2 runs it anyway");
+    }
   }
   if (f == 1) {
     MethodRun run = run_method(name, problem, config, progress);

@@ -135,8 +135,9 @@ void check_refinement(const ReconConfig& config) {
 void require_scan_grid(const ReconConfig& config, const std::string& command) {
   if (config.grid_refinement != 1 && config.grid_refinement != kAutoGridRefinement) {
     throw std::invalid_argument("grid_refinement " + kGridRefinement.to_json(config.grid_refinement).dump() +
-                                ": dxct " + command + " runs on the scan's grid; set grid_refinement to 1 "
-                                "or \"auto\" (refined grids: dxct reconstruct --refine N|auto)");
+                                ": dxct " + command + " runs on the scan's grid (dxct live's final round: "
+                                "\"auto\" as dxct reconstruct); set grid_refinement to 1 or \"auto\" (a "
+                                "factor: dxct reconstruct --refine N)");
   }
 }
 

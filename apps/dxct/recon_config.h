@@ -121,7 +121,8 @@ void check_refinement(const ReconConfig& config);
 // For the commands that run on the scan's grid only (live, bench, tune):
 // throws std::invalid_argument naming `command` when the config asks for a
 // refined grid, rather than ignoring it; "auto" (the default) means the
-// scan's grid there.
+// scan's grid there, but for dxct live's final round, which refines as dxct
+// reconstruct does (pipeline/live_refiner.h).
 void require_scan_grid(const ReconConfig& config, const std::string& command);
 ReconConfig load_recon_config(const std::filesystem::path& path);
 nlohmann::json to_json(const ReconConfig& config);

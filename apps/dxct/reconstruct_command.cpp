@@ -31,14 +31,6 @@ at::Tensor to_tensor(const std::vector<float>& values) {
       .clone();
 }
 
-// p must be recon::prepared (left-out rays have tau 0).
-double residual_of(const recon::Problem& p, const at::Tensor& labels) {
-  std::vector<float> mu(p.mu_per_mm.begin(), p.mu_per_mm.end());
-  const at::Tensor x = at::tensor(mu).index_select(0, labels.reshape({-1}).to(at::kLong));
-  const at::Tensor e = p.projector->forward(x).reshape({-1}) - p.tau;
-  return (p.weights * e * e).sum().item<double>();
-}
-
 // The config's detector crop and binning, view by view, as dxct live does.
 void apply_window(storage::Scan& scan, const preprocessing::DetectorWindow& window) {
   auto& g = scan.header.geometry;
@@ -158,7 +150,7 @@ void run_reconstruct(const ReconstructCommand& c) {
   }
   summary["seconds_per_iteration"] =
       iterations > 0 ? std::max(seconds - fine_seconds_not_kept, 0.0) / iterations : 0.0;
-  const double residual = residual_of(problem, labels);
+  const double residual = recon::labels_residual(problem, labels);
   const double data_norm = (problem.weights * problem.tau * problem.tau).sum().item<double>();
   summary["residual"] = residual;
   summary["relative_residual"] = data_norm > 0 ? std::sqrt(residual / data_norm) : 0.0;

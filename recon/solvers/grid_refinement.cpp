@@ -151,7 +151,7 @@ at::Tensor block_mean_theta(const at::Tensor& fine_theta, const VolumeGeometry& 
 int auto_refinement_factor(const VolumeGeometry& volume, const CategoricalOptions& options, std::string* why_not) {
   const char* why = options.offsets.enabled ? "offsets are on"
                     : refined_volume(volume, 2).voxel_count() > kMaxAutoRefinedVoxels
-                        ? "its 2x grid would exceed 2^24 voxels; --refine 2 runs it anyway"
+                        ? "its 2x grid would exceed 2^24 voxels"
                         : nullptr;
   if (why_not != nullptr) *why_not = why != nullptr ? why : "";
   return why != nullptr ? 1 : 2;

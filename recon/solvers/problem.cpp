@@ -53,6 +53,13 @@ std::pair<double, double> mu_range(const std::vector<double>& mu) {
   return {*lo, *hi};
 }
 
+double labels_residual(const Problem& problem, const at::Tensor& labels) {
+  const std::vector<float> mu(problem.mu_per_mm.begin(), problem.mu_per_mm.end());
+  const at::Tensor x = at::tensor(mu).index_select(0, labels.reshape({-1}).to(at::kLong));
+  const at::Tensor e = problem.projector->forward(x).reshape({-1}) - problem.tau;
+  return (problem.weights * e * e).sum().item<double>();
+}
+
 at::Tensor threshold_labels(const at::Tensor& mu_volume,
                             const std::vector<double>& mu) {
   std::vector<size_t> order(mu.size());

@@ -38,6 +38,11 @@ std::pair<double, double> mu_range(const std::vector<double>& mu_per_mm);
 // Called after each iteration (1-based); return false to stop early.
 using ProgressCallback = std::function<bool(int iteration, int total)>;
 
+// sum_r w_r e_r^2 of hard labels (any shape, one per voxel of the problem's
+// volume; e = A mu[labels] - tau). problem: prepared (left-out rays have
+// tau 0).
+double labels_residual(const Problem& problem, const at::Tensor& labels);
+
 // Threshold a continuous attenuation volume at the midpoints between the
 // sorted coefficients; returns uint8 labels in the materials' order.
 at::Tensor threshold_labels(const at::Tensor& mu_volume,

@@ -171,7 +171,10 @@ TEST_F(Live, TheFinalRoundRefinesTheGridAsReconstructDoes) {
   run_simulate(sim);
   const fs::path recorded = sim.out;
   fs::path config = dir_ / "config.json";
-  std::ofstream(config) << R"({"categorical": {"iterations": 1000}})";
+  // No convergence checks: live and offline run the same fine steps (a check
+  // near its threshold could end one of them 250 steps before the other).
+  std::ofstream(config) << R"({"categorical": {"iterations": 1000},
+                               "refinement": {"iterations": 500, "check_iterations": 0}})";
   LiveServer server(dir_ / "live", config, recorded / "truth.tif");
   ReplayCommand replay;
   replay.scan = recorded;
@@ -191,11 +194,12 @@ TEST_F(Live, TheFinalRoundRefinesTheGridAsReconstructDoes) {
   EXPECT_NEAR(live_summary["accuracy"].get<double>(), offline_summary["accuracy"].get<double>(), 2.0 / (64 * 64));
   EXPECT_NEAR(live_summary["residual"].get<double>(), offline_summary["residual"].get<double>(),
               1e-3 * offline_summary["residual"].get<double>() + 1e-6);
-  // The warm run before it stayed on the scan's grid.
+  // The warm run before it, on the scan's grid, is worse.
   const int final_round = live_summary["round"].get<int>();
   const auto warm = read_json(dir_ / "live" / "rounds" / round_folder(final_round - 1) / "summary.json");
-  EXPECT_FALSE(warm.contains("grid_refinement"));
-  EXPECT_GT(live_summary["accuracy"].get<double>(), warm["accuracy"].get<double>());
+  EXPECT_FALSE(warm["final"].get<bool>());
+  EXPECT_EQ(warm["projections"], live_summary["projections"]);
+  EXPECT_GT(live_summary["accuracy"].get<double>(), warm["accuracy"].get<double>() + 0.01);
 }
 
 TEST_F(Live, VirtualScannerStreamsAPhantom) {

@@ -1,5 +1,7 @@
 #include "pipeline/live_refiner.h"
 
+#include <algorithm>
+
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
 
@@ -20,7 +22,20 @@ RefinerOptions fast_options() {
   o.round_iterations = 60;
   o.final_iterations = 300;
   o.categorical.iterations = 200;  // the final round's offline run
+  o.final_refinement_auto = false;  // on the scan's grid (RefinedFinal tries the 2x grid)
   return o;
+}
+
+// A refiner fed the views one by one, a round after every `every` of them,
+// then the final round (returned).
+RoundResult rounds_then_final(const storage::ScanHeader& header, const std::vector<PreparedView>& views,
+                              const RefinerOptions& options, size_t every) {
+  LiveRefiner refiner(header, options);
+  for (size_t k = 0; k < views.size(); ++k) {
+    refiner.add_view(views[k]);
+    if (k % every == every - 1) refiner.run_round(false);
+  }
+  return refiner.run_round(true);
 }
 
 TEST(LiveRefiner, SquaredBackProjectionIsTheSumOfTheViews) {
@@ -207,15 +222,7 @@ TEST(LiveRefiner, TheFinalRoundKeepsTheOfflineRunWhenItFitsBetter) {
   o.round_iterations = 1;
   o.final_iterations = 0;
   o.categorical.init = recon::InitKind::sirt;
-  const auto rounds_then_final = [&](const RefinerOptions& options) {
-    LiveRefiner refiner(s.header, options);
-    for (size_t k = 0; k < s.views.size(); ++k) {
-      refiner.add_view(s.views[k]);
-      if (k % 4 == 3) refiner.run_round(false);
-    }
-    return refiner.run_round(true);
-  };
-  const RoundResult with = rounds_then_final(o);
+  const RoundResult with = rounds_then_final(s.header, s.views, o, 4);
   recon::CategoricalOptions co = o.categorical;
   const auto offline = recon::CategoricalSolver(s.disc.problem, co).run();
   EXPECT_EQ(with.final_kept, "offline");
@@ -227,7 +234,7 @@ TEST(LiveRefiner, TheFinalRoundKeepsTheOfflineRunWhenItFitsBetter) {
   EXPECT_GE(accuracy(with.labels, s.disc.truth), 0.99);
 
   o.final_offline_run = false;  // the warm state alone: 3 steps in all
-  const RoundResult without = rounds_then_final(o);
+  const RoundResult without = rounds_then_final(s.header, s.views, o, 4);
   EXPECT_EQ(without.final_kept, "warm");
   EXPECT_EQ(without.iterations, 0);
   EXPECT_GT(without.residual, 2 * with.residual);
@@ -246,19 +253,12 @@ TEST_F(RefinedFinal, TheFinalRoundRefinesTheGridAsReconstructDoes) {
   std::vector<PreparedView> views;
   test_scenes::split_into_views(fine.coarse, header, views);
   RefinerOptions o = fast_options();
+  o.final_refinement_auto = true;
   o.categorical.iterations = 600;
-  o.refinement.iterations = 300;
+  o.refinement.iterations = 300;  // the probe at 100, no other check before 350
   o.refinement.probe_iterations = 100;
   o.checkpoint_dir = dir_ / "checkpoint";
-  const auto rounds_then_final = [&](const RefinerOptions& options) {
-    LiveRefiner refiner(header, options);
-    for (size_t k = 0; k < views.size(); ++k) {
-      refiner.add_view(views[k]);
-      if (k % 8 == 7) refiner.run_round(false);
-    }
-    return refiner.run_round(true);
-  };
-  const RoundResult refined = rounds_then_final(o);
+  const RoundResult refined = rounds_then_final(header, views, o, 8);
   recon::GridRefinementOptions ro = o.refinement;
   ro.automatic = true;
   recon::RefinementTest test;
@@ -279,9 +279,13 @@ TEST_F(RefinedFinal, TheFinalRoundRefinesTheGridAsReconstructDoes) {
   // only: a voxel or two may fall the other way.
   EXPECT_NEAR(a, accuracy(offline_labels, fine.truth), 2.0 / (32 * 32));
   EXPECT_GT(a, 0.99);
+  // Confidence: the block mean's theta of each published label.
   const at::Tensor mean_theta = recon::block_mean_theta(offline.theta, header.volume, 2);
-  EXPECT_NEAR(refined.mean_confidence, std::get<0>(mean_theta.max(1)).mean().item<double>(), 1e-3);
+  const at::Tensor label_theta = mean_theta.gather(1, offline.labels.reshape({-1, 1}).to(at::kLong));
+  EXPECT_NEAR(refined.mean_confidence, label_theta.mean().item<double>(), 1e-3);
   ASSERT_EQ(refined.confidence.size(), 32u * 32u);
+  EXPECT_EQ(refined.uncertain_voxels,
+            std::count_if(refined.confidence.begin(), refined.confidence.end(), [](float c) { return c <= 0.99f; }));
   // The residual is the labels' on the scan's grid (as reconstruct's summary).
   std::vector<float> mu(fine.coarse.mu_per_mm.begin(), fine.coarse.mu_per_mm.end());
   const at::Tensor x = at::tensor(mu).index_select(
@@ -295,11 +299,32 @@ TEST_F(RefinedFinal, TheFinalRoundRefinesTheGridAsReconstructDoes) {
   // On the scan's grid alone (grid_refinement 1): the plain offline run.
   o.final_refinement_auto = false;
   o.checkpoint_dir.clear();
-  const RoundResult on_grid = rounds_then_final(o);
+  const RoundResult on_grid = rounds_then_final(header, views, o, 8);
   EXPECT_EQ(on_grid.grid_refinement, 1);
   EXPECT_EQ(on_grid.refinement_tried, 1);
   EXPECT_FALSE(on_grid.refinement_test.has_value());
   EXPECT_LT(accuracy(on_grid.labels, fine.truth), a - 0.02);
+}
+
+// Where the scan's grid holds the object, "auto" tries the 2x grid, does not
+// keep it, and the final round is the one on the scan's grid alone.
+TEST(LiveRefiner, AFineGridNotKeptLeavesTheFinalRoundAsOnTheScansGrid) {
+  auto s = make_live_scene(12, 24);
+  const auto final_round = [&](bool refinement_auto) {
+    RefinerOptions o = fast_options();
+    o.final_refinement_auto = refinement_auto;
+    o.refinement.probe_iterations = 50;
+    return rounds_then_final(s.header, s.views, o, 4);
+  };
+  const RoundResult tried = final_round(true);
+  const RoundResult plain = final_round(false);
+  ASSERT_TRUE(tried.refinement_test.has_value());
+  EXPECT_FALSE(tried.refinement_test->kept);
+  EXPECT_EQ(tried.refinement_tried, 2);
+  EXPECT_EQ(tried.grid_refinement, 1);
+  EXPECT_EQ(tried.labels, plain.labels);
+  EXPECT_EQ(tried.final_kept, plain.final_kept);
+  EXPECT_NEAR(tried.residual, plain.residual, 1e-6 * (1 + plain.residual));
 }
 
 TEST(LiveRefiner, OverTheMatrixBudgetRoundsProjectMatrixFreeWithTheSameResult) {

@@ -102,7 +102,7 @@ TEST(GridRefinement, AutoTriesTwiceFinerWhereItCan) {
   EXPECT_EQ(why, "");
   EXPECT_EQ(auto_refinement_factor(volume_of(128, 128, 128), o, &why), 2);  // exactly 2^24 fine voxels
   EXPECT_EQ(auto_refinement_factor(volume_of(129, 128, 128), o, &why), 1);
-  EXPECT_NE(why.find("2^24"), std::string::npos);
+  EXPECT_EQ(why, "its 2x grid would exceed 2^24 voxels");
   o.offsets.enabled = true;
   EXPECT_EQ(auto_refinement_factor(volume_of(1, 64, 64), o, &why), 1);
   EXPECT_EQ(why, "offsets are on");
