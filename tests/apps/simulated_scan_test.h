@@ -29,9 +29,16 @@ class SimulatedScanTest : public dxct::test_support::TempDirTest {
     p.geometry = geometry;
     p.views = dims == 2 ? 24 : 16;
     run_phantom(p);
+    return simulate(p.out, name, photons);
+  }
+
+  // `dxct simulate` of the phantom folder's labels.tif through its template
+  // (scan.json): the scan folder dir_/NAME.
+  std::filesystem::path simulate(const std::filesystem::path& phantom, const std::string& name,
+                                 std::optional<double> photons = {}) {
     SimulateCommand s;
-    s.like = p.out;
-    s.phantom = p.out / "labels.tif";
+    s.like = phantom;
+    s.phantom = phantom / "labels.tif";
     s.out = dir_ / name;
     s.photons = photons;
     run_simulate(s);

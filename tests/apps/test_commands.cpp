@@ -115,16 +115,12 @@ TEST_F(Commands, RefinedGridSegmentsAnObjectFinerThanTheGrid) {
   p.geometry = "fan2d";
   p.views = 30;
   run_phantom(p);
-  SimulateCommand sim;
-  sim.like = p.out;
-  sim.phantom = p.out / "labels.tif";
-  sim.out = dir_ / "scan";
-  run_simulate(sim);
+  const fs::path scan = simulate(p.out, "scan");
   double accuracy[3] = {0, 0, 0};
   nlohmann::json refined_summary;
   for (int f : {1, 2}) {
     ReconstructCommand r;
-    r.scan = sim.out;
+    r.scan = scan;
     r.out = dir_ / ("refine" + std::to_string(f));
     r.grid_refinement = f;
     r.progress = false;
@@ -144,7 +140,7 @@ TEST_F(Commands, RefinedGridSegmentsAnObjectFinerThanTheGrid) {
   // --refine auto, the default, keeps the 2x grid here: its labels fit the
   // data far better.
   ReconstructCommand a;
-  a.scan = sim.out;
+  a.scan = scan;
   a.out = dir_ / "refine-auto";
   a.progress = false;
   run_reconstruct(a);
@@ -161,7 +157,7 @@ TEST_F(Commands, RefinedGridSegmentsAnObjectFinerThanTheGrid) {
   EXPECT_EQ(read_json(a.out / "summary.json")["grid_refinement"], 1);
 
   ReconstructCommand bad;
-  bad.scan = sim.out;
+  bad.scan = scan;
   bad.out = dir_ / "refused";
   bad.grid_refinement = -1;
   EXPECT_THROW(run_reconstruct(bad), std::invalid_argument);
@@ -189,16 +185,12 @@ TEST_F(Commands, CroppedAndBinnedDetector) {
     v[5] = v[5].get<double>() / 3;
   }
   std::ofstream(p.out / "scan.json") << tmpl.dump();
-  SimulateCommand sim;
-  sim.like = p.out;
-  sim.phantom = p.out / "labels.tif";
-  sim.out = dir_ / "scan";
-  run_simulate(sim);
+  const fs::path scan = simulate(p.out, "scan");
 
   const fs::path config = dir_ / "window.json";
   std::ofstream(config) << R"({"preprocessing": {"crop": [0, 30, 0, 156], "bin": 3}})";
   ReconstructCommand r;
-  r.scan = sim.out;
+  r.scan = scan;
   r.out = dir_ / "out";
   r.config = config;
   r.iterations = 400;

@@ -164,12 +164,7 @@ TEST_F(Live, TheFinalRoundRefinesTheGridAsReconstructDoes) {
   p.views = 30;
   p.seed = 3;
   run_phantom(p);
-  SimulateCommand sim;
-  sim.like = p.out;
-  sim.phantom = p.out / "labels.tif";
-  sim.out = dir_ / "recorded";
-  run_simulate(sim);
-  const fs::path recorded = sim.out;
+  const fs::path recorded = simulate(p.out, "recorded");
   fs::path config = dir_ / "config.json";
   // No convergence checks: live and offline run the same fine steps (a check
   // near its threshold could end one of them 250 steps before the other).
