@@ -1,6 +1,7 @@
 #include "pipeline/live_refiner.h"
 
 #include <algorithm>
+#include <filesystem>
 
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
@@ -295,6 +296,22 @@ TEST_F(RefinedFinal, TheFinalRoundRefinesTheGridAsReconstructDoes) {
   // The checkpoint holds Theta on the scan's grid: a restart loads it.
   LiveRefiner restarted(header, o);
   EXPECT_TRUE(restarted.load_checkpoint());
+
+  // Stopped during the fine run (the warm run's 300 steps, the scan grid's
+  // 600, then 50 fine ones): the scan grid's result, and its checkpoint.
+  std::filesystem::remove_all(o.checkpoint_dir);
+  {
+    LiveRefiner refiner(header, o);
+    for (const auto& v : views) refiner.add_view(v);
+    const RoundResult stopped = refiner.run_round(true, [](int it, int) { return it < 950; });
+    ASSERT_TRUE(stopped.refinement_test.has_value());
+    EXPECT_EQ(stopped.refinement_test->ended, "cancelled");
+    EXPECT_EQ(stopped.refinement_test->fine_iterations, 50);
+    EXPECT_EQ(stopped.grid_refinement, 1);
+    EXPECT_EQ(stopped.labels.size(), 32u * 32u);
+    LiveRefiner after_stop(header, o);
+    EXPECT_TRUE(after_stop.load_checkpoint());
+  }
 
   // On the scan's grid alone (grid_refinement 1): the plain offline run.
   o.final_refinement_auto = false;
