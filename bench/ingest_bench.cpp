@@ -133,7 +133,7 @@ int main(int argc, char** argv) {
 
   dxct::pipeline::LivePipelineOptions po;
   po.refiner.round_iterations = 5;
-  po.refiner.final_refinement_auto = false;  // ingestion is measured, not the final round's 2x grid
+  po.refiner.refinement.automatic = false;  // ingestion is measured, not the final round's 2x grid
   po.window.bin = bin;
   po.window.subrays = subrays;
   std::atomic<int> rounds{0};

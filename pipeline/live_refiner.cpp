@@ -29,7 +29,7 @@ void RefinerOptions::validate() const {
   if (round_iterations < 1) throw std::invalid_argument("live.round_iterations must be >= 1");
   if (final_iterations < 0) throw std::invalid_argument("live.final_iterations must be >= 0");
   if (!(round_seconds >= 0)) throw std::invalid_argument("live.round_seconds must be >= 0 (0: no limit)");
-  if (final_offline_run && final_refinement_auto) {
+  if (final_offline_run && refinement.automatic) {
     if (refinement.start != "continue") {
       throw std::invalid_argument("refinement.start \"" + refinement.start + "\": the live final round's "
                                   "grid_refinement \"auto\" continues the scan grid's run; set refinement.start "
@@ -208,11 +208,11 @@ RoundResult LiveRefiner::run_round(bool final, const recon::ProgressCallback& pr
   // final round) wait.
   const bool may_cut = !final && options_.round_seconds > 0;
   const bool offline_run = final && options_.final_offline_run;
-  // The offline run's grid: 2 with final_refinement_auto where it can
+  // The offline run's grid: 2 with refinement.automatic where it can
   // (recon::auto_refinement_factor), its fine steps at most
   // refinement.iterations.
   std::string skipped;
-  const int factor = offline_run && options_.final_refinement_auto
+  const int factor = offline_run && options_.refinement.automatic
                          ? recon::auto_refinement_factor(header_.volume, options_.categorical, &skipped)
                          : 1;
   const int offline_iterations =
@@ -256,10 +256,9 @@ RoundResult LiveRefiner::run_round(bool final, const recon::ProgressCallback& pr
       recon::Problem fine = problem;
       fine.projector = fine_projector.get();
       fine.squared_backprojection = at::Tensor();  // of the scan's grid
-      recon::GridRefinementOptions ro = options_.refinement;
-      ro.automatic = true;
       test.emplace();
-      o = recon::run_categorical_refined(problem, fine, factor, options_.categorical, ro, offline_progress, &*test);
+      o = recon::run_categorical_refined(problem, fine, factor, options_.categorical, options_.refinement,
+                                         offline_progress, &*test);
     } catch (const std::exception& e) {
       // Out of memory for the fine grid's projector, say: the final round
       // stays on the scan's grid rather than losing the result.

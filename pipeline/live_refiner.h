@@ -18,7 +18,7 @@
 // first), and the final round is then the run an offline `dxct reconstruct`
 // of the same views would make (the method's own start and
 // categorical.iterations, and the grid refinement of its grid_refinement
-// "auto": final_refinement_auto) or the warm run, whichever fits the data
+// "auto": refinement.automatic) or the warm run, whichever fits the data
 // better (the lower residual of its labels; a kept fine grid's on the fine
 // grid): the warm start depends on how many views each round took in, which
 // depends on the machine's load, and on a busy machine it can end in a worse minimum
@@ -70,18 +70,21 @@ struct RefinerOptions {
   // The final round also makes the offline run and keeps the better fit
   // (above); false: the final round is the warm-started run alone.
   bool final_offline_run = true;
-  // That offline run refines the grid as dxct reconstruct's grid_refinement
-  // "auto" does (recon/solvers/grid_refinement.h): the scan grid's run
-  // continued on the 2x grid, kept only when its labels fit the data far
-  // better than the scan grid's run (up to refinement.iterations more steps,
-  // on 8x the voxels in 3D); false: the scan's grid alone (grid_refinement
-  // 1). A kept fine grid that also fits better than the warm run is the
+  // With refinement.automatic (the default) that offline run refines the
+  // grid as dxct reconstruct's grid_refinement "auto" does
+  // (recon/solvers/grid_refinement.h): the scan grid's run continued on the
+  // 2x grid, kept only when its labels fit the data far better than the scan
+  // grid's run (up to refinement.iterations more steps, on 8x the voxels in
+  // 3D); false: the scan's grid alone (grid_refinement 1). A kept fine grid that also fits better than the warm run is the
   // final round: labels on the scan's grid by block majority, Theta there
   // (state, checkpoint, confidence) the block mean. A fine grid that cannot
   // be built or run (out of memory) leaves the offline run on the scan's
   // grid (RoundResult::refinement_failed).
-  bool final_refinement_auto = true;
-  recon::GridRefinementOptions refinement;  // automatic is set from final_refinement_auto
+  recon::GridRefinementOptions refinement = [] {
+    recon::GridRefinementOptions automatic;
+    automatic.automatic = true;
+    return automatic;
+  }();
   recon::ProjectorOptions projector;
   std::filesystem::path checkpoint_dir;  // empty: no checkpoints
   void validate() const;                 // throws std::invalid_argument
@@ -122,7 +125,7 @@ struct RoundResult {
   // a kept fine grid's on the fine grid, below the warm run's); empty
   // otherwise.
   std::string final_kept;
-  // The final round's offline run with final_refinement_auto: the factor of
+  // The final round's offline run with refinement.automatic: the factor of
   // the grid it tried (1: it stayed on the scan's grid, why in
   // refinement_skipped) and what the fine run measured (grid_refinement: the
   // factor whose labels these are).

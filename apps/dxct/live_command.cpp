@@ -217,8 +217,8 @@ void run_live(const LiveCommand& c) {
   po.refiner.final_iterations = config.live.final_iterations;
   po.refiner.round_seconds = config.live.round_seconds;
   po.refiner.final_offline_run = config.live.final_offline_run;
-  po.refiner.final_refinement_auto = config.grid_refinement == kAutoGridRefinement;
   po.refiner.refinement = config.refinement;
+  po.refiner.refinement.automatic = config.grid_refinement == kAutoGridRefinement;
   po.refiner.projector.kind = recon::parse_projector_kind(config.projector);
   po.refiner.checkpoint_dir = c.out / "checkpoint";
   po.window = config.window;
@@ -245,11 +245,7 @@ void run_live(const LiveCommand& c) {
       spdlog::warn("grid_refinement auto: the final round's 2x grid failed ({}); its offline run stayed on the "
                    "scan's grid (\"grid_refinement\": 1 skips the attempt)", r.refinement_failed);
     }
-    if (r.final && r.refinement_test) {
-      recon::GridRefinementOptions automatic = po.refiner.refinement;
-      automatic.automatic = true;
-      log_refinement(*r.refinement_test, automatic, r.refinement_tried);
-    }
+    if (r.final && r.refinement_test) log_refinement(*r.refinement_test, po.refiner.refinement, r.refinement_tried);
     const auto s = writer.write(r);
     if (monitor) {
       const auto& h = writer.header();

@@ -149,7 +149,7 @@ MethodRun run_method_refined(const std::string& name, const recon::Problem& prob
     f = name == "categorical" ? recon::auto_refinement_factor(volume, categorical_options(config), &why_not) : 1;
     if (!why_not.empty()) {
       spdlog::info("grid_refinement auto: staying on the scan's grid ({}{})", why_not,
-                   why_not == "offsets are on" ? "" : "; --refine 2 runs it anyway");
+                   config.categorical.offsets.enabled ? "" : "; --refine 2 runs it anyway");
     }
   }
   if (f == 1) {

@@ -42,7 +42,7 @@ LivePipelineOptions options(int round_iterations) {
   LivePipelineOptions o;
   o.refiner.round_iterations = round_iterations;
   o.refiner.final_iterations = 300;
-  o.refiner.final_refinement_auto = false;  // the scan's grid (test_live_refiner.cpp tries the 2x grid)
+  o.refiner.refinement.automatic = false;  // the scan's grid (test_live_refiner.cpp tries the 2x grid)
   o.queue_capacity = 4;
   return o;
 }

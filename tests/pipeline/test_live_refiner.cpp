@@ -23,7 +23,7 @@ RefinerOptions fast_options() {
   o.round_iterations = 60;
   o.final_iterations = 300;
   o.categorical.iterations = 200;  // the final round's offline run
-  o.final_refinement_auto = false;  // on the scan's grid (RefinedFinal tries the 2x grid)
+  o.refinement.automatic = false;  // on the scan's grid (RefinedFinal tries the 2x grid)
   return o;
 }
 
@@ -254,7 +254,7 @@ TEST_F(RefinedFinal, TheFinalRoundRefinesTheGridAsReconstructDoes) {
   std::vector<PreparedView> views;
   test_scenes::split_into_views(fine.coarse, header, views);
   RefinerOptions o = fast_options();
-  o.final_refinement_auto = true;
+  o.refinement.automatic = true;
   o.categorical.iterations = 600;
   o.refinement.iterations = 300;  // the probe at 100, no other check before 350
   o.refinement.probe_iterations = 100;
@@ -314,7 +314,7 @@ TEST_F(RefinedFinal, TheFinalRoundRefinesTheGridAsReconstructDoes) {
   }
 
   // On the scan's grid alone (grid_refinement 1): the plain offline run.
-  o.final_refinement_auto = false;
+  o.refinement.automatic = false;
   o.checkpoint_dir.clear();
   const RoundResult on_grid = rounds_then_final(header, views, o, 8);
   EXPECT_EQ(on_grid.grid_refinement, 1);
@@ -329,7 +329,7 @@ TEST(LiveRefiner, AFineGridNotKeptLeavesTheFinalRoundAsOnTheScansGrid) {
   auto s = make_live_scene(12, 24);
   const auto final_round = [&](bool refinement_auto) {
     RefinerOptions o = fast_options();
-    o.final_refinement_auto = refinement_auto;
+    o.refinement.automatic = refinement_auto;
     o.refinement.probe_iterations = 50;
     return rounds_then_final(s.header, s.views, o, 4);
   };
