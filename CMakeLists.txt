@@ -54,6 +54,7 @@ endif()
 add_subdirectory(recon)
 if(NOT DXCT_RECON_ONLY)
   find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs ml)
+  find_package(TIFF 4.5 REQUIRED)  # libtiff-dev: checks a TIFF is whole before OpenCV decodes it
   find_package(nlohmann_json 3 REQUIRED)
   find_package(CLI11 REQUIRED)
   find_package(spdlog REQUIRED)

@@ -99,8 +99,8 @@ void remove_quietly(const fs::path& path) {
 
 }  // namespace
 
-void write_atomic(const fs::path& path,
-                  const std::function<void(const fs::path&)>& write) {
+fs::path write_temporary(const fs::path& path,
+                         const std::function<void(const fs::path&)>& write) {
   if (path.empty() || !path.has_filename()) {
     throw std::runtime_error("cannot write '" + path.string() +
                              "': not a file name; give a path to a file");
@@ -113,14 +113,21 @@ void write_atomic(const fs::path& path,
       fail(path, e.what());
     }
     fsync_path(tmp, O_RDONLY, path);
-    if (::rename(tmp.c_str(), path.c_str()) != 0) {
-      const int err = errno;
-      fail(path, "rename from '" + tmp.string() + "' failed: " +
-                     errno_text(err));
-    }
   } catch (...) {
     remove_quietly(tmp);
     throw;
+  }
+  return tmp;
+}
+
+void write_atomic(const fs::path& path,
+                  const std::function<void(const fs::path&)>& write) {
+  const fs::path tmp = write_temporary(path, write);
+  if (::rename(tmp.c_str(), path.c_str()) != 0) {
+    const int err = errno;
+    remove_quietly(tmp);
+    fail(path, "rename from '" + tmp.string() + "' failed: " +
+                   errno_text(err));
   }
   // The rename is done; syncing the folder makes it survive a power cut.
   const fs::path dir = path.has_parent_path() ? path.parent_path() : ".";
@@ -165,6 +172,15 @@ void rename_durably(const fs::path& from, const fs::path& to) {
     fail(to, "rename from '" + from.string() + "' failed: " + errno_text(err));
   }
   fsync_path(to.has_parent_path() ? to.parent_path() : ".", O_RDONLY | O_DIRECTORY, to);
+}
+
+void remove_durably(const fs::path& path) {
+  if (::unlink(path.c_str()) != 0) {
+    const int err = errno;
+    if (err == ENOENT) return;
+    throw std::runtime_error("cannot remove '" + path.string() + "': " + errno_text(err));
+  }
+  fsync_path(path.has_parent_path() ? path.parent_path() : ".", O_RDONLY | O_DIRECTORY, path);
 }
 
 size_t remove_stale_temporaries(const fs::path& folder) {

@@ -476,9 +476,9 @@ std::string shape_text(const cv::Mat& page) {
   return shape_text({page.rows, page.cols});
 }
 
-std::vector<cv::Mat> read_pages(const fs::path& path) {
+std::vector<cv::Mat> read_pages(const fs::path& path, FileOrder order) {
   std::error_code ec;
-  return fs::is_directory(path, ec) ? read_tiff_folder(path)
+  return fs::is_directory(path, ec) ? read_tiff_folder(path, order)
                                     : read_tiff_pages(path);
 }
 
@@ -503,10 +503,11 @@ void append_as_float(const cv::Mat& page, std::vector<float>& out) {
   out.insert(out.end(), begin, begin + converted.total());
 }
 
-// Projection values [n_proj][rows][cols] after checking the page layout.
-std::vector<float> read_projections(const fs::path& path,
-                                    const recon::ProjectionGeometry& g) {
-  std::vector<cv::Mat> pages = read_pages(path);
+}  // namespace
+
+std::vector<cv::Mat> read_projection_pages(const fs::path& path,
+                                           const recon::ProjectionGeometry& g) {
+  std::vector<cv::Mat> pages = read_pages(path, FileOrder::significant);
   expect_float_or_u16(pages, "data.projections", path);
   const int64_t n = g.projection_count(), rows = g.rows, cols = g.cols;
   const std::string count_fix =
@@ -553,23 +554,15 @@ std::vector<float> read_projections(const fs::path& path,
                                   cols}) + count_fix);
     }
   }
-  std::vector<float> values;
-  values.reserve(static_cast<size_t>(g.ray_count()));
-  for (const cv::Mat& page : pages) append_as_float(page, values);
-  return values;
+  return pages;
 }
 
-// A flat or dark frame averaged over its pages (and, in 2D, its rows):
-// rows * cols values.
-std::vector<float> read_reference(const fs::path& path,
-                                  const std::string& field,
-                                  const recon::ProjectionGeometry& g) {
-  std::vector<cv::Mat> pages = read_pages(path);
+std::vector<cv::Mat> read_reference_pages(const fs::path& path,
+                                          const std::string& field,
+                                          const recon::ProjectionGeometry& g) {
+  std::vector<cv::Mat> pages = read_pages(path, FileOrder::irrelevant);
   expect_float_or_u16(pages, field, path);
   const bool two_d = recon::is_2d(g.type);
-  const size_t frame = static_cast<size_t>(g.rows * g.cols);
-  std::vector<double> sum(frame, 0.0);
-  int64_t frames = 0;
   for (size_t p = 0; p < pages.size(); ++p) {
     const cv::Mat& page = pages[p];
     const bool fits = two_d ? page.cols == g.cols
@@ -583,6 +576,32 @@ std::vector<float> read_reference(const fs::path& path,
           ", found " + shape_text(page) + "; fix geometry.detector or the " +
           field + " file");
     }
+  }
+  return pages;
+}
+
+namespace {
+
+// Projection values [n_proj][rows][cols] after checking the page layout.
+std::vector<float> read_projections(const fs::path& path,
+                                    const recon::ProjectionGeometry& g) {
+  std::vector<float> values;
+  values.reserve(static_cast<size_t>(g.ray_count()));
+  for (const cv::Mat& page : read_projection_pages(path, g)) append_as_float(page, values);
+  return values;
+}
+
+// A flat or dark frame averaged over its pages (and, in 2D, its rows):
+// rows * cols values.
+std::vector<float> read_reference(const fs::path& path,
+                                  const std::string& field,
+                                  const recon::ProjectionGeometry& g) {
+  const std::vector<cv::Mat> pages = read_reference_pages(path, field, g);
+  const bool two_d = recon::is_2d(g.type);
+  const size_t frame = static_cast<size_t>(g.rows * g.cols);
+  std::vector<double> sum(frame, 0.0);
+  int64_t frames = 0;
+  for (const cv::Mat& page : pages) {
     cv::Mat values;
     page.convertTo(values, CV_64F);
     for (int r = 0; r < values.rows; ++r) {
@@ -711,39 +730,26 @@ void format_json(const json& value, int depth, std::string& out) {
   }
 }
 
-std::vector<cv::Mat> float_pages(const std::vector<float>& values, int64_t n,
-                                 int64_t rows, int64_t cols) {
+// n pages [rows x cols] viewing values (float, uint16_t or uint8_t), not
+// copying them.
+template <typename T>
+std::vector<cv::Mat> pages_of(const std::vector<T>& values, int64_t n,
+                              int64_t rows, int64_t cols) {
   std::vector<cv::Mat> pages;
   for (int64_t p = 0; p < n; ++p) {
-    pages.emplace_back(static_cast<int>(rows), static_cast<int>(cols), CV_32F,
-                       const_cast<float*>(values.data() + p * rows * cols));
-  }
-  return pages;
-}
-
-std::vector<cv::Mat> u16_pages(const std::vector<uint16_t>& values, int64_t n,
-                               int64_t rows, int64_t cols) {
-  std::vector<cv::Mat> pages;
-  for (int64_t p = 0; p < n; ++p) {
-    pages.emplace_back(static_cast<int>(rows), static_cast<int>(cols), CV_16U,
-                       const_cast<uint16_t*>(values.data() + p * rows * cols));
+    pages.emplace_back(static_cast<int>(rows), static_cast<int>(cols), cv::DataType<T>::type,
+                       const_cast<T*>(values.data() + p * rows * cols));
   }
   return pages;
 }
 
 // 2D: one page [n_proj x cols]; 3D: n_proj pages [rows x cols].
-std::vector<cv::Mat> projection_pages(const std::vector<float>& values,
+template <typename T>
+std::vector<cv::Mat> projection_pages(const std::vector<T>& values,
                                       const recon::ProjectionGeometry& g) {
   const int64_t n = g.projection_count();
-  return recon::is_2d(g.type) ? float_pages(values, 1, n, g.cols)
-                              : float_pages(values, n, g.rows, g.cols);
-}
-
-std::vector<cv::Mat> projection_pages(const std::vector<uint16_t>& values,
-                                      const recon::ProjectionGeometry& g) {
-  const int64_t n = g.projection_count();
-  return recon::is_2d(g.type) ? u16_pages(values, 1, n, g.cols)
-                              : u16_pages(values, n, g.rows, g.cols);
+  return recon::is_2d(g.type) ? pages_of(values, 1, n, g.cols)
+                              : pages_of(values, n, g.rows, g.cols);
 }
 
 void check_size(size_t found, int64_t expected, const std::string& what,
@@ -796,8 +802,7 @@ void prepare_header(ScanHeader& header, const std::string& kind,
   }
 }
 
-// Creates the folders and removes a stale scan.json, so that a reader never
-// pairs it with half-replaced data.
+// Creates the scan folder and the folders its files go in.
 void prepare_folder(const fs::path& folder, const ScanHeader& header) {
   std::error_code ec;
   fs::create_directories(folder, ec);
@@ -816,23 +821,54 @@ void prepare_folder(const fs::path& folder, const ScanHeader& header) {
                                "': " + ec.message());
     }
   }
-  fs::remove(folder / kScanJson, ec);
-  if (ec) {
-    throw std::runtime_error("cannot replace '" +
-                             (folder / kScanJson).string() +
-                             "': " + ec.message());
-  }
 }
 
-void finish_write(const fs::path& folder, const ScanHeader& header,
-                  const std::vector<uint8_t>& truth) {
-  if (!truth.empty()) {
-    const recon::VolumeGeometry& v = header.volume;
-    write_label_tiff(folder / header.truth, truth, v.nz, v.ny, v.nx);
+// The data files of one scan write, replaced together. Each is written to a
+// synced temporary file first, so a failure there (disk full) leaves the old
+// scan as it was, scan.json included. Only when all are written does
+// commit() remove the old scan.json and rename them into place, then write
+// the new scan.json: a failure during the renames leaves no scan.json, so a
+// scan.json never pairs with half-replaced data. Temporaries not renamed
+// are removed.
+class StagedWrite {
+ public:
+  explicit StagedWrite(fs::path folder) : folder_(std::move(folder)) {}
+  StagedWrite(const StagedWrite&) = delete;
+  StagedWrite& operator=(const StagedWrite&) = delete;
+  ~StagedWrite() {
+    std::error_code ignored;
+    for (size_t k = renamed_; k < files_.size(); ++k) fs::remove(files_[k].tmp, ignored);
   }
-  std::string text;
-  format_json(to_json(header), 0, text);
-  write_text_atomic(folder / kScanJson, text + "\n");
+
+  void add(const std::string& name, const std::vector<cv::Mat>& pages) {
+    const fs::path target = folder_ / name;
+    files_.push_back({write_tiff_pages_temporary(target, pages), target});
+  }
+
+  void commit(const ScanHeader& header) {
+    remove_durably(folder_ / kScanJson);
+    for (; renamed_ < files_.size(); ++renamed_) {
+      rename_durably(files_[renamed_].tmp, files_[renamed_].target);
+    }
+    std::string text;
+    format_json(to_json(header), 0, text);
+    write_text_atomic(folder_ / kScanJson, text + "\n");
+  }
+
+ private:
+  struct File {
+    fs::path tmp, target;
+  };
+  fs::path folder_;
+  std::vector<File> files_;
+  size_t renamed_ = 0;
+};
+
+void stage_truth(StagedWrite& write, const ScanHeader& header,
+                 const std::vector<uint8_t>& truth) {
+  if (truth.empty()) return;
+  const recon::VolumeGeometry& v = header.volume;
+  write.add(header.truth, pages_of(truth, v.nz, v.ny, v.nx));
 }
 
 }  // namespace
@@ -929,7 +965,7 @@ json to_json(const ScanHeader& header) {
   return out;
 }
 
-Scan read_scan_folder(const fs::path& folder) {
+json read_scan_json(const fs::path& folder) {
   std::error_code ec;
   if (!fs::exists(folder, ec)) {
     throw ScanError("scan folder '" + folder.string() +
@@ -956,8 +992,18 @@ Scan read_scan_folder(const fs::path& folder) {
   } catch (const json::parse_error& e) {
     throw ScanError("'" + json_path.string() + "' is not valid JSON: " +
                     e.what() + "; fix the syntax");
+  } catch (const json::exception& e) {
+    // Valid syntax the parser cannot hold, e.g. 1e999 (out_of_range.406).
+    throw ScanError("'" + json_path.string() + "' cannot be read: " + e.what() +
+                    "; fix the value it names (numbers must fit in a double, "
+                    "about 1.8e308)");
   }
+  return content;
+}
 
+Scan read_scan_folder(const fs::path& folder) {
+  const fs::path json_path = folder / kScanJson;
+  const json content = read_scan_json(folder);
   Scan scan;
   try {
     scan.header = parse_scan_header(content);
@@ -1001,8 +1047,10 @@ void write_scan_folder(const fs::path& folder, ScanHeader header,
   check_size(data.tau.size(), g.ray_count(), "LogProjections.tau",
              "n_proj x rows x cols");
   prepare_folder(folder, header);
-  write_tiff_pages(folder / header.projections, projection_pages(data.tau, g));
-  finish_write(folder, header, truth);
+  StagedWrite write(folder);
+  write.add(header.projections, projection_pages(data.tau, g));
+  stage_truth(write, header, truth);
+  write.commit(header);
 }
 
 void write_scan_folder(const fs::path& folder, ScanHeader header,
@@ -1017,14 +1065,13 @@ void write_scan_folder(const fs::path& folder, ScanHeader header,
   check_size(data.dark.size(), g.rows * g.cols, "IntensityProjections.dark",
              "rows x cols");
   prepare_folder(folder, header);
-  write_tiff_pages(folder / header.projections,
-                   projection_pages(data.counts, g));
+  StagedWrite write(folder);
+  write.add(header.projections, projection_pages(data.counts, g));
   const int64_t frame_rows = recon::is_2d(g.type) ? 1 : g.rows;
-  write_tiff_pages(folder / header.flat,
-                   u16_pages(data.flat, 1, frame_rows, g.cols));
-  write_tiff_pages(folder / header.dark,
-                   u16_pages(data.dark, 1, frame_rows, g.cols));
-  finish_write(folder, header, truth);
+  write.add(header.flat, pages_of(data.flat, 1, frame_rows, g.cols));
+  write.add(header.dark, pages_of(data.dark, 1, frame_rows, g.cols));
+  stage_truth(write, header, truth);
+  write.commit(header);
 }
 
 }  // namespace dxct::storage

@@ -23,6 +23,12 @@
 
 #include <nlohmann/json_fwd.hpp>
 
+// Declared, not included: OpenCV's headers are needed only by the callers
+// of read_projection_pages / read_reference_pages.
+namespace cv {
+class Mat;
+}
+
 #include "preprocessing/flat_field.h"
 #include "recon/geometry/geometry.h"
 #include "recon/geometry/materials.h"
@@ -72,12 +78,35 @@ ScanHeader parse_scan_header(const nlohmann::json& scan_json);
 // (2D: 6 numbers per row, 3D: 12), so any geometry round-trips exactly.
 nlohmann::json to_json(const ScanHeader& header);
 
+// The content of SCAN/scan.json, unchecked. Throws ScanError naming the
+// file when the folder or the file is missing or unreadable, or the file is
+// not JSON the parser can hold (a syntax error, a number like 1e999).
+nlohmann::json read_scan_json(const std::filesystem::path& folder);
+
 // Reads SCAN/scan.json and its data; applies dark/flat and -log for
 // intensity data. Throws ScanError.
 Scan read_scan_folder(const std::filesystem::path& folder);
 
-// Writing a scan folder (simulate, live recording). Every file is written
-// atomically (temporary file, then rename); scan.json is written last.
+// The pages of data.projections (a TIFF or a folder of TIFFs, path already
+// joined to the scan folder), as stored, after the checks read_scan_folder
+// makes: float32 or uint16; in 3D one page [rows x cols] per projection, in
+// 2D one page [n_proj x cols] or one [1 x cols] page per projection. For
+// readers that send the data on (replay), so they refuse what a
+// reconstruction would refuse, with the same message. Throws ScanError.
+std::vector<cv::Mat> read_projection_pages(const std::filesystem::path& path,
+                                           const recon::ProjectionGeometry& g);
+// The pages of a flat or dark file (field "data.flat" or "data.dark" for
+// the message), as stored, after read_scan_folder's checks: float32 or
+// uint16, each page [rows x cols] (2D: [k x cols], any k >= 1).
+std::vector<cv::Mat> read_reference_pages(const std::filesystem::path& path,
+                                          const std::string& field,
+                                          const recon::ProjectionGeometry& g);
+
+// Writing a scan folder (simulate, live recording). Every data file is
+// written to a synced temporary file first; only when all are written is
+// the old scan.json removed and are they renamed into place, scan.json
+// last. A failure while writing leaves an old scan as it was; one during
+// the renames leaves no scan.json (docs/scan_format.md).
 struct LogProjections {
   std::vector<float> tau;  // [n_proj][rows][cols]
 };

@@ -1,8 +1,6 @@
 #include "acquisition/replay/scan_messages.h"
 
 #include <cstring>
-#include <fstream>
-#include <sstream>
 
 #include <nlohmann/json.hpp>
 
@@ -38,11 +36,10 @@ FrameMessage frame_of(const cv::Mat& page, int first, int rows, FrameKind kind, 
   return f;
 }
 
-std::vector<cv::Mat> pages_of(const fs::path& path) {
-  return fs::is_directory(path) ? storage::read_tiff_folder(path) : storage::read_tiff_pages(path);
-}
-
 // One frame per detector-sized block: 2D pages [k x cols] hold k frames.
+// The pages come checked against the detector (storage's
+// read_projection_pages / read_reference_pages), so the blocks divide them
+// exactly and no row is left out.
 std::vector<FrameMessage> frames_of(const std::vector<cv::Mat>& pages, int64_t rows, FrameKind kind) {
   std::vector<FrameMessage> out;
   uint32_t index = 0;
@@ -80,17 +77,13 @@ nlohmann::json header_geometry(const storage::ScanHeader& h) {
 
 std::vector<protocol::Message> scan_folder_messages(const fs::path& scan) {
   const fs::path file = scan / "scan.json";
-  std::ifstream in(file);
-  if (!in) throw storage::ScanError("no scan.json in '" + scan.string() + "'; give a scan folder");
-  std::stringstream text;
-  text << in.rdbuf();
-  nlohmann::json j;
+  const nlohmann::json j = storage::read_scan_json(scan);
+  storage::ScanHeader h;
   try {
-    j = nlohmann::json::parse(text.str());
-  } catch (const nlohmann::json::exception& e) {
-    throw storage::ScanError("'" + file.string() + "' is not valid JSON: " + e.what());
+    h = storage::parse_scan_header(j);
+  } catch (const storage::ScanError& e) {
+    throw storage::ScanError(file.string() + ": " + e.what());
   }
-  const storage::ScanHeader h = storage::parse_scan_header(j);
 
   nlohmann::json header{{"geometry", header_geometry(h)},
                         {"volume", j.at("volume")},
@@ -99,15 +92,19 @@ std::vector<protocol::Message> scan_folder_messages(const fs::path& scan) {
   std::vector<protocol::Message> out;
   out.push_back(protocol::ScanHeaderMessage{header.dump()});
 
+  // Every page is read and checked before the first message goes out, so a
+  // scan that `dxct reconstruct` would refuse is refused here, before
+  // connecting, and not recorded by the server cropped or without flats.
+  const recon::ProjectionGeometry& g = h.geometry;
   std::vector<FrameMessage> darks, flats;
   if (h.data_kind == "intensity") {
-    darks = frames_of(pages_of(scan / h.dark), h.geometry.rows, FrameKind::dark);
-    flats = frames_of(pages_of(scan / h.flat), h.geometry.rows, FrameKind::flat);
+    darks = frames_of(storage::read_reference_pages(scan / h.dark, "data.dark", g), g.rows, FrameKind::dark);
+    flats = frames_of(storage::read_reference_pages(scan / h.flat, "data.flat", g), g.rows, FrameKind::flat);
   }
   for (auto& f : darks) out.push_back(std::move(f));
   for (auto& f : flats) out.push_back(std::move(f));
   std::vector<FrameMessage> projections =
-      frames_of(pages_of(scan / h.projections), h.geometry.rows, FrameKind::projection);
+      frames_of(storage::read_projection_pages(scan / h.projections, g), g.rows, FrameKind::projection);
   if (static_cast<int64_t>(projections.size()) != h.geometry.projection_count()) {
     throw storage::ScanError("'" + scan.string() + "' holds " + std::to_string(projections.size()) +
                              " projections but its geometry lists " +

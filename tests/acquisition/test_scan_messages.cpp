@@ -5,6 +5,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <initializer_list>
 #include <string>
 #include <variant>
 #include <vector>
@@ -23,6 +24,12 @@ namespace {
 namespace fs = std::filesystem;
 using nlohmann::json;
 
+const json kCircular{{"type", "cone3d"},
+                     {"detector", {{"rows", 4}, {"cols", 6}, {"spacing_mm", {0.3, 0.25}}}},
+                     {"angles_rad", {0.0, 0.7, 2.1}},
+                     {"source_origin_mm", 50.0},
+                     {"origin_detector_mm", 30.0}};
+
 class ScanMessages : public test_support::TempDirTest {
  protected:
   // A 3-view cone scan of 4 x 6 pixels (log data) with the given geometry.
@@ -40,6 +47,20 @@ class ScanMessages : public test_support::TempDirTest {
     return folder;
   }
 
+  // A 3-view intensity scan on the kCircular detector (4 x 6) whose
+  // projection, flat and dark pages have the given sizes.
+  fs::path write_intensity_scan(const std::string& name, cv::Size projection, cv::Size flat, cv::Size dark) {
+    const fs::path folder = write_scan(name, kCircular);
+    storage::write_tiff_pages(folder / "projections.tif",
+                              std::vector<cv::Mat>(3, cv::Mat(projection, CV_16U, cv::Scalar(500))));
+    storage::write_tiff_pages(folder / "flat.tif", {cv::Mat(flat, CV_16U, cv::Scalar(1000))});
+    storage::write_tiff_pages(folder / "dark.tif", {cv::Mat(dark, CV_16U, cv::Scalar(10))});
+    json scan = json::parse(std::ifstream(folder / "scan.json"));
+    scan["data"] = {{"kind", "intensity"}, {"projections", "projections.tif"}, {"flat", "flat.tif"}, {"dark", "dark.tif"}};
+    std::ofstream(folder / "scan.json") << scan.dump(2);
+    return folder;
+  }
+
   static std::vector<protocol::FrameMessage> projections(const std::vector<protocol::Message>& messages) {
     std::vector<protocol::FrameMessage> out;
     for (const auto& m : messages) {
@@ -49,11 +70,62 @@ class ScanMessages : public test_support::TempDirTest {
   }
 };
 
-const json kCircular{{"type", "cone3d"},
-                     {"detector", {{"rows", 4}, {"cols", 6}, {"spacing_mm", {0.3, 0.25}}}},
-                     {"angles_rad", {0.0, 0.7, 2.1}},
-                     {"source_origin_mm", 50.0},
-                     {"origin_detector_mm", 30.0}};
+// Expects scan_folder_messages to refuse the scan with every word.
+void expect_refused(const fs::path& scan, std::initializer_list<const char*> words) {
+  try {
+    scan_folder_messages(scan);
+    ADD_FAILURE() << "expected ScanError";
+  } catch (const storage::ScanError& e) {
+    for (const char* word : words) {
+      EXPECT_NE(std::string(e.what()).find(word), std::string::npos) << "'" << word << "' not in: " << e.what();
+    }
+  }
+}
+
+// A frame is the detector's size or the scan is refused, as `dxct
+// reconstruct` refuses it: slicing pages into detector-high blocks would
+// send a cropped scan that the server records without a word.
+TEST_F(ScanMessages, PagesTallerThanTheDetectorAreRefusedNotCropped) {
+  expect_refused(write_intensity_scan("tall", {6, 6}, {6, 4}, {6, 4}),
+                 {"data.projections", "page 0 does not match geometry.detector", "[4 x 6]", "[6 x 6]"});
+}
+
+TEST_F(ScanMessages, FlatTallerThanTheDetectorIsRefused) {
+  expect_refused(write_intensity_scan("tall_flat", {6, 4}, {6, 8}, {6, 4}),
+                 {"data.flat", "flat.tif", "does not match geometry.detector", "[4 x 6]", "[8 x 6]"});
+}
+
+// Too short, the flat would give no frame at all, and the server would
+// later refuse the scan for "missing" flats.
+TEST_F(ScanMessages, FlatShorterThanTheDetectorIsRefused) {
+  expect_refused(write_intensity_scan("short_flat", {6, 4}, {6, 2}, {6, 4}),
+                 {"data.flat", "flat.tif", "does not match geometry.detector", "[4 x 6]", "[2 x 6]"});
+}
+
+// scan.json is read as `dxct reconstruct` reads it, with the same messages.
+TEST_F(ScanMessages, AScanJsonTheParserCannotHoldIsRefusedNamingTheFile) {
+  const fs::path scan = write_scan("overflow", kCircular);
+  std::ofstream(scan / "scan.json") << "{\"geometry\": {\"source_origin_mm\": 1e999}}";
+  expect_refused(scan, {"scan.json", "1e999", "fix the value"});
+  std::ofstream(scan / "scan.json") << "{\"geometry\": {}}";
+  expect_refused(scan, {"scan.json: ", "geometry.type"});
+}
+
+TEST_F(ScanMessages, AnIntensityScanSendsItsDarkAndFlatFrames) {
+  const std::vector<protocol::Message> messages =
+      scan_folder_messages(write_intensity_scan("ok", {6, 4}, {6, 4}, {6, 4}));
+  const std::vector<protocol::FrameMessage> frames = projections(messages);
+  ASSERT_EQ(frames.size(), 5u);
+  EXPECT_EQ(frames[0].kind, protocol::FrameKind::dark);
+  EXPECT_EQ(frames[1].kind, protocol::FrameKind::flat);
+  for (const auto& f : frames) {
+    EXPECT_EQ(f.rows, 4u);
+    EXPECT_EQ(f.cols, 6u);
+  }
+  const auto& end = std::get<protocol::EndOfScanMessage>(messages.back());
+  EXPECT_EQ(end.dark_count, 1u);
+  EXPECT_EQ(end.flat_count, 1u);
+}
 
 // A circular scan goes out as a rotation stage sends it: the header with
 // the pixel pitch and source distances, every frame with its angle; the

@@ -1,8 +1,10 @@
 #include "storage/scan_folder.h"
 
+#include <sys/resource.h>
 #include <unistd.h>
 
 #include <algorithm>
+#include <csignal>
 #include <cmath>
 #include <cstdlib>
 #include <functional>
@@ -689,6 +691,16 @@ TEST_F(ScanFolderTest, BadJsonIncludesParserMessage) {
   expect_error({"not valid JSON", "parse error", "line 1", "fix the syntax"});
 }
 
+// Valid syntax the parser cannot hold is no parse_error (out_of_range.406).
+TEST_F(ScanFolderTest, NumberOverflowInScanJsonNamesTheFile) {
+  std::string text = base_2d().dump();
+  const std::string voxel = "\"voxel_mm\":1.0";
+  ASSERT_NE(text.find(voxel), std::string::npos);
+  text.replace(text.find(voxel), voxel.size(), "\"voxel_mm\":1e999");
+  std::ofstream(dir_ / "scan.json") << text;
+  expect_error({"scan.json", "1e999", "fix the value"});
+}
+
 TEST_F(ScanFolderTest, HeaderErrorsNameTheFile) {
   json j = base_2d();
   j["geometry"]["detector"].erase("cols");
@@ -706,6 +718,48 @@ TEST_F(ScanFolderTest, TruncatedProjectionTiff) {
   write_tiff_pages(dir_ / "projections.tif", {float_page(4, 8, 1.0f)});
   fs::resize_file(dir_ / "projections.tif", 20);
   expect_error({"projections.tif", "truncated"});
+}
+
+// libtiff stops quietly where a multi-page file was cut: the flat would be
+// averaged over the pages before the cut.
+TEST_F(ScanFolderTest, TruncatedFlatIsRefusedNotAveraged) {
+  json j = base_2d();
+  j["data"] = {{"kind", "intensity"}, {"projections", "p.tif"},
+               {"flat", "f.tif"}, {"dark", "d.tif"}};
+  write_json(j);
+  write_tiff_pages(dir_ / "p.tif", {float_page(4, 8, 500.0f)});
+  write_tiff_pages(dir_ / "f.tif", std::vector<cv::Mat>(10, float_page(4, 8, 1000.0f)));
+  write_tiff_pages(dir_ / "d.tif", {float_page(1, 8, 0.0f)});
+  fs::resize_file(dir_ / "f.tif", fs::file_size(dir_ / "f.tif") * 8 / 10);
+  expect_error({"f.tif", "truncated or damaged", "could be read", "re-copy"});
+}
+
+TEST_F(ScanFolderTest, ProjectionFolderWithUnpaddedNumbersIsRefused) {
+  json j = base_3d();
+  j["geometry"]["angles_rad"] = linspace_angles(12);
+  j["data"]["projections"] = "frames";
+  write_json(j);
+  fs::create_directories(dir_ / "frames");
+  for (int p = 0; p < 12; ++p) {
+    write_tiff_pages(dir_ / "frames" / ("p_" + std::to_string(p) + ".tif"), {float_page(3, 4, 0.1f * p)});
+  }
+  expect_error({"frames", "'p_11.tif' comes before 'p_2.tif'", "zero-pad", "p_0002.tif"});
+}
+
+// Flat frames are averaged, so their file names need no padding.
+TEST_F(ScanFolderTest, FlatFolderWithUnpaddedNumbersIsAveraged) {
+  json j = base_2d();
+  j["data"] = {{"kind", "intensity"}, {"projections", "p.tif"},
+               {"flat", "flats"}, {"dark", "d.tif"}};
+  write_json(j);
+  write_tiff_pages(dir_ / "p.tif", {float_page(4, 8, 500.0f)});
+  fs::create_directories(dir_ / "flats");
+  for (int k = 0; k < 11; ++k) {
+    write_tiff_pages(dir_ / "flats" / ("f_" + std::to_string(k) + ".tif"), {float_page(1, 8, 1000.0f)});
+  }
+  write_tiff_pages(dir_ / "d.tif", {float_page(1, 8, 0.0f)});
+  const Scan scan = read_scan_folder(dir_);
+  EXPECT_NEAR(scan.tau[0], -std::log(0.5f), 1e-6);
 }
 
 TEST_F(ScanFolderTest, DetectorColsMismatch2d) {
@@ -863,6 +917,52 @@ TEST_F(ScanFolderTest, FailureMidwayLeavesNoScanJsonAndNoTemporaries) {
   EXPECT_EQ(entries(scan),
             (std::vector<std::string>{"projections.tif", "truth.tif"}));
   EXPECT_THROW(read_scan_folder(scan), ScanError);
+}
+
+// A soft limit on the size of files written, as a full disk would set one:
+// a write past it fails (EFBIG, SIGXFSZ ignored) until the scope ends.
+class FileSizeLimit {
+ public:
+  explicit FileSizeLimit(rlim_t bytes) {
+    ::getrlimit(RLIMIT_FSIZE, &saved_);
+    old_handler_ = std::signal(SIGXFSZ, SIG_IGN);
+    rlimit limit = saved_;
+    limit.rlim_cur = bytes;
+    ::setrlimit(RLIMIT_FSIZE, &limit);
+  }
+  ~FileSizeLimit() {
+    ::setrlimit(RLIMIT_FSIZE, &saved_);
+    std::signal(SIGXFSZ, old_handler_);
+  }
+  FileSizeLimit(const FileSizeLimit&) = delete;
+  FileSizeLimit& operator=(const FileSizeLimit&) = delete;
+
+ private:
+  rlimit saved_{};
+  void (*old_handler_)(int) = SIG_DFL;
+};
+
+// The data are written to temporaries before anything is replaced: a write
+// that fails there leaves the old scan, scan.json included, readable.
+TEST_F(ScanFolderTest, FailureWhileWritingLeavesTheOldScanReadable) {
+  const fs::path scan = dir_ / "scan";
+  write_scan_folder(scan, parse_scan_header(base_2d()),
+                    LogProjections{std::vector<float>(32, 1.0f)}, std::vector<uint8_t>(36, 1));
+  std::string error;
+  {
+    FileSizeLimit full_disk(16);
+    try {
+      write_scan_folder(scan, parse_scan_header(base_2d()),
+                        LogProjections{std::vector<float>(32, 2.0f)}, std::vector<uint8_t>(36, 0));
+    } catch (const std::runtime_error& e) {
+      error = e.what();
+    }
+  }
+  EXPECT_NE(error.find("projections.tif"), std::string::npos) << error;
+  EXPECT_EQ(entries(scan), (std::vector<std::string>{"projections.tif", "scan.json", "truth.tif"}));
+  const Scan back = read_scan_folder(scan);
+  EXPECT_EQ(back.tau, std::vector<float>(32, 1.0f));
+  EXPECT_EQ(back.truth, std::vector<uint8_t>(36, 1));
 }
 
 TEST_F(ScanFolderTest, WrongDataSizeIsRefusedBeforeWriting) {

@@ -4,7 +4,9 @@
 
 #include <cmath>
 #include <cstring>
+#include <algorithm>
 #include <fstream>
+#include <initializer_list>
 #include <limits>
 #include <random>
 #include <string>
@@ -119,9 +121,186 @@ TEST_F(TiffIoTest, TruncatedFileIsScanError) {
   }
 }
 
+// A classic little-endian TIFF of float32 (sample format 3) or uint32
+// (sample format 1) pages, one strip each, written byte by byte so a test
+// can lay it out as other writers do: each page's directory after its
+// pixels (OpenCV, ImageJ) or every directory first (tifffile's
+// header-first style), then cut it to keep_bytes.
+struct RawPage {
+  int rows, cols;
+  float value;
+};
+
+void write_raw_tiff(const fs::path& path, const std::vector<RawPage>& pages, int sample_format,
+                    bool directories_first, size_t keep_bytes = std::numeric_limits<size_t>::max()) {
+  std::vector<uint8_t> out{'I', 'I', 42, 0, 0, 0, 0, 0};
+  auto put = [&out](uint64_t v, int bytes, size_t at = std::numeric_limits<size_t>::max()) {
+    for (int k = 0; k < bytes; ++k) {
+      const uint8_t b = static_cast<uint8_t>(v >> (8 * k));
+      if (at == std::numeric_limits<size_t>::max()) {
+        out.push_back(b);
+      } else {
+        out[at + k] = b;
+      }
+    }
+  };
+  constexpr int kTags = 10;
+  constexpr size_t kDirectoryBytes = 2 + 12 * kTags + 4;
+  auto pixel_bytes = [](const RawPage& p) { return static_cast<size_t>(p.rows) * p.cols * 4; };
+  // Where each page's pixels and directory go.
+  std::vector<size_t> data_at, directory_at;
+  size_t at = 8;
+  for (const RawPage& p : pages) {
+    if (directories_first) {
+      directory_at.push_back(at);
+      at += kDirectoryBytes;
+    } else {
+      data_at.push_back(at);
+      directory_at.push_back(at + pixel_bytes(p));
+      at += pixel_bytes(p) + kDirectoryBytes;
+    }
+  }
+  if (directories_first) {
+    for (const RawPage& p : pages) {
+      data_at.push_back(at);
+      at += pixel_bytes(p);
+    }
+  }
+  out.resize(at);
+  put(directory_at.front(), 4, 4);
+  for (size_t k = 0; k < pages.size(); ++k) {
+    const RawPage& p = pages[k];
+    const uint64_t tags[kTags][4] = {{256, 4, 1, uint64_t(p.cols)},  {257, 4, 1, uint64_t(p.rows)},
+                                     {258, 3, 1, 32},                {259, 3, 1, 1},
+                                     {262, 3, 1, 1},                 {273, 4, 1, data_at[k]},
+                                     {277, 3, 1, 1},                 {278, 4, 1, uint64_t(p.rows)},
+                                     {279, 4, 1, pixel_bytes(p)},    {339, 3, 1, uint64_t(sample_format)}};
+    size_t d = directory_at[k];
+    put(kTags, 2, d);
+    d += 2;
+    for (const auto& t : tags) {
+      put(t[0], 2, d);
+      put(t[1], 2, d + 2);
+      put(t[2], 4, d + 4);
+      put(t[3], t[1] == 3 ? 2 : 4, d + 8);
+      d += 12;
+    }
+    put(k + 1 < pages.size() ? directory_at[k + 1] : 0, 4, d);
+    for (int v = 0; v < p.rows * p.cols; ++v) {
+      uint32_t bits = 0;
+      if (sample_format == 3) {
+        std::memcpy(&bits, &p.value, 4);
+      } else {
+        bits = static_cast<uint32_t>(p.value);
+      }
+      put(bits, 4, data_at[k] + 4 * v);
+    }
+  }
+  out.resize(std::min(out.size(), keep_bytes));
+  std::ofstream(path, std::ios::binary).write(reinterpret_cast<const char*>(out.data()),
+                                              static_cast<std::streamsize>(out.size()));
+}
+
+std::vector<RawPage> ten_pages() {
+  std::vector<RawPage> pages;
+  for (int k = 0; k < 10; ++k) pages.push_back({6, 8, float(k)});
+  return pages;
+}
+
+// Bytes of a directory and of one page's pixels in ten_pages().
+constexpr size_t kDirectory = 126, kPixels = 6 * 8 * 4;
+
+// Reads path expecting a ScanError holding every word, and nothing of
+// OpenCV's own on stderr.
+void expect_refused(const fs::path& path, std::initializer_list<std::string> words) {
+  ::testing::internal::CaptureStderr();
+  try {
+    read_tiff_pages(path);
+    ADD_FAILURE() << "expected ScanError";
+  } catch (const ScanError& e) {
+    for (const std::string& word : words) {
+      EXPECT_NE(std::string(e.what()).find(word), std::string::npos) << "'" << word << "' not in: " << e.what();
+    }
+  }
+  EXPECT_EQ(::testing::internal::GetCapturedStderr(), "");
+}
+
+TEST_F(TiffIoTest, RawTiffHelperWritesWhatOpenCvReads) {
+  write_raw_tiff(dir_ / "after.tif", ten_pages(), 3, false);
+  write_raw_tiff(dir_ / "first.tif", ten_pages(), 3, true);
+  for (const char* name : {"after.tif", "first.tif"}) {
+    const auto pages = read_tiff_pages(dir_ / name);
+    ASSERT_EQ(pages.size(), 10u) << name;
+    EXPECT_EQ(pages[9].at<float>(5, 7), 9.0f) << name;
+  }
+}
+
+// Directories first: OpenCV decodes pages 0..5 and returns true.
+TEST_F(TiffIoTest, TruncatedMultiPageTiffWithDirectoriesFirstIsRefused) {
+  // The cut falls inside page 6's pixels.
+  write_raw_tiff(dir_ / "flat.tif", ten_pages(), 3, true, 8 + 10 * kDirectory + 6 * kPixels + 100);
+  expect_refused(dir_ / "flat.tif", {"flat.tif", "truncated or damaged", "lists 10 pages",
+                                     "only 6 could be read", "re-copy or rewrite"});
+}
+
+// Each directory after its page (OpenCV's own layout): the cut loses the
+// directories after it and libtiff stops quietly at the last whole one.
+TEST_F(TiffIoTest, TruncatedMultiPageTiffWithDirectoriesAfterDataIsRefused) {
+  // The cut falls inside page 8's pixels, before its directory.
+  write_raw_tiff(dir_ / "dark.tif", ten_pages(), 3, false, 8 + 8 * (kPixels + kDirectory) + 100);
+  expect_refused(dir_ / "dark.tif", {"dark.tif", "truncated or damaged", "lists at least 9 pages",
+                                     "only 8 could be read", "re-copy or rewrite"});
+}
+
+TEST_F(TiffIoTest, TruncatedOpenCvWrittenStackIsRefused) {
+  std::vector<cv::Mat> pages;
+  for (int k = 0; k < 10; ++k) pages.push_back(ramp_float(16, 16, float(k)));
+  write_tiff_pages(dir_ / "p.tif", pages);
+  fs::resize_file(dir_ / "p.tif", fs::file_size(dir_ / "p.tif") * 8 / 10);
+  expect_refused(dir_ / "p.tif", {"p.tif", "truncated or damaged", "could be read", "re-copy"});
+}
+
+TEST_F(TiffIoTest, Uint32TiffNamesThePixelType) {
+  write_raw_tiff(dir_ / "counts.tif", {{4, 4, 7.0f}}, 1, false);
+  expect_refused(dir_ / "counts.tif", {"counts.tif", "uint32", "float32, uint16 or uint8"});
+}
+
 TEST_F(TiffIoTest, NotATiffIsScanError) {
   std::ofstream(dir_ / "junk.tif") << "this is not a tiff";
   EXPECT_THROW(read_tiff_pages(dir_ / "junk.tif"), ScanError);
+}
+
+// p_10.tif sorts before p_2.tif: the views would be taken out of order.
+TEST_F(TiffIoTest, FolderWithUnpaddedNumbersIsRefusedNamingTwoFiles) {
+  fs::create_directories(dir_ / "stack");
+  for (int k = 0; k < 20; ++k) {
+    write_tiff_pages(dir_ / "stack" / ("p_" + std::to_string(k) + ".tif"), {ramp_float(2, 3, float(k))});
+  }
+  try {
+    read_tiff_folder(dir_ / "stack");
+    FAIL() << "expected ScanError";
+  } catch (const ScanError& e) {
+    const std::string message = e.what();
+    for (const char* word : {"stack", "'p_19.tif' comes before 'p_2.tif'", "zero-pad", "p_0002.tif"}) {
+      EXPECT_NE(message.find(word), std::string::npos) << "'" << word << "' not in: " << message;
+    }
+  }
+  // Flat and dark frames are averaged: their order does not matter.
+  EXPECT_EQ(read_tiff_folder(dir_ / "stack", FileOrder::irrelevant).size(), 20u);
+}
+
+TEST_F(TiffIoTest, ZeroPaddedAndSingleDigitNamesKeepTheirOrder) {
+  fs::create_directories(dir_ / "padded");
+  for (int k = 0; k < 12; ++k) {
+    const std::string number = std::to_string(k);
+    write_tiff_pages(dir_ / "padded" / ("p_" + std::string(4 - number.size(), '0') + number + ".tif"),
+                     {ramp_float(2, 3, float(k))});
+  }
+  // Another pattern beside them is not compared with p_NNNN.
+  write_tiff_pages(dir_ / "padded" / "q_7.tif", {ramp_float(2, 3, 12.0f)});
+  const auto pages = read_tiff_folder(dir_ / "padded");
+  ASSERT_EQ(pages.size(), 13u);
+  for (int k = 0; k < 13; ++k) EXPECT_FLOAT_EQ(pages[k].at<float>(0, 0), float(k));
 }
 
 TEST_F(TiffIoTest, EmptyOrMissingFolderIsScanError) {
