@@ -87,8 +87,14 @@ SinkResult ScanStoreSink::on_scan_header(const ConnectionInfo&, const protocol::
   try {
     if (store_) {
       // A sender that reconnected sends the header again: the same one is fine.
-      if (nlohmann::json::parse(header.json) == nlohmann::json::parse(header_json_)) return SinkResult::stored();
-      return SinkResult::refused("a different scan is already being recorded in '" + folder_.string() + "'");
+      const nlohmann::json recorded = nlohmann::json::parse(header_json_);
+      const nlohmann::json incoming = nlohmann::json::parse(header.json);
+      if (incoming == recorded) return SinkResult::stored();
+      const nlohmann::json patch = nlohmann::json::diff(recorded, incoming);
+      const std::string where = patch.empty() ? "" : patch[0].value("path", "");
+      return SinkResult::refused("a different scan is already being recorded in '" + folder_.string() +
+                                 "' (its header differs at '" + where +
+                                 "'); let that scan end, or record this one with another --out");
     }
     open_store(header.json);
     return SinkResult::stored();

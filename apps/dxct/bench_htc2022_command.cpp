@@ -315,11 +315,12 @@ void run_reconstruct_htc2022(const ReconstructHtc2022Command& c) {
       }
     }
   }
+  check_output_folder(c.out);
   const Htc2022Run run = reconstruct_htc2022(data, every_view(data), materials, scene, c.method, c.volume_size);
 
-  fs::create_directories(c.out);
-  write_labels_tiff(c.out / "labels.tif", run.labels, run.volume);
-  write_label_previews(c.out, run.labels, run.volume, static_cast<int>(materials.materials.size()));
+  ResultFolder result(c.out);
+  write_labels_tiff(result.staging() / "labels.tif", run.labels, run.volume);
+  write_label_previews(result.staging(), run.labels, run.volume, static_cast<int>(materials.materials.size()));
   const auto [lo, hi] = std::minmax_element(data.angles_deg.begin(), data.angles_deg.end());
   nlohmann::json summary{{"input", c.input.string()},
                          {"method", c.method},
@@ -337,14 +338,15 @@ void run_reconstruct_htc2022(const ReconstructHtc2022Command& c) {
     const double mcc = recon::matthews_correlation(run.labels, truth->labels);
     summary["mcc"] = mcc;
     summary["accuracy"] = recon::score_segmentation(run.labels, truth->labels, 256).accuracy;
-    write_png(c.out / "comparison.png", comparison_image(run.labels, truth->labels, c.volume_size));
+    write_png(result.staging() / "comparison.png", comparison_image(run.labels, truth->labels, c.volume_size));
     spdlog::info("{}: {} views ({}-{} deg), MCC {:.4f} against the official segmentation, {:.1f} s",
                  c.input.filename().string(), data.angles, *lo, *hi, mcc, run.seconds);
   } else {
     spdlog::info("{}: {} views ({}-{} deg) segmented in {:.1f} s (no segmentation to score against)",
                  c.input.filename().string(), data.angles, *lo, *hi, run.seconds);
   }
-  storage::write_text_atomic(c.out / "summary.json", summary.dump(2) + "\n");
+  storage::write_text_atomic(result.staging() / "summary.json", summary.dump(2) + "\n");
+  result.commit();
 }
 
 }  // namespace dxct::apps

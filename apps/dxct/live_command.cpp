@@ -1,4 +1,5 @@
 #include <atomic>
+#include <cmath>
 #include <csignal>
 #include <stdexcept>
 #include <thread>
@@ -48,9 +49,35 @@ class StopSignals {
 
 std::string round_name(int round) { return fmt::format("{:04d}", round); }
 
+// Removes a folder that this run created, when the run fails before it
+// stored anything there (a port that cannot be bound): no empty --out is left.
+class NewFolderGuard {
+ public:
+  explicit NewFolderGuard(fs::path folder) : folder_(std::move(folder)) {
+    std::error_code ec;
+    is_new_ = !fs::exists(folder_, ec) && !ec;
+  }
+  ~NewFolderGuard() {
+    if (!is_new_) return;
+    std::error_code ec;
+    for (fs::recursive_directory_iterator it(folder_, ec), end; !ec && it != end; it.increment(ec)) {
+      if (!it->is_directory(ec)) return;  // something was stored: keep it
+    }
+    fs::remove_all(folder_, ec);
+  }
+  NewFolderGuard(const NewFolderGuard&) = delete;
+  NewFolderGuard& operator=(const NewFolderGuard&) = delete;
+  void keep() { is_new_ = false; }
+
+ private:
+  fs::path folder_;
+  bool is_new_ = false;
+};
+
 // Writes each round to DIR/rounds/NNNN/ and the final one also to DIR/final/:
 // labels.tif, confidence.tif (max_k theta, float32), PNG previews and
-// summary.json, every file atomic. Called on the recon thread.
+// summary.json, each folder replaced as a whole (ResultFolder). Called on the
+// recon thread.
 class RoundWriter {
  public:
   RoundWriter(fs::path out, std::optional<storage::LabelVolume> truth) : out_(std::move(out)), truth_(std::move(truth)) {}
@@ -99,18 +126,19 @@ class RoundWriter {
     }
     std::vector<fs::path> folders{out_ / "rounds" / round_name(r.round)};
     if (r.final) folders.push_back(out_ / "final");
+    std::vector<cv::Mat> pages;
+    for (int64_t k = 0; k < v.nz; ++k) {
+      pages.push_back(cv::Mat(static_cast<int>(v.ny), static_cast<int>(v.nx), CV_32F,
+                              const_cast<float*>(r.confidence.data()) + k * v.ny * v.nx)
+                          .clone());
+    }
     for (const auto& folder : folders) {
-      fs::create_directories(folder);
-      write_labels_tiff(folder / "labels.tif", r.labels, v);
-      std::vector<cv::Mat> pages;
-      for (int64_t k = 0; k < v.nz; ++k) {
-        pages.push_back(cv::Mat(static_cast<int>(v.ny), static_cast<int>(v.nx), CV_32F,
-                                const_cast<float*>(r.confidence.data()) + k * v.ny * v.nx)
-                            .clone());
-      }
-      storage::write_tiff_pages(folder / "confidence.tif", pages);
-      s["images"] = write_label_previews(folder, r.labels, v, m);
-      storage::write_text_atomic(folder / "summary.json", s.dump(2) + "\n");
+      ResultFolder result(folder);
+      write_labels_tiff(result.staging() / "labels.tif", r.labels, v);
+      storage::write_tiff_pages(result.staging() / "confidence.tif", pages);
+      s["images"] = write_label_previews(result.staging(), r.labels, v, m);
+      storage::write_text_atomic(result.staging() / "summary.json", s.dump(2) + "\n");
+      result.commit();
     }
     return s;
   }
@@ -202,12 +230,17 @@ std::pair<std::string, uint16_t> parse_endpoint(const std::string& text, bool al
 
 void run_live(const LiveCommand& c) {
   const auto [host, port] = parse_endpoint(c.listen, true);
-  if (c.out.empty()) throw std::invalid_argument("--out is required");
+  check_output_folder(c.out);
+  if (c.timeout_s && !(std::isfinite(*c.timeout_s) && *c.timeout_s > 0)) {
+    throw std::invalid_argument("--timeout must be a positive number of seconds, got " +
+                                std::to_string(*c.timeout_s) + "; leave it out to wait forever");
+  }
   const ReconConfig config = c.config ? load_recon_config(*c.config) : ReconConfig{};
   require_scan_grid(config, "live");
   std::optional<storage::LabelVolume> truth;
   if (c.truth) truth = storage::read_label_tiff(*c.truth);
   std::error_code ec;
+  NewFolderGuard out_guard(c.out);
   fs::create_directories(c.out, ec);
   if (ec) throw std::runtime_error("cannot create --out '" + c.out.string() + "': " + ec.message());
 
@@ -269,6 +302,7 @@ void run_live(const LiveCommand& c) {
   options.port = port;
   acquisition::tcp::TcpServer server(sink, options);
   server.start();
+  out_guard.keep();
   spdlog::info("listening on {}:{}; recording into {}", host, server.port(), (c.out / "scan").string());
   if (c.on_listening) c.on_listening(server.port());
 

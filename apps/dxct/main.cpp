@@ -2,6 +2,7 @@
 // reconstruct, live, replay, scanner, import, calibrate(-image), bench, tune.
 // Errors print one line naming the problem and exit with 2.
 #include <exception>
+#include <new>
 #include <iostream>
 
 #include <CLI/CLI.hpp>
@@ -52,7 +53,9 @@ int main(int argc, char** argv) {
   reconstruct->add_option("--method", rc.method,
                           "categorical (default), sirt, dart, tvr-dart, fbp, continuous-rounding, "
                           "entropy-relaxation, gumbel-softmax, multilabeling");
-  reconstruct->add_option("--iterations", rc.iterations, "iterations (overrides the config)");
+  reconstruct->add_option("--iterations", rc.iterations,
+                           "iterations on the scan's grid (overrides the config; a finer grid, --refine, "
+                           "adds up to refinement.iterations of its own)");
   reconstruct->add_option("--config", rc.config, "JSON config (see configs/default.json)");
   reconstruct->add_option("--projector", rc.projector, "auto, ray, matrix, cuda");
   std::optional<std::string> refine_text;
@@ -241,6 +244,10 @@ int main(int argc, char** argv) {
       if (refine_text) rc.grid_refinement = parse_grid_refinement(*refine_text, "--refine");
       run_reconstruct(rc);
     }
+  } catch (const std::bad_alloc&) {
+    std::cerr << "error: out of memory; the volume (or --refine, or the detector) is too large for this "
+                 "machine: use a smaller grid, a larger preprocessing.bin, or a machine with more memory\n";
+    return 2;
   } catch (const std::exception& e) {
     std::cerr << "error: " << e.what() << "\n";
     return 2;

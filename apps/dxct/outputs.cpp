@@ -1,5 +1,13 @@
 #include "apps/dxct/outputs.h"
 
+#include <stdlib.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <stdexcept>
+#include <system_error>
+
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -39,6 +47,101 @@ void write_png(const std::filesystem::path& path, const cv::Mat& image) {
 void write_labels_tiff(const std::filesystem::path& path, const std::vector<uint8_t>& labels,
                        const recon::VolumeGeometry& v) {
   storage::write_label_tiff(path, labels, v.nz, v.ny, v.nx);
+}
+
+namespace {
+
+namespace fs = std::filesystem;
+
+constexpr const char* kSummary = "summary.json";
+constexpr const char* kStagingPrefix = ".staging-";
+// What a result folder holds (reconstruct, live's rounds and final,
+// reconstruct-htc2022): an older run's file that the new one does not write
+// goes when it is committed.
+const char* const kResultFiles[] = {"labels.tif",       "confidence.tif",     "labels.png",
+                                    "labels_axial.png", "labels_coronal.png", "labels_sagittal.png",
+                                    "comparison.png",   kSummary};
+
+[[noreturn]] void fail(const fs::path& folder, const std::string& reason) {
+  throw std::runtime_error("cannot write the result folder '" + folder.string() + "': " + reason);
+}
+
+}  // namespace
+
+ResultFolder::ResultFolder(fs::path folder) : folder_(std::move(folder)) {
+  std::error_code ec;
+  fs::create_directories(folder_, ec);
+  if (ec) fail(folder_, ec.message() + "; check the path and its permissions");
+  for (fs::directory_iterator it(folder_, ec), end; !ec && it != end; it.increment(ec)) {
+    const std::string name = it->path().filename().string();
+    std::error_code ignored;
+    if (name.rfind(kStagingPrefix, 0) == 0 && it->is_directory(ignored)) fs::remove_all(it->path(), ignored);
+  }
+  std::string pattern = (folder_ / (std::string(kStagingPrefix) + "XXXXXX")).string();
+  if (::mkdtemp(pattern.data()) == nullptr) {
+    fail(folder_, "cannot create a staging folder in it: " + std::generic_category().message(errno) +
+                      "; check that it is writable");
+  }
+  staging_ = pattern;
+}
+
+ResultFolder::~ResultFolder() {
+  std::error_code ignored;
+  fs::remove_all(staging_, ignored);
+}
+
+void ResultFolder::commit() {
+  std::vector<std::string> names;
+  std::error_code ec;
+  for (fs::directory_iterator it(staging_, ec), end; !ec && it != end; it.increment(ec)) {
+    names.push_back(it->path().filename().string());
+  }
+  if (ec) fail(folder_, "cannot list '" + staging_.string() + "': " + ec.message());
+  if (std::find(names.begin(), names.end(), kSummary) == names.end()) {
+    throw std::logic_error("ResultFolder::commit: no summary.json staged");
+  }
+  for (const std::string& name : names) {
+    const fs::path target = folder_ / name;
+    if (fs::exists(fs::symlink_status(target)) && !fs::is_regular_file(fs::symlink_status(target))) {
+      fail(folder_, "'" + target.string() + "' is not a file; remove it or choose another output folder");
+    }
+  }
+  // From here the old result is replaced; without a summary.json the folder
+  // says so while the files move.
+  fs::remove(folder_ / kSummary, ec);
+  if (ec) fail(folder_, "cannot remove the old summary.json: " + ec.message());
+  for (const char* name : kResultFiles) {
+    if (std::find(names.begin(), names.end(), name) == names.end()) fs::remove(folder_ / name, ec);
+  }
+  for (const std::string& name : names) {
+    if (name != kSummary) storage::rename_durably(staging_ / name, folder_ / name);
+  }
+  storage::rename_durably(staging_ / kSummary, folder_ / kSummary);
+  committed_ = true;
+  fs::remove_all(staging_, ec);
+}
+
+void check_output_folder(const fs::path& out, const std::string& option) {
+  if (out.empty()) throw std::invalid_argument(option + " is empty; give the folder to write");
+  std::error_code ec;
+  const auto status = fs::status(out, ec);
+  if (fs::exists(status) && !fs::is_directory(status)) {
+    throw std::invalid_argument(option + " '" + out.string() +
+                                "' is a file, not a folder; give a folder (it is created if missing)");
+  }
+  fs::path existing = fs::absolute(out, ec);
+  while (!fs::exists(existing, ec) && existing.has_parent_path() && existing != existing.parent_path()) {
+    existing = existing.parent_path();
+  }
+  if (!fs::is_directory(existing, ec)) {
+    throw std::invalid_argument(option + " '" + out.string() + "': '" + existing.string() +
+                                "' is not a folder; give a path inside a folder");
+  }
+  if (::access(existing.c_str(), W_OK | X_OK) != 0) {
+    throw std::invalid_argument(option + " '" + out.string() + "': cannot write in '" + existing.string() +
+                                "' (" + std::generic_category().message(errno) +
+                                "); choose a folder you may write to");
+  }
 }
 
 std::vector<std::string> write_label_previews(const std::filesystem::path& folder,

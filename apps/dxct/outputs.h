@@ -1,9 +1,11 @@
 // Reconstruction outputs: labels.tif (uint8, one page per slice), colour PNG
-// previews (three orthogonal central slices in 3D) and JSON, all atomic.
+// previews (three orthogonal central slices in 3D) and JSON, all atomic, and
+// the result folder that holds them, replaced as a whole.
 #pragma once
 
 #include <cstdint>
 #include <filesystem>
+#include <string>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -25,5 +27,41 @@ std::vector<std::string> write_label_previews(const std::filesystem::path& folde
                                               const std::vector<uint8_t>& labels,
                                               const recon::VolumeGeometry& volume,
                                               int material_count);
+
+// A result folder's files (labels.tif, confidence.tif, the previews,
+// summary.json) replaced as one. They are written into a staging folder
+// inside it (staging()) and moved over the old ones by commit(): first
+// the old summary.json is removed, then the other files are moved, and
+// summary.json comes last. So a run that fails or is killed while writing
+// leaves the old result as it was (killed during the moves, the folder has
+// no summary.json), and a folder with a summary.json holds the files of one
+// run: result files of an older run that this one does not write (labels.png
+// after a 3D run's labels_axial.png) are removed.
+class ResultFolder {
+ public:
+  // Creates the folder (and its parents) and the staging folder, removing
+  // the staging folders of killed runs; throws std::runtime_error naming the
+  // folder.
+  explicit ResultFolder(std::filesystem::path folder);
+  ~ResultFolder();  // removes the staging folder and what it holds, unless committed
+  ResultFolder(const ResultFolder&) = delete;
+  ResultFolder& operator=(const ResultFolder&) = delete;
+
+  const std::filesystem::path& folder() const { return folder_; }
+  // Where the new files are written, under their final names.
+  const std::filesystem::path& staging() const { return staging_; }
+  // Moves the staged files into the folder (summary.json must be one); throws
+  // std::runtime_error, before anything is moved, where a target is a folder.
+  void commit();
+
+ private:
+  std::filesystem::path folder_, staging_;
+  bool committed_ = false;
+};
+
+// Checks an output folder option before a long run, without creating it:
+// not empty, not an existing file, and its nearest existing parent a folder
+// this process may write to. Throws std::invalid_argument naming `option`.
+void check_output_folder(const std::filesystem::path& out, const std::string& option = "--out");
 
 }  // namespace dxct::apps

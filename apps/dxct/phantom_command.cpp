@@ -19,7 +19,18 @@ void run_phantom(const PhantomCommand& c) {
   if (c.supersample < 1) throw std::invalid_argument("--supersample must be >= 1");
   if (c.materials < 2 || c.materials > 32) throw std::invalid_argument("--materials must be in [2, 32]");
   if (c.views < 1) throw std::invalid_argument("--views must be >= 1");
-  if (!(c.mu_max_per_mm > 0)) throw std::invalid_argument("--mu-max must be > 0");
+  if (!(c.mu_max_per_mm > 0 && std::isfinite(c.mu_max_per_mm))) {
+    throw std::invalid_argument("--mu-max must be a finite number > 0 (1/mm)");
+  }
+  if (!(c.voxel_mm > 0 && std::isfinite(c.voxel_mm))) {
+    throw std::invalid_argument("--voxel-mm must be a finite number > 0 (mm)");
+  }
+  if (c.detector_cols < 0 || c.detector_rows < 0) {
+    throw std::invalid_argument("--detector-cols and --detector-rows must be >= 1 (leave them out for 1.5 x --size)");
+  }
+  if (c.dims == 2 && c.detector_rows > 0) {
+    throw std::invalid_argument("--detector-rows is for 3D phantoms; a 2D detector has one row");
+  }
   const recon::GeometryType type = recon::parse_geometry_type(c.geometry);
   if (recon::is_2d(type) != (c.dims == 2)) {
     throw std::invalid_argument("--geometry " + c.geometry + " does not fit --dims " +
@@ -72,6 +83,8 @@ void run_phantom(const PhantomCommand& c) {
   h.data_kind = "log";
   h.projections = "projections.tif";
 
+  // The template must be a scan header that dxct reads back.
+  storage::parse_scan_header(storage::to_json(h));
   std::filesystem::create_directories(c.out);
   recon::VolumeGeometry fine = h.volume;
   fine.nx *= c.supersample;

@@ -2,9 +2,12 @@
 
 #include "apps/dxct/commands.h"
 
+#include <cstdint>
 #include <fstream>
+#include <limits>
 #include <set>
 #include <stdexcept>
+#include <type_traits>
 
 #include <nlohmann/json.hpp>
 
@@ -28,6 +31,10 @@ class Section {
   Section& field(const char* key, T& out) {
     allowed_.insert(key);
     if (!object_.contains(key)) return *this;
+    if constexpr (std::is_integral_v<T> && !std::is_same_v<T, bool>) {
+      out = integer<T>(object_.at(key), key);
+      return *this;
+    }
     try {
       out = object_.at(key).get<T>();
     } catch (const json::exception&) {
@@ -59,6 +66,28 @@ class Section {
   Section& ignore(const char* key) {
     allowed_.insert(key);
     return *this;
+  }
+
+  // A whole number that fits T: nlohmann's get<int> would take 2.7 as 2,
+  // true as 1 and 2^32 as 0.
+  template <class T>
+  T integer(const json& value, const char* key) const {
+    const std::string name = "config key '" + where_ + "." + key + "'";
+    if (!value.is_number_integer()) {
+      throw std::invalid_argument(name + " must be a whole number, found " + value.dump());
+    }
+    const bool fits = value.is_number_unsigned()
+                          ? value.get<uint64_t>() <= static_cast<uint64_t>(std::numeric_limits<T>::max())
+                          : value.get<int64_t>() >= static_cast<int64_t>(std::numeric_limits<T>::min()) &&
+                                (value.get<int64_t>() < 0 ||
+                                 static_cast<uint64_t>(value.get<int64_t>()) <=
+                                     static_cast<uint64_t>(std::numeric_limits<T>::max()));
+    if (!fits) {
+      throw std::invalid_argument(name + " is " + value.dump() + ", outside [" +
+                                  std::to_string(std::numeric_limits<T>::min()) + ", " +
+                                  std::to_string(std::numeric_limits<T>::max()) + "]");
+    }
+    return value.is_number_unsigned() ? static_cast<T>(value.get<uint64_t>()) : static_cast<T>(value.get<int64_t>());
   }
 
   void finish() const {
@@ -260,6 +289,11 @@ ReconConfig parse_recon_config(const json& j) {
 }
 
 ReconConfig load_recon_config(const std::filesystem::path& path) {
+  std::error_code ec;
+  if (std::filesystem::is_directory(path, ec)) {
+    throw std::invalid_argument("config file '" + path.string() +
+                                "' is a folder; give --config a JSON file such as configs/default.json");
+  }
   std::ifstream in(path);
   if (!in) {
     throw std::invalid_argument("cannot open config file '" + path.string() +

@@ -88,6 +88,14 @@ void run_reconstruct(const ReconstructCommand& c) {
     if (c.method != "fbp") set_method_iterations(config, c.method, *c.iterations);
   }
 
+  check_output_folder(c.out);
+  {
+    std::error_code ec;
+    if (std::filesystem::equivalent(c.scan, c.out, ec)) {
+      throw std::invalid_argument("--out '" + c.out.string() + "' is the scan folder; its labels.tif and "
+                                  "summary.json would replace the scan's own files: give another folder");
+    }
+  }
   storage::Scan scan = storage::read_scan_folder(c.scan);
   resolve_auto_bin(config, scan.header);
   if (!config.window.is_identity()) apply_window(scan, config.window);
@@ -151,6 +159,10 @@ void run_reconstruct(const ReconstructCommand& c) {
   summary["seconds_per_iteration"] =
       iterations > 0 ? std::max(seconds - fine_seconds_not_kept, 0.0) / iterations : 0.0;
   const double residual = recon::labels_residual(problem, labels);
+  if (!std::isfinite(residual)) {
+    throw std::runtime_error("the " + c.method + " result's residual is not finite; nothing was written. "
+                             "Check the scan's values and the scene's scale (mu_per_mm in 1/mm, voxel_mm in mm)");
+  }
   const double data_norm = (problem.weights * problem.tau * problem.tau).sum().item<double>();
   summary["residual"] = residual;
   summary["relative_residual"] = data_norm > 0 ? std::sqrt(residual / data_norm) : 0.0;
@@ -163,10 +175,12 @@ void run_reconstruct(const ReconstructCommand& c) {
     summary["rnmp"] = s.rnmp;
     spdlog::info("accuracy {:.2f}%, mean IoU {:.4f}, rNMP {:.4f}", 100 * s.accuracy, s.mean_iou, s.rnmp);
   }
-  std::filesystem::create_directories(c.out);
-  write_labels_tiff(c.out / "labels.tif", out_labels, h.volume);
-  summary["images"] = write_label_previews(c.out, out_labels, h.volume, static_cast<int>(h.materials.size()));
-  storage::write_text_atomic(c.out / "summary.json", summary.dump(2) + "\n");
+  ResultFolder result(c.out);
+  write_labels_tiff(result.staging() / "labels.tif", out_labels, h.volume);
+  summary["images"] =
+      write_label_previews(result.staging(), out_labels, h.volume, static_cast<int>(h.materials.size()));
+  storage::write_text_atomic(result.staging() / "summary.json", summary.dump(2) + "\n");
+  result.commit();
   const std::string not_kept =
       fine_seconds_not_kept > 0 ? fmt::format(" ({:.2f} s of them on a finer grid, not kept)", fine_seconds_not_kept)
                                 : "";

@@ -113,6 +113,27 @@ void ProjectionGeometry::validate() const {
                                     "projection " + std::to_string(p));
       }
     }
+    // The (central) ray must cross the detector: a ray along the detector's
+    // plane, or u parallel to v, sees every voxel of a line on one pixel.
+    const double r[3] = {is_parallel(type) ? v[0] : v[3] - v[0], is_parallel(type) ? v[1] : v[4] - v[1],
+                         is_parallel(type) ? v[2] : v[5] - v[2]};
+    const double r_norm = std::sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]);
+    double crossing = 0.0, scale = 0.0;
+    if (is_2d(type)) {
+      crossing = std::abs(r[0] * v[7] - r[1] * v[6]);
+      scale = r_norm * norm3(v, 6);
+    } else {
+      const double n[3] = {v[7] * v[11] - v[8] * v[10], v[8] * v[9] - v[6] * v[11], v[6] * v[10] - v[7] * v[9]};
+      crossing = std::abs(r[0] * n[0] + r[1] * n[1] + r[2] * n[2]);
+      scale = r_norm * norm3(v, 6) * norm3(v, 9);
+    }
+    if (!(crossing > 1e-6 * scale)) {
+      throw std::invalid_argument("the ray of projection " + std::to_string(p) +
+                                  " runs along the detector (parallel to its u" +
+                                  std::string(is_2d(type) ? "" : "/v plane, or u parallel to v") +
+                                  "); check the order of the geometry vector's entries "
+                                  "(ray or source, detector centre, u, v)");
+    }
   }
 }
 
@@ -181,11 +202,13 @@ void validate_materials(const std::vector<Material>& materials) {
                                   "' has a non-finite mu_per_mm");
     }
     for (size_t b = 0; b < a; ++b) {
-      if (materials[a].mu_per_mm == materials[b].mu_per_mm) {
+      // The solvers compute in single precision.
+      if (static_cast<float>(materials[a].mu_per_mm) == static_cast<float>(materials[b].mu_per_mm)) {
         throw std::invalid_argument(
             "materials '" + materials[b].name + "' and '" + materials[a].name +
             "' share mu_per_mm " + std::to_string(materials[a].mu_per_mm) +
-            "; every material needs a distinct coefficient");
+            " (in single precision, which the solvers compute in); every material needs a distinct "
+            "coefficient");
       }
     }
   }

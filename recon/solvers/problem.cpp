@@ -1,6 +1,7 @@
 #include "recon/solvers/problem.h"
 
 #include <algorithm>
+#include <cmath>
 #include <numeric>
 #include <stdexcept>
 
@@ -29,6 +30,30 @@ void validate_problem(const Problem& p) {
   }
   if ((p.weights < 0).any().item<bool>() || !at::isfinite(p.weights).all().item<bool>()) {
     throw std::invalid_argument("weights must be finite and non-negative");
+  }
+  // No detector measures an optical depth near kMaxOpticalDepth (e^-30 is
+  // already below any count), and beyond it float32 sums of squared
+  // residuals overflow: such a value is a unit or data-kind mistake, which
+  // would otherwise surface as a solver "diverging".
+  const at::Tensor used_tau = p.tau.reshape({-1}).masked_select(used);
+  const double tau_max = used_tau.numel() > 0 ? used_tau.abs().max().item<double>() : 0.0;
+  if (tau_max > kMaxOpticalDepth) {
+    throw std::invalid_argument("the data holds an optical depth of " + std::to_string(tau_max) +
+                                ", far beyond any measurement (at most " + std::to_string(kMaxOpticalDepth) +
+                                " is accepted); check data.kind (\"log\" for optical depths, \"intensity\" "
+                                "for counts) and the file's pixel values");
+  }
+  const VolumeGeometry& v = p.projector->volume();
+  const double diagonal = std::sqrt(std::pow(v.nx * v.vx_mm, 2) + std::pow(v.ny * v.vy_mm, 2) +
+                                    std::pow(v.nz * v.vz_mm, 2));
+  double mu_max = 0.0;
+  for (double mu : p.mu_per_mm) mu_max = std::max(mu_max, std::abs(mu));
+  if (!(mu_max * diagonal <= kMaxOpticalDepth)) {
+    throw std::invalid_argument("mu_per_mm " + std::to_string(mu_max) + " across the volume's diagonal of " +
+                                std::to_string(diagonal) + " mm is an optical depth of " +
+                                std::to_string(mu_max * diagonal) + " (at most " +
+                                std::to_string(kMaxOpticalDepth) +
+                                " is accepted); check that mu_per_mm is in 1/mm and voxel_mm in mm");
   }
   if (p.squared_backprojection.defined() &&
       p.squared_backprojection.numel() != p.projector->volume().voxel_count()) {

@@ -24,7 +24,10 @@ struct Problem {
 };
 
 // Checks shapes, dtypes, finiteness of the weighted data and the material
-// list; throws std::invalid_argument naming the problem.
+// list, and that neither the data nor the largest mu across the volume's
+// diagonal exceeds kMaxOpticalDepth; throws std::invalid_argument naming the
+// problem.
+constexpr double kMaxOpticalDepth = 1e4;
 void validate_problem(const Problem& problem);
 
 // A copy ready for the solvers: tau and weights flat, contiguous float32,

@@ -2,6 +2,7 @@
 #include "apps/dxct/commands.h"
 #include "apps/dxct/recon_config.h"
 
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <cstdio>
@@ -262,6 +263,79 @@ TEST_F(Commands, BadInputWritesNothing) {
   s.out = dir_ / "scan2";
   s.photons = 1e6;
   EXPECT_THROW(run_simulate(s), std::invalid_argument);
+}
+
+// dxct phantom refuses what would make a template dxct cannot read.
+TEST_F(Commands, PhantomRefusesAVoxelSizeOrMuThatMakesNoScan) {
+  PhantomCommand p;
+  p.out = dir_ / "phantom";
+  p.size = 16;
+  for (double voxel : {0.0, -1.0, double(NAN)}) {
+    p.voxel_mm = voxel;
+    EXPECT_THROW(run_phantom(p), std::invalid_argument) << voxel;
+  }
+  p.voxel_mm = 1.0;
+  p.mu_max_per_mm = INFINITY;
+  EXPECT_THROW(run_phantom(p), std::invalid_argument);
+  p.mu_max_per_mm = 0.04;
+  p.detector_cols = -5;
+  EXPECT_THROW(run_phantom(p), std::invalid_argument);
+  p.detector_cols = 0;
+  p.detector_rows = 5;  // 2D: one row
+  EXPECT_THROW(run_phantom(p), std::invalid_argument);
+  EXPECT_FALSE(fs::exists(p.out));
+}
+
+// dxct live checks --timeout, and a server that cannot listen leaves no
+// empty --out behind.
+TEST_F(Commands, LiveRefusesABadTimeoutAndLeavesNoFolderWhenItCannotListen) {
+  LiveCommand l;
+  l.out = dir_ / "live";
+  l.listen = "127.0.0.1:0";
+  for (double t : {-1.0, 0.0, double(NAN)}) {
+    l.timeout_s = t;
+    EXPECT_THROW(run_live(l), std::invalid_argument) << t;
+  }
+  l.timeout_s.reset();
+  l.listen = "256.1.1.1:0";
+  EXPECT_ANY_THROW(run_live(l));
+  EXPECT_FALSE(fs::exists(l.out));
+}
+
+// --out is checked before the scan is read (a long run is not lost at its
+// end), and a run that cannot write its result leaves the previous one.
+TEST_F(Commands, TheOutputFolderIsCheckedFirstAndAFailedWriteKeepsTheOldResult) {
+  ReconstructCommand r;
+  r.scan = dir_ / "missing";
+  r.out = dir_ / "a_file";
+  r.progress = false;
+  std::ofstream(r.out) << "x";
+  try {
+    run_reconstruct(r);
+    FAIL() << "--out naming a file was accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("--out"), std::string::npos) << e.what();
+  }
+  const fs::path scan = make_scan(2, "parallel2d");
+  r.scan = scan;
+  r.out = scan;
+  EXPECT_THROW(run_reconstruct(r), std::invalid_argument);
+  EXPECT_TRUE(fs::exists(scan / "truth.tif"));
+
+  r.out = dir_ / "out";
+  r.method = "sirt";
+  r.iterations = 20;
+  run_reconstruct(r);
+  const auto old_summary = read_json(r.out / "summary.json");
+  fs::remove(r.out / "labels.png");
+  fs::create_directories(r.out / "labels.png");  // the next run cannot write its preview
+  r.method = "fbp";
+  EXPECT_THROW(run_reconstruct(r), std::runtime_error);
+  EXPECT_EQ(read_json(r.out / "summary.json"), old_summary);
+  EXPECT_TRUE(fs::exists(r.out / "labels.tif"));
+  for (const auto& entry : fs::directory_iterator(r.out)) {
+    EXPECT_NE(entry.path().filename().string().rfind(".staging-", 0), 0u) << entry.path();
+  }
 }
 
 }  // namespace

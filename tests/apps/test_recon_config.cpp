@@ -184,6 +184,29 @@ TEST(ReconConfig, UnknownKeysAndValuesAreRefusedWithTheAllowedOnes) {
   EXPECT_THROW(load_recon_config("/nonexistent/config.json"), std::invalid_argument);
 }
 
+// A count is a whole number that fits: 2.7, true and 2^32 are not taken
+// as 2, 1 and 0, a negative seed is not 2^64 - 1.
+TEST(ReconConfig, WholeNumbersAreRefusedWhenNotWholeOrOutOfRange) {
+  auto message = [](const char* text) {
+    try {
+      parse_recon_config(nlohmann::json::parse(text));
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string();
+  };
+  EXPECT_NE(message(R"({"categorical": {"iterations": 2.7}})").find("must be a whole number, found 2.7"),
+            std::string::npos);
+  EXPECT_NE(message(R"({"categorical": {"iterations": true}})").find("categorical.iterations"), std::string::npos);
+  EXPECT_NE(message(R"({"categorical": {"iterations": 4294967296}})").find("outside [-2147483648, 2147483647]"),
+            std::string::npos);
+  EXPECT_NE(message(R"({"categorical": {"seed": -1}})").find("categorical.seed' is -1, outside [0,"),
+            std::string::npos);
+  EXPECT_EQ(parse_recon_config(nlohmann::json::parse(R"({"categorical": {"iterations": 3000}})")).categorical.iterations,
+            3000);
+  EXPECT_THROW(load_recon_config(std::filesystem::temp_directory_path()), std::invalid_argument);
+}
+
 TEST(ReconConfig, ReadsEveryKey) {
   const auto c = parse_recon_config(nlohmann::json::parse(R"({
     "projector": "ray",

@@ -69,6 +69,22 @@ class CountingListener : public StoreListener {
 
 class StoreSinkTest : public dxct::test_support::TempDirTest {};
 
+// A resent header is fine; another scan's header is refused, saying where
+// it differs and what to do.
+TEST_F(StoreSinkTest, AnotherScansHeaderIsRefusedNamingTheDifference) {
+  CountingListener listener;
+  ScanStoreSink sink(dir_ / "scan", &listener, 1);
+  const ConnectionInfo from{1, "test"};
+  ASSERT_TRUE(sink.on_scan_header(from, {header()}).is_stored());
+  EXPECT_TRUE(sink.on_scan_header(from, {header()}).is_stored());
+  nlohmann::json other = nlohmann::json::parse(header());
+  other["volume"]["shape"] = {16, 16};
+  const SinkResult r = sink.on_scan_header(from, {other.dump()});
+  EXPECT_FALSE(r.is_stored());
+  EXPECT_NE(r.reason().find("differs at '/volume/shape"), std::string::npos) << r.reason();
+  EXPECT_NE(r.reason().find("another --out"), std::string::npos) << r.reason();
+}
+
 // Sixty projections handed over at once, an identical resend among them and
 // one with other pixels: each is stored once, the resend answered stored, the
 // conflict refused; END_OF_SCAN right after them waits for the writers, and

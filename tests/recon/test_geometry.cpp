@@ -2,6 +2,8 @@
 
 #include <cmath>
 
+#include <string>
+
 #include <gtest/gtest.h>
 
 #include "recon/geometry/materials.h"
@@ -69,6 +71,22 @@ TEST(Geometry, ValidationNamesTheProblem) {
   EXPECT_NO_THROW(g.validate());
   g.vectors[0][3] = NAN;
   EXPECT_THROW(g.validate(), std::invalid_argument);
+  // A ray along the detector's row sees a whole line of voxels on one pixel.
+  g.vectors[0] = from_2d_vector({1, 0, 0, 0, 1, 0});
+  try {
+    g.validate();
+    FAIL() << "a ray parallel to u was accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("runs along the detector"), std::string::npos) << e.what();
+  }
+  ProjectionGeometry cone;
+  cone.type = GeometryType::cone3d;
+  cone.cols = cone.rows = 2;
+  // Source at -x, detector centre at +x, u along x: the ray lies in the u/v plane.
+  cone.vectors.push_back({-10, 0, 0, 10, 0, 0, 1, 0, 0, 0, 0, 1});
+  EXPECT_THROW(cone.validate(), std::invalid_argument);
+  cone.vectors[0] = {-10, 0, 0, 10, 0, 0, 0, 1, 0, 0, 0, 1};
+  EXPECT_NO_THROW(cone.validate());
   CircularGeometry c;
   c.type = GeometryType::cone3d;
   c.cols = 3;
@@ -88,6 +106,9 @@ TEST(Geometry, VolumeAndMaterialValidation) {
   EXPECT_NO_THROW(v.validate());
   EXPECT_THROW(validate_materials({{"air", 0.0}}), std::invalid_argument);
   EXPECT_THROW(validate_materials({{"a", 0.1}, {"b", 0.1}}), std::invalid_argument);
+  // Equal in single precision, which the solvers compute in.
+  EXPECT_THROW(validate_materials({{"a", 0.02}, {"b", 0.02000000001}}), std::invalid_argument);
+  EXPECT_NO_THROW(validate_materials({{"a", 0.02}, {"b", 0.0202}}));
   EXPECT_NO_THROW(validate_materials({{"air", 0.0}, {"al", 0.05}}));
 }
 

@@ -3,6 +3,7 @@
 // to 10x the default, and an ambiguous scene. Nothing may produce NaN or
 // inf, and an ambiguous or unconverged result must say so (confidence).
 #include <cmath>
+#include <string>
 
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
@@ -79,6 +80,37 @@ TEST(Stability, AllAirDataAndMaskedPixels) {
   EXPECT_EQ(r.labels.to(at::kLong).sum().item<int64_t>(), 0);
   EXPECT_TRUE(at::isfinite(SirtSolver(s.problem, {}).run().mu).all().item<bool>());
   EXPECT_TRUE(at::isfinite(reconstruct_fbp(s.problem).mu).all().item<bool>());
+}
+
+// An optical depth no detector measures (a corrupt pixel, counts read as
+// log data) or a mu in the wrong unit is refused by every solver up front,
+// naming the cause, instead of overflowing float32 into NaN labels or a
+// "diverged, lower the learning rate" that sends the user the wrong way.
+TEST(Stability, OpticalDepthsBeyondAnyMeasurementAreRefused) {
+  DiscScene s = scene(arc(12, 180), {0.0, 0.02, 0.04});
+  Problem corrupt = s.problem;
+  corrupt.tau = s.problem.tau.clone();
+  corrupt.tau[5] = 1e20f;
+  try {
+    SirtSolver sirt(corrupt, {});
+    FAIL() << "an optical depth of 1e20 was accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("check data.kind"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(run(corrupt, 10), std::invalid_argument);
+  EXPECT_THROW(reconstruct_fbp(corrupt), std::invalid_argument);
+  // Left out (weight 0), the same pixel is no problem.
+  corrupt.weights = s.problem.weights.clone();
+  corrupt.weights[5] = 0.0f;
+  expect_sane(run(corrupt, 10));
+  Problem wrong_unit = s.problem;
+  wrong_unit.mu_per_mm = {0.0, 2e3, 4e3};  // 1/m read as 1/mm, and more
+  try {
+    run(wrong_unit, 10);
+    FAIL() << "mu 4000/mm was accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("mu_per_mm is in 1/mm"), std::string::npos) << e.what();
+  }
 }
 
 TEST(Stability, TvWeightFromZeroToTenTimesTheDefault) {

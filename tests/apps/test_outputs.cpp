@@ -1,0 +1,130 @@
+// The result folder (apps/dxct/outputs.h): files replaced as one, the old
+// result kept when a run fails while writing; --out checked before a run.
+#include "apps/dxct/outputs.h"
+
+#include <filesystem>
+#include <fstream>
+#include <iterator>
+#include <stdexcept>
+#include <string>
+
+#include <gtest/gtest.h>
+
+#include "storage/atomic_file.h"
+#include "tests/support/temp_dir_test.h"
+
+namespace dxct::apps {
+namespace {
+
+namespace fs = std::filesystem;
+
+using ResultFolderTest = dxct::test_support::TempDirTest;
+
+std::string read_text(const fs::path& path) {
+  std::ifstream in(path);
+  return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+}
+
+bool has_staging(const fs::path& folder) {
+  for (const auto& entry : fs::directory_iterator(folder)) {
+    if (entry.path().filename().string().rfind(".staging-", 0) == 0) return true;
+  }
+  return false;
+}
+
+// A 3D run's result: labels.tif, the three previews, summary.json.
+void write_old_result(const fs::path& folder) {
+  ResultFolder old(folder);
+  for (const char* name : {"labels.tif", "labels_axial.png", "labels_coronal.png", "labels_sagittal.png"}) {
+    storage::write_text_atomic(old.staging() / name, std::string("old ") + name);
+  }
+  storage::write_text_atomic(old.staging() / "summary.json", "old summary");
+  old.commit();
+}
+
+TEST_F(ResultFolderTest, CommitReplacesTheFilesAndRemovesAnOlderRunsOthers) {
+  const fs::path out = dir_ / "out";
+  write_old_result(out);
+  std::ofstream(out / "notes.txt") << "the user's own file";
+  ResultFolder next(out);
+  storage::write_text_atomic(next.staging() / "labels.tif", "new labels");
+  storage::write_text_atomic(next.staging() / "labels.png", "new preview");
+  storage::write_text_atomic(next.staging() / "summary.json", "new summary");
+  // Nothing has changed before the commit.
+  EXPECT_EQ(read_text(out / "labels.tif"), "old labels.tif");
+  EXPECT_EQ(read_text(out / "summary.json"), "old summary");
+  next.commit();
+  EXPECT_EQ(read_text(out / "labels.tif"), "new labels");
+  EXPECT_EQ(read_text(out / "labels.png"), "new preview");
+  EXPECT_EQ(read_text(out / "summary.json"), "new summary");
+  // The 3D run's previews do not describe the new labels.
+  for (const char* stale : {"labels_axial.png", "labels_coronal.png", "labels_sagittal.png"}) {
+    EXPECT_FALSE(fs::exists(out / stale)) << stale;
+  }
+  EXPECT_EQ(read_text(out / "notes.txt"), "the user's own file");
+  EXPECT_FALSE(has_staging(out));
+}
+
+TEST_F(ResultFolderTest, ARunThatFailsWhileWritingLeavesTheOldResult) {
+  const fs::path out = dir_ / "out";
+  write_old_result(out);
+  try {
+    ResultFolder next(out);
+    storage::write_text_atomic(next.staging() / "labels.tif", "new labels");
+    throw std::runtime_error("disk full");  // before the previews and the summary
+  } catch (const std::runtime_error&) {
+  }
+  EXPECT_EQ(read_text(out / "labels.tif"), "old labels.tif");
+  EXPECT_EQ(read_text(out / "labels_axial.png"), "old labels_axial.png");
+  EXPECT_EQ(read_text(out / "summary.json"), "old summary");
+  EXPECT_FALSE(has_staging(out));
+}
+
+TEST_F(ResultFolderTest, ATargetThatIsAFolderIsRefusedBeforeAnythingMoves) {
+  const fs::path out = dir_ / "out";
+  write_old_result(out);
+  fs::create_directories(out / "labels.png");
+  ResultFolder next(out);
+  storage::write_text_atomic(next.staging() / "labels.tif", "new labels");
+  storage::write_text_atomic(next.staging() / "labels.png", "new preview");
+  storage::write_text_atomic(next.staging() / "summary.json", "new summary");
+  try {
+    next.commit();
+    FAIL() << "a folder named labels.png was replaced";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("labels.png' is not a file"), std::string::npos) << e.what();
+  }
+  EXPECT_EQ(read_text(out / "labels.tif"), "old labels.tif");
+  EXPECT_EQ(read_text(out / "summary.json"), "old summary");
+}
+
+TEST_F(ResultFolderTest, AKilledRunsStagingFolderIsRemovedAndASummaryIsRequired) {
+  const fs::path out = dir_ / "out";
+  fs::create_directories(out / ".staging-abc123");
+  std::ofstream(out / ".staging-abc123" / "labels.tif") << "half written";
+  ResultFolder next(out);
+  EXPECT_FALSE(fs::exists(out / ".staging-abc123"));
+  storage::write_text_atomic(next.staging() / "labels.tif", "new labels");
+  EXPECT_THROW(next.commit(), std::logic_error);
+  EXPECT_FALSE(fs::exists(out / "labels.tif"));
+}
+
+TEST_F(ResultFolderTest, OutputFolderIsCheckedWithoutBeingCreated) {
+  EXPECT_NO_THROW(check_output_folder(dir_ / "new" / "nested"));
+  EXPECT_FALSE(fs::exists(dir_ / "new"));
+  std::ofstream(dir_ / "a_file") << "x";
+  auto message = [](const fs::path& out) {
+    try {
+      check_output_folder(out);
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string();
+  };
+  EXPECT_NE(message(dir_ / "a_file").find("is a file, not a folder"), std::string::npos);
+  EXPECT_NE(message(dir_ / "a_file" / "out").find("is not a folder"), std::string::npos);
+  EXPECT_NE(message("").find("--out is empty"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace dxct::apps
