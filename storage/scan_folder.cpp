@@ -820,6 +820,8 @@ void prepare_folder(const fs::path& folder, const ScanHeader& header) {
       throw std::runtime_error("cannot create folder '" + parent.string() +
                                "': " + ec.message());
     }
+    // What an earlier write killed midway (kill -9) left beside its files.
+    remove_stale_temporaries(parent);
   }
 }
 

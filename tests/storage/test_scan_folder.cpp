@@ -919,6 +919,16 @@ TEST_F(ScanFolderTest, FailureMidwayLeavesNoScanJsonAndNoTemporaries) {
   EXPECT_THROW(read_scan_folder(scan), ScanError);
 }
 
+// A write killed midway (kill -9) leaves its temporary; the next write of
+// the folder removes it.
+TEST_F(ScanFolderTest, AKilledWritesTemporariesAreRemovedByTheNextWrite) {
+  const fs::path scan = dir_ / "scan";
+  write_scan_folder(scan, parse_scan_header(base_2d()), LogProjections{std::vector<float>(32, 1.0f)});
+  std::ofstream(scan / "projections.tif.tmp-abc123.tif") << "half written";
+  write_scan_folder(scan, parse_scan_header(base_2d()), LogProjections{std::vector<float>(32, 2.0f)});
+  EXPECT_EQ(entries(scan), (std::vector<std::string>{"projections.tif", "scan.json"}));
+}
+
 // A soft limit on the size of files written, as a full disk would set one:
 // a write past it fails (EFBIG, SIGXFSZ ignored) until the scope ends.
 class FileSizeLimit {
