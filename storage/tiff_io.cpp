@@ -219,12 +219,10 @@ std::vector<cv::Mat> read_tiff_pages(const fs::path& path) {
   }
   std::vector<cv::Mat> pages;
   bool ok = false;
-  size_t listed = 0;
   {
     QuietOpenCv quiet;
     try {
       ok = cv::imreadmulti(path.string(), pages, cv::IMREAD_UNCHANGED);
-      listed = cv::imcount(path.string(), cv::IMREAD_UNCHANGED);
     } catch (const cv::Exception& e) {
       throw ScanError("cannot read TIFF '" + path.string() + "': " + e.what() +
                       "; the file is damaged or not a TIFF");
@@ -237,10 +235,10 @@ std::vector<cv::Mat> read_tiff_pages(const fs::path& path) {
                     "uint16 or uint8");
   }
   // imreadmulti returns true with the pages it could decode: a page it
-  // could not is only seen as a shortfall against the page directory.
-  listed = std::max(listed, layout.pages);
-  if (pages.size() < listed) {
-    throw ScanError(truncated(path, "its header lists " + std::to_string(listed) +
+  // could not (damaged compressed data) is only seen as a shortfall against
+  // the page directory.
+  if (pages.size() < layout.pages) {
+    throw ScanError(truncated(path, "its header lists " + std::to_string(layout.pages) +
                                         " pages but only " + std::to_string(pages.size()) +
                                         " could be read"));
   }
@@ -258,8 +256,15 @@ std::vector<cv::Mat> read_tiff_pages(const fs::path& path) {
 
 namespace {
 
+// Whether the run of digits at k is the fraction of a decimal number
+// ("0.25" in p_0.25.tif): it follows a digit and a point.
+bool is_fraction(const std::string& name, size_t k) {
+  return k >= 2 && name[k - 1] == '.' && std::isdigit(static_cast<unsigned char>(name[k - 2]));
+}
+
 // A file name as a pattern (each run of digits replaced by '/', which no
-// file name holds) and the numbers in it, leading zeros dropped.
+// file name holds) and the numbers in it: whole numbers with leading zeros
+// dropped, fractions as written behind a '.' (they compare as text).
 struct NumberedName {
   std::string pattern;
   std::vector<std::string> numbers;
@@ -275,6 +280,12 @@ NumberedName numbered(const std::string& name) {
     }
     size_t end = k;
     while (end < name.size() && std::isdigit(static_cast<unsigned char>(name[end]))) ++end;
+    if (is_fraction(name, k)) {
+      out.numbers.push_back("." + name.substr(k, end - k));
+      out.pattern += '/';
+      k = end;
+      continue;
+    }
     out.widest = std::max(out.widest, end - k);
     size_t first = k;
     while (first + 1 < end && name[first] == '0') ++first;
@@ -288,13 +299,17 @@ NumberedName numbered(const std::string& name) {
 bool numerically_before(const NumberedName& a, const NumberedName& b) {
   for (size_t k = 0; k < a.numbers.size() && k < b.numbers.size(); ++k) {
     const std::string &x = a.numbers[k], &y = b.numbers[k];
+    if (x[0] == '.' || y[0] == '.') {
+      if (x != y) return x < y;
+      continue;
+    }
     if (x.size() != y.size()) return x.size() < y.size();
     if (x != y) return x < y;
   }
   return false;
 }
 
-// name with every number zero-padded to width digits.
+// name with every whole number zero-padded to width digits.
 std::string padded(const std::string& name, size_t width) {
   std::string out;
   for (size_t k = 0; k < name.size();) {
@@ -302,6 +317,11 @@ std::string padded(const std::string& name, size_t width) {
     while (end < name.size() && std::isdigit(static_cast<unsigned char>(name[end]))) ++end;
     if (end == k) {
       out += name[k++];
+      continue;
+    }
+    if (is_fraction(name, k)) {
+      out += name.substr(k, end - k);
+      k = end;
       continue;
     }
     out += std::string(width > end - k ? width - (end - k) : 0, '0') + name.substr(k, end - k);

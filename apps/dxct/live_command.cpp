@@ -63,7 +63,7 @@ class NewFolderGuard {
     for (fs::recursive_directory_iterator it(folder_, ec), end; !ec && it != end; it.increment(ec)) {
       if (!it->is_directory(ec)) return;  // something was stored: keep it
     }
-    fs::remove_all(folder_, ec);
+    if (!ec) fs::remove_all(folder_, ec);  // not when the folder could not be looked through
   }
   NewFolderGuard(const NewFolderGuard&) = delete;
   NewFolderGuard& operator=(const NewFolderGuard&) = delete;

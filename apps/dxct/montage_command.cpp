@@ -41,8 +41,9 @@ cv::Mat panel(const std::filesystem::path& path, int material_count) {
 
 void run_montage(const MontageCommand& c) {
   if (c.inputs.empty()) throw std::invalid_argument("give at least one image");
-  if (c.out.extension() != ".png") {
-    throw std::invalid_argument("--out '" + c.out.string() + "' must name a .png file (e.g. montage.png)");
+  if (!cv::haveImageWriter(c.out.string())) {
+    throw std::invalid_argument("--out '" + c.out.string() +
+                                "' must name an image file OpenCV can write, e.g. montage.png");
   }
   if (!c.titles.empty() && c.titles.size() != c.inputs.size()) {
     throw std::invalid_argument("--titles needs one title per image (" + std::to_string(c.inputs.size()) +

@@ -1,10 +1,12 @@
 #include "apps/dxct/outputs.h"
 
+#include <signal.h>
 #include <stdlib.h>
 #include <unistd.h>
 
 #include <algorithm>
 #include <cerrno>
+#include <cstring>
 #include <stdexcept>
 #include <system_error>
 
@@ -68,6 +70,16 @@ const char* const kResultFiles[] = {"labels.tif",       "confidence.tif",     "l
 
 }  // namespace
 
+// A staging folder is named .staging-PID-XXXXXX: one whose process is gone
+// was left by a killed run; one whose process lives belongs to another run
+// writing the same folder.
+bool left_by_a_dead_process(const std::string& name) {
+  const size_t start = std::strlen(kStagingPrefix), end = name.find('-', start);
+  if (end == std::string::npos) return true;
+  const long pid = std::strtol(name.c_str() + start, nullptr, 10);
+  return pid <= 0 || (::kill(static_cast<pid_t>(pid), 0) != 0 && errno == ESRCH);
+}
+
 ResultFolder::ResultFolder(fs::path folder) : folder_(std::move(folder)) {
   std::error_code ec;
   fs::create_directories(folder_, ec);
@@ -75,9 +87,12 @@ ResultFolder::ResultFolder(fs::path folder) : folder_(std::move(folder)) {
   for (fs::directory_iterator it(folder_, ec), end; !ec && it != end; it.increment(ec)) {
     const std::string name = it->path().filename().string();
     std::error_code ignored;
-    if (name.rfind(kStagingPrefix, 0) == 0 && it->is_directory(ignored)) fs::remove_all(it->path(), ignored);
+    if (name.rfind(kStagingPrefix, 0) == 0 && it->is_directory(ignored) && left_by_a_dead_process(name)) {
+      fs::remove_all(it->path(), ignored);
+    }
   }
-  std::string pattern = (folder_ / (std::string(kStagingPrefix) + "XXXXXX")).string();
+  std::string pattern =
+      (folder_ / (std::string(kStagingPrefix) + std::to_string(::getpid()) + "-XXXXXX")).string();
   if (::mkdtemp(pattern.data()) == nullptr) {
     fail(folder_, "cannot create a staging folder in it: " + std::generic_category().message(errno) +
                       "; check that it is writable");
@@ -107,17 +122,19 @@ void ResultFolder::commit() {
     }
   }
   // From here the old result is replaced; without a summary.json the folder
-  // says so while the files move.
-  fs::remove(folder_ / kSummary, ec);
-  if (ec) fail(folder_, "cannot remove the old summary.json: " + ec.message());
-  for (const char* name : kResultFiles) {
-    if (std::find(names.begin(), names.end(), name) == names.end()) fs::remove(folder_ / name, ec);
+  // says so while the files move. An older run's files go only where there
+  // was an older run (its summary.json): a folder of other files keeps them.
+  const bool had_result = fs::exists(folder_ / kSummary, ec);
+  storage::remove_durably(folder_ / kSummary);
+  if (had_result) {
+    for (const char* name : kResultFiles) {
+      if (std::find(names.begin(), names.end(), name) == names.end()) storage::remove_durably(folder_ / name);
+    }
   }
   for (const std::string& name : names) {
     if (name != kSummary) storage::rename_durably(staging_ / name, folder_ / name);
   }
   storage::rename_durably(staging_ / kSummary, folder_ / kSummary);
-  committed_ = true;
   fs::remove_all(staging_, ec);
 }
 

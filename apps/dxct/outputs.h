@@ -35,15 +35,16 @@ std::vector<std::string> write_label_previews(const std::filesystem::path& folde
 // summary.json comes last. So a run that fails or is killed while writing
 // leaves the old result as it was (killed during the moves, the folder has
 // no summary.json), and a folder with a summary.json holds the files of one
-// run: result files of an older run that this one does not write (labels.png
-// after a 3D run's labels_axial.png) are removed.
+// run: where the folder held an older result (its summary.json), that run's
+// files that this one does not write (labels.png after a 3D run's
+// labels_axial.png) are removed; other files in the folder are left alone.
 class ResultFolder {
  public:
   // Creates the folder (and its parents) and the staging folder, removing
-  // the staging folders of killed runs; throws std::runtime_error naming the
-  // folder.
+  // the staging folders of killed runs (not those of a run still writing);
+  // throws std::runtime_error naming the folder.
   explicit ResultFolder(std::filesystem::path folder);
-  ~ResultFolder();  // removes the staging folder and what it holds, unless committed
+  ~ResultFolder();  // removes the staging folder and what it still holds
   ResultFolder(const ResultFolder&) = delete;
   ResultFolder& operator=(const ResultFolder&) = delete;
 
@@ -56,7 +57,6 @@ class ResultFolder {
 
  private:
   std::filesystem::path folder_, staging_;
-  bool committed_ = false;
 };
 
 // Checks an output folder option before a long run, without creating it:

@@ -2,12 +2,14 @@
 
 #include "apps/dxct/commands.h"
 
+#include <cmath>
 #include <cstdint>
 #include <fstream>
 #include <limits>
 #include <set>
 #include <stdexcept>
 #include <type_traits>
+#include <vector>
 
 #include <nlohmann/json.hpp>
 
@@ -18,6 +20,11 @@ namespace dxct::apps {
 namespace {
 
 using nlohmann::json;
+
+template <class T>
+struct is_integer_list : std::false_type {};
+template <class V>
+struct is_integer_list<std::vector<V>> : std::bool_constant<std::is_integral_v<V> && !std::is_same_v<V, bool>> {};
 
 // One JSON object of the config: every key read is named once, and finish()
 // refuses the keys nobody read, listing the allowed ones.
@@ -31,8 +38,16 @@ class Section {
   Section& field(const char* key, T& out) {
     allowed_.insert(key);
     if (!object_.contains(key)) return *this;
+    const std::string name = "config key '" + where_ + "." + key + "'";
     if constexpr (std::is_integral_v<T> && !std::is_same_v<T, bool>) {
-      out = integer<T>(object_.at(key), key);
+      out = integer<T>(object_.at(key), name);
+      return *this;
+    } else if constexpr (is_integer_list<T>::value) {
+      const json& list = object_.at(key);
+      if (!list.is_array()) throw std::invalid_argument(name + " must be a list of whole numbers");
+      T values;
+      for (const json& v : list) values.push_back(integer<typename T::value_type>(v, name));
+      out = std::move(values);
       return *this;
     }
     try {
@@ -69,24 +84,31 @@ class Section {
   }
 
   // A whole number that fits T: nlohmann's get<int> would take 2.7 as 2,
-  // true as 1 and 2^32 as 0.
+  // true as 1 and 2^32 as 0. A whole value written as a float (3e3) is one.
   template <class T>
-  T integer(const json& value, const char* key) const {
-    const std::string name = "config key '" + where_ + "." + key + "'";
+  static T integer(const json& value, const std::string& name) {
+    constexpr T lo = std::numeric_limits<T>::min(), hi = std::numeric_limits<T>::max();
+    const std::string range = "[" + std::to_string(lo) + ", " + std::to_string(hi) + "]";
+    if (value.is_number_float()) {
+      const double d = value.get<double>();
+      if (!(std::isfinite(d) && d == std::floor(d))) {
+        throw std::invalid_argument(name + " must be a whole number, found " + value.dump());
+      }
+      // hi + 1 is a power of two, exact in a double.
+      if (d < static_cast<double>(lo) || d >= static_cast<double>(hi) + 1.0) {
+        throw std::invalid_argument(name + " is " + value.dump() + ", outside " + range);
+      }
+      return static_cast<T>(d);
+    }
     if (!value.is_number_integer()) {
       throw std::invalid_argument(name + " must be a whole number, found " + value.dump());
     }
     const bool fits = value.is_number_unsigned()
-                          ? value.get<uint64_t>() <= static_cast<uint64_t>(std::numeric_limits<T>::max())
-                          : value.get<int64_t>() >= static_cast<int64_t>(std::numeric_limits<T>::min()) &&
+                          ? value.get<uint64_t>() <= static_cast<uint64_t>(hi)
+                          : value.get<int64_t>() >= static_cast<int64_t>(lo) &&
                                 (value.get<int64_t>() < 0 ||
-                                 static_cast<uint64_t>(value.get<int64_t>()) <=
-                                     static_cast<uint64_t>(std::numeric_limits<T>::max()));
-    if (!fits) {
-      throw std::invalid_argument(name + " is " + value.dump() + ", outside [" +
-                                  std::to_string(std::numeric_limits<T>::min()) + ", " +
-                                  std::to_string(std::numeric_limits<T>::max()) + "]");
-    }
+                                 static_cast<uint64_t>(value.get<int64_t>()) <= static_cast<uint64_t>(hi));
+    if (!fits) throw std::invalid_argument(name + " is " + value.dump() + ", outside " + range);
     return value.is_number_unsigned() ? static_cast<T>(value.get<uint64_t>()) : static_cast<T>(value.get<int64_t>());
   }
 

@@ -92,8 +92,9 @@ void run_reconstruct(const ReconstructCommand& c) {
   {
     std::error_code ec;
     if (std::filesystem::equivalent(c.scan, c.out, ec)) {
-      throw std::invalid_argument("--out '" + c.out.string() + "' is the scan folder; its labels.tif and "
-                                  "summary.json would replace the scan's own files: give another folder");
+      throw std::invalid_argument("--out '" + c.out.string() + "' is the scan folder; give the result a folder "
+                                  "of its own (e.g. '" + (c.out / "result").string() +
+                                  "'), where it cannot replace the scan's files (a phantom's labels.tif)");
     }
   }
   storage::Scan scan = storage::read_scan_folder(c.scan);

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <sstream>
 #include <stdexcept>
 #include <vector>
@@ -197,9 +198,9 @@ void validate_materials(const std::vector<Material>& materials) {
     throw std::invalid_argument("at most 255 materials fit a uint8 label");
   }
   for (size_t a = 0; a < materials.size(); ++a) {
-    if (!std::isfinite(materials[a].mu_per_mm)) {
+    if (!(std::abs(materials[a].mu_per_mm) <= std::numeric_limits<float>::max())) {
       throw std::invalid_argument("material '" + materials[a].name +
-                                  "' has a non-finite mu_per_mm");
+                                  "' has a mu_per_mm that is not a finite single-precision number");
     }
     for (size_t b = 0; b < a; ++b) {
       // The solvers compute in single precision.

@@ -25,7 +25,9 @@ void validate_problem(const Problem& p) {
     throw std::invalid_argument("a discrete reconstruction needs at least two materials");
   }
   const at::Tensor used = p.weights.reshape({-1}) > 0;
-  if (!at::isfinite(p.tau.reshape({-1}).masked_select(used)).all().item<bool>()) {
+  // The data of the rays in the loss (left-out rays may hold anything).
+  const at::Tensor used_tau = at::where(used, p.tau.reshape({-1}), at::zeros({}, p.tau.options()));
+  if (!at::isfinite(used_tau).all().item<bool>()) {
     throw std::invalid_argument("data has non-finite values with non-zero weight");
   }
   if ((p.weights < 0).any().item<bool>() || !at::isfinite(p.weights).all().item<bool>()) {
@@ -35,7 +37,6 @@ void validate_problem(const Problem& p) {
   // already below any count), and beyond it float32 sums of squared
   // residuals overflow: such a value is a unit or data-kind mistake, which
   // would otherwise surface as a solver "diverging".
-  const at::Tensor used_tau = p.tau.reshape({-1}).masked_select(used);
   const double tau_max = used_tau.numel() > 0 ? used_tau.abs().max().item<double>() : 0.0;
   if (tau_max > kMaxOpticalDepth) {
     throw std::invalid_argument("the data holds an optical depth of " + std::to_string(tau_max) +

@@ -303,7 +303,8 @@ TEST_F(Commands, LiveRefusesABadTimeoutAndLeavesNoFolderWhenItCannotListen) {
 }
 
 // --out is checked before the scan is read (a long run is not lost at its
-// end), and a run that cannot write its result leaves the previous one.
+// end), and a result that cannot replace the previous one (a folder stands
+// where its preview goes) leaves the previous one as it was.
 TEST_F(Commands, TheOutputFolderIsCheckedFirstAndAFailedWriteKeepsTheOldResult) {
   ReconstructCommand r;
   r.scan = dir_ / "missing";

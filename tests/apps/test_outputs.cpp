@@ -2,6 +2,8 @@
 // result kept when a run fails while writing; --out checked before a run.
 #include "apps/dxct/outputs.h"
 
+#include <unistd.h>
+
 #include <filesystem>
 #include <fstream>
 #include <iterator>
@@ -98,12 +100,30 @@ TEST_F(ResultFolderTest, ATargetThatIsAFolderIsRefusedBeforeAnythingMoves) {
   EXPECT_EQ(read_text(out / "summary.json"), "old summary");
 }
 
+// Without an older result (no summary.json) the folder's files are the
+// user's: none is removed, whatever its name.
+TEST_F(ResultFolderTest, AFolderWithoutAnOlderResultKeepsItsFiles) {
+  const fs::path out = dir_ / "out";
+  fs::create_directories(out);
+  std::ofstream(out / "comparison.png") << "the user's figure";
+  ResultFolder next(out);
+  storage::write_text_atomic(next.staging() / "labels.tif", "new labels");
+  storage::write_text_atomic(next.staging() / "summary.json", "new summary");
+  next.commit();
+  EXPECT_EQ(read_text(out / "comparison.png"), "the user's figure");
+  EXPECT_EQ(read_text(out / "labels.tif"), "new labels");
+}
+
 TEST_F(ResultFolderTest, AKilledRunsStagingFolderIsRemovedAndASummaryIsRequired) {
   const fs::path out = dir_ / "out";
   fs::create_directories(out / ".staging-abc123");
   std::ofstream(out / ".staging-abc123" / "labels.tif") << "half written";
+  // A run that is still writing (this process) keeps its staging folder.
+  const fs::path running = out / (".staging-" + std::to_string(::getpid()) + "-abcdef");
+  fs::create_directories(running);
   ResultFolder next(out);
   EXPECT_FALSE(fs::exists(out / ".staging-abc123"));
+  EXPECT_TRUE(fs::exists(running));
   storage::write_text_atomic(next.staging() / "labels.tif", "new labels");
   EXPECT_THROW(next.commit(), std::logic_error);
   EXPECT_FALSE(fs::exists(out / "labels.tif"));

@@ -197,6 +197,11 @@ TEST(ReconConfig, WholeNumbersAreRefusedWhenNotWholeOrOutOfRange) {
   };
   EXPECT_NE(message(R"({"categorical": {"iterations": 2.7}})").find("must be a whole number, found 2.7"),
             std::string::npos);
+  EXPECT_NE(message(R"({"preprocessing": {"crop": [0, 0, 2.5, 4]}})").find("must be a whole number"),
+            std::string::npos);
+  // A whole value written as a float is one.
+  EXPECT_EQ(parse_recon_config(nlohmann::json::parse(R"({"categorical": {"iterations": 3e3}})")).categorical.iterations,
+            3000);
   EXPECT_NE(message(R"({"categorical": {"iterations": true}})").find("categorical.iterations"), std::string::npos);
   EXPECT_NE(message(R"({"categorical": {"iterations": 4294967296}})").find("outside [-2147483648, 2147483647]"),
             std::string::npos);
@@ -204,7 +209,12 @@ TEST(ReconConfig, WholeNumbersAreRefusedWhenNotWholeOrOutOfRange) {
             std::string::npos);
   EXPECT_EQ(parse_recon_config(nlohmann::json::parse(R"({"categorical": {"iterations": 3000}})")).categorical.iterations,
             3000);
-  EXPECT_THROW(load_recon_config(std::filesystem::temp_directory_path()), std::invalid_argument);
+  try {
+    load_recon_config(std::filesystem::temp_directory_path());
+    ADD_FAILURE() << "a folder was read as a config";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("is a folder"), std::string::npos) << e.what();
+  }
 }
 
 TEST(ReconConfig, ReadsEveryKey) {

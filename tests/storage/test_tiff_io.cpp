@@ -303,6 +303,17 @@ TEST_F(TiffIoTest, ZeroPaddedAndSingleDigitNamesKeepTheirOrder) {
   for (int k = 0; k < 13; ++k) EXPECT_FLOAT_EQ(pages[k].at<float>(0, 0), float(k));
 }
 
+// Names by angle (p_0.25.tif ... p_1.0.tif) are in order: the digits after
+// a decimal point are a fraction, not a number to pad.
+TEST_F(TiffIoTest, DecimalNumbersInNamesKeepTheirOrder) {
+  fs::create_directories(dir_ / "angles");
+  const char* names[] = {"p_0.25.tif", "p_0.5.tif", "p_0.75.tif", "p_1.0.tif", "p_1.25.tif"};
+  for (int k = 0; k < 5; ++k) write_tiff_pages(dir_ / "angles" / names[k], {ramp_float(2, 3, float(k))});
+  const auto pages = read_tiff_folder(dir_ / "angles");
+  ASSERT_EQ(pages.size(), 5u);
+  for (int k = 0; k < 5; ++k) EXPECT_FLOAT_EQ(pages[k].at<float>(0, 0), float(k));
+}
+
 TEST_F(TiffIoTest, EmptyOrMissingFolderIsScanError) {
   fs::create_directories(dir_ / "empty");
   try {
