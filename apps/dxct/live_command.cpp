@@ -80,7 +80,14 @@ class NewFolderGuard {
 // recon thread.
 class RoundWriter {
  public:
-  RoundWriter(fs::path out, std::optional<storage::LabelVolume> truth) : out_(std::move(out)), truth_(std::move(truth)) {}
+  RoundWriter(fs::path out, std::optional<storage::LabelVolume> truth) : out_(std::move(out)), truth_(std::move(truth)) {
+    // A round killed while it was written (a resumed recording) left its
+    // staging folder; its number is not written again.
+    std::error_code ec;
+    for (fs::directory_iterator it(out_ / "rounds", ec), end; !ec && it != end; it.increment(ec)) {
+      if (it->is_directory(ec)) remove_stale_staging(it->path());
+    }
+  }
 
   void set_scan(const storage::ScanHeader& header) {
     std::lock_guard<std::mutex> lock(mutex_);

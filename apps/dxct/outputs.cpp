@@ -80,17 +80,24 @@ bool left_by_a_dead_process(const std::string& name) {
   return pid <= 0 || (::kill(static_cast<pid_t>(pid), 0) != 0 && errno == ESRCH);
 }
 
+size_t remove_stale_staging(const fs::path& folder) {
+  size_t removed = 0;
+  std::error_code ec;
+  for (fs::directory_iterator it(folder, ec), end; !ec && it != end; it.increment(ec)) {
+    const std::string name = it->path().filename().string();
+    std::error_code ignored;
+    if (name.rfind(kStagingPrefix, 0) == 0 && it->is_directory(ignored) && left_by_a_dead_process(name)) {
+      removed += fs::remove_all(it->path(), ignored) > 0 ? 1 : 0;
+    }
+  }
+  return removed;
+}
+
 ResultFolder::ResultFolder(fs::path folder) : folder_(std::move(folder)) {
   std::error_code ec;
   fs::create_directories(folder_, ec);
   if (ec) fail(folder_, ec.message() + "; check the path and its permissions");
-  for (fs::directory_iterator it(folder_, ec), end; !ec && it != end; it.increment(ec)) {
-    const std::string name = it->path().filename().string();
-    std::error_code ignored;
-    if (name.rfind(kStagingPrefix, 0) == 0 && it->is_directory(ignored) && left_by_a_dead_process(name)) {
-      fs::remove_all(it->path(), ignored);
-    }
-  }
+  remove_stale_staging(folder_);
   std::string pattern =
       (folder_ / (std::string(kStagingPrefix) + std::to_string(::getpid()) + "-XXXXXX")).string();
   if (::mkdtemp(pattern.data()) == nullptr) {

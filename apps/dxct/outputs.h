@@ -59,6 +59,12 @@ class ResultFolder {
   std::filesystem::path folder_, staging_;
 };
 
+// Removes the staging folders that killed runs left in folder (a result
+// folder), not those of a process still running; returns how many. The
+// ResultFolder constructor calls it; dxct live calls it for the rounds
+// folders of a recording it resumes, which no later round writes again.
+size_t remove_stale_staging(const std::filesystem::path& folder);
+
 // Checks an output folder option before a long run, without creating it:
 // not empty, not an existing file, and its nearest existing parent a folder
 // this process may write to. Throws std::invalid_argument naming `option`.

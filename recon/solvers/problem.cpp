@@ -3,11 +3,24 @@
 #include <algorithm>
 #include <cmath>
 #include <numeric>
+#include <sstream>
+#include <string>
 #include <stdexcept>
 
 #include <ATen/ATen.h>
 
 namespace dxct::recon {
+
+namespace {
+
+// 1e+20, 10000, 0.04: a value as a message shows it.
+std::string number(double value) {
+  std::ostringstream out;
+  out << value;
+  return out.str();
+}
+
+}  // namespace
 
 void validate_problem(const Problem& p) {
   if (p.projector == nullptr) throw std::invalid_argument("problem has no projector");
@@ -39,8 +52,8 @@ void validate_problem(const Problem& p) {
   // would otherwise surface as a solver "diverging".
   const double tau_max = used_tau.numel() > 0 ? used_tau.abs().max().item<double>() : 0.0;
   if (tau_max > kMaxOpticalDepth) {
-    throw std::invalid_argument("the data holds an optical depth of " + std::to_string(tau_max) +
-                                ", far beyond any measurement (at most " + std::to_string(kMaxOpticalDepth) +
+    throw std::invalid_argument("the data holds an optical depth of " + number(tau_max) +
+                                ", far beyond any measurement (at most " + number(kMaxOpticalDepth) +
                                 " is accepted); check data.kind (\"log\" for optical depths, \"intensity\" "
                                 "for counts) and the file's pixel values");
   }
@@ -50,10 +63,10 @@ void validate_problem(const Problem& p) {
   double mu_max = 0.0;
   for (double mu : p.mu_per_mm) mu_max = std::max(mu_max, std::abs(mu));
   if (!(mu_max * diagonal <= kMaxOpticalDepth)) {
-    throw std::invalid_argument("mu_per_mm " + std::to_string(mu_max) + " across the volume's diagonal of " +
-                                std::to_string(diagonal) + " mm is an optical depth of " +
-                                std::to_string(mu_max * diagonal) + " (at most " +
-                                std::to_string(kMaxOpticalDepth) +
+    throw std::invalid_argument("mu_per_mm " + number(mu_max) + " across the volume's diagonal of " +
+                                number(diagonal) + " mm is an optical depth of " +
+                                number(mu_max * diagonal) + " (at most " +
+                                number(kMaxOpticalDepth) +
                                 " is accepted); check that mu_per_mm is in 1/mm and voxel_mm in mm");
   }
   if (p.squared_backprojection.defined() &&

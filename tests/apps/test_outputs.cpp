@@ -121,6 +121,9 @@ TEST_F(ResultFolderTest, AKilledRunsStagingFolderIsRemovedAndASummaryIsRequired)
   // A run that is still writing (this process) keeps its staging folder.
   const fs::path running = out / (".staging-" + std::to_string(::getpid()) + "-abcdef");
   fs::create_directories(running);
+  fs::create_directories(out / ".staging-1-abcdef");  // pid 1 is not a dxct run, but lives: kept
+  EXPECT_EQ(remove_stale_staging(out), 1u);
+  fs::create_directories(out / ".staging-abc123");
   ResultFolder next(out);
   EXPECT_FALSE(fs::exists(out / ".staging-abc123"));
   EXPECT_TRUE(fs::exists(running));
