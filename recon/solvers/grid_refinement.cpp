@@ -150,6 +150,7 @@ at::Tensor block_mean_theta(const at::Tensor& fine_theta, const VolumeGeometry& 
 
 int auto_refinement_factor(const VolumeGeometry& volume, const CategoricalOptions& options, std::string* why_not) {
   const char* why = options.offsets.enabled ? "offsets are on"
+                    : options.iterations == 0 ? "no steps asked for (iterations 0: the start alone)"
                     : refined_volume(volume, 2).voxel_count() > kMaxAutoRefinedVoxels
                         ? "its 2x grid would exceed 2^24 voxels"
                         : nullptr;

@@ -108,7 +108,8 @@ struct RefinementTest {
 // grid_refinement "auto" (the default of dxct reconstruct and of dxct live's
 // final round) tries the factor 2 for a categorical run with `options` on
 // `volume`, or stays on the scan's grid (1) where offsets are on (not
-// supported on a refined grid) or the 2x grid would exceed
+// supported on a refined grid), no step is asked for (iterations 0: the
+// start alone, which `--iterations 0` shows) or the 2x grid would exceed
 // kMaxAutoRefinedVoxels: below it the fine run's memory (Theta and the
 // optimizer's state, a few GB at 2^24 voxels and 7 materials) is no
 // surprise, an explicit factor may go further. why_not (optional) receives

@@ -103,6 +103,10 @@ TEST(GridRefinement, AutoTriesTwiceFinerWhereItCan) {
   EXPECT_EQ(auto_refinement_factor(volume_of(128, 128, 128), o, &why), 2);  // exactly 2^24 fine voxels
   EXPECT_EQ(auto_refinement_factor(volume_of(129, 128, 128), o, &why), 1);
   EXPECT_EQ(why, "its 2x grid would exceed 2^24 voxels");
+  o.iterations = 0;  // the start alone: nothing for a finer grid to continue
+  EXPECT_EQ(auto_refinement_factor(volume_of(1, 64, 64), o, &why), 1);
+  EXPECT_NE(why.find("iterations 0"), std::string::npos) << why;
+  o.iterations = 2000;
   o.offsets.enabled = true;
   EXPECT_EQ(auto_refinement_factor(volume_of(1, 64, 64), o, &why), 1);
   EXPECT_EQ(why, "offsets are on");
