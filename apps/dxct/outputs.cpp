@@ -68,8 +68,6 @@ const char* const kResultFiles[] = {"labels.tif",       "confidence.tif",     "l
   throw std::runtime_error("cannot write the result folder '" + folder.string() + "': " + reason);
 }
 
-}  // namespace
-
 // A staging folder is named .staging-PID-XXXXXX: one whose process is gone
 // was left by a killed run; one whose process lives belongs to another run
 // writing the same folder.
@@ -79,6 +77,8 @@ bool left_by_a_dead_process(const std::string& name) {
   const long pid = std::strtol(name.c_str() + start, nullptr, 10);
   return pid <= 0 || (::kill(static_cast<pid_t>(pid), 0) != 0 && errno == ESRCH);
 }
+
+}  // namespace
 
 size_t remove_stale_staging(const fs::path& folder) {
   size_t removed = 0;
@@ -131,16 +131,26 @@ void ResultFolder::commit() {
   // From here the old result is replaced; without a summary.json the folder
   // says so while the files move. An older run's files go only where there
   // was an older run (its summary.json): a folder of other files keeps them.
+  // Three folder syncs order it: the old summary gone before any file is
+  // replaced, every file in place before the new summary names them.
   const bool had_result = fs::exists(folder_ / kSummary, ec);
-  storage::remove_durably(folder_ / kSummary);
+  auto remove = [&](const fs::path& path) {
+    fs::remove(path, ec);
+    if (ec) fail(folder_, "cannot remove '" + path.string() + "': " + ec.message());
+  };
+  remove(folder_ / kSummary);
   if (had_result) {
     for (const char* name : kResultFiles) {
-      if (std::find(names.begin(), names.end(), name) == names.end()) storage::remove_durably(folder_ / name);
+      if (std::find(names.begin(), names.end(), name) == names.end()) remove(folder_ / name);
     }
   }
+  storage::sync_file(folder_);
   for (const std::string& name : names) {
-    if (name != kSummary) storage::rename_durably(staging_ / name, folder_ / name);
+    if (name == kSummary) continue;
+    fs::rename(staging_ / name, folder_ / name, ec);
+    if (ec) fail(folder_, "cannot move '" + name + "' into it: " + ec.message());
   }
+  storage::sync_file(folder_);
   storage::rename_durably(staging_ / kSummary, folder_ / kSummary);
   fs::remove_all(staging_, ec);
 }

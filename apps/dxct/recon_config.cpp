@@ -103,13 +103,16 @@ class Section {
     if (!value.is_number_integer()) {
       throw std::invalid_argument(name + " must be a whole number, found " + value.dump());
     }
-    const bool fits = value.is_number_unsigned()
-                          ? value.get<uint64_t>() <= static_cast<uint64_t>(hi)
-                          : value.get<int64_t>() >= static_cast<int64_t>(lo) &&
-                                (value.get<int64_t>() < 0 ||
-                                 static_cast<uint64_t>(value.get<int64_t>()) <= static_cast<uint64_t>(hi));
-    if (!fits) throw std::invalid_argument(name + " is " + value.dump() + ", outside " + range);
-    return value.is_number_unsigned() ? static_cast<T>(value.get<uint64_t>()) : static_cast<T>(value.get<int64_t>());
+    // Parsed text keeps a non-negative number as uint64_t; JSON built in code
+    // (json{{"iterations", 7}}) holds int64_t of either sign.
+    if (value.is_number_unsigned()) {
+      const uint64_t u = value.get<uint64_t>();
+      if (u > static_cast<uint64_t>(hi)) throw std::invalid_argument(name + " is " + value.dump() + ", outside " + range);
+      return static_cast<T>(u);
+    }
+    const int64_t i = value.get<int64_t>();
+    if (i < static_cast<int64_t>(lo) || (i > 0 && static_cast<uint64_t>(i) > static_cast<uint64_t>(hi))) throw std::invalid_argument(name + " is " + value.dump() + ", outside " + range);
+    return static_cast<T>(i);
   }
 
   void finish() const {
