@@ -26,6 +26,7 @@ add_library(dxct_recon
   solvers/fbp_solver.cpp
   solvers/dart_solver.cpp
   solvers/baseline_support.cpp
+  solvers/tvr_dart_objective.cpp
   solvers/tvr_dart_solver.cpp
   solvers/continuous_rounding_solver.cpp
   solvers/entropy_relaxation_solver.cpp

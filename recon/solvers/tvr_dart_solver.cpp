@@ -10,6 +10,7 @@
 #include <torch/optim/lbfgs.h>
 
 #include "recon/solvers/baseline_support.h"
+#include "recon/solvers/tvr_dart_objective.h"
 
 namespace dxct::recon {
 
@@ -44,18 +45,6 @@ void TvrDartOptions::validate() const {
 namespace {
 
 constexpr int kChunk = 10;  // L-BFGS iterations per optimizer.step() call
-constexpr double kMinGap = 1e-3;  // smallest gray-level gap, units of dmu
-
-// S(u) for sorted normalized gray levels gamma [m] (differentiable in both).
-at::Tensor soft_segmentation(const at::Tensor& u, const at::Tensor& gamma, double k) {
-  const int64_t m = gamma.size(0);
-  const at::Tensor lower = gamma.slice(0, 0, m - 1), upper = gamma.slice(0, 1, m);
-  const at::Tensor gaps = (upper - lower).clamp_min(kMinGap).reshape({1, m - 1});
-  const at::Tensor th = (0.5 * (lower + upper)).reshape({1, m - 1});
-  const at::Tensor steps = gaps * at::sigmoid((2.0 * k) / gaps * (u.reshape({-1, 1}) - th));
-  return gamma.slice(0, 0, 1) + steps.sum(1);
-}
-
 int64_t lbfgs_iterations(torch::optim::LBFGS& opt) {
   int64_t n = 0;
   for (const auto& entry : opt.state()) {
@@ -91,13 +80,10 @@ TvrDartResult reconstruct_tvr_dart(const Problem& problem, const TvrDartOptions&
 
   at::Tensor u = ((baselines::sirt_start(d, o.sirt_start_iterations) - d.mu_min) / d.mu_range)
                      .contiguous();
-  const double tv_weight = d.tv_factor * o.tv_weight;
-  auto objective = [&](const at::Tensor& uu, const at::Tensor& gg) {
-    const at::Tensor s = soft_segmentation(uu, gg, o.sharpness);
-    at::Tensor loss = baselines::data_loss(d, d.mu_min + d.mu_range * s);
-    if (tv_weight > 0) loss = loss + tv_weight * baselines::huber_tv(s, v, o.huber_epsilon);
-    return loss;
-  };
+  TvrDartTerms terms;
+  terms.sharpness = o.sharpness;
+  terms.tv_weight = d.tv_factor * o.tv_weight;
+  terms.huber_epsilon = o.huber_epsilon;
 
   TvrDartResult r;
   const int total = o.iterations + (o.estimate_gray_levels ? o.estimation_iterations : 0);
@@ -117,12 +103,20 @@ TvrDartResult reconstruct_tvr_dart(const Problem& problem, const TvrDartOptions&
                                         .tolerance_grad(1e-12)
                                         .tolerance_change(1e-12)
                                         .line_search_fn("strong_wolfe"));
+    // Fixed gray levels on the CPU: F and dF/du in closed form (no graph).
+    const bool closed_form = !joint && !d.problem.tau.is_cuda();
     double last = 0.0;
     auto closure = [&]() -> at::Tensor {
-      opt.zero_grad();
-      at::Tensor loss = objective(u, gamma);
-      loss.backward();
       ++r.evaluations;
+      if (closed_form) {
+        if (!u.grad().defined()) u.mutable_grad() = at::zeros_like(u);
+        at::Tensor grad = u.mutable_grad();
+        last = tvr_dart_value_and_gradient(d, u, gamma, terms, grad);
+        return at::scalar_tensor(last, at::kDouble);
+      }
+      opt.zero_grad();
+      at::Tensor loss = tvr_dart_objective(d, u, gamma, terms);
+      loss.backward();
       last = loss.item<double>();
       return loss;
     };

@@ -6,8 +6,10 @@
 // a smooth step between the sorted gray levels g_j, and the objective
 //   F(u) = s sum_r w_r ((A S(u))_r - tau_r)^2 + (2 / D) lambda HuberTV(S(u) / dmu)
 // is minimized with L-BFGS (torch::optim::LBFGS, history 5, strong-Wolfe
-// line search), the gradient by autograd through differentiable_forward
-// (backward A^T). Labels: u thresholded at the t_j.
+// line search). With the gray levels fixed the objective and its gradient
+// are evaluated in closed form (tvr_dart_objective.h: one forward and one back
+// projection); the joint gray-level stage (and a CUDA projector) goes through
+// autograd. Labels: u thresholded at the t_j.
 //
 // Choices, against the reference TVRDART.py (astra-toolbox ContributedTools)
 // and the paper (section 4.4):

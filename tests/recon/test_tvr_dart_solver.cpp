@@ -8,7 +8,9 @@
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
 
+#include "recon/projector/cpu_ray_projector.h"
 #include "recon/solvers/sirt_solver.h"
+#include "recon/solvers/tvr_dart_objective.h"
 #include "tests/recon/disc_scene.h"
 #include "tests/support/verbose.h"
 
@@ -27,6 +29,63 @@ void expect_sane(const TvrDartResult& r) {
   EXPECT_TRUE(at::isfinite(r.mu).all().item<bool>());
   for (double l : r.loss_history) ASSERT_TRUE(std::isfinite(l));
   for (double g : r.gray_levels_per_mm) ASSERT_TRUE(std::isfinite(g));
+}
+
+// The closed-form objective and gradient against autograd through the same
+// expressions: u spans the steps of S (both tails and the thresholds), with
+// flat patches where the Huber norm is quadratic; unequal gray-level gaps,
+// masked rays, and a TV weight of 0.
+void expect_closed_form_matches_autograd(const ProjectionGeometry& g, const VolumeGeometry& v) {
+  CpuRayProjector a(g, v);
+  const std::vector<double> mu{0.0, 0.01, 0.025, 0.04};
+  Problem p;
+  p.projector = &a;
+  p.mu_per_mm = mu;
+  const int64_t n = v.voxel_count();
+  at::manual_seed(3);
+  const at::Tensor truth = at::randint(0, 4, {n}, at::kLong);
+  p.tau = a.forward(baselines::mu_tensor(mu).index_select(0, truth)).reshape({-1});
+  p.tau = p.tau + 0.002 * at::randn_like(p.tau);
+  p.weights = (at::rand_like(p.tau) > 0.1).to(at::kFloat);
+  const baselines::DataTerm d = baselines::make_data_term(p);
+  at::Tensor u = at::rand({n}, at::kFloat) * 1.4f - 0.2f;
+  // Nearly flat: |grad S| below eps (the quadratic branch of the Huber norm).
+  u.slice(0, 0, n / 4).copy_(0.3f + 1e-4f * at::rand({n / 4}, at::kFloat));
+  const at::Tensor gamma = at::tensor(std::vector<float>{0.0f, 0.25f, 0.625f, 1.0f});
+  for (double tv_weight : {0.0, 0.05}) {
+    TvrDartTerms t;
+    t.sharpness = 4.0;
+    t.tv_weight = tv_weight;
+    t.huber_epsilon = 1e-3;
+    const at::Tensor leaf = u.clone().set_requires_grad(true);
+    const at::Tensor loss = tvr_dart_objective(d, leaf, gamma, t);
+    loss.backward();
+    at::Tensor grad = at::zeros({n}, at::kFloat);
+    const double value = tvr_dart_value_and_gradient(d, u, gamma, t, grad);
+    EXPECT_NEAR(value, loss.item<double>(), 1e-5 * std::abs(loss.item<double>())) << tv_weight;
+    const double scale = leaf.grad().abs().max().item<double>();
+    ASSERT_GT(scale, 0.0);
+    EXPECT_LT((grad - leaf.grad()).abs().max().item<double>(), 1e-4 * scale) << tv_weight;
+  }
+}
+
+TEST(TvrDartObjective, ClosedFormMatchesAutogradParallel2d) {
+  CircularGeometry c;
+  c.type = GeometryType::parallel2d;
+  c.cols = 23;
+  c.angles_rad = golden_angles(9);
+  expect_closed_form_matches_autograd(expand(c), test_scenes::volume_of(1, 14, 16));
+}
+
+TEST(TvrDartObjective, ClosedFormMatchesAutogradCone3d) {
+  CircularGeometry c;
+  c.type = GeometryType::cone3d;
+  c.cols = 13;
+  c.rows = 11;
+  c.source_origin_mm = 50;
+  c.origin_detector_mm = 30;
+  c.angles_rad = golden_angles(5);
+  expect_closed_form_matches_autograd(expand(c), test_scenes::volume_of(6, 7, 8));
 }
 
 TEST(TvrDart, SegmentsTheDiscSceneAndLowersItsObjective) {
@@ -134,7 +193,7 @@ TEST(TvrDart, EvaluationBudgetBoundsTheWork) {
   o.evaluations_per_iteration = 3;  // the default
   const TvrDartResult roomy = reconstruct_tvr_dart(s.problem, o);
   if (verbose()) std::cout << "evaluations: free " << free_run.evaluations << " budget 3: " << roomy.evaluations << "\n";
-  // Here the line search is cheap (229 evaluations for 200 iterations).
+  // Here the line search is cheap (230 evaluations for 200 iterations).
   ASSERT_LT(free_run.evaluations, 3 * o.iterations);
   EXPECT_FALSE(roomy.budget_reached);
   EXPECT_EQ(roomy.evaluations, free_run.evaluations);
@@ -143,7 +202,8 @@ TEST(TvrDart, EvaluationBudgetBoundsTheWork) {
   o.iterations = 400;
   const TvrDartResult tight = reconstruct_tvr_dart(s.problem, o);
   expect_sane(tight);
-  // 1 per iteration binds (402 evaluations after 257 iterations).
+  if (verbose()) std::cout << "budget 1: " << tight.evaluations << " evaluations, " << tight.iterations << " iterations\n";
+  // 1 per iteration binds (400 evaluations after 354 iterations).
   EXPECT_LE(tight.evaluations, 400 + 26);
   EXPECT_TRUE(tight.budget_reached);
   EXPECT_LT(tight.iterations, o.iterations);
