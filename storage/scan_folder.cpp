@@ -1003,15 +1003,17 @@ json read_scan_json(const fs::path& folder) {
   return content;
 }
 
-Scan read_scan_folder(const fs::path& folder) {
-  const fs::path json_path = folder / kScanJson;
-  const json content = read_scan_json(folder);
-  Scan scan;
+ScanHeader parse_scan_header_of(const fs::path& folder, const json& content) {
   try {
-    scan.header = parse_scan_header(content);
+    return parse_scan_header(content);
   } catch (const ScanError& e) {
-    throw ScanError(json_path.string() + ": " + e.what());
+    throw ScanError((folder / kScanJson).string() + ": " + e.what());
   }
+}
+
+Scan read_scan_folder(const fs::path& folder) {
+  Scan scan;
+  scan.header = parse_scan_header_of(folder, read_scan_json(folder));
   const ScanHeader& h = scan.header;
   const recon::ProjectionGeometry& g = h.geometry;
 

@@ -82,6 +82,9 @@ nlohmann::json to_json(const ScanHeader& header);
 // file when the folder or the file is missing or unreadable, or the file is
 // not JSON the parser can hold (a syntax error, a number like 1e999).
 nlohmann::json read_scan_json(const std::filesystem::path& folder);
+// parse_scan_header of SCAN/scan.json's content (read_scan_json), its
+// errors prefixed with the file's path.
+ScanHeader parse_scan_header_of(const std::filesystem::path& folder, const nlohmann::json& content);
 
 // Reads SCAN/scan.json and its data; applies dark/flat and -log for
 // intensity data. Throws ScanError.

@@ -76,14 +76,8 @@ nlohmann::json header_geometry(const storage::ScanHeader& h) {
 }  // namespace
 
 std::vector<protocol::Message> scan_folder_messages(const fs::path& scan) {
-  const fs::path file = scan / "scan.json";
   const nlohmann::json j = storage::read_scan_json(scan);
-  storage::ScanHeader h;
-  try {
-    h = storage::parse_scan_header(j);
-  } catch (const storage::ScanError& e) {
-    throw storage::ScanError(file.string() + ": " + e.what());
-  }
+  const storage::ScanHeader h = storage::parse_scan_header_of(scan, j);
 
   nlohmann::json header{{"geometry", header_geometry(h)},
                         {"volume", j.at("volume")},
