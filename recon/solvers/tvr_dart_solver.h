@@ -65,7 +65,9 @@ struct TvrDartOptions {
   // evaluations (0: no limit). The strong-Wolfe line search takes about 1.2
   // evaluations per iteration on the synthetic phantoms and on HTC2022's ta
   // (181 views), but 5 on the test sinogram 01a, where 1000 iterations took
-  // 707 s instead of about 100; the budget keeps such data from stalling a
+  // 707 s instead of about 100 (both measured before session 21, with the
+  // float32 autograd objective; the closed-form one in double takes 1.15 on
+  // the test's disc scene); the budget keeps such data from stalling a
   // run without binding on the others. Checked between L-BFGS iterations;
   // one line search can go up to 25 evaluations past it.
   double evaluations_per_iteration = 3.0;
