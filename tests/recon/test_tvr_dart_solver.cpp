@@ -50,7 +50,7 @@ void expect_closed_form_matches_autograd(const ProjectionGeometry& g, const Volu
   const baselines::DataTerm d = baselines::make_data_term(p);
   at::Tensor u = at::rand({n}, at::kFloat) * 1.4f - 0.2f;
   // Nearly flat: |grad S| below eps (the quadratic branch of the Huber norm).
-  u.slice(0, 0, n / 4).copy_(0.3f + 1e-4f * at::rand({n / 4}, at::kFloat));
+  u.slice(0, 0, n / 2).copy_(0.3f + 1e-4f * at::rand({n / 2}, at::kFloat));
   const at::Tensor gamma = at::tensor(std::vector<float>{0.0f, 0.25f, 0.625f, 1.0f});
   for (double tv_weight : {0.0, 0.05}) {
     TvrDartTerms t;
