@@ -12,6 +12,7 @@
 #include <spdlog/spdlog.h>
 
 #include "apps/dxct/htc2022_scene.h"
+#include "apps/dxct/methods.h"
 #include "apps/dxct/outputs.h"
 #include "apps/dxct/real_data_commands.h"
 #include "recon/metrics/mcc.h"
@@ -331,6 +332,7 @@ void run_reconstruct_htc2022(const ReconstructHtc2022Command& c) {
                          {"seconds", run.seconds},
                          {"iterations", run.iterations},
                          {"scene", to_json(scene)}};
+  if (run.start) summary["start"] = start_json(*run.start);
   if (run.disc) {
     summary["disc"] = {{"cx_mm", run.disc->cx_mm}, {"cy_mm", run.disc->cy_mm}, {"radius_mm", run.disc->radius_mm}};
   }

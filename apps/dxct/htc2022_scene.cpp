@@ -9,6 +9,7 @@
 #include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
 
+#include "apps/dxct/methods.h"
 #include "preprocessing/beam_hardening.h"
 #include "recon/geometry/label_grid.h"
 #include "recon/projector/masked_projector.h"
@@ -236,6 +237,10 @@ Htc2022Run reconstruct_htc2022(const storage::Htc2022Sinogram& data, const std::
     labels = r.labels;
     run.iterations = r.iterations;
     run.mean_confidence = r.mean_confidence;
+    if (!fill_support) {  // the support's fill is the scene's init, not one of the solver's starts
+      run.start = r.start;
+      log_start(r.start);
+    }
   } else if (method == "sirt") {
     recon::SirtSolver sirt(problem, scene.recon.sirt);
     const auto r = sirt.run();

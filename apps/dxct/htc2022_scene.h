@@ -65,6 +65,7 @@ struct Htc2022Run {
   int iterations = 0;
   std::optional<recon::DiscFit> disc;
   double mean_confidence = 0.0;  // categorical only
+  std::optional<recon::StartReport> start;  // categorical only
 };
 
 // Reconstructs the projections `indices` of `data` on a volume_size^2 grid

@@ -53,6 +53,24 @@ void set_method_iterations(ReconConfig& config, const std::string& name, int ite
   if (name == "multilabeling") config.multilabeling.iterations = iterations;
 }
 
+nlohmann::json start_json(const recon::StartReport& s) {
+  nlohmann::json j = {{"method", recon::to_string(s.kind)}, {"iterations", s.iterations}, {"seconds", s.seconds}};
+  if (s.kind == recon::InitKind::tvr_dart) {
+    j["evaluations"] = s.evaluations;
+    j["evaluation_budget_reached"] = s.budget_reached;
+  }
+  return j;
+}
+
+void log_start(const recon::StartReport& s) {
+  if (s.kind == recon::InitKind::tvr_dart) {
+    spdlog::info("start: TVR-DART, {} iterations, {} objective evaluations{}, {:.2f} s", s.iterations,
+                 s.evaluations, s.budget_reached ? " (its evaluation budget reached)" : "", s.seconds);
+  } else if (s.iterations > 0) {
+    spdlog::info("start: SIRT, {} iterations, {:.2f} s", s.iterations, s.seconds);
+  }
+}
+
 namespace {
 
 // The baselines' results share these fields.
@@ -80,6 +98,8 @@ MethodRun from_categorical(const recon::CategoricalResult& r) {
   out.details["mean_confidence"] = r.mean_confidence;
   out.details["confident_fraction"] = r.confident_fraction;
   out.details["data_scale"] = r.data_scale;
+  out.details["start"] = start_json(r.start);
+  log_start(r.start);
   // Converged: the distribution has concentrated (at least 90% of the
   // voxels with max_k theta > 0.99).
   out.details["converged"] = r.confident_fraction >= 0.9;
@@ -112,6 +132,8 @@ MethodRun run_method(const std::string& name, const recon::Problem& problem, con
   } else if (name == "tvr-dart") {
     const auto r = recon::reconstruct_tvr_dart(problem, config.tvr_dart, progress);
     out = from_result(r, "TVR-DART");
+    out.details["evaluations"] = r.evaluations;
+    out.details["evaluation_budget_reached"] = r.budget_reached;
     std::vector<double> levels(r.gray_levels_per_mm.begin(), r.gray_levels_per_mm.end());
     out.details["gray_levels_per_mm"] = levels;
   } else if (name == "continuous-rounding") {

@@ -31,6 +31,13 @@ struct MethodRun {
 
 std::vector<std::string> method_names();
 
+// summary.json's "start" of a categorical run: the start taken and its cost
+// (method, iterations, seconds; TVR-DART's evaluations and whether its
+// evaluation budget stopped it).
+nlohmann::json start_json(const recon::StartReport& start);
+// One log line for a start that ran (SIRT or TVR-DART), nothing for the others.
+void log_start(const recon::StartReport& start);
+
 // uint8 labels (any shape) as a flat vector, for scoring and writing.
 std::vector<uint8_t> labels_vector(const at::Tensor& labels);
 void check_method_name(const std::string& name);

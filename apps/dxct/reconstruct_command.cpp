@@ -151,14 +151,16 @@ void run_reconstruct(const ReconstructCommand& c) {
   summary["iterations"] = iterations;
   summary["seconds"] = seconds;
   summary["setup_seconds"] = std::chrono::duration<double>(t0 - t_setup).count();
-  // Per returned iteration: a fine grid that "auto" did not keep is timed
-  // apart (refinement_test.seconds_on_fine).
+  // Per returned iteration: a fine grid that "auto" did not keep and the
+  // categorical method's start are timed apart (refinement_test.seconds_on_fine,
+  // start.seconds).
   double fine_seconds_not_kept = 0.0;
   if (summary.contains("refinement_test") && !summary["refinement_test"]["kept"].get<bool>()) {
     fine_seconds_not_kept = summary["refinement_test"]["seconds_on_fine"].get<double>();
   }
+  const double start_seconds = summary.contains("start") ? summary["start"]["seconds"].get<double>() : 0.0;
   summary["seconds_per_iteration"] =
-      iterations > 0 ? std::max(seconds - fine_seconds_not_kept, 0.0) / iterations : 0.0;
+      iterations > 0 ? std::max(seconds - fine_seconds_not_kept - start_seconds, 0.0) / iterations : 0.0;
   const double residual = recon::labels_residual(problem, labels);
   if (!std::isfinite(residual)) {
     throw std::runtime_error("the " + c.method + " result's residual is not finite; nothing was written. "

@@ -1,6 +1,7 @@
 #include "recon/solvers/categorical_solver.h"
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <stdexcept>
 
@@ -282,33 +283,41 @@ CategoricalSolver::CategoricalSolver(const Problem& problem, CategoricalOptions 
     delta_ = at::zeros({vol.voxel_count(), static_cast<int64_t>(problem_.mu_per_mm.size())}, at::kFloat);
   }
   start_ = initialize();
-  if (start_ == InitKind::tvr_dart) {
+  if (start_.kind == InitKind::tvr_dart) {
     tv_weight_ *= tvr_dart_start_tv_factor(options_, vol);
   }
 }
 
 CategoricalSolver::~CategoricalSolver() = default;
 
-InitKind CategoricalSolver::initialize() {
+StartReport CategoricalSolver::initialize() {
+  const auto t0 = std::chrono::steady_clock::now();
   const auto& vol = problem_.projector->volume();
   const int64_t n = vol.voxel_count();
   const int64_t m = static_cast<int64_t>(problem_.mu_per_mm.size());
-  InitKind init = options_.init;
-  if (init == InitKind::automatic) {
+  StartReport report;
+  report.kind = options_.init;
+  if (report.kind == InitKind::automatic) {
     const bool limited_angle = largest_view_gap_rad(problem_.projector->geometry()) > kLimitedAngleGapRad;
-    init = limited_angle ? InitKind::tvr_dart : InitKind::sirt;
+    report.kind = limited_angle ? InitKind::tvr_dart : InitKind::sirt;
   }
-  if ((init == InitKind::sirt && options_.init_sirt_iterations > 0) || init == InitKind::tvr_dart) {
+  if ((report.kind == InitKind::sirt && options_.init_sirt_iterations > 0) || report.kind == InitKind::tvr_dart) {
     at::Tensor x;
-    if (init == InitKind::sirt) {
+    if (report.kind == InitKind::sirt) {
       SirtOptions so;
       so.iterations = options_.init_sirt_iterations;
       SirtSolver sirt(problem_, so);
-      x = sirt.run().mu.reshape({n, 1});
+      const SirtResult r = sirt.run();
+      x = r.mu.reshape({n, 1});
+      report.iterations = r.iterations;
     } else {
       TvrDartOptions to = options_.init_tvr_dart;
       to.iterations = options_.init_tvr_dart_iterations;
-      x = reconstruct_tvr_dart(problem_, to).mu.reshape({n, 1});
+      const TvrDartResult r = reconstruct_tvr_dart(problem_, to);
+      x = r.mu.reshape({n, 1});
+      report.iterations = r.iterations;
+      report.evaluations = r.evaluations;
+      report.budget_reached = r.budget_reached;
     }
     const double gap = normalization_gap(problem_.mu_per_mm, DataNormalization::gap);
     const at::Tensor z = (x - mu_.reshape({1, m})) / gap;
@@ -316,7 +325,8 @@ InitKind CategoricalSolver::initialize() {
   } else {
     set_theta(at::full({n, m}, 1.0 / static_cast<double>(m), at::kFloat));
   }
-  return init;
+  report.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return report;
 }
 
 void CategoricalSolver::set_theta(const at::Tensor& theta) {
@@ -566,6 +576,7 @@ CategoricalResult CategoricalSolver::run(const ProgressCallback& progress) {
   out.labels = labels();
   out.residual = label_residual();
   out.data_scale = scale_;
+  out.start = start_;
   const at::Tensor conf = std::get<0>(out.theta.max(1));
   out.mean_confidence = conf.mean().item<double>();
   out.confident_fraction = (conf > 0.99).to(at::kFloat).mean().item<double>();

@@ -204,6 +204,15 @@ struct CategoricalStep {
   double offset_prior = 0.0;  // weight sum delta^2 / (2 sigma^2) (0: offsets off)
 };
 
+// What the start of a run was and what it cost (CategoricalResult::start).
+struct StartReport {
+  InitKind kind = InitKind::uniform;  // the start taken (automatic resolved)
+  int iterations = 0;                 // SIRT's or TVR-DART's iterations (0: none ran)
+  int evaluations = 0;                // TVR-DART's objective evaluations (0 for the others)
+  bool budget_reached = false;        // TVR-DART stopped at its evaluation budget
+  double seconds = 0.0;               // wall clock of the start
+};
+
 struct CategoricalResult {
   at::Tensor theta;   // [N, m] float32
   at::Tensor labels;  // [nz, ny, nx] uint8
@@ -218,6 +227,7 @@ struct CategoricalResult {
   // |delta_{i, label_i}| (the offset of each voxel's chosen material).
   at::Tensor offsets;
   double mean_abs_offset_per_mm = 0.0;
+  StartReport start;  // the start (of the first grid's run when the grid is refined)
 };
 
 // s [2 b (d - dbar) + c (d^2 - v)] for the given surrogate values mu_hat;
@@ -264,14 +274,14 @@ class CategoricalSolver {
   at::Tensor labels() const;
   double data_scale() const { return scale_; }
   // The start taken (options' automatic resolved): sirt, uniform or tvr_dart.
-  InitKind start() const { return start_; }
+  InitKind start() const { return start_.kind; }
   // Residual sum_r w_r e_r^2 of the hard labels.
   double label_residual() const;
 
  private:
   // Sets Theta from the start options_.init names; returns the start taken
-  // (automatic resolved).
-  InitKind initialize();
+  // (automatic resolved) and its cost.
+  StartReport initialize();
   void reset_optimizer();
   bool fused_path() const;
   // The variants' path: separate tensor ops and torch::optim. Returns TV.
@@ -304,7 +314,7 @@ class CategoricalSolver {
   std::unique_ptr<torch::optim::Optimizer> optimizer_;
   double scale_ = 1.0;
   double tv_weight_ = 0.0;  // options_.tv_weight times the factors above
-  InitKind start_ = InitKind::sirt;
+  StartReport start_;
   uint64_t step_count_ = 0;
 };
 

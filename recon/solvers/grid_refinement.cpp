@@ -23,6 +23,7 @@ int slice_factor(const VolumeGeometry& coarse, int factor) { return coarse.nz > 
 CategoricalResult joined(CategoricalResult out, const CategoricalResult& first, const VolumeGeometry& grid,
                          int factor) {
   out.iterations += first.iterations;
+  out.start = first.start;
   out.loss_history.insert(out.loss_history.begin(), first.loss_history.begin(), first.loss_history.end());
   out.labels = block_labels(out.theta, grid, factor);
   return out;

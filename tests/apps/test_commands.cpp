@@ -74,7 +74,57 @@ TEST_F(Commands, AFineGridNotKeptIsLeftOutOfTheTimePerIteration) {
   EXPECT_EQ(summary["iterations"], 200);
   const double fine = test["seconds_on_fine"].get<double>();
   EXPECT_GT(fine, 0.0);
-  EXPECT_NEAR(summary["seconds_per_iteration"].get<double>() * 200, summary["seconds"].get<double>() - fine, 1e-9);
+  const double start = summary["start"]["seconds"].get<double>();
+  EXPECT_NEAR(summary["seconds_per_iteration"].get<double>() * 200, summary["seconds"].get<double>() - fine - start,
+              1e-9);
+}
+
+// summary.json says which start the categorical run took and what it cost;
+// a TVR-DART run reports its objective evaluations too.
+TEST_F(Commands, SummaryReportsTheStartAndItsCost) {
+  const fs::path scan = make_scan(2, "parallel2d");
+  const auto reconstruct = [&](const std::string& method, const std::string& config_text, const std::string& name) {
+    const fs::path config = dir_ / (name + ".json");
+    std::ofstream(config) << config_text;
+    ReconstructCommand r;
+    r.scan = scan;
+    r.out = dir_ / name;
+    r.config = config;
+    r.method = method;
+    r.iterations = 60;
+    r.progress = false;
+    run_reconstruct(r);
+    return read_json(r.out / "summary.json");
+  };
+  const auto tvr = reconstruct("categorical",
+                               R"({"categorical": {"init": "tvr-dart", "init_tvr_dart_iterations": 25}})", "tvr");
+  const auto& start = tvr["start"];
+  EXPECT_EQ(start["method"], "tvr-dart") << start.dump();
+  EXPECT_GT(start["iterations"].get<int>(), 0);
+  EXPECT_LE(start["iterations"].get<int>(), 25);
+  EXPECT_GE(start["evaluations"].get<int>(), start["iterations"].get<int>());
+  EXPECT_FALSE(start["evaluation_budget_reached"].get<bool>());
+  EXPECT_GT(start["seconds"].get<double>(), 0.0);
+  EXPECT_LT(start["seconds"].get<double>(), tvr["seconds"].get<double>());
+  const double fine_not_kept =
+      tvr["refinement_test"]["kept"].get<bool>() ? 0.0 : tvr["refinement_test"]["seconds_on_fine"].get<double>();
+  EXPECT_NEAR(tvr["seconds_per_iteration"].get<double>() * tvr["iterations"].get<int>(),
+              tvr["seconds"].get<double>() - fine_not_kept - start["seconds"].get<double>(), 1e-9);
+
+  const auto sirt = reconstruct(
+      "categorical", R"({"categorical": {"init": "sirt", "init_sirt_iterations": 7}, "grid_refinement": 1})", "sirt");
+  EXPECT_EQ(sirt["start"]["method"], "sirt") << sirt["start"].dump();
+  EXPECT_EQ(sirt["start"]["iterations"], 7);
+  EXPECT_FALSE(sirt["start"].contains("evaluations"));
+
+  const auto uniform = reconstruct("categorical", R"({"categorical": {"init": "uniform"}})", "uniform");
+  EXPECT_EQ(uniform["start"]["method"], "uniform");
+  EXPECT_EQ(uniform["start"]["iterations"], 0);
+
+  const auto baseline = reconstruct("tvr-dart", "{}", "baseline");
+  EXPECT_GE(baseline["evaluations"].get<int>(), baseline["iterations"].get<int>());
+  EXPECT_GT(baseline["iterations"].get<int>(), 0);
+  EXPECT_FALSE(baseline["evaluation_budget_reached"].get<bool>());
 }
 
 TEST_F(Commands, NoisyIntensityFanBeam) {

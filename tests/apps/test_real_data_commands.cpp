@@ -235,6 +235,12 @@ TEST_F(RealDataCommands, UnevenAnglesAndNegativeDepths) {
   scene.recon.categorical.init_tvr_dart_iterations = 200;
   const auto tvr = reconstruct_htc2022(data, all, storage::htc2022_builtin_materials(), scene, "categorical", kN);
   EXPECT_GT(recon::matthews_correlation(tvr.labels, labels_), 0.8);
+  // The run reports its start (reconstruct-htc2022's summary.json "start").
+  ASSERT_TRUE(tvr.start.has_value());
+  EXPECT_EQ(tvr.start->kind, recon::InitKind::tvr_dart);
+  EXPECT_GT(tvr.start->iterations, 0);
+  EXPECT_GE(tvr.start->evaluations, tvr.start->iterations);
+  EXPECT_LT(tvr.start->seconds, tvr.seconds);
   EXPECT_EQ(arc_indices(angles, 30, 2), (std::vector<int64_t>{4, 5, 6}));
 }
 
