@@ -231,7 +231,7 @@ BenchScene fig7_scene(const BenchPlan& plan, const std::string& scenario, int di
 
 void figure7(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& config, ResultsTable& table) {
   for (int dims : c.dims) {
-    for (const auto& scenario : bench_scenarios()) {
+    for (const auto& scenario : c.scenarios.empty() ? bench_scenarios() : c.scenarios) {
       for (int views : dims == 2 ? plan.views_2d : plan.views_3d) {
         for (uint64_t seed : c.seeds) {
           const BenchScene s = fig7_scene(plan, scenario, dims, views, seed);
@@ -509,6 +509,16 @@ void run_bench(const BenchCommand& c) {
   for (const auto& m : c.methods) check_method_name(m);
   for (int d : c.dims) {
     if (d != 2 && d != 3) throw std::invalid_argument("--dims takes 2 and/or 3");
+  }
+  const std::vector<std::string> scenarios = bench_scenarios();
+  std::set<std::string> named_scenarios;
+  for (const auto& s : c.scenarios) {
+    if (std::find(scenarios.begin(), scenarios.end(), s) == scenarios.end()) {
+      throw std::invalid_argument("unknown --scenarios '" + s + "'; use full360, limited120, limited90 or poisson");
+    }
+    if (!named_scenarios.insert(s).second) {
+      throw std::invalid_argument("--scenarios names '" + s + "' twice; give each scenario once");
+    }
   }
   const ReconConfig config = c.config ? load_recon_config(*c.config) : ReconConfig{};
   require_scan_grid(config, "bench");

@@ -121,6 +121,8 @@ struct BenchCommand {
   std::vector<std::string> figures{"7", "11", "4", "5"};
   std::vector<std::string> methods{"categorical", "sirt", "dart", "tvr-dart"};
   std::vector<int> dims{2, 3};
+  // Fig. 7's scenarios (empty: all four; Fig. 11 is the 120 degree case).
+  std::vector<std::string> scenarios;
   std::optional<std::filesystem::path> config;
   uint64_t seed = 101;  // phantom seed (the defaults were tuned on others)
   // Fig. 7's phantom seeds (empty: {seed}); the other figures use the first.

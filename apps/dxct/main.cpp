@@ -185,6 +185,8 @@ int main(int argc, char** argv) {
   bench->add_option("--figure", bench_cmd.figures, "figures to make: 4, 5, 7, 11 (default all)");
   bench->add_option("--methods", bench_cmd.methods, "methods of Fig. 7 and 11 (default categorical sirt dart tvr-dart)");
   bench->add_option("--dims", bench_cmd.dims, "2 and/or 3 (default both)");
+  bench->add_option("--scenarios", bench_cmd.scenarios,
+                    "scenarios of Fig. 7: full360 limited120 limited90 poisson (default all)");
   bench->add_option("--config", bench_cmd.config, "JSON config for every method (default: configs/default.json)");
   auto* bench_seed = bench->add_option("--seed", bench_cmd.seed, "phantom seed (default 101)");
   bench->add_option("--seeds", bench_cmd.seeds,

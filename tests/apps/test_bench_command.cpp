@@ -209,7 +209,28 @@ TEST_F(Bench, BadOptionsAreRefusedBeforeAnythingRuns) {
   c = tiny();
   c.dims = {4};
   EXPECT_THROW(run_bench(c), std::invalid_argument);
+  c = tiny();
+  c.scenarios = {"limited60"};
+  EXPECT_THROW(run_bench(c), std::invalid_argument);
+  c.scenarios = {"poisson", "poisson"};
+  EXPECT_THROW(run_bench(c), std::invalid_argument);
   EXPECT_FALSE(fs::exists(c.out));
+}
+
+// --scenarios runs Fig. 7 on the scenarios named, in their order, and no other.
+TEST_F(Bench, Figure7RunsOnlyTheScenariosNamed) {
+  BenchCommand c = tiny();
+  c.figures = {"7"};
+  c.methods = {"sirt"};
+  c.dims = {2};
+  c.scenarios = {"poisson", "limited90"};
+  run_bench(c);
+  const auto rows = read_csv(c.out / "results.csv");
+  ASSERT_EQ(rows.size(), 3u);  // header + 2 scenarios x 1 method
+  EXPECT_EQ(rows[1][0], "poisson-2d");
+  EXPECT_EQ(rows[2][0], "limited90-2d");
+  EXPECT_TRUE(fs::exists(c.out / "fig7_poisson-2d.png"));
+  EXPECT_FALSE(fs::exists(c.out / "fig7_full360-2d.png"));
 }
 
 }  // namespace
