@@ -253,9 +253,7 @@ RoundResult LiveRefiner::run_round(bool final, const recon::ProgressCallback& pr
     try {
       recon::ProjectorOptions po = options_.projector;
       const auto fine_projector = recon::make_projector(g, recon::refined_volume(header_.volume, factor), po);
-      recon::Problem fine = problem;
-      fine.projector = fine_projector.get();
-      fine.squared_backprojection = at::Tensor();  // of the scan's grid
+      const recon::Problem fine = recon::on_projector(problem, *fine_projector);
       test.emplace();
       o = recon::run_categorical_refined(problem, fine, factor, options_.categorical, options_.refinement,
                                          offline_progress, &*test);

@@ -187,9 +187,7 @@ MethodRun run_method_refined(const std::string& name, const recon::Problem& prob
                                 " voxels (at most 512^3); use a smaller --refine");
   }
   const auto projector = recon::make_projector(geometry, fine, projector_options);
-  recon::Problem refined = problem;
-  refined.projector = projector.get();
-  refined.squared_backprojection = at::Tensor();  // of the coarse grid
+  const recon::Problem refined = recon::on_projector(problem, *projector);
   MethodRun run;
   if (name == "categorical") {
     // Coarse to fine: the scan-grid run, continued on the refined grid.

@@ -87,6 +87,13 @@ Problem prepared(const Problem& problem) {
   return p;
 }
 
+Problem on_projector(const Problem& problem, const Projector& projector) {
+  Problem p = problem;
+  p.projector = &projector;
+  p.squared_backprojection = at::Tensor();
+  return p;
+}
+
 std::pair<double, double> mu_range(const std::vector<double>& mu) {
   const auto [lo, hi] = std::minmax_element(mu.begin(), mu.end());
   return {*lo, *hi};

@@ -35,6 +35,10 @@ void validate_problem(const Problem& problem);
 // sums like A^T (w o e) stay finite. Validates first.
 Problem prepared(const Problem& problem);
 
+// The same data on another projector of the same rays (a refined grid's):
+// its squared back projection, which belongs to the old grid, is dropped.
+Problem on_projector(const Problem& problem, const Projector& projector);
+
 // The smallest and largest known attenuation (1/mm).
 std::pair<double, double> mu_range(const std::vector<double>& mu_per_mm);
 

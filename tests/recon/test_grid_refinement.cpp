@@ -124,6 +124,10 @@ TEST(GridRefinement, CoarseToFineFitsAnObjectFinerThanTheGrid) {
   EXPECT_EQ(refined.labels.numel(), 32 * 32);
   EXPECT_EQ(refined.theta.size(0), 64 * 64);
   EXPECT_TRUE(refined.finite);
+  // The run's start is the scan grid's (the fine run starts from its Theta).
+  EXPECT_EQ(refined.start.kind, InitKind::sirt);
+  EXPECT_EQ(refined.start.iterations, o.init_sirt_iterations);
+  EXPECT_GT(refined.start.iterations, 0);
   // The fresh start: the fine grid alone, the categorical iterations.
   GridRefinementOptions fresh = r;
   fresh.start = "fresh";
@@ -135,6 +139,21 @@ TEST(GridRefinement, CoarseToFineFitsAnObjectFinerThanTheGrid) {
   // Measured: 94.5% on the grid, 100% refined.
   EXPECT_GT(a2, a1 + 0.03) << "on the grid " << a1 << ", refined " << a2;
   EXPECT_GT(a2, 0.99);
+}
+
+// The fine grid's problem: the same rays and data on its own projector,
+// without the scan grid's squared back projection.
+TEST(GridRefinement, OnProjectorKeepsTheDataAndDropsTheGridsBackProjection) {
+  FineScene s = fine_scene(16, 8);
+  Problem coarse = s.coarse;
+  coarse.squared_backprojection = coarse.projector->back_squared(coarse.weights).reshape({-1});
+  const Problem fine = on_projector(coarse, *s.fine_projector);
+  EXPECT_EQ(fine.projector, s.fine_projector.get());
+  EXPECT_FALSE(fine.squared_backprojection.defined());
+  EXPECT_TRUE(fine.tau.is_same(coarse.tau));
+  EXPECT_TRUE(fine.weights.is_same(coarse.weights));
+  EXPECT_EQ(fine.mu_per_mm, coarse.mu_per_mm);
+  EXPECT_EQ(CategoricalSolver(fine, CategoricalOptions{}).theta().size(0), 32 * 32);
 }
 
 // The automatic test (grid_refinement.h): the fine grid is kept only when
