@@ -301,7 +301,8 @@ StartReport CategoricalSolver::initialize() {
     const bool limited_angle = largest_view_gap_rad(problem_.projector->geometry()) > kLimitedAngleGapRad;
     report.kind = limited_angle ? InitKind::tvr_dart : InitKind::sirt;
   }
-  if ((report.kind == InitKind::sirt && options_.init_sirt_iterations > 0) || report.kind == InitKind::tvr_dart) {
+  if (report.kind == InitKind::sirt && options_.init_sirt_iterations == 0) report.kind = InitKind::uniform;
+  if (report.kind != InitKind::uniform) {
     at::Tensor x;
     if (report.kind == InitKind::sirt) {
       SirtOptions so;

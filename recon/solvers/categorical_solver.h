@@ -206,7 +206,7 @@ struct CategoricalStep {
 
 // What the start of a run was and what it cost (CategoricalResult::start).
 struct StartReport {
-  InitKind kind = InitKind::uniform;  // the start taken (automatic resolved)
+  InitKind kind = InitKind::uniform;  // the start taken (automatic resolved; SIRT of 0 iterations: uniform)
   int iterations = 0;                 // SIRT's or TVR-DART's iterations (0: none ran)
   int evaluations = 0;                // TVR-DART's objective evaluations (0 for the others)
   bool budget_reached = false;        // TVR-DART stopped at its evaluation budget
@@ -273,7 +273,8 @@ class CategoricalSolver {
   const at::Tensor& offsets() const { return delta_; }
   at::Tensor labels() const;
   double data_scale() const { return scale_; }
-  // The start taken (options' automatic resolved): sirt, uniform or tvr_dart.
+  // The start taken (options' automatic resolved, SIRT of 0 iterations
+  // uniform): sirt, uniform or tvr_dart.
   InitKind start() const { return start_.kind; }
   // Residual sum_r w_r e_r^2 of the hard labels.
   double label_residual() const;

@@ -120,6 +120,10 @@ TEST_F(Commands, SummaryReportsTheStartAndItsCost) {
   const auto uniform = reconstruct("categorical", R"({"categorical": {"init": "uniform"}})", "uniform");
   EXPECT_EQ(uniform["start"]["method"], "uniform");
   EXPECT_EQ(uniform["start"]["iterations"], 0);
+  // SIRT of no iterations is the uniform start, and says so.
+  const auto none = reconstruct(
+      "categorical", R"({"categorical": {"init": "sirt", "init_sirt_iterations": 0}, "grid_refinement": 1})", "none");
+  EXPECT_EQ(none["start"]["method"], "uniform");
 
   const auto baseline = reconstruct("tvr-dart", "{}", "baseline");
   EXPECT_GE(baseline["evaluations"].get<int>(), baseline["iterations"].get<int>());
