@@ -82,7 +82,8 @@ DXCT_VECTOR_CLONES double inverse_norms_of_rows(const T* theta, const tv::Grid& 
 
 template <class T, class N, int M>
 double all_inverse_norms(const T* theta, const tv::Grid& s, double eps, N* inv_norm) {
-  return tbb::parallel_reduce(
+  // Deterministic, as the value enters reported losses.
+  return tbb::parallel_deterministic_reduce(
       tbb::blocked_range<int64_t>(0, s.nz * s.ny, 8), 0.0,
       [&](const tbb::blocked_range<int64_t>& r, double acc) {
         return acc + inverse_norms_of_rows<T, N, M>(theta, s, eps, inv_norm, r.begin(), r.end());

@@ -20,8 +20,10 @@ namespace {
 constexpr double kMinGap = 1e-3;  // smallest gray-level gap, units of dmu
 constexpr int64_t kGrain = 1024;
 
+// Deterministic: the same chunks joined in the same order whatever the
+// threads, so a run's losses (and L-BFGS's steps) repeat to the last bit.
 double parallel_sum(int64_t n, const std::function<double(int64_t, int64_t)>& part) {
-  return tbb::parallel_reduce(
+  return tbb::parallel_deterministic_reduce(
       tbb::blocked_range<int64_t>(0, n, kGrain), 0.0,
       [&](const tbb::blocked_range<int64_t>& r, double acc) { return acc + part(r.begin(), r.end()); },
       [](double a, double b) { return a + b; });

@@ -7,6 +7,7 @@
 
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
+#include <tbb/task_arena.h>
 
 #include "recon/projector/cpu_ray_projector.h"
 #include "recon/solvers/sirt_solver.h"
@@ -209,6 +210,31 @@ TEST(TvrDart, EvaluationBudgetBoundsTheWork) {
   EXPECT_LT(tight.iterations, o.iterations);
   o.evaluations_per_iteration = 0.5;
   EXPECT_THROW(o.validate(), std::invalid_argument);
+}
+
+// The same data give the same result, whatever the number of threads and
+// the machine's load: the objective's sums over rays and voxels are split
+// and joined the same way every time (a sum in another order moves the loss
+// in its last bits, and L-BFGS's line search then takes other steps; the
+// bench's poisson-3d TVR-DART row moved from 89.95% to 89.92% under load).
+// 64^2 voxels and 60 views of 96 rays: several chunks of each sum.
+TEST(TvrDart, TheResultDoesNotDependOnTheThreadCount) {
+  DiscScene s = make_disc_scene(test_scenes::arc_angles(60, 120), 64, {0.0, 0.02, 0.04}, true);
+  TvrDartOptions o;
+  o.iterations = 150;
+  const auto run_on = [&](int threads) {
+    tbb::task_arena arena(threads);
+    TvrDartResult r;
+    arena.execute([&] { r = reconstruct_tvr_dart(s.problem, o); });
+    return r;
+  };
+  const TvrDartResult one = run_on(1);
+  for (int threads : {2, 3, 4}) {
+    const TvrDartResult many = run_on(threads);
+    EXPECT_EQ(many.loss_history, one.loss_history) << threads << " threads";
+    EXPECT_EQ(many.evaluations, one.evaluations) << threads << " threads";
+    EXPECT_TRUE(at::equal(many.mu, one.mu)) << threads << " threads";
+  }
 }
 
 TEST(TvrDart, ProgressStopsEarly) {
