@@ -8,8 +8,8 @@
 #include <ATen/ATen.h>
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
-#include <tbb/parallel_reduce.h>
 
+#include "recon/solvers/deterministic_sum.h"
 #include "recon/solvers/total_variation_kernel.h"
 #include "recon/solvers/vector_clones.h"
 
@@ -82,13 +82,9 @@ DXCT_VECTOR_CLONES double inverse_norms_of_rows(const T* theta, const tv::Grid& 
 
 template <class T, class N, int M>
 double all_inverse_norms(const T* theta, const tv::Grid& s, double eps, N* inv_norm) {
-  // Deterministic, as the value enters reported losses.
-  return tbb::parallel_deterministic_reduce(
-      tbb::blocked_range<int64_t>(0, s.nz * s.ny, 8), 0.0,
-      [&](const tbb::blocked_range<int64_t>& r, double acc) {
-        return acc + inverse_norms_of_rows<T, N, M>(theta, s, eps, inv_norm, r.begin(), r.end());
-      },
-      [](double a, double b) { return a + b; });
+  return deterministic_sum(s.nz * s.ny, 8, [&](int64_t first, int64_t last) {
+    return inverse_norms_of_rows<T, N, M>(theta, s, eps, inv_norm, first, last);
+  });
 }
 
 }  // namespace

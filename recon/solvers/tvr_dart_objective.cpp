@@ -2,15 +2,14 @@
 
 #include <algorithm>
 #include <cmath>
-#include <functional>
 #include <stdexcept>
 #include <vector>
 
 #include <ATen/ATen.h>
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
-#include <tbb/parallel_reduce.h>
 
+#include "recon/solvers/deterministic_sum.h"
 #include "recon/solvers/total_variation_kernel.h"
 
 namespace dxct::recon {
@@ -20,14 +19,6 @@ namespace {
 constexpr double kMinGap = 1e-3;  // smallest gray-level gap, units of dmu
 constexpr int64_t kGrain = 1024;
 
-// Deterministic: the same chunks joined in the same order whatever the
-// threads, so a run's losses (and L-BFGS's steps) repeat to the last bit.
-double parallel_sum(int64_t n, const std::function<double(int64_t, int64_t)>& part) {
-  return tbb::parallel_deterministic_reduce(
-      tbb::blocked_range<int64_t>(0, n, kGrain), 0.0,
-      [&](const tbb::blocked_range<int64_t>& r, double acc) { return acc + part(r.begin(), r.end()); },
-      [](double a, double b) { return a + b; });
-}
 
 }  // namespace
 
@@ -100,7 +91,7 @@ double tvr_dart_value_and_gradient(const baselines::DataTerm& d, const at::Tenso
   const float* tau = d.problem.tau.data_ptr<float>();
   const float* w = d.problem.weights.data_ptr<float>();
   float* wep = we.data_ptr<float>();
-  const double data = d.scale * parallel_sum(we.numel(), [&](int64_t first, int64_t last) {
+  const double data = d.scale * deterministic_sum(we.numel(), kGrain, [&](int64_t first, int64_t last) {
     double acc = 0.0;
     for (int64_t r = first; r != last; ++r) {
       const float e = wep[r] - tau[r];
@@ -118,7 +109,7 @@ double tvr_dart_value_and_gradient(const baselines::DataTerm& d, const at::Tenso
   std::vector<double> inv(static_cast<size_t>(n));
   double tv_value = 0.0;
   if (t.tv_weight > 0) {
-    tv_value = parallel_sum(n, [&](int64_t first, int64_t last) {
+    tv_value = deterministic_sum(n, kGrain, [&](int64_t first, int64_t last) {
       double acc = 0.0;
       for (int64_t i = first; i != last; ++i) {
         const tv::Neighbours nb = tv::neighbours(grid, i);
