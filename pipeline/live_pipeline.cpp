@@ -97,6 +97,7 @@ void LivePipeline::on_recording(const storage::ScanHeader& header,
   }
   preprocessing::CorrectionOptions co;
   co.saturation_counts = header.saturation_counts;
+  co.ray_weights = options_.ray_weights;
   preprocessor_ = std::make_unique<ViewPreprocessor>(header.data_kind, header.geometry.rows,
                                                      header.geometry.cols, co, start);
   storage::ScanHeader windowed = header;

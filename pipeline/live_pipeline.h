@@ -28,6 +28,8 @@
 #include <thread>
 
 #include "pipeline/live_refiner.h"
+#include "preprocessing/detector_window.h"
+#include "preprocessing/flat_field.h"
 #include "pipeline/store_listener.h"
 
 namespace dxct::pipeline {
@@ -51,6 +53,7 @@ struct PipelineStatus {
 struct LivePipelineOptions {
   RefinerOptions refiner;
   preprocessing::DetectorWindow window;  // crop and binning of every view
+  preprocessing::RayWeights ray_weights = preprocessing::RayWeights::uniform;  // before the window
   size_t queue_capacity = 32;  // frames; more are deferred to the store
 };
 

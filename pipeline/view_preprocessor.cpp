@@ -68,7 +68,7 @@ PreparedView ViewPreprocessor::prepare(const StoredFrame& frame) {
   tau.resize(n);
   weights.resize(n);
   if (data_kind_ == "log") {
-    v.invalid = preprocessing::mask_log(counts_.ptr<float>(), n, tau.data(), weights.data());
+    v.invalid = preprocessing::mask_log(counts_.ptr<float>(), n, tau.data(), weights.data(), options_);
   } else {
     v.invalid = preprocessing::correct_intensity(counts_.ptr<float>(), dark_mean_.data(), flat_mean_.data(),
                                                  n, tau.data(), weights.data(), options_);

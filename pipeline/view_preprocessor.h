@@ -33,7 +33,8 @@ struct PreparedView {
 
 class ViewPreprocessor {
  public:
-  // data_kind "log" or "intensity"; saturation as in the scan header.
+  // data_kind "log" or "intensity"; saturation as in the scan header, and
+  // the rays' weights (options.ray_weights, for both kinds).
   // rows x cols: the detector as received; the views have the window's size.
   ViewPreprocessor(std::string data_kind, int64_t rows, int64_t cols,
                    preprocessing::CorrectionOptions options = {},

@@ -1,8 +1,29 @@
 #include "preprocessing/flat_field.h"
 
+#include <algorithm>
 #include <cmath>
+#include <stdexcept>
 
 namespace dxct::preprocessing {
+
+RayWeights parse_ray_weights(const std::string& name) {
+  if (name == "uniform") return RayWeights::uniform;
+  if (name == "transmission") return RayWeights::transmission;
+  throw std::invalid_argument("unknown ray weights '" + name + "'; use one of: uniform, transmission");
+}
+
+std::string to_string(RayWeights weights) {
+  return weights == RayWeights::transmission ? "transmission" : "uniform";
+}
+
+void apply_ray_weights(RayWeights weights, const float* tau, float* weight, size_t n) {
+  if (weights == RayWeights::uniform) return;
+  for (size_t p = 0; p < n; ++p) {
+    // Capped at an open-beam ray's: counts above the flat are noise (or a
+    // hot pixel), not a ray that is surer than an unattenuated one.
+    if (weight[p] > 0) weight[p] *= static_cast<float>(std::exp(-std::max(0.0, static_cast<double>(tau[p]))));
+  }
+}
 
 InvalidPixelCounts& InvalidPixelCounts::operator+=(
     const InvalidPixelCounts& other) {
@@ -46,11 +67,12 @@ InvalidPixelCounts correct_intensity(const float* counts, const float* dark,
     tau[p] = static_cast<float>(t);
     weight[p] = 1.0f;
   }
+  apply_ray_weights(options.ray_weights, tau, weight, n);
   return invalid;
 }
 
 InvalidPixelCounts mask_log(const float* tau_in, size_t n, float* tau,
-                            float* weight) {
+                            float* weight, const CorrectionOptions& options) {
   InvalidPixelCounts invalid;
   for (size_t p = 0; p < n; ++p) {
     if (std::isfinite(tau_in[p])) {
@@ -62,6 +84,7 @@ InvalidPixelCounts mask_log(const float* tau_in, size_t n, float* tau,
       ++invalid.non_finite;
     }
   }
+  apply_ray_weights(options.ray_weights, tau, weight, n);
   return invalid;
 }
 

@@ -4,12 +4,15 @@
 // weight is 0 and its tau is 0) when any input is NaN or inf, when I - D <= 0
 // (zero or negative counts after dark subtraction), when F - D <= 0 (a dead
 // flat-field pixel), or when I >= saturation_counts (saturated). For data that
-// is already optical depth, only non-finite pixels are invalid.
+// is already optical depth, only non-finite pixels are invalid. A valid
+// pixel's weight is 1, or its transmission with RayWeights::transmission.
+// Tests: tests/preprocessing/test_flat_field.cpp.
 #pragma once
 
 #include <cstddef>
 #include <cstdint>
 #include <limits>
+#include <string>
 
 namespace dxct::preprocessing {
 
@@ -21,9 +24,23 @@ struct InvalidPixelCounts {
   InvalidPixelCounts& operator+=(const InvalidPixelCounts& other);
 };
 
+// How a valid pixel's weight in the data term is set (an invalid pixel's is 0
+// either way).
+enum class RayWeights {
+  uniform,       // 1 (ordinary least squares)
+  transmission,  // min(1, exp(-tau)): under photon noise var(tau) ~ 1 / counts,
+                 // so this is the inverse variance relative to an open-beam ray
+};
+
+// "uniform" / "transmission"; throws std::invalid_argument naming the value
+// and the allowed ones.
+RayWeights parse_ray_weights(const std::string& name);
+std::string to_string(RayWeights weights);
+
 struct CorrectionOptions {
   // Counts at or above this are saturated; infinity disables the check.
   double saturation_counts = std::numeric_limits<double>::infinity();
+  RayWeights ray_weights = RayWeights::uniform;
 };
 
 // One frame of n pixels: counts, dark and flat are each n values (dark and
@@ -33,8 +50,14 @@ InvalidPixelCounts correct_intensity(const float* counts, const float* dark,
                                      float* weight,
                                      const CorrectionOptions& options = {});
 
-// Log data: copies tau, sets weight 0 (and tau 0) on non-finite pixels.
+// Log data: copies tau, sets weight 0 (and tau 0) on non-finite pixels
+// (saturation_counts does not apply to it).
 InvalidPixelCounts mask_log(const float* tau_in, size_t n, float* tau,
-                            float* weight);
+                            float* weight, const CorrectionOptions& options = {});
+
+// The valid pixels' weights as `weights` says, from their tau (weight 0
+// stays 0): what correct_intensity and mask_log do with options.ray_weights,
+// for optical depths made elsewhere (a simulated scene).
+void apply_ray_weights(RayWeights weights, const float* tau, float* weight, size_t n);
 
 }  // namespace dxct::preprocessing

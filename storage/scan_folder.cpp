@@ -1011,7 +1011,7 @@ ScanHeader parse_scan_header_of(const fs::path& folder, const json& content) {
   }
 }
 
-Scan read_scan_folder(const fs::path& folder) {
+Scan read_scan_folder(const fs::path& folder, preprocessing::RayWeights ray_weights) {
   Scan scan;
   scan.header = parse_scan_header_of(folder, read_scan_json(folder));
   const ScanHeader& h = scan.header;
@@ -1021,16 +1021,17 @@ Scan read_scan_folder(const fs::path& folder) {
   const size_t total = values.size();
   scan.tau.resize(total);
   scan.weights.resize(total);
+  preprocessing::CorrectionOptions options;
+  options.ray_weights = ray_weights;
   if (h.data_kind == "log") {
     scan.invalid = preprocessing::mask_log(values.data(), total,
                                            scan.tau.data(),
-                                           scan.weights.data());
+                                           scan.weights.data(), options);
   } else {
     const std::vector<float> flat =
         read_reference(folder / h.flat, "data.flat", g);
     const std::vector<float> dark =
         read_reference(folder / h.dark, "data.dark", g);
-    preprocessing::CorrectionOptions options;
     options.saturation_counts = h.saturation_counts;
     const size_t frame = flat.size();
     for (size_t offset = 0; offset < total; offset += frame) {

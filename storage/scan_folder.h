@@ -87,8 +87,10 @@ nlohmann::json read_scan_json(const std::filesystem::path& folder);
 ScanHeader parse_scan_header_of(const std::filesystem::path& folder, const nlohmann::json& content);
 
 // Reads SCAN/scan.json and its data; applies dark/flat and -log for
-// intensity data. Throws ScanError.
-Scan read_scan_folder(const std::filesystem::path& folder);
+// intensity data, and weights the valid rays as ray_weights says
+// (preprocessing/flat_field.h). Throws ScanError.
+Scan read_scan_folder(const std::filesystem::path& folder,
+                      preprocessing::RayWeights ray_weights = preprocessing::RayWeights::uniform);
 
 // The pages of data.projections (a TIFF or a folder of TIFFs, path already
 // joined to the scan folder), as stored, after the checks read_scan_folder

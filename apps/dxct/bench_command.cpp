@@ -217,8 +217,10 @@ void plot_rows(const fs::path& path, const std::vector<Row>& rows, const std::st
 
 // The Fig. 7 / Fig. 11 scenes: 2D with 6 materials, 3D with 7 and coarser
 // features (small grids).
-BenchScene fig7_scene(const BenchPlan& plan, const std::string& scenario, int dims, int views, uint64_t seed) {
+BenchScene fig7_scene(const BenchPlan& plan, const ReconConfig& config, const std::string& scenario, int dims,
+                      int views, uint64_t seed) {
   BenchScene s;
+  s.ray_weights = config.ray_weights;
   s.scenario = scenario;
   s.dims = dims;
   s.size = dims == 2 ? plan.size_2d : plan.size_3d;
@@ -234,7 +236,7 @@ void figure7(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& co
     for (const auto& scenario : c.scenarios.empty() ? bench_scenarios() : c.scenarios) {
       for (int views : dims == 2 ? plan.views_2d : plan.views_3d) {
         for (uint64_t seed : c.seeds) {
-          const BenchScene s = fig7_scene(plan, scenario, dims, views, seed);
+          const BenchScene s = fig7_scene(plan, config, scenario, dims, views, seed);
           const BuiltScene built = build_bench_scene(s);
           for (const auto& m : c.methods) table.add(run_one("fig7", s, built, m, named(m, config)));
         }
@@ -249,7 +251,7 @@ void figure7(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& co
 void figure11(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& config, ResultsTable& table) {
   for (int dims : c.dims) {
     const BenchScene s =
-        fig7_scene(plan, "limited120", dims, dims == 2 ? plan.fig11_views : plan.views_3d.back(), c.seeds.front());
+        fig7_scene(plan, config, "limited120", dims, dims == 2 ? plan.fig11_views : plan.views_3d.back(), c.seeds.front());
     const BuiltScene built = build_bench_scene(s);
     for (const auto& m : c.methods) {
       const auto budgets = plan.fig11_budgets.find(m);
@@ -303,6 +305,7 @@ void figure4(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& gi
   variant("expectation-ideal", recon::Surrogate::expectation, recon::GradientKind::ideal);
   for (int views : plan.views_fig4) {
     BenchScene s;
+    s.ray_weights = config.ray_weights;
     s.scenario = "full360";
     s.size = plan.size_fig4;
     s.materials = 5;
@@ -322,6 +325,7 @@ void figure4(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& gi
 void figure5(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& given) {
   const ReconConfig config = design_space_config(given);
   BenchScene s;
+  s.ray_weights = config.ray_weights;
   s.scenario = "full360";
   s.size = plan.size_fig5;
   s.materials = 5;

@@ -85,8 +85,10 @@ BuiltScene build_bench_scene(const BenchScene& s) {
       counts[static_cast<size_t>(r)] = static_cast<float>(poisson(rng));
     }
     // The same correction as measured data: zero counts get weight 0.
+    preprocessing::CorrectionOptions options;
+    options.ray_weights = s.ray_weights;
     preprocessing::correct_intensity(counts.data(), dark.data(), flat.data(), static_cast<size_t>(n),
-                                     tau.data_ptr<float>(), weights.data_ptr<float>());
+                                     tau.data_ptr<float>(), weights.data_ptr<float>(), options);
   }
   out.problem.projector = out.projector.get();
   out.problem.tau = tau;

@@ -19,6 +19,7 @@
 
 #include <ATen/Tensor.h>
 
+#include "preprocessing/flat_field.h"
 #include "recon/projector/projector.h"
 #include "recon/solvers/problem.h"
 
@@ -33,6 +34,11 @@ struct BenchScene {
   uint64_t seed = 101;
   double feature_scale = 1.0;
   std::string projector = "auto";
+  // The poisson scenario's weights (a config's preprocessing.weights), set by
+  // the correction of its counts as a scan's would be (zero counts get weight
+  // 0). The noise-free scenarios' exact depths have no photon statistics to
+  // weight by: their weights are 1.
+  preprocessing::RayWeights ray_weights = preprocessing::RayWeights::uniform;
 };
 
 struct BuiltScene {

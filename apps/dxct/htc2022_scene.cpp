@@ -11,6 +11,7 @@
 
 #include "apps/dxct/methods.h"
 #include "preprocessing/beam_hardening.h"
+#include "preprocessing/flat_field.h"
 #include "recon/geometry/label_grid.h"
 #include "recon/projector/masked_projector.h"
 #include "recon/projector/projector.h"
@@ -176,6 +177,8 @@ Htc2022Run reconstruct_htc2022(const storage::Htc2022Sinogram& data, const std::
       if (!std::isfinite(v)) weights[p * cols + j] = 0.0f;
     }
   }
+  // From the measured depths, before beam hardening's linearization changes them.
+  preprocessing::apply_ray_weights(scene.recon.ray_weights, tau.data(), weights.data(), tau.size());
   if (scene.beam_hardening) preprocessing::linearize_beam_hardening(tau.data(), tau.size(), materials.beam_hardening);
 
   recon::ProjectorOptions po;

@@ -262,6 +262,7 @@ void run_live(const LiveCommand& c) {
   po.refiner.projector.kind = recon::parse_projector_kind(config.projector);
   po.refiner.checkpoint_dir = c.out / "checkpoint";
   po.window = config.window;
+  po.ray_weights = config.ray_weights;
   RoundWriter writer(c.out, std::move(truth));
   std::unique_ptr<web::MonitorServer> monitor;
   if (c.monitor) {

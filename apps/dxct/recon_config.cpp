@@ -58,12 +58,18 @@ class Section {
     return *this;
   }
 
-  // A string naming one of an enum's values, parsed by parse.
+  // A string naming one of an enum's values, parsed by parse (whose error,
+  // listing the allowed names, is prefixed with the key).
   template <class E>
   Section& choice(const char* key, E& out, E (*parse)(const std::string&)) {
     std::string name;
     field(key, name);
-    if (object_.contains(key)) out = parse(name);
+    if (!object_.contains(key)) return *this;
+    try {
+      out = parse(name);
+    } catch (const std::invalid_argument& e) {
+      throw std::invalid_argument("config key '" + where_ + "." + key + "': " + e.what());
+    }
     return *this;
   }
 
@@ -279,7 +285,10 @@ ReconConfig parse_recon_config(const json& j) {
                  std::vector<int64_t> crop{0, 0, 0, 0};
                  json bin = kBin.to_json(c.window.bin);
                  json subrays = kSubrays.to_json(c.window.subrays);
-                 s.field("crop", crop).field("bin", bin).field("subrays", subrays);
+                 s.field("crop", crop)
+                     .field("bin", bin)
+                     .field("subrays", subrays)
+                     .choice("weights", c.ray_weights, preprocessing::parse_ray_weights);
                  c.window.bin = kBin.parse(bin);
                  c.window.subrays = kSubrays.parse(subrays);
                  if (crop.size() != 4) {
@@ -408,7 +417,8 @@ json to_json(const ReconConfig& c) {
               {"preprocessing",
                {{"crop", {c.window.row0, c.window.col0, c.window.rows, c.window.cols}},
                 {"bin", kBin.to_json(c.window.bin)},
-                {"subrays", kSubrays.to_json(c.window.subrays)}}}};
+                {"subrays", kSubrays.to_json(c.window.subrays)},
+                {"weights", preprocessing::to_string(c.ray_weights)}}}};
 }
 
 std::string effective_config_text(const std::optional<std::filesystem::path>& config) {

@@ -36,9 +36,11 @@
 //   "continuous_rounding" | "entropy_relaxation" | "gumbel_softmax" |
 //   "multilabeling": { "iterations", "tv_weight" },
 //   "live": { "round_iterations", "final_iterations", "round_seconds" },  (dxct live)
-//   "preprocessing": { "crop": [row0, col0, rows, cols], "bin", "subrays" }
+//   "preprocessing": { "crop": [row0, col0, rows, cols], "bin", "subrays",
+//                      "weights": "uniform" | "transmission" }
 //                   (detector window, preprocessing/detector_window.h;
-//                    rows/cols 0: to the edge; 2D: row0 0, rows 0)
+//                    rows/cols 0: to the edge; 2D: row0 0, rows 0;
+//                    weights: preprocessing/flat_field.h)
 // }
 #pragma once
 
@@ -48,6 +50,7 @@
 #include <nlohmann/json_fwd.hpp>
 
 #include "preprocessing/detector_window.h"
+#include "preprocessing/flat_field.h"
 #include "recon/solvers/categorical_solver.h"
 #include "recon/solvers/continuous_multilabeling_solver.h"
 #include "recon/solvers/continuous_rounding_solver.h"
@@ -98,6 +101,9 @@ struct ReconConfig {
   // bin "auto" by default: a detector finer than the grid is binned to it
   // (docs/live.md, "Config"); 1 where the pixels are as wide.
   preprocessing::DetectorWindow window = preprocessing::auto_binned_window();
+  // preprocessing.weights: each valid ray's weight in the data term
+  // (preprocessing/flat_field.h), applied before the window.
+  preprocessing::RayWeights ray_weights = preprocessing::RayWeights::uniform;
   recon::TvrDartOptions tvr_dart;
   // The design-space baselines of the paper's Fig. 4 (iterations and
   // tv_weight configurable; the rest as their headers say).

@@ -97,7 +97,7 @@ void run_reconstruct(const ReconstructCommand& c) {
                                   "'), where it cannot replace the scan's files (a phantom's labels.tif)");
     }
   }
-  storage::Scan scan = storage::read_scan_folder(c.scan);
+  storage::Scan scan = storage::read_scan_folder(c.scan, config.ray_weights);
   resolve_auto_bin(config, scan.header);
   if (!config.window.is_identity()) apply_window(scan, config.window);
   scan.header.geometry.subrays = preprocessing::resolved_subrays(config.window);
@@ -130,6 +130,7 @@ void run_reconstruct(const ReconstructCommand& c) {
   summary["invalid_pixels"] = scan.invalid.total();
   summary["detector_bin"] = config.window.bin;
   summary["subrays"] = h.geometry.subrays;
+  summary["ray_weights"] = preprocessing::to_string(config.ray_weights);
   at::Tensor labels;
   int iterations = 0;
   const auto t0 = Clock::now();

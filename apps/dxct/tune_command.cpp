@@ -76,6 +76,7 @@ void run_tune(const TuneCommand& c) {
   std::vector<BenchScene> specs;
   for (uint64_t seed : c.seeds) {
     BenchScene s;
+    s.ray_weights = base.ray_weights;
     s.scenario = c.scenario;
     s.size = c.size;
     s.materials = c.materials;

@@ -1,5 +1,5 @@
 dxct_add_test(dxct_apps_tests
-  SOURCES test_recon_config.cpp test_commands.cpp test_outputs.cpp test_live.cpp test_live_monitor.cpp test_bench_command.cpp test_tune_command.cpp
+  SOURCES test_recon_config.cpp test_commands.cpp test_outputs.cpp test_live.cpp test_live_monitor.cpp test_bench_command.cpp test_bench_scenes.cpp test_tune_command.cpp
   LIBS dxct_commands
   SERIAL "Live.*:LiveMonitor.*")
 # test_live.cpp runs the dxct binary as a child process (kill -9 and restart).

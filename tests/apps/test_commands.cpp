@@ -140,7 +140,21 @@ TEST_F(Commands, NoisyIntensityFanBeam) {
   r.iterations = 400;
   r.progress = false;
   run_reconstruct(r);
-  EXPECT_GT(read_json(r.out / "summary.json")["accuracy"].get<double>(), 0.93);
+  const nlohmann::json uniform = read_json(r.out / "summary.json");
+  EXPECT_GT(uniform["accuracy"].get<double>(), 0.93);
+  EXPECT_EQ(uniform["ray_weights"], "uniform");
+
+  // Weighted by transmission (photon statistics): the rays through the
+  // object count less, so the weighted residual is smaller.
+  const fs::path config = dir_ / "weights.json";
+  std::ofstream(config) << R"({"preprocessing": {"weights": "transmission"}})";
+  r.config = config;
+  r.out = dir_ / "weighted";
+  run_reconstruct(r);
+  const nlohmann::json weighted = read_json(r.out / "summary.json");
+  EXPECT_GT(weighted["accuracy"].get<double>(), 0.93);
+  EXPECT_EQ(weighted["ray_weights"], "transmission");
+  EXPECT_LT(weighted["residual"].get<double>(), 0.8 * uniform["residual"].get<double>());
 }
 
 TEST_F(Commands, ConeBeam3dWritesThreeSlices) {

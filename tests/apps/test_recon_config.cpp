@@ -153,6 +153,16 @@ TEST(ReconConfig, SubraysAreACountOrBin) {
   expect_preprocessing_refused("subrays", {"auto", 0, 17, 1.5}, "bin");
 }
 
+TEST(ReconConfig, RayWeightsAreUniformOrTransmission) {
+  EXPECT_EQ(ReconConfig{}.ray_weights, preprocessing::RayWeights::uniform);
+  const ReconConfig a = parse_recon_config(nlohmann::json{{"preprocessing", {{"weights", "transmission"}}}});
+  EXPECT_EQ(a.ray_weights, preprocessing::RayWeights::transmission);
+  EXPECT_EQ(to_json(a)["preprocessing"]["weights"], "transmission");
+  EXPECT_EQ(parse_recon_config(to_json(a)).ray_weights, preprocessing::RayWeights::transmission);
+  expect_preprocessing_refused("weights", {"poisson"}, "uniform, transmission");
+  expect_preprocessing_refused("weights", {1}, "wrong type");
+}
+
 TEST(ReconConfig, CommandsOnTheScanGridRefuseARefinedGrid) {
   ReconConfig c;  // "auto", the default: the scan's grid there
   EXPECT_NO_THROW(require_scan_grid(c, "live"));

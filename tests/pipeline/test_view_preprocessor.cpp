@@ -66,6 +66,35 @@ TEST(ViewPreprocessor, LogDataNeedsNoCalibration) {
   EXPECT_FLOAT_EQ(views[0].weights[5], 0.0f);
 }
 
+TEST(ViewPreprocessor, WeightsRaysByTransmissionBeforeTheWindow) {
+  preprocessing::CorrectionOptions options;
+  options.ray_weights = preprocessing::RayWeights::transmission;
+  preprocessing::DetectorWindow window;
+  window.bin = 3;  // 3 x 3 pixels to one
+  ViewPreprocessor p("intensity", 3, 3, options, window);
+  auto square = [](StoredKind kind, float value) {
+    StoredFrame f;
+    f.kind = kind;
+    cv::Mat(3, 3, CV_32F, cv::Scalar(value)).convertTo(f.pixels, CV_16U);
+    return f;
+  };
+  p.take(square(StoredKind::dark, 10));
+  p.take(square(StoredKind::flat, 90));
+  StoredFrame f = square(StoredKind::projection, 50);  // half the open beam
+  f.pixels.at<uint16_t>(2, 2) = 30;                    // a quarter
+  const auto views = p.take(f);
+  ASSERT_EQ(views.size(), 1u);
+  ASSERT_EQ(views[0].weights.size(), 1u);
+  // The binned pixel's weight is the mean of its pixels' transmissions
+  // (8 x 0.5 + 0.25) / 9, not the transmission of its mean depth (0.463).
+  EXPECT_NEAR(views[0].weights[0], 4.25 / 9.0, 1e-6);
+
+  ViewPreprocessor log("log", 2, 3, options);
+  const auto log_views = log.take(frame(StoredKind::projection, 1, 2.0f, CV_32F));
+  ASSERT_EQ(log_views.size(), 1u);
+  EXPECT_NEAR(log_views[0].weights[4], std::exp(-2.0), 1e-7);
+}
+
 TEST(ViewPreprocessor, RefusesWrongSizesAndKinds) {
   EXPECT_THROW(ViewPreprocessor("counts", 2, 3), std::invalid_argument);
   ViewPreprocessor p("log", 3, 3);

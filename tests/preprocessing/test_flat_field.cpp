@@ -2,6 +2,8 @@
 
 #include <cmath>
 #include <limits>
+#include <stdexcept>
+#include <string>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -89,6 +91,57 @@ TEST(MaskLog, InPlaceIsAllowed) {
   mask_log(data.data(), 2, data.data(), weight.data());
   EXPECT_EQ(data[0], 1.0f);
   EXPECT_EQ(data[1], 0.0f);
+}
+
+TEST(RayWeights, TransmissionWeightsAreTheTransmittedFraction) {
+  // Half, a quarter and a hundredth of the open beam; the open beam; above
+  // it (noise, capped at an open-beam ray's 1); zero counts (invalid).
+  const std::vector<float> counts{600, 350, 110, 1100, 1300, 100};
+  const std::vector<float> dark(6, 100), flat(6, 1100);
+  std::vector<float> tau(6), weight(6);
+  CorrectionOptions options;
+  options.ray_weights = RayWeights::transmission;
+  EXPECT_EQ(correct_intensity(counts.data(), dark.data(), flat.data(), 6, tau.data(), weight.data(), options)
+                .non_positive,
+            1);
+  const std::vector<float> expected{0.5f, 0.25f, 0.01f, 1.0f, 1.0f, 0.0f};
+  for (size_t p = 0; p < 6; ++p) EXPECT_NEAR(weight[p], expected[p], 1e-6) << "pixel " << p;
+  // The depths do not change with the weights.
+  std::vector<float> uniform_tau(6), uniform_weight(6);
+  correct_intensity(counts.data(), dark.data(), flat.data(), 6, uniform_tau.data(), uniform_weight.data());
+  EXPECT_EQ(tau, uniform_tau);
+}
+
+TEST(RayWeights, LogDataIsWeightedByItsDepths) {
+  const std::vector<float> in{0.0f, 1.0f, -0.5f, kNaN, 30.0f};
+  std::vector<float> tau(5), weight(5);
+  CorrectionOptions options;
+  options.ray_weights = RayWeights::transmission;
+  mask_log(in.data(), in.size(), tau.data(), weight.data(), options);
+  EXPECT_FLOAT_EQ(weight[0], 1.0f);
+  EXPECT_NEAR(weight[1], std::exp(-1.0), 1e-7);
+  EXPECT_FLOAT_EQ(weight[2], 1.0f);  // capped
+  EXPECT_EQ(weight[3], 0.0f);        // invalid stays invalid
+  EXPECT_GT(weight[4], 0.0f);        // tiny, finite and positive: still in the loss
+  EXPECT_TRUE(std::isfinite(weight[4]));
+  // Uniform leaves the weights as they are.
+  std::vector<float> w{1.0f, 0.0f, 0.5f};
+  const std::vector<float> t{2.0f, 2.0f, 2.0f};
+  apply_ray_weights(RayWeights::uniform, t.data(), w.data(), 3);
+  EXPECT_EQ(w, (std::vector<float>{1.0f, 0.0f, 0.5f}));
+}
+
+TEST(RayWeights, NamesRoundTripAndUnknownNamesAreRefused) {
+  for (RayWeights w : {RayWeights::uniform, RayWeights::transmission}) {
+    EXPECT_EQ(parse_ray_weights(to_string(w)), w);
+  }
+  try {
+    parse_ray_weights("poisson");
+    FAIL() << "expected std::invalid_argument";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("'poisson'"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("uniform, transmission"), std::string::npos) << e.what();
+  }
 }
 
 TEST(InvalidPixelCounts, Accumulates) {

@@ -557,6 +557,19 @@ TEST_F(ScanFolderTest, IntensityRoundTrip2dMatchesMinusLog) {
       }
     }
   }
+
+  // preprocessing.weights "transmission": the same depths, each valid ray
+  // weighted by the fraction of the open beam that reached it.
+  const Scan weighted = read_scan_folder(dir_, preprocessing::RayWeights::transmission);
+  EXPECT_EQ(weighted.tau, scan.tau);
+  for (int p = 0; p < 4; ++p) {
+    for (int c = 0; c < 8; ++c) {
+      const size_t k = static_cast<size_t>(8 * p + c);
+      const double i = data.counts[k], d = data.dark[c], f = data.flat[c];
+      const double expected = (k == 3 || k == 10 || k == 21) ? 0.0 : (i - d) / (f - d);
+      EXPECT_NEAR(weighted.weights[k], expected, 1e-6) << k;
+    }
+  }
 }
 
 TEST_F(ScanFolderTest, IntensityRoundTrip3dMatchesMinusLog) {
