@@ -1,5 +1,7 @@
 #include "pipeline/live_pipeline.h"
 
+#include <algorithm>
+#include <cmath>
 #include <future>
 #include <mutex>
 #include <thread>
@@ -75,6 +77,44 @@ TEST(LivePipeline, FramesFasterThanRoundsAreAllTakenIn) {
   EXPECT_EQ(st.views_prepared, 24);  // ...and is taken in once
   EXPECT_TRUE(st.final_done);
   EXPECT_EQ(st.rounds, last.round);
+}
+
+TEST(LivePipeline, RaysAreWeightedAsTheOptionsSay) {
+  // Noise of +-delta ray by ray, which no segmentation fits: with the true
+  // labels the residual is sum_r w_r delta^2, so transmission weights make it
+  // the mean transmission times the uniform one (within what the few voxels
+  // that the noise moves add).
+  auto s = make_live_scene(24, 32);
+  constexpr float delta = 0.02f;
+  double weighted_sum = 0.0, rays = 0.0;
+  for (auto& v : s.views) {
+    for (size_t r = 0; r < v.tau.size(); ++r) {
+      v.tau[r] += (r + static_cast<size_t>(v.index)) % 2 ? delta : -delta;
+      weighted_sum += std::exp(-std::max(0.0f, v.tau[r]));
+      rays += 1.0;
+    }
+  }
+  const double mean_transmission = weighted_sum / rays;
+  ASSERT_LT(mean_transmission, 0.9);  // the disc attenuates enough to tell
+  double residual[2] = {0.0, 0.0};
+  for (int k = 0; k < 2; ++k) {
+    LivePipelineOptions o = options(40);
+    o.ray_weights = k == 0 ? preprocessing::RayWeights::uniform : preprocessing::RayWeights::transmission;
+    Rounds rounds;
+    LivePipeline p(o, [&](const RoundResult& r) { rounds.add(r); });
+    p.on_recording(s.header, std::nullopt);
+    for (const auto& v : s.views) p.on_stored(as_frame(v, 1, s.header.geometry.cols));
+    p.on_ended(24);
+    ASSERT_TRUE(p.wait_final(60s));
+    p.stop();
+    ASSERT_FALSE(rounds.all.empty());
+    const RoundResult& last = rounds.all.back();
+    EXPECT_TRUE(last.final);
+    EXPECT_GE(test_scenes::accuracy(last.labels, s.disc.truth), 0.99) << "weights " << k;
+    residual[k] = last.residual;
+  }
+  EXPECT_NEAR(residual[0], rays * delta * delta, 0.05 * rays * delta * delta);
+  EXPECT_NEAR(residual[1] / residual[0], mean_transmission, 0.03);
 }
 
 class LivePipelineStore : public test_support::TempDirTest {};
