@@ -28,9 +28,9 @@
 #include <thread>
 
 #include "pipeline/live_refiner.h"
+#include "pipeline/store_listener.h"
 #include "preprocessing/detector_window.h"
 #include "preprocessing/flat_field.h"
-#include "pipeline/store_listener.h"
 
 namespace dxct::pipeline {
 
