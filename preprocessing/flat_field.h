@@ -57,7 +57,7 @@ InvalidPixelCounts mask_log(const float* tau_in, size_t n, float* tau,
 
 // The valid pixels' weights as `weights` says, from their tau (weight 0
 // stays 0): what correct_intensity and mask_log do with options.ray_weights,
-// for optical depths made elsewhere (a simulated scene).
+// for optical depths read elsewhere (the HTC2022 sinograms).
 void apply_ray_weights(RayWeights weights, const float* tau, float* weight, size_t n);
 
 }  // namespace dxct::preprocessing
