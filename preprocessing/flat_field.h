@@ -56,8 +56,7 @@ InvalidPixelCounts mask_log(const float* tau_in, size_t n, float* tau,
                             float* weight, const CorrectionOptions& options = {});
 
 // The valid pixels' weights as `weights` says, from their tau (weight 0
-// stays 0): what correct_intensity and mask_log do with options.ray_weights,
-// for optical depths read elsewhere (the HTC2022 sinograms).
+// stays 0): what correct_intensity and mask_log do with options.ray_weights.
 void apply_ray_weights(RayWeights weights, const float* tau, float* weight, size_t n);
 
 }  // namespace dxct::preprocessing

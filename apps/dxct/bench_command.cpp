@@ -305,7 +305,6 @@ void figure4(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& gi
   variant("expectation-ideal", recon::Surrogate::expectation, recon::GradientKind::ideal);
   for (int views : plan.views_fig4) {
     BenchScene s;
-    s.ray_weights = config.ray_weights;
     s.scenario = "full360";
     s.size = plan.size_fig4;
     s.materials = 5;
@@ -325,7 +324,6 @@ void figure4(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& gi
 void figure5(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& given) {
   const ReconConfig config = design_space_config(given);
   BenchScene s;
-  s.ray_weights = config.ray_weights;
   s.scenario = "full360";
   s.size = plan.size_fig5;
   s.materials = 5;

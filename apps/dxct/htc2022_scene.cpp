@@ -169,16 +169,16 @@ Htc2022Run reconstruct_htc2022(const storage::Htc2022Sinogram& data, const std::
   const storage::ScanHeader full = storage::htc2022_scan_header(data, materials.materials, volume_size);
   const recon::ProjectionGeometry geometry = full.geometry.subset(indices);
   const int64_t cols = data.detectors;
-  std::vector<float> tau(indices.size() * cols), weights(tau.size(), 1.0f);
+  std::vector<float> tau(indices.size() * cols), weights(tau.size());
   for (size_t p = 0; p < indices.size(); ++p) {
-    for (int64_t j = 0; j < cols; ++j) {
-      const double v = data.sinogram[indices[p] * cols + j];
-      tau[p * cols + j] = static_cast<float>(v);
-      if (!std::isfinite(v)) weights[p * cols + j] = 0.0f;
-    }
+    for (int64_t j = 0; j < cols; ++j) tau[p * cols + j] = static_cast<float>(data.sinogram[indices[p] * cols + j]);
   }
-  // From the measured depths, before beam hardening's linearization changes them.
-  preprocessing::apply_ray_weights(scene.recon.ray_weights, tau.data(), weights.data(), tau.size());
+  // Log data as a scan's: non-finite depths get weight 0 (and depth 0), the
+  // others the scene's ray weights, from the measured depths (before beam
+  // hardening's linearization, which keeps a depth of 0 at 0).
+  preprocessing::CorrectionOptions correction;
+  correction.ray_weights = scene.recon.ray_weights;
+  preprocessing::mask_log(tau.data(), tau.size(), tau.data(), weights.data(), correction);
   if (scene.beam_hardening) preprocessing::linearize_beam_hardening(tau.data(), tau.size(), materials.beam_hardening);
 
   recon::ProjectorOptions po;
@@ -192,11 +192,7 @@ Htc2022Run reconstruct_htc2022(const storage::Htc2022Sinogram& data, const std::
   run.volume = full.volume;
   std::vector<uint8_t> mask;
   if (scene.support) {
-    std::vector<float> masked_tau = tau;
-    for (size_t i = 0; i < tau.size(); ++i) {
-      if (!(weights[i] > 0)) masked_tau[i] = 0.0f;
-    }
-    run.disc = recon::fit_disc_support(geometry, masked_tau, scene.disc);
+    run.disc = recon::fit_disc_support(geometry, tau, scene.disc);
     mask = recon::disc_mask(grid, *run.disc, scene.support_margin_mm);
     const at::Tensor m =
         at::from_blob(mask.data(), {static_cast<int64_t>(mask.size())}, at::kByte).to(at::kFloat);
