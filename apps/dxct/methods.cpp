@@ -99,7 +99,9 @@ MethodRun from_categorical(const recon::CategoricalResult& r) {
   out.details["confident_fraction"] = r.confident_fraction;
   out.details["data_scale"] = r.data_scale;
   out.details["start"] = start_json(r.start);
+  out.details["labels_stable"] = r.labels_stable;
   log_start(r.start);
+  if (r.labels_stable) spdlog::info("stopped after {} steps: the labels had settled", r.iterations);
   // Converged: the distribution has concentrated (at least 90% of the
   // voxels with max_k theta > 0.99).
   out.details["converged"] = r.confident_fraction >= 0.9;

@@ -212,6 +212,7 @@ ReconConfig parse_recon_config(const json& j) {
                [&](Section& s) {
                  auto& o = c.categorical;
                  s.field("iterations", o.iterations)
+                     .field("stable_label_steps", o.stable_label_steps)
                      .field("learning_rate", o.learning_rate)
                      .field("tv_weight", o.tv_weight)
                      .field("tv_epsilon", o.tv_epsilon)
@@ -358,6 +359,7 @@ json to_json(const ReconConfig& c) {
               {"grid_refinement", kGridRefinement.to_json(c.grid_refinement)},
               {"categorical",
                {{"iterations", o.iterations},
+                {"stable_label_steps", o.stable_label_steps},
                 {"learning_rate", o.learning_rate},
                 {"tv_weight", o.tv_weight},
                 {"tv_epsilon", o.tv_epsilon},

@@ -133,6 +133,10 @@ void CategoricalOptions::validate() const {
     throw std::invalid_argument("tv_weight must be >= 0, got " + std::to_string(tv_weight));
   }
   if (iterations < 0) throw std::invalid_argument("iterations must be >= 0");
+  if (stable_label_steps < 0) {
+    throw std::invalid_argument("stable_label_steps must be >= 0 (0: run every iteration), got " +
+                                std::to_string(stable_label_steps));
+  }
   if (init_sirt_iterations < 0) throw std::invalid_argument("init_sirt_iterations must be >= 0");
   if (init_tvr_dart_iterations < 1) {
     throw std::invalid_argument("init_tvr_dart_iterations must be >= 1");
@@ -561,6 +565,10 @@ double CategoricalSolver::label_residual() const {
 
 CategoricalResult CategoricalSolver::run(const ProgressCallback& progress) {
   CategoricalResult out;
+  // The labels at the last check that changed them, and since which step.
+  const bool watch_labels = options_.stable_label_steps > 0;
+  at::Tensor checked = watch_labels ? theta_.argmax(1) : at::Tensor();
+  int unchanged_since = 0;
   for (int it = 0; it < options_.iterations; ++it) {
     const CategoricalStep s = step();
     const double loss = s.data_loss + tv_weight_ * s.tv + s.offset_prior;
@@ -569,6 +577,18 @@ CategoricalResult CategoricalSolver::run(const ProgressCallback& progress) {
     if (!std::isfinite(loss)) {
       out.finite = false;
       break;
+    }
+    const bool last = it + 1 == options_.iterations;
+    if (watch_labels && !last && out.iterations % kStableLabelCheckSteps == 0) {
+      at::Tensor now = theta_.argmax(1);
+      if (!now.equal(checked)) {
+        checked = std::move(now);
+        unchanged_since = out.iterations;
+      } else if (out.iterations - unchanged_since >= options_.stable_label_steps) {
+        out.labels_stable = true;
+        if (progress) progress(options_.iterations, options_.iterations);  // the bar ends where the run does
+        break;
+      }
     }
     if (progress && !progress(it + 1, options_.iterations)) break;
   }

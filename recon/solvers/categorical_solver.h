@@ -139,6 +139,8 @@ struct OffsetOptions {
   std::vector<double> sigmas(const std::vector<double>& mu_per_mm) const;
 };
 
+constexpr int kStableLabelCheckSteps = 10;
+
 struct CategoricalOptions {
   Surrogate surrogate = Surrogate::expectation;
   GradientKind gradient = GradientKind::ideal;
@@ -147,6 +149,13 @@ struct CategoricalOptions {
   double learning_rate = 2e-2;
   double momentum = 0.9;   // sgd with momentum
   int iterations = 2000;
+  // The run ends early once no voxel's label (argmax_k theta_ik) has changed
+  // for this many steps, checked every kStableLabelCheckSteps steps; 0 runs
+  // every iteration. On the bench's quick plan (Fig. 7, seeds 101-103, 96^2
+  // and 24^3, tuned.json), 500 leaves all 48 runs' labels as 2000 steps give
+  // them but one voxel of one run, and saves 26% of the steps (README
+  // "Method and defaults", "Stopping").
+  int stable_label_steps = 500;
   double tv_weight = 0.05;  // relative to the normalized data term
   double tv_epsilon = 1e-3;
   InitKind init = InitKind::sirt;
@@ -217,6 +226,7 @@ struct CategoricalResult {
   at::Tensor theta;   // [N, m] float32
   at::Tensor labels;  // [nz, ny, nx] uint8
   int iterations = 0;
+  bool labels_stable = false;        // ended early: no label changed for stable_label_steps steps
   std::vector<double> loss_history;  // data_loss + tv_weight * tv + offset_prior per step
   double residual = 0.0;             // of the final labels' one-hot state
   double mean_confidence = 0.0;      // mean_i max_k theta_ik

@@ -70,6 +70,7 @@ CategoricalResult run_checked(CategoricalSolver& refined, const CategoricalResul
     return !stopped;
   });
   measured.fine_iterations = out.iterations;
+  if (out.labels_stable) measured.ended = "stable";
   measured.ended = ended_as(cancelled, out.finite, measured.ended);
   if (!stopped && !cancelled && out.finite) {
     measured.final_ratio = out.residual / on_grid;

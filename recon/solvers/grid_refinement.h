@@ -96,7 +96,8 @@ struct RefinementTest {
   double final_ratio = NAN;        // at the fine run's end (NaN: stopped at the probe)
   int fine_iterations = 0;         // fine steps run
   // Why the fine run ended: "iterations" (all of them), "probe", "converged"
-  // (a check found the ratio no longer falling), "cancelled", "diverged"
+  // (a check found the ratio no longer falling), "stable" (no fine label
+  // changed for categorical.stable_label_steps steps), "cancelled", "diverged"
   // (the fine run, or the scan grid's before it), "exact" (auto: the scan
   // grid's labels fit the data exactly, no fine step).
   std::string ended = "iterations";

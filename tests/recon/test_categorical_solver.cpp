@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstdio>
 #include <memory>
+#include <utility>
 #include <vector>
 
 #include <ATen/ATen.h>
@@ -137,6 +138,40 @@ TEST(CategoricalSolver, ReconstructsASmallSceneAndStaysOnTheSimplex) {
   EXPECT_GE(r.theta.min().item<double>(), 0.0);
   EXPECT_GT(r.mean_confidence, 0.95);
   EXPECT_LT(r.loss_history.back(), r.loss_history.front());
+}
+
+// The run ends once no label has changed for stable_label_steps steps, with
+// the labels that running every iteration gives, and its progress bar full.
+TEST(CategoricalSolver, StopsOnceTheLabelsHaveSettled) {
+  DiscScene s = small_scene(12);
+  CategoricalOptions o;
+  o.iterations = 2000;
+  o.stable_label_steps = 100;
+  std::pair<int, int> last_progress{0, 0};
+  const auto settled = CategoricalSolver(s.problem, o).run([&](int done, int total) {
+    last_progress = {done, total};
+    return true;
+  });
+  EXPECT_TRUE(settled.labels_stable);
+  EXPECT_GE(settled.iterations, o.stable_label_steps);
+  EXPECT_LT(settled.iterations, 1000);
+  EXPECT_EQ(settled.iterations % kStableLabelCheckSteps, 0);
+  EXPECT_EQ(static_cast<int>(settled.loss_history.size()), settled.iterations);
+  EXPECT_EQ(last_progress, std::make_pair(2000, 2000));
+
+  o.stable_label_steps = 0;  // every iteration
+  const auto full = CategoricalSolver(s.problem, o).run();
+  EXPECT_FALSE(full.labels_stable);
+  EXPECT_EQ(full.iterations, 2000);
+  EXPECT_TRUE(full.labels.equal(settled.labels));
+  EXPECT_GT(accuracy(settled.labels, s.truth), 0.98);
+
+  // A run shorter than the window runs in full.
+  o.iterations = 60;
+  o.stable_label_steps = 100;
+  const auto short_run = CategoricalSolver(s.problem, o).run();
+  EXPECT_FALSE(short_run.labels_stable);
+  EXPECT_EQ(short_run.iterations, 60);
 }
 
 // The TVR-DART start: in limited angle (90 degrees) it reaches what the SIRT
@@ -399,6 +434,9 @@ TEST(CategoricalSolver, OptionsAreCheckedWithAllowedValues) {
   }
   CategoricalOptions o;
   o.learning_rate = -1;
+  EXPECT_THROW(o.validate(), std::invalid_argument);
+  o = CategoricalOptions{};
+  o.stable_label_steps = -1;
   EXPECT_THROW(o.validate(), std::invalid_argument);
 }
 

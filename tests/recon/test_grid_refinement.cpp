@@ -30,6 +30,9 @@ struct Steps {
 Steps steps(int on_grid, int on_fine) {
   Steps s;
   s.categorical.iterations = on_grid;
+  // Every step runs: these tests count the steps that the refinement's own
+  // checks take (the settled-labels stop is CategoricalSolver's, tested there).
+  s.categorical.stable_label_steps = 0;
   s.refinement.iterations = on_fine;
   return s;
 }
