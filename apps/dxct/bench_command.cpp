@@ -99,9 +99,12 @@ struct Row {
   std::string figure, scenario, method;
   int n_proj = 0;
   double accuracy = 0, mean_iou = 0, seconds = 0;
-  int iterations = 0, dims = 2;
+  int iterations = 0, dims = 2;  // iterations: the steps the run took
   int64_t size = 0;
   uint64_t seed = 0;
+  // The iteration budget the run was given: Fig. 11's (a categorical run may
+  // stop before it, categorical.stable_label_steps); 0: the config's.
+  int budget = 0;
 };
 
 // results.csv, rewritten (atomically) after every run so that an
@@ -112,11 +115,13 @@ class ResultsTable {
   void add(Row row) {
     rows_.push_back(std::move(row));
     std::ostringstream csv;
-    csv << "scenario,method,n_proj,accuracy,mean_iou,seconds,iterations,figure,dims,size,seed\n";
+    csv << "scenario,method,n_proj,accuracy,mean_iou,seconds,iterations,figure,dims,size,seed,budget\n";
     for (const auto& r : rows_) {
       csv << r.scenario << ',' << r.method << ',' << r.n_proj << ',' << r.accuracy << ',' << r.mean_iou << ','
           << r.seconds << ',' << r.iterations << ',' << r.figure << ',' << r.dims << ',' << r.size << ','
-          << r.seed << '\n';
+          << r.seed << ',';
+      if (r.budget > 0) csv << r.budget;
+      csv << '\n';
     }
     storage::write_text_atomic(out_ / "results.csv", csv.str());
   }
@@ -130,7 +135,7 @@ class ResultsTable {
 using Runner = std::function<MethodRun(const recon::Problem&)>;
 
 Row run_one(const std::string& figure, const BenchScene& scene, const BuiltScene& built,
-            const std::string& method, const Runner& runner) {
+            const std::string& method, const Runner& runner, int budget = 0) {
   const auto t0 = Clock::now();
   const MethodRun run = runner(built.problem);
   Row row;
@@ -146,6 +151,7 @@ Row run_one(const std::string& figure, const BenchScene& scene, const BuiltScene
   row.dims = scene.dims;
   row.size = scene.size;
   row.seed = scene.seed;
+  row.budget = budget;
   spdlog::info("{} {} {} views: {} accuracy {:.2f}%, mean IoU {:.4f}, {:.2f} s", figure, row.scenario,
                row.n_proj, method, 100 * row.accuracy, row.mean_iou, row.seconds);
   return row;
@@ -156,7 +162,8 @@ Runner named(const std::string& method, const ReconConfig& config) {
 }
 
 // The rows averaged over phantom seeds: one row per figure, scenario,
-// method, projection count and iteration budget, in first-seen order, with
+// method, projection count and iteration budget (not the steps taken, which
+// differ where a run stops early), in first-seen order, with
 // the mean accuracy, mean IoU and seconds (seed: the first one's).
 std::vector<Row> seed_means(const std::vector<Row>& rows) {
   std::vector<Row> out;
@@ -164,7 +171,7 @@ std::vector<Row> seed_means(const std::vector<Row>& rows) {
   for (const auto& r : rows) {
     auto same = [&](const Row& o) {
       return o.figure == r.figure && o.scenario == r.scenario && o.method == r.method && o.n_proj == r.n_proj &&
-             o.iterations == r.iterations;
+             o.budget == r.budget;
     };
     const auto it = std::find_if(out.begin(), out.end(), same);
     if (it == out.end()) {
@@ -267,7 +274,7 @@ void figure11(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& c
           cfg.categorical.init_tvr_dart_iterations =
               std::max(1, std::min(cfg.categorical.init_tvr_dart_iterations, iterations / 2));
         }
-        table.add(run_one("fig11", s, built, m, named(m, cfg)));
+        table.add(run_one("fig11", s, built, m, named(m, cfg), iterations));
       }
     }
     const std::string label = scenario_label("limited120", dims);
@@ -447,7 +454,7 @@ void write_markdown(const fs::path& path, const std::vector<Row>& runs, const st
     for (const auto& r : rows) {
       if (r.figure != figure || r.scenario != scenario) continue;
       if (std::find(methods.begin(), methods.end(), r.method) == methods.end()) methods.push_back(r.method);
-      const int x = by_iterations ? r.iterations : r.n_proj;
+      const int x = by_iterations ? r.budget : r.n_proj;
       if (std::find(xs.begin(), xs.end(), x) == xs.end()) xs.push_back(x);
       cell[{x, r.method}] = &r;
     }
@@ -465,7 +472,7 @@ void write_markdown(const fs::path& path, const std::vector<Row>& runs, const st
       for (uint64_t seed : seeds) md << ' ' << seed;
       md << ").\n\n";
     }
-    md << "| " << (by_iterations ? "iterations" : "projections");
+    md << "| " << (by_iterations ? "iteration budget" : "projections");
     for (const auto& m : methods) md << " | " << m;
     if (several) md << " | categorical − best other, worst seed";
     md << " |\n|---";

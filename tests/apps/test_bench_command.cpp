@@ -91,6 +91,13 @@ TEST_F(Bench, Figures11And4And5) {
     fig4 += r.size() > 7 && r[7] == "fig4";
   }
   EXPECT_EQ(fig11, 4 * 4);  // four methods at four budgets each
+  ASSERT_EQ(rows[0].size(), 12u);
+  EXPECT_EQ(rows[0][11], "budget");
+  for (const auto& r : rows) {
+    if (r.size() < 8 || r[7] != "fig11") continue;
+    ASSERT_EQ(r.size(), 12u);  // the budget is given; a run may take fewer steps
+    EXPECT_LE(std::stoi(r[6]), std::stoi(r[11]));
+  }
   EXPECT_EQ(fig4, 8);       // four baselines and four categorical variants at one count
   for (const char* f : {"fig11_limited120-2d.png", "fig4j_accuracy.png", "fig4j_iou.png", "fig5_loss.png",
                         "fig5_accuracy.png", "convergence.csv"}) {
@@ -167,13 +174,20 @@ TEST_F(Bench, Figure7OnSeveralPhantomsTablesTheirMean) {
   c.methods = {"categorical", "sirt"};
   c.seeds = {5, 6};
   c.config = dir_ / "config.json";
-  std::ofstream(*c.config) << R"({"categorical": {"tv_weight": 0.01, "iterations": 200}})";
+  // The two phantoms' categorical runs stop after different step counts
+  // (their labels settle at different times): one mean cell all the same.
+  std::ofstream(*c.config) << R"({"categorical": {"tv_weight": 0.01, "iterations": 1000, "stable_label_steps": 50}})";
   run_bench(c);
   const auto rows = read_csv(c.out / "results.csv");
   ASSERT_EQ(rows.size(), 1u + 4 * 2 * 2);  // header + 4 scenarios x 2 seeds x 2 methods
   std::map<std::string, double> by_seed;   // "scenario/method/seed" -> accuracy
-  for (size_t r = 1; r < rows.size(); ++r) by_seed[rows[r][0] + "/" + rows[r][1] + "/" + rows[r][10]] = std::stod(rows[r][3]);
+  std::map<std::string, std::string> steps;  // the same -> iterations
+  for (size_t r = 1; r < rows.size(); ++r) {
+    by_seed[rows[r][0] + "/" + rows[r][1] + "/" + rows[r][10]] = std::stod(rows[r][3]);
+    steps[rows[r][0] + "/" + rows[r][1] + "/" + rows[r][10]] = rows[r][6];
+  }
   ASSERT_EQ(by_seed.size(), 16u);
+  ASSERT_NE(steps["full360-2d/categorical/5"], steps["full360-2d/categorical/6"]);
   const double cat5 = by_seed["full360-2d/categorical/5"], cat6 = by_seed["full360-2d/categorical/6"];
   const double sirt5 = by_seed["full360-2d/sirt/5"], sirt6 = by_seed["full360-2d/sirt/6"];
   const double margin5 = cat5 - sirt5, margin6 = cat6 - sirt6;
