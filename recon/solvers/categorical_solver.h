@@ -151,10 +151,10 @@ struct CategoricalOptions {
   int iterations = 2000;
   // The run ends early once no voxel's label (argmax_k theta_ik) has changed
   // for this many steps, checked every kStableLabelCheckSteps steps; 0 runs
-  // every iteration. On the bench's quick plan (Fig. 7, seeds 101-103, 96^2
-  // and 24^3, tuned.json), 500 leaves all 48 runs' labels as 2000 steps give
-  // them but one voxel of one run, and saves 26% of the steps (README
-  // "Method and defaults", "Stopping").
+  // every iteration. With 500, the bench's quick plan on seeds 101-103 (Fig.
+  // 7, 96^2 and 24^3, tuned.json) gives every run's accuracy as 2000 steps
+  // did but one voxel of one run, and 27 of the 48 runs stop early, with 26%
+  // fewer steps in all (README "Method and defaults", "Stopping").
   int stable_label_steps = 500;
   double tv_weight = 0.05;  // relative to the normalized data term
   double tv_epsilon = 1e-3;
