@@ -59,6 +59,10 @@ nlohmann::json start_json(const recon::StartReport& s) {
     j["evaluations"] = s.evaluations;
     j["evaluation_budget_reached"] = s.budget_reached;
   }
+  if (std::isfinite(s.label_objective)) {
+    j["label_objective"] = s.label_objective;
+    j["kept"] = s.kept;
+  }
   return j;
 }
 
@@ -102,6 +106,11 @@ MethodRun from_categorical(const recon::CategoricalResult& r) {
   out.details["labels_stable"] = r.labels_stable;
   log_start(r.start);
   if (r.labels_stable) spdlog::info("stopped after {} steps: the labels had settled", r.iterations);
+  if (std::isfinite(r.label_objective)) out.details["label_objective"] = r.label_objective;
+  if (r.start.kept) {
+    spdlog::info("kept the start's labels: they fit the objective better than the final ones ({:.6g} against {:.6g})",
+                 r.start.label_objective, r.label_objective);
+  }
   // Converged: the distribution has concentrated (at least 90% of the
   // voxels with max_k theta > 0.99).
   out.details["converged"] = r.confident_fraction >= 0.9;

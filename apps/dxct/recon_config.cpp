@@ -213,6 +213,7 @@ ReconConfig parse_recon_config(const json& j) {
                  auto& o = c.categorical;
                  s.field("iterations", o.iterations)
                      .field("stable_label_steps", o.stable_label_steps)
+                     .field("keep_better_start", o.keep_better_start)
                      .field("learning_rate", o.learning_rate)
                      .field("tv_weight", o.tv_weight)
                      .field("tv_epsilon", o.tv_epsilon)
@@ -360,6 +361,7 @@ json to_json(const ReconConfig& c) {
               {"categorical",
                {{"iterations", o.iterations},
                 {"stable_label_steps", o.stable_label_steps},
+                {"keep_better_start", o.keep_better_start},
                 {"learning_rate", o.learning_rate},
                 {"tv_weight", o.tv_weight},
                 {"tv_epsilon", o.tv_epsilon},

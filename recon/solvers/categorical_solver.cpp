@@ -290,6 +290,7 @@ CategoricalSolver::CategoricalSolver(const Problem& problem, CategoricalOptions 
   if (start_.kind == InitKind::tvr_dart) {
     tv_weight_ *= tvr_dart_start_tv_factor(options_, vol);
   }
+  if (options_.keep_better_start && start_.kind != InitKind::uniform) start_theta_ = theta_.clone();
 }
 
 CategoricalSolver::~CategoricalSolver() = default;
@@ -342,6 +343,7 @@ void CategoricalSolver::set_theta(const at::Tensor& theta) {
                                 std::to_string(m) + "]");
   }
   theta_ = theta.detach().to(at::kFloat).contiguous().clone();
+  start_theta_ = at::Tensor();  // a warm start replaces the constructor's
   project_rows_to_simplex_(theta_);
   mu_hat_ = at::matmul(theta_, mu_).contiguous();
   if (delta_.defined()) mu_hat_.add_((theta_ * delta_).sum(1));
@@ -555,12 +557,42 @@ at::Tensor CategoricalSolver::labels() const {
   return theta_.argmax(1).to(at::kByte).reshape({vol.nz, vol.ny, vol.nx});
 }
 
+at::Tensor CategoricalSolver::label_values(const at::Tensor& labels) const {
+  at::Tensor x = mu_.index_select(0, labels);
+  if (delta_.defined()) x = x + delta_.gather(1, labels.reshape({-1, 1})).reshape({-1});
+  return x;
+}
+
 double CategoricalSolver::label_residual() const {
-  const at::Tensor idx = theta_.argmax(1);
-  at::Tensor x = mu_.index_select(0, idx);
-  if (delta_.defined()) x = x + delta_.gather(1, idx.reshape({-1, 1})).reshape({-1});
-  const at::Tensor e = problem_.projector->forward(x).reshape({-1}) - problem_.tau;
+  const at::Tensor e = problem_.projector->forward(label_values(theta_.argmax(1))).reshape({-1}) - problem_.tau;
   return (problem_.weights * e * e).sum().item<double>();
+}
+
+double CategoricalSolver::label_objective(const at::Tensor& theta) const {
+  const at::Tensor labels = theta.argmax(1);
+  const at::Tensor e = problem_.projector->forward(label_values(labels)).reshape({-1}) - problem_.tau;
+  const double data = scale_ * (problem_.weights * e * e).sum().item<double>();
+  // TV(onehot(l)) by the solver's own TV, so J is its loss at that vertex.
+  const VolumeGeometry& vol = problem_.projector->volume();
+  const int64_t m = mu_.size(0);
+  const at::Tensor one_hot = at::one_hot(labels, m).to(at::kFloat).contiguous();
+  std::vector<float> inv_norm(static_cast<size_t>(vol.voxel_count()));
+  const double tv = total_variation_inverse_norms(one_hot.data_ptr<float>(), vol, m, options_.tv_epsilon,
+                                                  inv_norm.data());
+  return data + tv_weight_ * tv;
+}
+
+void CategoricalSolver::keep_start_if_better(CategoricalResult& out) {
+  at::Tensor start = std::move(start_theta_);
+  start_theta_ = at::Tensor();  // only the first run compares with the start
+  if (!start.defined() || out.iterations == 0 || !out.finite) return;
+  if (fixed_index_.defined() && fixed_index_.numel() > 0) start.index_copy_(0, fixed_index_, fixed_theta_);
+  out.label_objective = label_objective(theta_);
+  start_.label_objective = label_objective(start);
+  if (start_.label_objective < out.label_objective) {
+    set_theta(start);
+    start_.kept = true;
+  }
 }
 
 CategoricalResult CategoricalSolver::run(const ProgressCallback& progress) {
@@ -592,6 +624,7 @@ CategoricalResult CategoricalSolver::run(const ProgressCallback& progress) {
     }
     if (progress && !progress(it + 1, options_.iterations)) break;
   }
+  keep_start_if_better(out);  // before out.start is copied
   out.theta = theta_.clone();
   out.finite = out.finite && at::isfinite(out.theta).all().item<bool>();
   out.labels = labels();

@@ -156,6 +156,16 @@ struct CategoricalOptions {
   // did but one voxel of one run, and 27 of the 48 runs stop early, with 26%
   // fewer steps in all (README "Method and defaults", "Stopping").
   int stable_label_steps = 500;
+  // The run's start (SIRT or TVR-DART, not a set_theta warm start) is kept
+  // when its labels fit the objective the method minimizes,
+  //   J(l) = s sum_r w_r (A mu(l) - tau)_r^2 + tv_weight * TV(onehot(l)),
+  // better than the final labels do: a relaxed run can end with a Theta
+  // whose relaxed loss is lower but whose labels fit worse. That happened
+  // where the noise is strong (bench 256^2 poisson, 20 views, seed 101:
+  // J 265.3 for TVR-DART's labels, 268.7 for the final ones), and in none
+  // of the 48 runs of the quick plan's seeds 101-103 (README "Method and
+  // defaults", "Keeping the start").
+  bool keep_better_start = true;
   double tv_weight = 0.05;  // relative to the normalized data term
   double tv_epsilon = 1e-3;
   InitKind init = InitKind::sirt;
@@ -220,6 +230,10 @@ struct StartReport {
   int evaluations = 0;                // TVR-DART's objective evaluations (0 for the others)
   bool budget_reached = false;        // TVR-DART stopped at its evaluation budget
   double seconds = 0.0;               // wall clock of the start
+  // CategoricalOptions::keep_better_start: J of the start's labels (NaN: not
+  // compared) and whether the run returned the start.
+  double label_objective = NAN;
+  bool kept = false;
 };
 
 struct CategoricalResult {
@@ -227,6 +241,10 @@ struct CategoricalResult {
   at::Tensor labels;  // [nz, ny, nx] uint8
   int iterations = 0;
   bool labels_stable = false;        // ended early: no label changed for stable_label_steps steps
+  // keep_better_start: J of the final labels (NaN where not compared: a
+  // warm start, a uniform start, no step run; start.label_objective is the
+  // start's, start.kept whether theta and labels are the start's).
+  double label_objective = NAN;
   std::vector<double> loss_history;  // data_loss + tv_weight * tv + offset_prior per step
   double residual = 0.0;             // of the final labels' one-hot state
   double mean_confidence = 0.0;      // mean_i max_k theta_ik
@@ -288,6 +306,9 @@ class CategoricalSolver {
   InitKind start() const { return start_.kind; }
   // Residual sum_r w_r e_r^2 of the hard labels.
   double label_residual() const;
+  // J(l) of CategoricalOptions::keep_better_start for the labels argmax_k
+  // of theta ([N, m]), with the current offsets.
+  double label_objective(const at::Tensor& theta) const;
 
  private:
   // Sets Theta from the start options_.init names; returns the start taken
@@ -300,6 +321,11 @@ class CategoricalSolver {
   at::Tensor surrogate_values();
   // Puts the fixed voxels (set_fixed_labels) back to their one-hot rows.
   void apply_fixed();
+  // The voxels' values mu_{l_i} (+ delta_{i, l_i}) for labels l [N] int64.
+  at::Tensor label_values(const at::Tensor& labels) const;
+  // keep_better_start: compares the start kept in start_theta_ with the
+  // final state, keeps the better, and fills the result's fields.
+  void keep_start_if_better(CategoricalResult& out);
 
   Problem problem_;
   CategoricalOptions options_;
@@ -326,6 +352,9 @@ class CategoricalSolver {
   double scale_ = 1.0;
   double tv_weight_ = 0.0;  // options_.tv_weight times the factors above
   StartReport start_;
+  // The constructor's start for keep_better_start (undefined: uniform, a
+  // set_theta warm start, or after the first run).
+  at::Tensor start_theta_;
   uint64_t step_count_ = 0;
 };
 

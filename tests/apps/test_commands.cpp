@@ -80,7 +80,8 @@ TEST_F(Commands, AFineGridNotKeptIsLeftOutOfTheTimePerIteration) {
 }
 
 // summary.json says which start the categorical run took and what it cost;
-// a TVR-DART run reports its objective evaluations too.
+// a TVR-DART run reports its objective evaluations too, and a SIRT or
+// TVR-DART start whether it was kept (keep_better_start).
 TEST_F(Commands, SummaryReportsTheStartAndItsCost) {
   const fs::path scan = make_scan(2, "parallel2d");
   const auto reconstruct = [&](const std::string& method, const std::string& config_text, const std::string& name) {
@@ -116,10 +117,15 @@ TEST_F(Commands, SummaryReportsTheStartAndItsCost) {
   EXPECT_EQ(sirt["start"]["method"], "sirt") << sirt["start"].dump();
   EXPECT_EQ(sirt["start"]["iterations"], 7);
   EXPECT_FALSE(sirt["start"].contains("evaluations"));
+  // The run's labels fit the objective better than the start's, so they are kept.
+  EXPECT_FALSE(sirt["start"]["kept"].get<bool>());
+  EXPECT_LT(sirt["label_objective"].get<double>(), sirt["start"]["label_objective"].get<double>());
+  EXPECT_FALSE(start["kept"].get<bool>()) << start.dump();
 
   const auto uniform = reconstruct("categorical", R"({"categorical": {"init": "uniform"}})", "uniform");
   EXPECT_EQ(uniform["start"]["method"], "uniform");
   EXPECT_EQ(uniform["start"]["iterations"], 0);
+  EXPECT_FALSE(uniform["start"].contains("kept"));  // nothing to keep
   // SIRT of no iterations is the uniform start, and says so.
   const auto none = reconstruct(
       "categorical", R"({"categorical": {"init": "sirt", "init_sirt_iterations": 0}, "grid_refinement": 1})", "none");

@@ -174,6 +174,59 @@ TEST(CategoricalSolver, StopsOnceTheLabelsHaveSettled) {
   EXPECT_EQ(short_run.iterations, 60);
 }
 
+// keep_better_start: a run whose final labels fit the objective J worse than
+// its start's (here a step size far too large) returns the start; a good run
+// keeps its own labels; a warm start is not compared.
+TEST(CategoricalSolver, KeepsTheStartWhenItsLabelsFitTheObjectiveBetter) {
+  DiscScene s = small_scene(12);
+  CategoricalOptions o;
+  o.init = InitKind::sirt;
+  o.init_sirt_iterations = 200;
+  o.stable_label_steps = 0;
+  o.iterations = 3;
+  o.optimizer = OptimizerKind::sgd;
+  o.learning_rate = 1e4;  // every voxel jumps at once, far past the minimum
+  const CategoricalSolver start(s.problem, o);
+  const at::Tensor start_labels = start.labels(), start_theta = start.theta().clone();
+
+  const auto kept = CategoricalSolver(s.problem, o).run();
+  EXPECT_TRUE(kept.start.kept);
+  EXPECT_LT(kept.start.label_objective, kept.label_objective);
+  EXPECT_TRUE(kept.labels.equal(start_labels));
+  EXPECT_TRUE(kept.theta.allclose(start_theta, 0, 1e-6));
+  EXPECT_EQ(kept.iterations, 3);
+  EXPECT_DOUBLE_EQ(kept.residual, start.label_residual());
+
+  o.keep_better_start = false;
+  const auto bad = CategoricalSolver(s.problem, o).run();
+  EXPECT_FALSE(bad.start.kept);
+  EXPECT_TRUE(std::isnan(bad.label_objective));
+  EXPECT_LT(accuracy(bad.labels, s.truth), accuracy(kept.labels, s.truth));
+
+  o.keep_better_start = true;
+  o.optimizer = CategoricalOptions().optimizer;
+  o.learning_rate = CategoricalOptions().learning_rate;
+  o.iterations = 400;
+  const auto good = CategoricalSolver(s.problem, o).run();
+  EXPECT_FALSE(good.start.kept);
+  EXPECT_LT(good.label_objective, good.start.label_objective);
+  EXPECT_GT(accuracy(good.labels, s.truth), 0.98);
+
+  // A warm start: nothing to compare with. J at a vertex is the loss there.
+  CategoricalSolver warm(s.problem, o);
+  const int64_t m = static_cast<int64_t>(s.problem.mu_per_mm.size());
+  const at::Tensor vertex = at::one_hot(good.labels.reshape({-1}).to(at::kLong), m).to(at::kFloat);
+  warm.set_theta(vertex);
+  const double j = warm.label_objective(vertex);
+  o.iterations = 1;
+  CategoricalSolver one(s.problem, o);
+  one.set_theta(vertex);
+  const auto step = one.run();
+  EXPECT_TRUE(std::isnan(step.start.label_objective));
+  EXPECT_FALSE(step.start.kept);
+  EXPECT_NEAR(step.loss_history.front(), j, 1e-5 * j);
+}
+
 // The TVR-DART start: in limited angle (90 degrees) it reaches what the SIRT
 // start does not, and the automatic start is it for 2D limited-angle data.
 TEST(CategoricalSolver, TvrDartStartHelpsInLimitedAngleAndIsTheAutomatic2dStart) {
