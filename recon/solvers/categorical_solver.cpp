@@ -597,9 +597,15 @@ void CategoricalSolver::keep_start_if_better(CategoricalResult& out) {
 
 CategoricalResult CategoricalSolver::run(const ProgressCallback& progress) {
   CategoricalResult out;
-  // The labels at the last check that changed them, and since which step.
+  // The labels (and offsets) at the last check that found them changed, and
+  // since which step.
   const bool watch_labels = options_.stable_label_steps > 0;
   at::Tensor checked = watch_labels ? theta_.argmax(1) : at::Tensor();
+  at::Tensor checked_offsets = watch_labels && delta_.defined() ? delta_.clone() : at::Tensor();
+  const at::Tensor offset_units =
+      checked_offsets.defined()
+          ? at::tensor(sigma_, at::kDouble).reciprocal().div(kStableOffsetFraction).to(at::kFloat).reshape({1, -1})
+          : at::Tensor();
   int unchanged_since = 0;
   for (int it = 0; it < options_.iterations; ++it) {
     const CategoricalStep s = step();
@@ -613,8 +619,11 @@ CategoricalResult CategoricalSolver::run(const ProgressCallback& progress) {
     const bool last = it + 1 == options_.iterations;
     if (watch_labels && !last && out.iterations % kStableLabelCheckSteps == 0) {
       at::Tensor now = theta_.argmax(1);
-      if (!now.equal(checked)) {
+      const bool offsets_moved =
+          checked_offsets.defined() && ((delta_ - checked_offsets).abs() * offset_units).max().item<double>() > 1.0;
+      if (!now.equal(checked) || offsets_moved) {
         checked = std::move(now);
+        if (checked_offsets.defined()) checked_offsets = delta_.clone();
         unchanged_since = out.iterations;
       } else if (out.iterations - unchanged_since >= options_.stable_label_steps) {
         out.labels_stable = true;

@@ -76,8 +76,8 @@ enum class OptimizerKind { adam, sgd, momentum };
 // above kLimitedAngleGapRad), sirt otherwise: from the SIRT start the method
 // stops in a local minimum in limited angle (in 3D too, where the TVR-DART
 // start makes a run about 4x slower), while on full-angle real data (the
-// gel phantom) the TVR-DART start does worse (README "Method and
-// defaults").
+// gel phantom) the TVR-DART start does worse (docs/method.md,
+// "Initialization").
 enum class InitKind { sirt, uniform, tvr_dart, automatic };
 constexpr double kLimitedAngleGapRad = 40.0 * M_PI / 180.0;
 // The data term's normalization s = 1 / (mean_i c_i * gap^2): gap = the
@@ -140,6 +140,9 @@ struct OffsetOptions {
 };
 
 constexpr int kStableLabelCheckSteps = 10;
+// With per-voxel offsets a run has settled only once no offset has moved by
+// more than this fraction of its material's sigma within the window either.
+constexpr double kStableOffsetFraction = 0.01;
 
 struct CategoricalOptions {
   Surrogate surrogate = Surrogate::expectation;
@@ -150,11 +153,12 @@ struct CategoricalOptions {
   double momentum = 0.9;   // sgd with momentum
   int iterations = 2000;
   // The run ends early once no voxel's label (argmax_k theta_ik) has changed
-  // for this many steps, checked every kStableLabelCheckSteps steps; 0 runs
-  // every iteration. With 500, the bench's quick plan on seeds 101-103 (Fig.
+  // for this many steps, checked every kStableLabelCheckSteps steps (with
+  // offsets on, nor any offset by more than kStableOffsetFraction sigma); 0
+  // runs every iteration. With 500, the bench's quick plan on seeds 101-103 (Fig.
   // 7, 96^2 and 24^3, tuned.json) gives every run's accuracy as 2000 steps
   // did but one voxel of one run, and 27 of the 48 runs stop early, with 26%
-  // fewer steps in all (README "Method and defaults", "Stopping").
+  // fewer steps in all (docs/method.md, "Stopping").
   int stable_label_steps = 500;
   // The run's start (SIRT or TVR-DART, not a set_theta warm start) is kept
   // when its labels fit the objective the method minimizes,
@@ -162,9 +166,8 @@ struct CategoricalOptions {
   // better than the final labels do: a relaxed run can end with a Theta
   // whose relaxed loss is lower but whose labels fit worse. That happened
   // where the noise is strong (bench 256^2 poisson, 20 views, seed 101:
-  // J 265.3 for TVR-DART's labels, 268.7 for the final ones), and in none
-  // of the 48 runs of the quick plan's seeds 101-103 (README "Method and
-  // defaults", "Keeping the start").
+  // J 265.3 for TVR-DART's labels, 268.7 for the final ones), and in no run
+  // of the bench's quick plan (docs/method.md, "Keeping the start").
   bool keep_better_start = true;
   double tv_weight = 0.05;  // relative to the normalized data term
   double tv_epsilon = 1e-3;
@@ -180,7 +183,7 @@ struct CategoricalOptions {
   // the SIRT start the TV term must also pull the solution out of SIRT's
   // streaks, which the TVR-DART start has already done, and a weaker prior
   // then fits the data better (45 views over 120 / 90 degrees, seeds 1-4:
-  // 99.91 / 97.28% at 0.4, 98.95 / 96.86% at 1; README "Method and defaults").
+  // 99.91 / 97.28% at 0.4, 98.95 / 96.86% at 1; docs/method.md, "Initialization").
   double init_tvr_dart_tv_factor = 0.4;
   // The same factor for 3D volumes (on top of tv_dimension_factor): bench
   // 24^3 cone beam, 7 materials, 90 and 120 degrees, 12 and 24 views,
@@ -192,8 +195,8 @@ struct CategoricalOptions {
   // thin features that a fixed weight erases at many views. Off (0) by
   // default: on a 48^2 three-material scene with 24 views (rho 0.75) the weak
   // prior leaves the solver in a local minimum (90.1% against 100% at a
-  // fixed 0.05). configs/tuned_ray_scaled.json turns it on (README "Method
-  // and defaults").
+  // fixed 0.05). configs/tuned_ray_scaled.json turns it on (docs/method.md,
+  // "Rays-per-voxel TV scaling").
   double tv_reference_rays_per_voxel = 0.0;
   DataNormalization normalization = DataNormalization::range;
   uint64_t seed = 0;  // sample surrogate
@@ -210,8 +213,8 @@ double tvr_dart_start_tv_factor(const CategoricalOptions& options, const VolumeG
 // from its own start (recon/geometry/label_grid.h; the HTC2022 scene's
 // recon.grid_refinement — dxct reconstruct --refine runs coarse to fine,
 // recon/solvers/grid_refinement.h), scan_volume the unrefined grid: the TV
-// weight times the refinement (measured on fan30fine, README "Method and
-// defaults", tuning seeds 2-4, refined-grid weight 0.05 / 0.1 / 0.2 with the
+// weight times the refinement (measured on fan30fine, docs/method.md,
+// "Grid refinement", tuning seeds 2-4, refined-grid weight 0.05 / 0.1 / 0.2 with the
 // default 0.05: 89.8 / 99.8 / 97.5% mean), and rays per voxel counted on the
 // scan's grid, not the refined one.
 CategoricalOptions refined_grid_options(CategoricalOptions options, int refinement, const VolumeGeometry& scan_volume);
@@ -240,7 +243,7 @@ struct CategoricalResult {
   at::Tensor theta;   // [N, m] float32
   at::Tensor labels;  // [nz, ny, nx] uint8
   int iterations = 0;
-  bool labels_stable = false;        // ended early: no label changed for stable_label_steps steps
+  bool labels_stable = false;        // ended early: no label (nor offset) changed for stable_label_steps steps
   // keep_better_start: J of the final labels (NaN where not compared: a
   // warm start, a uniform start, no step run; start.label_objective is the
   // start's, start.kept whether theta and labels are the start's).

@@ -5,6 +5,7 @@
 #include "recon/solvers/categorical_solver.h"
 
 #include <cmath>
+#include <vector>
 
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
@@ -225,6 +226,53 @@ TEST(CategoricalOffsets, DriftPhantomSegmentedBetterWithOffsets) {
   const int64_t label = s.truth[centre].item<int64_t>();
   EXPECT_LT(on.offsets[centre][label].item<double>(), -1e-3);
   EXPECT_TRUE(on.finite);
+}
+
+// With offsets on, a run stops only once neither the labels nor the offsets
+// (by more than kStableOffsetFraction sigma) have moved for the window: here
+// the labels settle while the offsets, slowed down, still drift.
+TEST(CategoricalOffsets, RunStopsOnlyOnceTheOffsetsHaveSettledToo) {
+  auto s = drift_scene(32, 12, 0.2);
+  CategoricalOptions o = drift_options();
+  o.iterations = 4000;
+  o.stable_label_steps = 100;
+  o.offsets.enabled = true;
+  o.offsets.learning_rate = 2e-3;
+  CategoricalSolver solver(s.problem, o);
+  const double sigma = 0.5 * 0.02;  // half the smallest gap
+  struct Check {
+    int step;
+    at::Tensor labels, offsets;
+  };
+  std::vector<Check> checks{{0, solver.labels(), solver.offsets().clone()}};
+  const auto r = solver.run([&](int done, int total) {
+    if (done % kStableLabelCheckSteps == 0 && done < total) {
+      checks.push_back({done, solver.labels(), solver.offsets().clone()});
+    }
+    return true;
+  });
+  ASSERT_TRUE(r.labels_stable) << r.iterations << " steps";
+  // The check that stopped the run (it ends before reporting that step).
+  checks.push_back({r.iterations, r.labels, r.offsets});
+  // Where a stop on the labels alone would have come: the first check whose
+  // labels no check of the window before it changed.
+  const auto labels_settled_at = [&](size_t c) {
+    for (size_t b = 0; b < c; ++b) {
+      if (checks[c].step - checks[b].step > o.stable_label_steps) continue;
+      if (!checks[b].labels.equal(checks[c].labels)) return false;
+    }
+    return checks[c].step >= o.stable_label_steps;
+  };
+  size_t labels_only = 0;
+  while (labels_only < checks.size() && !labels_settled_at(labels_only)) ++labels_only;
+  ASSERT_LT(labels_only, checks.size());
+  EXPECT_LT(checks[labels_only].step + 100, r.iterations) << "the offsets did not hold the run";
+  // At the stop, the window's offsets moved by at most the tolerance.
+  for (const Check& c : checks) {
+    if (r.iterations - c.step > o.stable_label_steps) continue;
+    EXPECT_TRUE(c.labels.equal(r.labels)) << c.step;
+    EXPECT_LE((c.offsets - r.offsets).abs().max().item<double>(), kStableOffsetFraction * sigma * 2.0001) << c.step;
+  }
 }
 
 // A prior so strong that delta stays at (nearly) 0 (measured: 3e-11 /mm): on
