@@ -8,7 +8,7 @@ target_include_directories(dxct_simulation PUBLIC ${PROJECT_SOURCE_DIR})
 # (crc32_gzip_refl, the same CRC as zlib's; it picks its carry-less multiply
 # kernels at run time). The sender and the server each check every byte: on
 # loopback zlib's CRC took 11% of dxct_ingest_bench's CPU (perf), and ISA-L
-# took 0.5 s of user time off its 200 frames (README, "Live pipeline").
+# took 0.5 s of user time off its 200 frames (docs/live.md, "Measurements").
 # Boost.CRC's byte-table loop is slower than either.
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(ISAL REQUIRED IMPORTED_TARGET libisal)

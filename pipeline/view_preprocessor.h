@@ -67,7 +67,7 @@ class ViewPreprocessor {
   // float and, when a window applies, the full-size tau and weights before
   // it. With fresh buffers per frame (page faults and zero fills) the stage
   // prepared 18-23 of 200 views in `dxct_ingest_bench 200 DIR --pipeline
-  // --bin 8`, with these 52-58 (README "Live pipeline").
+  // --bin 8`, with these 52-58 (docs/live.md, "Measurements").
   cv::Mat counts_;
   std::vector<float> full_tau_, full_weights_;
   bool prepared_any_ = false;

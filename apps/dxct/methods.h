@@ -52,7 +52,7 @@ MethodRun run_method(const std::string& name, const recon::Problem& problem, con
 // than the grid (every real object): a coarse voxel that two materials share
 // fits no single material, and the fit on the coarse grid moves boundaries
 // to explain it, while on the finer grid the boundary can run through the
-// voxel (README "Accuracy"). The categorical method runs coarse to fine
+// voxel (docs/method.md, "Accuracy in detail"). The categorical method runs coarse to fine
 // (recon/solvers/grid_refinement.h, config.refinement); the other methods run
 // on the fine grid alone and their labels come back by block majority. f = 1
 // is run_method. "auto" (kAutoGridRefinement): the categorical method tries

@@ -17,7 +17,7 @@
 //      the fine labels stops falling (below);
 //   4. labels on the scan's grid by block majority of the fine labels
 //      (block_labels).
-// Chosen on the tuning seeds 1-4 (README "Method and defaults"): fan30fine
+// Chosen on the tuning seeds 1-4 (docs/method.md, "Grid refinement"): fan30fine
 // (a phantom 2x finer than the 128^2 grid, 30 fan views) 95.32 / 95.82 /
 // 96.16 / 94.29% on the grid, 99.93 / 99.88 / 99.85 / 99.54% refined with
 // 1000 fine steps (99.93 / 99.88 / 99.85 / 99.93% run to convergence); at 20
@@ -36,7 +36,7 @@
 // `min_decline` since the previous check ends the fine run. Few views need many fine steps: on
 // fan30fine seed 102 the ratio falls 0.411 / 0.239 / 0.088 / 0.019 after
 // 250 / 1000 / 1500 / 2000 steps (96.75% after 1000, 99.63% after 2000), on
-// seed 1 it is flat after 500 (README "Method and defaults").
+// seed 1 it is flat after 500 (docs/method.md, "Grid refinement").
 //
 // Automatic (`grid_refinement` "auto", the default of `dxct reconstruct`):
 // the fine grid is kept only when it explains the data far better than the
@@ -47,8 +47,8 @@
 //     `keep_ratio`, else the scan grid's result is returned unchanged.
 // Noise and the model's other errors (beam hardening, scatter) stay in the
 // residual on any grid, so only an object whose detail the scan grid cannot
-// hold drops it far. Measured ratios (probe / end; README "Method and
-// defaults"): phantoms 2x finer than the grid 0.026-0.38 / 0.007-0.017, 4x
+// hold drops it far. Measured ratios (probe / end; docs/method.md,
+// "Automatic refinement"): phantoms 2x finer than the grid 0.026-0.38 / 0.007-0.017, 4x
 // finer 0.24 / 0.22-0.23 (kept, +0.9 to +2.0 points; one seed 0.48 / 0.45,
 // not kept); an object made of the grid's voxels at 20 views 0.55-10, at 5e4
 // photons 0.66-0.72, 45 views over 90 degrees 0.51-0.67 (all ended at the
@@ -75,7 +75,7 @@ struct GridRefinementOptions {
   // "continue" (steps 1-4 above) or "fresh": the fine grid alone from the
   // method's own start (categorical iterations, the TV weight times
   // tv_factor), no scan-grid run. Fresh can reach a better minimum when the
-  // scan grid's run is wrong in whole regions (README "Accuracy") and is
+  // scan grid's run is wrong in whole regions (docs/method.md, "Accuracy in detail") and is
   // much worse with few views (20 views, seeds 1 / 2: 83.33 / 92.54%
   // against 99.77 / 99.79%).
   std::string start = "continue";

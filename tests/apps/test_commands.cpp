@@ -180,7 +180,7 @@ TEST_F(Commands, RefinedGridSegmentsAnObjectFinerThanTheGrid) {
   // scan's grid the voxels that two materials share fit no one material and
   // pull boundaries astray (95.3%); on the 2x grid the boundaries run where
   // they are (99.6%), and the labels come back on the scan's grid. (With a
-  // phantom 4x finer the 2x grid gains less: README "Accuracy".)
+  // phantom 4x finer the 2x grid gains less: docs/method.md, "Accuracy in detail".)
   PhantomCommand p;
   p.out = dir_ / "phantom";
   p.size = 64;
