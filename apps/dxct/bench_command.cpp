@@ -268,8 +268,9 @@ void figure11(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& c
         set_method_iterations(cfg, m, iterations);
         // The categorical start (TVR-DART here under "auto") gets half the
         // budget, at most its configured count: a small budget is then a
-        // short run, start included (100 steps: 0.27 s and 79.99% on the
-        // quick scene, against 2.38 s with the full 1000-iteration start).
+        // short run, start included, not one behind the full 1000-iteration
+        // start (100 steps: 79.99% in 0.3 s on the quick scene,
+        // docs/bench/results.md).
         if (m == "categorical") {
           cfg.categorical.init_tvr_dart_iterations =
               std::max(1, std::min(cfg.categorical.init_tvr_dart_iterations, iterations / 2));
