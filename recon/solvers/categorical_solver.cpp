@@ -557,42 +557,45 @@ at::Tensor CategoricalSolver::labels() const {
   return theta_.argmax(1).to(at::kByte).reshape({vol.nz, vol.ny, vol.nx});
 }
 
-at::Tensor CategoricalSolver::label_values(const at::Tensor& labels) const {
+double CategoricalSolver::residual_of(const at::Tensor& labels) const {
   at::Tensor x = mu_.index_select(0, labels);
   if (delta_.defined()) x = x + delta_.gather(1, labels.reshape({-1, 1})).reshape({-1});
-  return x;
-}
-
-double CategoricalSolver::label_residual() const {
-  const at::Tensor e = problem_.projector->forward(label_values(theta_.argmax(1))).reshape({-1}) - problem_.tau;
+  const at::Tensor e = problem_.projector->forward(x).reshape({-1}) - problem_.tau;
   return (problem_.weights * e * e).sum().item<double>();
 }
 
-double CategoricalSolver::label_objective(const at::Tensor& theta) const {
-  const at::Tensor labels = theta.argmax(1);
-  const at::Tensor e = problem_.projector->forward(label_values(labels)).reshape({-1}) - problem_.tau;
-  const double data = scale_ * (problem_.weights * e * e).sum().item<double>();
-  // TV(onehot(l)) by the solver's own TV, so J is its loss at that vertex.
+double CategoricalSolver::tv_of(const at::Tensor& labels) const {
+  // The solver's own TV at the vertex, so J is its loss there.
   const VolumeGeometry& vol = problem_.projector->volume();
   const int64_t m = mu_.size(0);
   const at::Tensor one_hot = at::one_hot(labels, m).to(at::kFloat).contiguous();
   std::vector<float> inv_norm(static_cast<size_t>(vol.voxel_count()));
-  const double tv = total_variation_inverse_norms(one_hot.data_ptr<float>(), vol, m, options_.tv_epsilon,
-                                                  inv_norm.data());
-  return data + tv_weight_ * tv;
+  return total_variation_inverse_norms(one_hot.data_ptr<float>(), vol, m, options_.tv_epsilon, inv_norm.data());
 }
 
-void CategoricalSolver::keep_start_if_better(CategoricalResult& out) {
+double CategoricalSolver::label_residual() const { return residual_of(theta_.argmax(1)); }
+
+double CategoricalSolver::label_objective(const at::Tensor& theta) const {
+  const at::Tensor labels = theta.argmax(1);
+  return scale_ * residual_of(labels) + tv_weight_ * tv_of(labels);
+}
+
+bool CategoricalSolver::keep_start_if_better(CategoricalResult& out) {
   at::Tensor start = std::move(start_theta_);
   start_theta_ = at::Tensor();  // only the first run compares with the start
-  if (!start.defined() || out.iterations == 0 || !out.finite) return;
+  if (!start.defined() || out.iterations == 0 || !out.finite) return false;
   if (fixed_index_.defined() && fixed_index_.numel() > 0) start.index_copy_(0, fixed_index_, fixed_theta_);
-  out.label_objective = label_objective(theta_);
-  start_.label_objective = label_objective(start);
+  const at::Tensor final_labels = theta_.argmax(1), start_labels = start.argmax(1);
+  out.residual = residual_of(final_labels);
+  const double start_residual = residual_of(start_labels);
+  out.label_objective = scale_ * out.residual + tv_weight_ * tv_of(final_labels);
+  start_.label_objective = scale_ * start_residual + tv_weight_ * tv_of(start_labels);
   if (start_.label_objective < out.label_objective) {
     set_theta(start);
     start_.kept = true;
+    out.residual = start_residual;
   }
+  return true;
 }
 
 CategoricalResult CategoricalSolver::run(const ProgressCallback& progress) {
@@ -633,11 +636,11 @@ CategoricalResult CategoricalSolver::run(const ProgressCallback& progress) {
     }
     if (progress && !progress(it + 1, options_.iterations)) break;
   }
-  keep_start_if_better(out);  // before out.start is copied
+  const bool compared = keep_start_if_better(out);  // before out.start is copied
   out.theta = theta_.clone();
   out.finite = out.finite && at::isfinite(out.theta).all().item<bool>();
   out.labels = labels();
-  out.residual = label_residual();
+  if (!compared) out.residual = label_residual();
   out.data_scale = scale_;
   out.start = start_;
   const at::Tensor conf = std::get<0>(out.theta.max(1));

@@ -324,11 +324,14 @@ class CategoricalSolver {
   at::Tensor surrogate_values();
   // Puts the fixed voxels (set_fixed_labels) back to their one-hot rows.
   void apply_fixed();
-  // The voxels' values mu_{l_i} (+ delta_{i, l_i}) for labels l [N] int64.
-  at::Tensor label_values(const at::Tensor& labels) const;
+  // sum_r w_r e_r^2 and TV(onehot(l)) for labels l [N] int64 (the voxels'
+  // values mu_{l_i} + delta_{i, l_i} with offsets on).
+  double residual_of(const at::Tensor& labels) const;
+  double tv_of(const at::Tensor& labels) const;
   // keep_better_start: compares the start kept in start_theta_ with the
-  // final state, keeps the better, and fills the result's fields.
-  void keep_start_if_better(CategoricalResult& out);
+  // final state, keeps the better, and fills the result's fields, residual
+  // included; false where there was nothing to compare.
+  bool keep_start_if_better(CategoricalResult& out);
 
   Problem problem_;
   CategoricalOptions options_;

@@ -213,14 +213,12 @@ TEST(CategoricalSolver, KeepsTheStartWhenItsLabelsFitTheObjectiveBetter) {
   EXPECT_GT(accuracy(good.labels, s.truth), 0.98);
 
   // A warm start: nothing to compare with. J at a vertex is the loss there.
-  CategoricalSolver warm(s.problem, o);
   const int64_t m = static_cast<int64_t>(s.problem.mu_per_mm.size());
   const at::Tensor vertex = at::one_hot(good.labels.reshape({-1}).to(at::kLong), m).to(at::kFloat);
-  warm.set_theta(vertex);
-  const double j = warm.label_objective(vertex);
   o.iterations = 1;
   CategoricalSolver one(s.problem, o);
   one.set_theta(vertex);
+  const double j = one.label_objective(vertex);
   const auto step = one.run();
   EXPECT_TRUE(std::isnan(step.start.label_objective));
   EXPECT_FALSE(step.start.kept);
