@@ -47,30 +47,51 @@ void ScanStoreSink::writer_loop() {
 
 void ScanStoreSink::open_store(const std::string& header_json) {
   store_.emplace(folder_, header_json);
-  header_json_ = header_json;
-  ended_ = store_->ended();
-  if (!listener_) return;
-  listener_->on_recording(store_->header(), store_->nominal_view());
-  const auto now = Clock::now();
-  auto tell = [&](StoredKind kind, int64_t index, const cv::Mat& pixels, recon::ProjectionVector v) {
-    StoredFrame f;
-    f.kind = kind;
-    f.index = index;
-    f.vector = v;
-    f.pixels = pixels;
-    if (kind == StoredKind::projection) f.file = store_->projection_file(index);
-    f.received = f.stored = now;
-    listener_->on_stored(std::move(f));
-  };
-  for (const auto& [index, pixels] : store_->darks()) tell(StoredKind::dark, index, pixels, {});
-  for (const auto& [index, pixels] : store_->flats()) tell(StoredKind::flat, index, pixels, {});
-  for (const auto& [index, vector] : store_->projections()) {
-    tell(StoredKind::projection, index, store_->read_projection(index), vector);
+  try {
+    header_json_ = store_->header_text();
+    ended_ = store_->ended();
+    if (!listener_) return;
+    listener_->on_recording(store_->header(), store_->nominal_view());
+    const auto now = Clock::now();
+    for (const auto& [index, pixels] : store_->darks()) tell(StoredKind::dark, index, pixels, now);
+    for (const auto& [index, pixels] : store_->flats()) tell(StoredKind::flat, index, pixels, now);
+    for (const auto& [index, vector] : store_->projections()) {
+      tell(StoredKind::projection, index, store_->read_projection(index), now);
+    }
+    if (ended_) {
+      listener_->on_ended(store_->projection_count());
+      ended_cv_.notify_all();
+    }
+  } catch (const std::exception& e) {
+    // The recording is on disk but the pipeline could not take it: every
+    // later message gets this reason (a restart with the cause fixed
+    // resumes it).
+    store_.reset();
+    told_.clear();
+    ended_ = false;
+    open_error_ = std::string("the recording in '") + folder_.string() + "' could not start: " + e.what() +
+                  "; fix that and restart dxct live with the same --out to resume it";
+    throw;
   }
-  if (ended_) {
-    listener_->on_ended(store_->projection_count());
-    ended_cv_.notify_all();
+}
+
+void ScanStoreSink::tell(StoredKind kind, int64_t index, const cv::Mat& pixels, Clock::time_point received) {
+  StoredFrame f;
+  f.kind = kind;
+  f.index = index;
+  f.pixels = pixels;
+  if (kind == StoredKind::projection) {
+    f.vector = store_->projections().at(index);
+    f.file = store_->projection_file(index);
   }
+  f.received = received;
+  f.stored = Clock::now();
+  told_.insert({kind, index});
+  listener_->on_stored(std::move(f));
+}
+
+SinkResult ScanStoreSink::not_open() const {
+  return SinkResult::refused(open_error_.empty() ? "a frame arrived before the scan header" : open_error_);
 }
 
 bool ScanStoreSink::resume_existing() {
@@ -84,11 +105,13 @@ bool ScanStoreSink::resume_existing() {
 
 SinkResult ScanStoreSink::on_scan_header(const ConnectionInfo&, const protocol::ScanHeaderMessage& header) {
   std::lock_guard<std::mutex> lock(mutex_);
+  if (!open_error_.empty()) return SinkResult::refused(open_error_);
   try {
     if (store_) {
-      // A sender that reconnected sends the header again: the same one is fine.
+      // A sender that reconnected sends the header again: the same one is
+      // fine, compared as the store records it (also after a restart).
       const nlohmann::json recorded = nlohmann::json::parse(header_json_);
-      const nlohmann::json incoming = nlohmann::json::parse(header.json);
+      const nlohmann::json incoming = nlohmann::json::parse(storage::ScanStore::recorded_form(header.json));
       if (incoming == recorded) return SinkResult::stored();
       const nlohmann::json patch = nlohmann::json::diff(recorded, incoming);
       const std::string where = patch.empty() ? "" : patch[0].value("path", "");
@@ -99,7 +122,7 @@ SinkResult ScanStoreSink::on_scan_header(const ConnectionInfo&, const protocol::
     open_store(header.json);
     return SinkResult::stored();
   } catch (const std::exception& e) {
-    return SinkResult::refused(e.what());
+    return SinkResult::refused(open_error_.empty() ? e.what() : open_error_);
   }
 }
 
@@ -153,12 +176,17 @@ void ScanStoreSink::on_frame_async(const ConnectionInfo& from, const protocol::F
 
 SinkResult ScanStoreSink::store_projection(const Projection& projection) {
   std::unique_lock<std::mutex> lock(mutex_);
-  if (!store_) return SinkResult::refused("a frame arrived before the scan header");
+  if (!store_) return not_open();
   try {
     writing_cv_.wait(lock, [&] { return writing_.count(projection.index) == 0; });
     const auto pending =
         store_->begin_projection(projection.index, projection.angle_rad, projection.vector, projection.pixels);
-    if (!pending) return SinkResult::stored();  // a duplicate
+    if (!pending) {  // a duplicate; passed on if it was stored but refused before (its move failed)
+      if (listener_ && told_.count({StoredKind::projection, projection.index}) == 0) {
+        tell(StoredKind::projection, projection.index, projection.pixels, projection.received);
+      }
+      return SinkResult::stored();
+    }
     writing_.insert(projection.index);
     struct Done {  // the index is free again however this ends (under the lock)
       ScanStoreSink& sink;
@@ -181,15 +209,7 @@ SinkResult ScanStoreSink::store_projection(const Projection& projection) {
     lock.lock();
     if (!listing.done) list_written(lock);
     if (!listing.error.empty()) return SinkResult::refused(listing.error);
-    StoredFrame stored;
-    stored.kind = StoredKind::projection;
-    stored.index = projection.index;
-    stored.pixels = projection.pixels;
-    stored.received = projection.received;
-    stored.vector = pending->vector;
-    stored.file = store_->projection_file(projection.index);
-    stored.stored = Clock::now();
-    if (listener_) listener_->on_stored(std::move(stored));
+    if (listener_) tell(StoredKind::projection, projection.index, projection.pixels, projection.received);
     return SinkResult::stored();
   } catch (const std::exception& e) {
     return SinkResult::refused(e.what());
@@ -222,19 +242,16 @@ SinkResult ScanStoreSink::on_frame(const ConnectionInfo&, const protocol::FrameM
   if (frame.kind == protocol::FrameKind::projection) return store_projection(copy_projection(frame));
   const auto received = Clock::now();
   std::lock_guard<std::mutex> lock(mutex_);
-  if (!store_) return SinkResult::refused("a frame arrived before the scan header");
+  if (!store_) return not_open();
   try {
-    const cv::Mat pixels = copy_pixels(frame);
-    using Stored = storage::ScanStore::Stored;
-    StoredFrame stored;
-    stored.index = frame.index;
-    stored.pixels = pixels;
-    stored.received = received;
     const bool dark = frame.kind == protocol::FrameKind::dark;
-    stored.kind = dark ? StoredKind::dark : StoredKind::flat;
-    const Stored what = dark ? store_->store_dark(frame.index, pixels) : store_->store_flat(frame.index, pixels);
-    stored.stored = Clock::now();
-    if (listener_ && what == Stored::added) listener_->on_stored(std::move(stored));
+    const int64_t index = frame.index;
+    dark ? store_->store_dark(index, copy_pixels(frame)) : store_->store_flat(index, copy_pixels(frame));
+    // Also a duplicate that was stored but refused before (its listing failed).
+    const StoredKind kind = dark ? StoredKind::dark : StoredKind::flat;
+    if (listener_ && told_.count({kind, index}) == 0) {
+      tell(kind, index, (dark ? store_->darks() : store_->flats()).at(index), received);
+    }
     return SinkResult::stored();
   } catch (const std::exception& e) {
     return SinkResult::refused(e.what());
@@ -249,17 +266,35 @@ SinkResult ScanStoreSink::on_end_of_scan(const ConnectionInfo&, const protocol::
     idle_cv_.wait(jobs, [&] { return unfinished_ == 0; });
   }
   std::lock_guard<std::mutex> lock(mutex_);
-  if (!store_) return SinkResult::refused("end of scan before the scan header");
-  if (store_->projection_count() < end.projection_count || store_->dark_count() < end.dark_count ||
-      store_->flat_count() < end.flat_count) {
-    return SinkResult::refused("end of scan announces " + std::to_string(end.projection_count) +
-                               " projections, " + std::to_string(end.dark_count) + " darks and " +
-                               std::to_string(end.flat_count) + " flats but " +
-                               std::to_string(store_->projection_count()) + ", " +
-                               std::to_string(store_->dark_count()) + " and " +
-                               std::to_string(store_->flat_count()) + " are stored; resend the missing frames");
+  if (!store_) return open_error_.empty() ? SinkResult::refused("end of scan before the scan header") : not_open();
+  // The counts name indices 0..count-1 (docs/protocol.md): each must be stored.
+  std::string missing;
+  auto check = [&](const char* what, uint32_t count, auto&& stored) {
+    std::vector<int64_t> absent;
+    for (int64_t i = 0; i < count; ++i) {
+      if (!stored(i)) absent.push_back(i);
+    }
+    if (absent.empty()) return;
+    std::string list;
+    for (size_t k = 0; k < absent.size() && k < 10; ++k) list += (k ? ", " : "") + std::to_string(absent[k]);
+    if (absent.size() > 10) list += " and " + std::to_string(absent.size() - 10) + " more";
+    missing += std::string(missing.empty() ? "" : "; ") + what + " " + list;
+  };
+  check("projections", end.projection_count, [&](int64_t i) { return store_->projections().count(i) > 0; });
+  check("darks", end.dark_count, [&](int64_t i) { return store_->darks().count(i) > 0; });
+  check("flats", end.flat_count, [&](int64_t i) { return store_->flats().count(i) > 0; });
+  if (!missing.empty()) {
+    return SinkResult::refused("end of scan announces " + std::to_string(end.projection_count) + " projections, " +
+                               std::to_string(end.dark_count) + " darks and " + std::to_string(end.flat_count) +
+                               " flats (indices from 0), but these are not stored: " + missing +
+                               "; resend the missing frames");
   }
-  if (!store_->complete()) return SinkResult::refused("the recorded scan is incomplete (dark/flat frames missing)");
+  if (!store_->complete()) {
+    return SinkResult::refused(store_->projection_count() == 0
+                                   ? "end of scan with no projection stored; send at least one projection"
+                                   : "end of scan of intensity data without a dark and a flat frame; send at least "
+                                     "one of each (or declare data.kind \"log\" in the scan header)");
+  }
   if (ended_) return SinkResult::stored();  // resent after a reconnect
   try {
     store_->mark_ended();

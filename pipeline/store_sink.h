@@ -27,6 +27,7 @@
 #include <set>
 #include <string>
 #include <thread>
+#include <utility>
 #include <vector>
 
 #include "acquisition/tcp/frame_sink.h"
@@ -79,7 +80,12 @@ class ScanStoreSink final : public acquisition::tcp::MessageSink {
     Projection projection;
     Completion done;
   };
+  // Opens the store and tells the listener what it holds; on failure the
+  // sink refuses every later message with the reason (open_error_).
   void open_store(const std::string& header_json);
+  // Hands a stored frame to the listener (mutex_ held).
+  void tell(StoredKind kind, int64_t index, const cv::Mat& pixels, Clock::time_point received);
+  acquisition::tcp::SinkResult not_open() const;
   static Projection copy_projection(const acquisition::protocol::FrameMessage& frame);
   static cv::Mat copy_pixels(const acquisition::protocol::FrameMessage& frame);
   // Stores one projection; any thread. Waits while another thread writes
@@ -92,8 +98,12 @@ class ScanStoreSink final : public acquisition::tcp::MessageSink {
   mutable std::mutex mutex_;
   std::condition_variable ended_cv_;
   std::optional<storage::ScanStore> store_;
-  std::string header_json_;
+  std::string header_json_;  // as the store records it
+  std::string open_error_;   // why the recording could not start
   bool ended_ = false;
+  // The frames handed to the listener: a duplicate of a frame stored but
+  // refused (a failed move or listing) is handed on when it is resent.
+  std::set<std::pair<StoredKind, int64_t>> told_;
   std::set<int64_t> writing_;  // projections between begin and finish (mutex_)
   std::condition_variable writing_cv_;
   // Written projections waiting to be listed: whichever writer next holds

@@ -1,6 +1,7 @@
 #include "storage/scan_store.h"
 
 #include <algorithm>
+#include <cctype>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
@@ -28,6 +29,9 @@ std::string frame_name(int64_t index) {
 std::optional<int64_t> frame_index(const fs::path& file) {
   const std::string name = file.filename().string();
   if (name.size() != 10 || name.substr(6) != ".tif") return std::nullopt;
+  if (!std::all_of(name.begin(), name.begin() + 6, [](unsigned char c) { return std::isdigit(c) != 0; })) {
+    return std::nullopt;  // another file, not a frame (notes1.tif)
+  }
   return std::stoll(name.substr(0, 6));
 }
 
@@ -35,6 +39,9 @@ bool same_pixels(const cv::Mat& a, const cv::Mat& b) {
   if (a.rows != b.rows || a.cols != b.cols || a.type() != b.type()) return false;
   return cv::norm(a, b, cv::NORM_INF) == 0.0;
 }
+
+// Which frame index each page of dark.tif and flat.tif holds.
+constexpr const char* kCalibrationListing = "calibration.json";
 
 json parse_json(const std::string& text, const std::string& what) {
   try {
@@ -44,18 +51,27 @@ json parse_json(const std::string& text, const std::string& what) {
   }
 }
 
-}  // namespace
-
-ScanStore::ScanStore(fs::path folder, const std::string& header_json)
-    : folder_(std::move(folder)) {
+// The header as header.json records it: frames carry their own angles or
+// vectors, so the header's are dropped.
+json recorded_header_json(const std::string& header_json) {
   json h = parse_json(header_json, "scan header");
   if (!h.is_object() || !h.contains("geometry") || !h["geometry"].is_object()) {
     throw ScanError("scan header needs a geometry object (type, detector), volume and materials");
   }
-  // Frames carry their own angles or vectors: the header's are not used.
-  json& g = h["geometry"];
-  g.erase("angles_rad");
-  g.erase("vectors");
+  h["geometry"].erase("angles_rad");
+  h["geometry"].erase("vectors");
+  return h;
+}
+
+}  // namespace
+
+std::string ScanStore::recorded_form(const std::string& header_json) {
+  return recorded_header_json(header_json).dump(2) + "\n";
+}
+
+ScanStore::ScanStore(fs::path folder, const std::string& header_json)
+    : folder_(std::move(folder)) {
+  const json h = recorded_header_json(header_json);
   std::string kind = "intensity";
   if (h.contains("data") && h["data"].is_object() && h["data"].contains("kind") &&
       h["data"]["kind"].is_string()) {
@@ -99,7 +115,7 @@ ScanStore::ScanStore(fs::path folder, const std::string& header_json)
   }
   header_.circular.reset();
 
-  header_text_ = h.dump(2) + "\n";
+  header_text_ = recorded_form(header_json);
   std::error_code ec;
   fs::create_directories(folder_ / "projections", ec);
   if (!ec) fs::create_directories(folder_ / "pending", ec);
@@ -230,13 +246,39 @@ void ScanStore::resume() {
 }
 
 void ScanStore::load_calibration() {
-  auto load = [&](const char* file, std::map<int64_t, cv::Mat>& frames) {
+  // calibration.json names each page's frame index; a store written before
+  // it existed wrote its pages in index order from 0.
+  json indices = json::object();
+  const fs::path listing = folder_ / kCalibrationListing;
+  if (fs::exists(listing)) {
+    std::ifstream in(listing);
+    std::stringstream text;
+    text << in.rdbuf();
+    indices = parse_json(text.str(), listing.string());
+  }
+  auto load = [&](const char* file, const char* key, Calibration& c) {
     if (!fs::exists(folder_ / file)) return;
     const auto pages = read_tiff_pages(folder_ / file);
-    for (size_t k = 0; k < pages.size(); ++k) frames[static_cast<int64_t>(k)] = pages[k];
+    std::vector<int64_t> listed;
+    if (indices.contains(key)) {
+      listed = indices.at(key).get<std::vector<int64_t>>();
+    } else {
+      for (size_t k = 0; k < pages.size(); ++k) listed.push_back(static_cast<int64_t>(k));
+    }
+    // The listing is written before the pages: an index beyond them is a
+    // frame whose write did not finish (never acknowledged).
+    if (listed.size() < pages.size()) {
+      throw ScanError("the scan store '" + folder_.string() + "' is inconsistent: " + file + " has " +
+                      std::to_string(pages.size()) + " pages but " + kCalibrationListing + " names " +
+                      std::to_string(listed.size()) + "; record into another --out");
+    }
+    for (size_t k = 0; k < pages.size(); ++k) {
+      c.frames[listed[k]] = pages[k];
+      c.order.push_back(listed[k]);
+    }
   };
-  load("dark.tif", darks_);
-  load("flat.tif", flats_);
+  load("dark.tif", "dark", darks_);
+  load("flat.tif", "flat", flats_);
   ended_ = fs::exists(folder_ / "end.json");
 }
 
@@ -288,7 +330,7 @@ void ScanStore::check_pixels(const cv::Mat& pixels, const char* what) const {
 
 bool ScanStore::complete() const {
   if (projections_.empty()) return false;
-  return header_.data_kind == "log" || (!darks_.empty() && !flats_.empty());
+  return header_.data_kind == "log" || (!darks_.frames.empty() && !flats_.frames.empty());
 }
 
 void ScanStore::write_scan_json() {
@@ -362,7 +404,13 @@ std::optional<ScanStore::PendingProjection> ScanStore::begin_projection(
     // acknowledged); finish it now, so the resend is answered.
     if (!fs::exists(file) && fs::exists(pending)) rename_durably(pending, file);
     const auto stored = read_tiff_pages(file);
-    if (it->second == v && stored.size() == 1 && same_pixels(stored[0], pixels)) return std::nullopt;
+    if (it->second == v && stored.size() == 1 && same_pixels(stored[0], pixels)) {
+      if (unsynced_.count(index) > 0) {  // its move was not synced: now it is, or this throws again
+        sync_file(folder_ / "projections");
+        unsynced_.clear();
+      }
+      return std::nullopt;
+    }
     throw ScanError("projection " + std::to_string(index) +
                     " was already stored with different data or geometry");
   }
@@ -420,34 +468,52 @@ std::vector<std::string> ScanStore::finish_projections(const std::vector<Pending
     }
     moved = moved || !ec;
   }
-  // One sync of the folder makes every move survive a power cut.
-  if (moved) sync_file(folder_ / "projections");
+  // One sync of the folder makes every move survive a power cut. Where it
+  // fails the moved frames are in place but not yet durable: not to be
+  // acknowledged, and a resend syncs again (begin_projection).
+  if (moved) {
+    try {
+      sync_file(folder_ / "projections");
+    } catch (const std::exception& e) {
+      for (size_t k = 0; k < batch.size(); ++k) {
+        if (!failed[k].empty()) continue;
+        unsynced_.insert(batch[k].index);
+        failed[k] = "projection " + std::to_string(batch[k].index) + " is in '" + (folder_ / "projections").string() +
+                    "' but could not be synced to disk (" + e.what() + "); resend it";
+      }
+    }
+  }
   return failed;
 }
 
-ScanStore::Stored ScanStore::store_calibration(std::map<int64_t, cv::Mat>& frames, int64_t index,
-                                               const cv::Mat& pixels, const char* file) {
+ScanStore::Stored ScanStore::store_calibration(Calibration& c, int64_t index, const cv::Mat& pixels,
+                                               const char* file) {
   if (header_.data_kind == "log") {
     throw ScanError(std::string("a log (optical depth) scan takes no ") +
                     (std::string(file) == "dark.tif" ? "dark" : "flat") + " frames");
   }
   check_pixels(pixels, file);
-  const auto it = frames.find(index);
-  if (it != frames.end()) {
-    if (same_pixels(it->second, pixels)) return Stored::duplicate;
+  // All frames of a kind share one pixel type (the first one's).
+  cv::Mat converted;
+  pixels.convertTo(converted, c.frames.empty() ? pixels.type() : c.frames.begin()->second.type());
+  const auto it = c.frames.find(index);
+  if (it != c.frames.end()) {
+    if (same_pixels(it->second, converted)) return Stored::duplicate;
     throw ScanError(std::string(file) + " frame " + std::to_string(index) +
                     " was already stored with different data");
   }
-  // All frames of a kind share one pixel type (the first one's); pages are
-  // written in index order (a resumed store numbers them 0, 1, ...).
-  std::map<int64_t, cv::Mat> next = frames;
-  cv::Mat converted;
-  pixels.convertTo(converted, frames.empty() ? pixels.type() : frames.begin()->second.type());
-  next[index] = converted.clone();
+  // Pages in the order the frames came, and their indices listed first: a
+  // kill between the two leaves an index without a page, which a restart
+  // drops (load_calibration).
+  Calibration next = c;
+  next.frames[index] = converted.clone();
+  next.order.push_back(index);
+  json listing{{"dark", (&c == &darks_ ? next : darks_).order}, {"flat", (&c == &flats_ ? next : flats_).order}};
+  write_text_atomic(folder_ / kCalibrationListing, listing.dump() + "\n");
   std::vector<cv::Mat> pages;
-  for (const auto& [i, m] : next) pages.push_back(m);
+  for (const int64_t i : next.order) pages.push_back(next.frames.at(i));
   write_tiff_pages(folder_ / file, pages);
-  frames = std::move(next);
+  c = std::move(next);
   write_scan_json();
   return Stored::added;
 }

@@ -6,7 +6,10 @@
 //                              detector, volume, materials, data.kind)
 //   DIR/projections/NNNNNN.tif one single-page TIFF per projection (by index)
 //   DIR/pending/NNNNNN.tif     a projection on its way in (see below)
-//   DIR/dark.tif, DIR/flat.tif all dark / flat frames, one page each
+//   DIR/dark.tif, DIR/flat.tif all dark / flat frames, one page each, in
+//                              the order they came
+//   DIR/calibration.json       each page's frame index ({"dark": [...],
+//                              "flat": [...]}), written before the pages
 //   DIR/end.json               written when the scan has ended
 //   DIR/scan.json              rewritten with every stored projection: their
 //                              angles (while every frame came with one) or
@@ -40,6 +43,7 @@
 #include <filesystem>
 #include <map>
 #include <optional>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -98,19 +102,21 @@ class ScanStore {
 
   const std::filesystem::path& folder() const { return folder_; }
   int64_t projection_count() const { return static_cast<int64_t>(projections_.size()); }
-  int64_t dark_count() const { return static_cast<int64_t>(darks_.size()); }
-  int64_t flat_count() const { return static_cast<int64_t>(flats_.size()); }
+  int64_t dark_count() const { return static_cast<int64_t>(darks_.frames.size()); }
+  int64_t flat_count() const { return static_cast<int64_t>(flats_.frames.size()); }
   // True once the folder is a readable scan (a projection, and for
   // intensity data at least one dark and one flat).
   bool complete() const;
   const ScanHeader& header() const { return header_; }
+  // header.json's text (recorded_form of the header given).
+  const std::string& header_text() const { return header_text_; }
   // The geometry of a projection at angle 0 when the header gives a circular
   // geometry (frames may then carry angles); empty when frames carry vectors.
   std::optional<recon::ProjectionVector> nominal_view() const;
 
   // The recorded frames (a restarted pipeline feeds them in again).
-  const std::map<int64_t, cv::Mat>& darks() const { return darks_; }
-  const std::map<int64_t, cv::Mat>& flats() const { return flats_; }
+  const std::map<int64_t, cv::Mat>& darks() const { return darks_.frames; }
+  const std::map<int64_t, cv::Mat>& flats() const { return flats_.frames; }
   const std::map<int64_t, recon::ProjectionVector>& projections() const { return projections_; }
   // The stored pixels of projection `index` (as received); throws ScanError.
   cv::Mat read_projection(int64_t index) const;
@@ -126,14 +132,21 @@ class ScanStore {
 
   // The header.json text of a recording in `folder`, if it holds one.
   static std::optional<std::string> recorded_header(const std::filesystem::path& folder);
+  // A scan header as header.json records it (without the geometry's
+  // angles_rad / vectors: frames carry their own), so that a resent header
+  // compares with a recorded one. Throws ScanError.
+  static std::string recorded_form(const std::string& header_json);
 
  private:
   void check_pixels(const cv::Mat& pixels, const char* what) const;
   // The header's circular geometry at one angle (has_circular_ only).
   recon::ProjectionVector view_at(double angle_rad) const;
   void write_scan_json();
-  Stored store_calibration(std::map<int64_t, cv::Mat>& frames, int64_t index, const cv::Mat& pixels,
-                           const char* file);
+  struct Calibration {
+    std::map<int64_t, cv::Mat> frames;  // by index
+    std::vector<int64_t> order;         // the pages' indices, in the order the frames came
+  };
+  Stored store_calibration(Calibration& c, int64_t index, const cv::Mat& pixels, const char* file);
   void resume();
   void load_calibration();
 
@@ -150,7 +163,10 @@ class ScanStore {
   bool ended_ = false;
   std::map<int64_t, recon::ProjectionVector> projections_;
   std::map<int64_t, double> angles_;  // of the projections that came with one
-  std::map<int64_t, cv::Mat> darks_, flats_;
+  Calibration darks_, flats_;
+  // Projections moved into projections/ whose folder sync failed (not
+  // acknowledged): a resend syncs it.
+  std::set<int64_t> unsynced_;
 };
 
 }  // namespace dxct::storage

@@ -324,8 +324,10 @@ void run_live(const LiveCommand& c) {
   };
   try {
     while (!g_stop) {
+      // The time allowed for a scan to end; the final round after it may take longer.
       if (!finished && c.timeout_s &&
-          std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count() > *c.timeout_s) {
+          std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count() > *c.timeout_s &&
+          !sink.wait_for_end(std::chrono::milliseconds(0))) {
         throw std::runtime_error("no scan ended within --timeout " + std::to_string(*c.timeout_s) +
                                  " s; what arrived is kept in " + (c.out / "scan").string());
       }

@@ -74,7 +74,7 @@ int main(int argc, char** argv) {
   live->add_option("--config", live_cmd.config, "JSON config for the reconstruction");
   live->add_flag("--once", live_cmd.once, "exit after the first scan's final result is written");
   live->add_flag("--no-progress", live_no_progress, "no progress bar");
-  live->add_option("--timeout", live_cmd.timeout_s, "seconds to wait for a scan to end (default: forever)");
+  live->add_option("--timeout", live_cmd.timeout_s, "seconds to wait for a scan to end (default: forever); the final round after the end is not cut short");
   live->add_option("--truth", live_cmd.truth, "uint8 label TIFF: score every round (accuracy in summary.json)");
   live->add_option("--monitor", live_cmd.monitor, "HOST:PORT of the web monitor (docs/monitor.md)");
 

@@ -6,6 +6,7 @@
 #include <tbb/blocked_range.h>
 #include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_for.h>
+#include <tbb/partitioner.h>
 #include <tbb/task_arena.h>
 
 #include "recon/projector/kernel_geometry.h"
@@ -14,8 +15,8 @@
 namespace dxct::recon {
 
 namespace {
-constexpr size_t kRayGrain = 32;
-// Per-thread back-projection buffers may use at most this many bytes.
+constexpr int64_t kRayGrain = 32;
+// The back projection's per-chunk buffers may use at most this many bytes.
 constexpr double kBufferBudgetBytes = 4.0e9;
 }  // namespace
 
@@ -63,21 +64,25 @@ at::Tensor CpuRayProjector::back_impl(const at::Tensor& y) const {
   const bool merge = Squared && su * sv > 1;
   const T* yp = y.data_ptr<T>();
 
+  // A fixed split of the rays into chunks, each summed into its own buffer
+  // and the buffers summed in chunk order: the result does not depend on
+  // which thread took which rays (the machine's load), as the
+  // deterministic sums of the solvers (recon/solvers/deterministic_sum.h)
+  // require. One chunk per thread, as many as the buffer budget allows.
   const int threads = tbb::this_task_arena::max_concurrency();
   const int fit = static_cast<int>(std::max(
       1.0, kBufferBudgetBytes / (static_cast<double>(n) * sizeof(double))));
-  tbb::task_arena arena(std::min(threads, fit));
-
-  tbb::enumerable_thread_specific<std::vector<double>> buffers(
-      [n] { return std::vector<double>(static_cast<size_t>(n), 0.0); });
+  const int64_t chunks = std::max<int64_t>(1, std::min<int64_t>({threads, fit, (rays + kRayGrain - 1) / kRayGrain}));
+  std::vector<std::vector<double>> buffers(static_cast<size_t>(chunks));
   tbb::enumerable_thread_specific<PixelRow> rows_of_pixel;
-  arena.execute([&] {
-    tbb::parallel_for(
-        tbb::blocked_range<int64_t>(0, rays, kRayGrain),
-        [&](const tbb::blocked_range<int64_t>& range) {
-          std::vector<double>& acc = buffers.local();
+  tbb::parallel_for(
+      tbb::blocked_range<int64_t>(0, chunks, 1),
+      [&](const tbb::blocked_range<int64_t>& chunk_range) {
+        for (int64_t c = chunk_range.begin(); c != chunk_range.end(); ++c) {
+          std::vector<double>& acc = buffers[static_cast<size_t>(c)];
+          acc.assign(static_cast<size_t>(n), 0.0);
           auto& pixel_row = rows_of_pixel.local();
-          for (int64_t r = range.begin(); r != range.end(); ++r) {
+          for (int64_t r = c * rays / chunks; r < (c + 1) * rays / chunks; ++r) {
             const double w = static_cast<double>(yp[r]);
             if (w == 0.0) continue;
             const int64_t p = r / per_proj, rc = r % per_proj;
@@ -89,18 +94,17 @@ at::Tensor CpuRayProjector::back_impl(const at::Tensor& y) const {
             kernel::trace_pixel(grid_, projections_[p], parallel_, rc / g.cols, rc % g.cols, g.rows, g.cols, su,
                                 sv, [&](int64_t i, double len) { acc[i] += Squared ? w * len * len : w * len; });
           }
-        });
-  });
+        }
+      },
+      tbb::simple_partitioner());
 
   at::Tensor out = at::zeros({vol.nz, vol.ny, vol.nx}, y.options());
   T* op = out.data_ptr<T>();
-  std::vector<const std::vector<double>*> parts;
-  for (const auto& b : buffers) parts.push_back(&b);
   tbb::parallel_for(tbb::blocked_range<int64_t>(0, n, 4096),
                     [&](const tbb::blocked_range<int64_t>& range) {
                       for (int64_t i = range.begin(); i != range.end(); ++i) {
                         double s = 0.0;
-                        for (const auto* b : parts) s += (*b)[i];
+                        for (const auto& b : buffers) s += b[i];
                         op[i] = static_cast<T>(s);
                       }
                     });

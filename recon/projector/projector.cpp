@@ -26,6 +26,7 @@ Projector::Projector(ProjectionGeometry geometry, VolumeGeometry volume)
 }
 
 namespace {
+// cuda: the projector runs on a CUDA device, and takes CPU tensors too.
 at::Tensor check_tensor(const at::Tensor& t, int64_t expected,
                         const char* what, bool cuda) {
   if (!t.defined()) throw std::invalid_argument(std::string(what) + " is undefined");
@@ -38,8 +39,9 @@ at::Tensor check_tensor(const at::Tensor& t, int64_t expected,
                                 std::to_string(t.numel()) + " elements, expected " +
                                 std::to_string(expected));
   }
-  if (t.is_cuda() != cuda) {
-    throw std::invalid_argument(std::string(what) + " is on the wrong device");
+  if (t.is_cuda() && !cuda) {
+    throw std::invalid_argument(std::string(what) + " is on a CUDA device but this projector runs on the CPU; "
+                                "pass a CPU tensor");
   }
   return t.contiguous();
 }

@@ -5,7 +5,8 @@
 //
 // Tensors: volumes have voxel_count() elements (any shape, e.g. [nz, ny, nx]),
 // sinograms ray_count() elements ([n_proj, rows, cols]); float32 or float64,
-// on the projector's device. Outputs have the input's dtype.
+// on the CPU (any projector) or on the CUDA device (cuda-ray). Outputs have
+// the input's dtype and device.
 // Tests: tests/recon/test_projector.cpp.
 #pragma once
 
@@ -37,7 +38,8 @@ class Projector {
   const VolumeGeometry& volume() const { return volume_; }
 
  protected:
-  // Checks dtype, element count and device; returns a contiguous tensor.
+  // Checks dtype, element count and device (a CPU projector refuses a CUDA
+  // tensor); returns a contiguous tensor.
   at::Tensor check_volume(const at::Tensor& volume) const;
   at::Tensor check_sinogram(const at::Tensor& sinogram) const;
   virtual bool on_cuda() const { return false; }

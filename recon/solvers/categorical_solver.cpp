@@ -129,6 +129,12 @@ void CategoricalOptions::validate() const {
   };
   positive(learning_rate, "learning_rate");
   positive(tv_epsilon, "tv_epsilon");
+  // The TV kernels square ε in single precision: below about 1e-19 it is 0,
+  // and flat regions' gradients turn into inf and NaN.
+  if (tv_epsilon < 1e-12) {
+    throw std::invalid_argument("tv_epsilon " + std::to_string(tv_epsilon) +
+                                " is too small for single precision; use 1e-12 or more (default 0.001)");
+  }
   if (!(tv_weight >= 0) || !std::isfinite(tv_weight)) {
     throw std::invalid_argument("tv_weight must be >= 0, got " + std::to_string(tv_weight));
   }

@@ -61,6 +61,38 @@ Frame make_frame(const ProjectionVector& pv, bool parallel) {
   return f;
 }
 
+// One detector row's data with its left-out pixels (weight 0: masked,
+// dead, saturated) filled in linearly from the nearest measured pixels on
+// either side (the nearest one at the row's ends; 0 where none is), since
+// the filter and the back projection take every pixel as measured. The
+// weights' other values do not enter: FBP has no use for them.
+std::vector<double> filled_row(const double* tau, const float* weight, int64_t cols) {
+  std::vector<double> row(tau, tau + cols);
+  int64_t last = -1;  // the last measured pixel before j
+  for (int64_t j = 0; j < cols; ++j) {
+    if (weight[j] > 0) {
+      last = j;
+      continue;
+    }
+    int64_t next = j + 1;
+    while (next < cols && !(weight[next] > 0)) ++next;
+    for (int64_t k = j; k < next; ++k) {
+      if (last < 0 && next >= cols) {
+        row[k] = 0.0;
+      } else if (last < 0) {
+        row[k] = tau[next];
+      } else if (next >= cols) {
+        row[k] = tau[last];
+      } else {
+        const double t = static_cast<double>(k - last) / static_cast<double>(next - last);
+        row[k] = (1.0 - t) * tau[last] + t * tau[next];
+      }
+    }
+    j = next - 1;
+  }
+  return row;
+}
+
 }  // namespace
 
 FbpResult reconstruct_fbp(const Problem& problem) {
@@ -72,8 +104,10 @@ FbpResult reconstruct_fbp(const Problem& problem) {
   std::vector<Frame> frames;
   for (const auto& pv : g.vectors) frames.push_back(make_frame(pv, parallel));
 
-  const at::Tensor tau_t = prepared(problem).tau.to(at::kDouble).contiguous();
+  const Problem ready = prepared(problem);
+  const at::Tensor tau_t = ready.tau.to(at::kDouble).contiguous();
   const double* tau = tau_t.data_ptr<double>();
+  const float* ray_weight = ready.weights.data_ptr<float>();
   std::vector<double> filtered(static_cast<size_t>(g.ray_count()), 0.0);
 
   // Weight and filter every detector row (in isocentre coordinates).
@@ -83,6 +117,7 @@ FbpResult reconstruct_fbp(const Problem& problem) {
     const double mag = parallel ? 1.0 : f.sd / f.so;
     const double tau_step = f.du / mag;  // pixel pitch at the origin
     std::vector<double> weighted(static_cast<size_t>(cols));
+    const std::vector<double> measured = filled_row(tau + (p * rows + row) * cols, ray_weight + (p * rows + row) * cols, cols);
     const double b = (static_cast<double>(row) - 0.5 * (rows - 1)) * f.dv;
     for (int64_t j = 0; j < cols; ++j) {
       double w = 1.0;
@@ -91,7 +126,7 @@ FbpResult reconstruct_fbp(const Problem& problem) {
         const double bb = (b - f.b0) / mag;
         w = f.so / std::sqrt(f.so * f.so + aa * aa + bb * bb);
       }
-      weighted[j] = w * tau[(p * rows + row) * cols + j];
+      weighted[j] = w * measured[j];
     }
     for (int64_t j = 0; j < cols; ++j) {
       double sum = weighted[j] / (4.0 * tau_step * tau_step);

@@ -10,7 +10,10 @@
 // L the voxel's distance from the source along the detector normal. The sum
 // is scaled by pi / n_proj (exact for uniform views over 180 or 360 degrees;
 // short fan scans get no Parker weights, so use FBP there as a preview).
-// Output in 1/mm; labels by midpoint thresholds. Tests: test_fbp_solver.cpp.
+// A left-out pixel (weight 0: masked, dead, saturated) is filled in along
+// its detector row from the measured pixels beside it; other weights do not
+// enter. Output in 1/mm; labels by midpoint thresholds. Tests:
+// test_fbp_solver.cpp.
 #pragma once
 
 #include <ATen/Tensor.h>

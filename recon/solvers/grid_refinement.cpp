@@ -200,7 +200,7 @@ CategoricalResult run_categorical_refined(const Problem& coarse, const Problem& 
     if (test != nullptr) {  // the fine grid's run is the only one: its labels are returned
       test->kept = true;
       test->fine_iterations = out.iterations;
-      test->ended = ended_as(cancelled, out.finite, "iterations");
+      test->ended = ended_as(cancelled, out.finite, out.labels_stable ? "stable" : "iterations");
       test->seconds_on_fine = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     }
     return out;

@@ -37,6 +37,15 @@ void validate_problem(const Problem& p) {
   if (p.mu_per_mm.size() < 2) {
     throw std::invalid_argument("a discrete reconstruction needs at least two materials");
   }
+  for (size_t a = 0; a < p.mu_per_mm.size(); ++a) {
+    for (size_t b = 0; b < a; ++b) {
+      if (static_cast<float>(p.mu_per_mm[a]) == static_cast<float>(p.mu_per_mm[b])) {
+        throw std::invalid_argument("materials " + std::to_string(b) + " and " + std::to_string(a) +
+                                    " share mu_per_mm " + number(p.mu_per_mm[a]) +
+                                    " (in single precision); every material needs a distinct coefficient");
+      }
+    }
+  }
   const at::Tensor used = p.weights.reshape({-1}) > 0;
   // The data of the rays in the loss (left-out rays may hold anything).
   const at::Tensor used_tau = at::where(used, p.tau.reshape({-1}), at::zeros({}, p.tau.options()));

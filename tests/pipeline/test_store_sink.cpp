@@ -52,10 +52,13 @@ FrameMessage frame(FrameKind kind, uint32_t index, uint16_t level) {
 
 class CountingListener : public StoreListener {
  public:
-  void on_recording(const storage::ScanHeader&, const std::optional<recon::ProjectionVector>&) override {}
+  void on_recording(const storage::ScanHeader&, const std::optional<recon::ProjectionVector>&) override {
+    if (!refuse_recording.empty()) throw std::runtime_error(refuse_recording);
+  }
   void on_stored(StoredFrame f) override {
     std::lock_guard<std::mutex> lock(mutex_);
     if (f.kind == StoredKind::projection) projections.insert(f.index);
+    if (f.kind == StoredKind::dark) darks.insert(f.index);
   }
   void on_ended(int64_t n) override {
     std::lock_guard<std::mutex> lock(mutex_);
@@ -63,7 +66,8 @@ class CountingListener : public StoreListener {
     stored_at_end = static_cast<int64_t>(projections.size());
   }
   std::mutex mutex_;
-  std::set<int64_t> projections;
+  std::set<int64_t> projections, darks;
+  std::string refuse_recording;  // on_recording throws this
   int64_t ended_with = -1, stored_at_end = -1;
 };
 
@@ -134,6 +138,101 @@ TEST_F(StoreSinkTest, WritersStoreFramesAtOnceAndTheEndWaitsForThem) {
   const auto scan = storage::read_scan_folder(dir_ / "scan");
   EXPECT_EQ(scan.header.geometry.vectors.size(), static_cast<size_t>(n));
   EXPECT_THROW(ScanStoreSink(dir_ / "other", nullptr, 0), std::invalid_argument);
+}
+
+// A restarted server resumes the recording, and the sender's header, which
+// lists the scan's angles (scan.json content), is still the same scan.
+TEST_F(StoreSinkTest, AfterARestartTheSameHeaderWithItsAnglesIsTheSameScan) {
+  nlohmann::json with_angles = nlohmann::json::parse(header());
+  with_angles["geometry"]["angles_rad"] = {0.0, 0.5, 1.0};
+  const ConnectionInfo from{1, "test"};
+  {
+    ScanStoreSink sink(dir_ / "scan", nullptr, 1);
+    ASSERT_TRUE(sink.on_scan_header(from, {with_angles.dump()}).is_stored());
+    ASSERT_TRUE(sink.on_frame(from, frame(FrameKind::projection, 0, 1000)).is_stored());
+  }
+  CountingListener listener;
+  ScanStoreSink sink(dir_ / "scan", &listener, 1);
+  ASSERT_TRUE(sink.resume_existing());
+  const SinkResult again = sink.on_scan_header(from, {with_angles.dump()});
+  EXPECT_TRUE(again.is_stored()) << again.reason();
+  EXPECT_EQ(listener.projections, std::set<int64_t>({0}));
+  with_angles["volume"]["voxel_mm"] = 2.0;
+  EXPECT_FALSE(sink.on_scan_header(from, {with_angles.dump()}).is_stored());
+}
+
+// A frame stored but refused (its move into projections/, or a dark's
+// listing, failed) reaches the pipeline when it is resent and acknowledged.
+TEST_F(StoreSinkTest, AFrameStoredButRefusedReachesTheListenerWhenResent) {
+  CountingListener listener;
+  ScanStoreSink sink(dir_ / "scan", &listener, 1);
+  const ConnectionInfo from{1, "test"};
+  ASSERT_TRUE(sink.on_scan_header(from, {header()}).is_stored());
+  ASSERT_TRUE(sink.on_frame(from, frame(FrameKind::projection, 0, 1000)).is_stored());
+
+  fs::create_directories(dir_ / "scan" / "projections" / "000002.tif" / "in-the-way");
+  EXPECT_FALSE(sink.on_frame(from, frame(FrameKind::projection, 2, 1002)).is_stored());
+  fs::remove_all(dir_ / "scan" / "projections" / "000002.tif");
+  const SinkResult resent = sink.on_frame(from, frame(FrameKind::projection, 2, 1002));
+  EXPECT_TRUE(resent.is_stored()) << resent.reason();
+  EXPECT_EQ(listener.projections, std::set<int64_t>({0, 2}));
+
+  fs::remove(dir_ / "scan" / "scan.json");
+  fs::create_directories(dir_ / "scan" / "scan.json" / "in-the-way");  // dark.tif is written, scan.json fails
+  EXPECT_FALSE(sink.on_frame(from, frame(FrameKind::dark, 0, 100)).is_stored());
+  fs::remove_all(dir_ / "scan" / "scan.json");
+  EXPECT_TRUE(sink.on_frame(from, frame(FrameKind::dark, 0, 100)).is_stored());
+  EXPECT_EQ(listener.darks, std::set<int64_t>({0}));
+  EXPECT_TRUE(sink.on_frame(from, frame(FrameKind::dark, 0, 100)).is_stored());  // told once
+  EXPECT_EQ(listener.darks.size(), 1u);
+}
+
+// A recording the pipeline cannot take (here its listener refuses it) is
+// refused with the reason, and so is every message after it, not answered
+// as if the scan had started.
+TEST_F(StoreSinkTest, ARecordingThatCannotStartRefusesEveryLaterMessageWithTheReason) {
+  CountingListener listener;
+  listener.refuse_recording = "preprocessing.crop [0, 0, 0, 40] does not fit the 16-pixel detector";
+  ScanStoreSink sink(dir_ / "scan", &listener, 1);
+  const ConnectionInfo from{1, "test"};
+  for (int attempt = 0; attempt < 2; ++attempt) {
+    const SinkResult r = sink.on_scan_header(from, {header()});
+    EXPECT_FALSE(r.is_stored());
+    EXPECT_NE(r.reason().find("could not start"), std::string::npos) << r.reason();
+    EXPECT_NE(r.reason().find("does not fit the 16-pixel detector"), std::string::npos) << r.reason();
+  }
+  const SinkResult f = sink.on_frame(from, frame(FrameKind::projection, 0, 1000));
+  EXPECT_FALSE(f.is_stored());
+  EXPECT_NE(f.reason().find("does not fit"), std::string::npos) << f.reason();
+  EXPECT_TRUE(listener.projections.empty());
+  // A restart with the cause fixed resumes the recording.
+  CountingListener fixed;
+  ScanStoreSink restarted(dir_ / "scan", &fixed, 1);
+  EXPECT_TRUE(restarted.resume_existing());
+  EXPECT_TRUE(restarted.on_scan_header(from, {header()}).is_stored());
+}
+
+// END_OF_SCAN counts indices 0..count-1: a gap is named, even where as many
+// frames as announced are stored, and a scan without darks says so.
+TEST_F(StoreSinkTest, EndOfScanNamesTheMissingFrames) {
+  ScanStoreSink sink(dir_ / "scan", nullptr, 1);
+  const ConnectionInfo from{1, "test"};
+  ASSERT_TRUE(sink.on_scan_header(from, {header()}).is_stored());
+  for (uint32_t i = 0; i < 11; ++i) {
+    if (i != 9) ASSERT_TRUE(sink.on_frame(from, frame(FrameKind::projection, i, 1000)).is_stored());
+  }
+  const SinkResult gap = sink.on_end_of_scan(from, {10, 0, 0});
+  EXPECT_FALSE(gap.is_stored());
+  EXPECT_NE(gap.reason().find("not stored: projections 9;"), std::string::npos) << gap.reason();
+  ASSERT_TRUE(sink.on_frame(from, frame(FrameKind::projection, 9, 1000)).is_stored());
+  const SinkResult no_dark = sink.on_end_of_scan(from, {11, 0, 0});
+  EXPECT_FALSE(no_dark.is_stored());
+  EXPECT_NE(no_dark.reason().find("without a dark and a flat"), std::string::npos) << no_dark.reason();
+  const SinkResult darks = sink.on_end_of_scan(from, {11, 2, 1});
+  EXPECT_NE(darks.reason().find("darks 0, 1; flats 0;"), std::string::npos) << darks.reason();
+  ASSERT_TRUE(sink.on_frame(from, frame(FrameKind::dark, 0, 100)).is_stored());
+  ASSERT_TRUE(sink.on_frame(from, frame(FrameKind::flat, 0, 5000)).is_stored());
+  EXPECT_TRUE(sink.on_end_of_scan(from, {11, 1, 1}).is_stored());
 }
 
 }  // namespace

@@ -10,9 +10,10 @@
 namespace dxct::recon {
 namespace {
 
+constexpr int64_t n = 64;
+
 // A uniform disc of mu = 0.02 / mm: FBP recovers its value in the interior.
 void check(GeometryType type, int64_t nz) {
-  const int64_t n = 64;
   VolumeGeometry v;
   v.nz = nz;
   v.ny = v.nx = n;
@@ -49,6 +50,45 @@ void check(GeometryType type, int64_t nz) {
 TEST(Fbp, ParallelBeamRecoversADisc) { check(GeometryType::parallel2d, 1); }
 TEST(Fbp, FanBeamRecoversADisc) { check(GeometryType::fan2d, 1); }
 TEST(Fbp, ConeBeamFdkRecoversACylinder) { check(GeometryType::cone3d, 8); }
+
+}  // namespace
+}  // namespace dxct::recon
+
+namespace dxct::recon {
+namespace {
+
+// A dead detector column in the disc's shadow (weight 0, NaN data): FBP
+// fills it in from its neighbours instead of taking it for a zero, which
+// would draw a ring through the disc.
+TEST(Fbp, ADeadDetectorColumnDrawsNoRing) {
+  VolumeGeometry v;
+  v.ny = v.nx = n;
+  CircularGeometry c;
+  c.type = GeometryType::parallel2d;
+  c.cols = 96;
+  c.spacing_u_mm = 1.0;
+  for (int k = 0; k < 180; ++k) c.angles_rad.push_back(M_PI * k / 180);
+  const auto g = expand(c);
+  at::Tensor x = at::zeros({1, n, n});
+  auto acc = x.accessor<float, 3>();
+  for (int64_t i = 0; i < n; ++i)
+    for (int64_t j = 0; j < n; ++j) {
+      const double xx = j - (n - 1) / 2.0, yy = (n - 1) / 2.0 - i;
+      if (xx * xx + yy * yy < 20.0 * 20.0) acc[0][i][j] = 0.02f;
+    }
+  CpuRayProjector a(g, v);
+  Problem clean{&a, a.forward(x).reshape({-1}), {}, {0.0, 0.02}, at::Tensor()};
+  clean.weights = at::ones_like(clean.tau);
+  Problem dead = clean;
+  dead.tau = clean.tau.clone().reshape({180, 96});
+  dead.weights = clean.weights.clone().reshape({180, 96});
+  dead.tau.select(1, 40).fill_(NAN);
+  dead.weights.select(1, 40).fill_(0.0f);
+  const at::Tensor reference = reconstruct_fbp(clean).mu, with_dead = reconstruct_fbp(dead).mu;
+  ASSERT_TRUE(at::isfinite(with_dead).all().item<bool>());
+  EXPECT_LT((with_dead - reference).abs().max().item<double>(), 0.002);
+  EXPECT_EQ(reconstruct_fbp(dead).labels.ne(reconstruct_fbp(clean).labels).sum().item<int64_t>(), 0);
+}
 
 }  // namespace
 }  // namespace dxct::recon

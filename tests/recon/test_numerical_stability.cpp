@@ -113,6 +113,35 @@ TEST(Stability, OpticalDepthsBeyondAnyMeasurementAreRefused) {
   }
 }
 
+// What the solvers cannot compute is refused up front, naming it: two
+// materials of one coefficient (no data tells them apart; the scan reader
+// refuses them too), and a Huber epsilon whose square single precision
+// cannot hold (flat regions would turn NaN, hidden by the simplex
+// projection as a uniform Θ).
+TEST(Stability, EqualCoefficientsAndATinyTvEpsilonAreRefused) {
+  DiscScene s = scene(arc(12, 180), {0.0, 0.02, 0.04});
+  Problem equal = s.problem;
+  equal.mu_per_mm = {0.0, 0.02, 0.02};
+  try {
+    run(equal, 10);
+    FAIL() << "two materials of mu 0.02 were accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("materials 1 and 2 share mu_per_mm 0.02"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(SirtSolver(equal, {}), std::invalid_argument);
+  CategoricalOptions o;
+  o.tv_epsilon = 1e-24;
+  try {
+    CategoricalSolver(s.problem, o);
+    FAIL() << "tv_epsilon 1e-24 was accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("too small for single precision"), std::string::npos) << e.what();
+  }
+  o.tv_epsilon = 1e-12;
+  o.iterations = 50;
+  expect_sane(CategoricalSolver(s.problem, o).run());
+}
+
 TEST(Stability, TvWeightFromZeroToTenTimesTheDefault) {
   DiscScene s = scene(arc(10, 180), {0.0, 0.02, 0.04});
   const double def = CategoricalOptions{}.tv_weight;

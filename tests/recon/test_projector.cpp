@@ -335,6 +335,25 @@ TEST(Projector, SubRaysAreCheckedAndTheCudaProjectorRefusesThem) {
   }
 }
 
+// The solvers run on the CPU: the CUDA projector takes their CPU tensors
+// (copied to the device and back) and gives what the CPU projectors give.
+TEST(Projector, TheCudaProjectorTakesCpuTensors) {
+  if (!cuda_projector_available()) GTEST_SKIP() << "no CUDA device";
+  for (const auto& c : all_cases()) {
+    ProjectorOptions o;
+    o.kind = ProjectorKind::cuda;
+    const auto gpu = make_projector(c.geometry, c.volume, o);
+    const CpuMatrixProjector cpu(c.geometry, c.volume);
+    const at::Tensor x = at::rand({c.volume.voxel_count()}, at::kFloat);
+    const at::Tensor y = at::rand({c.geometry.ray_count()}, at::kFloat);
+    const at::Tensor ax = gpu->forward(x), aty = gpu->back(y), a2y = gpu->back_squared(y);
+    EXPECT_FALSE(ax.is_cuda() || aty.is_cuda() || a2y.is_cuda()) << c.name;
+    EXPECT_TRUE(at::allclose(ax.reshape({-1}), cpu.forward(x).reshape({-1}), 1e-4, 1e-5)) << c.name;
+    EXPECT_TRUE(at::allclose(aty.reshape({-1}), cpu.back(y).reshape({-1}), 1e-4, 1e-5)) << c.name;
+    EXPECT_TRUE(at::allclose(a2y.reshape({-1}), cpu.back_squared(y).reshape({-1}), 1e-4, 1e-5)) << c.name;
+  }
+}
+
 TEST(Projector, AdjointIdentityForEveryGeometry) {
   std::vector<Case> cases = all_cases();
   for (auto c : all_cases()) {  // and with sub-rays (CPU projectors)

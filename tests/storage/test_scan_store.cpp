@@ -94,6 +94,55 @@ TEST_F(ScanStoreTest, ResumesAfterARestartAndRefusesAnotherScan) {
   EXPECT_THROW(ScanStore(dir_ / "scan", header("log")), ScanError);
 }
 
+// Darks and flats may come in any order: a restart knows each page's frame
+// index (calibration.json), so the frames still to come are not taken for
+// conflicts, and a resent one is a duplicate. An index listed without its
+// page (a kill between the two writes) is dropped. A stray file in
+// pending/ is not taken for a frame.
+TEST_F(ScanStoreTest, DarkAndFlatIndicesSurviveARestart) {
+  const cv::Mat dark1(1, 8, CV_16U, cv::Scalar(110)), dark0(1, 8, CV_16U, cv::Scalar(100));
+  {
+    ScanStore store(dir_ / "scan", header());
+    store.store_dark(1, dark1);
+    store.store_flat(2, cv::Mat(1, 8, CV_16U, cv::Scalar(2000)));
+    store.store_projection(0, 0.0, std::nullopt, counts(600));
+  }
+  std::ofstream(dir_ / "scan" / "pending" / "notes1.tif") << "not a frame";
+  {
+    ScanStore again(dir_ / "scan", header());
+    EXPECT_FALSE(fs::exists(dir_ / "scan" / "pending" / "notes1.tif"));
+    ASSERT_EQ(again.darks().size(), 1u);
+    EXPECT_EQ(again.darks().begin()->first, 1);
+    EXPECT_EQ(again.flats().begin()->first, 2);
+    EXPECT_EQ(again.store_dark(1, dark1), ScanStore::Stored::duplicate);
+    EXPECT_EQ(again.store_dark(0, dark0), ScanStore::Stored::added);
+  }
+  {
+    std::ifstream in(dir_ / "scan" / "calibration.json");
+    nlohmann::json listing = nlohmann::json::parse(in);
+    EXPECT_EQ(listing["dark"], nlohmann::json({1, 0}));
+    listing["dark"].push_back(7);  // what a kill before dark 7's pages were written leaves
+    std::ofstream(dir_ / "scan" / "calibration.json") << listing.dump();
+  }
+  ScanStore third(dir_ / "scan", header());
+  ASSERT_EQ(third.darks().size(), 2u);
+  EXPECT_EQ(cv::norm(third.darks().at(0), dark0, cv::NORM_INF), 0.0);
+  EXPECT_EQ(cv::norm(third.darks().at(1), dark1, cv::NORM_INF), 0.0);
+  EXPECT_EQ(third.store_dark(7, cv::Mat(1, 8, CV_16U, cv::Scalar(170))), ScanStore::Stored::added);
+  EXPECT_EQ(read_scan_folder(dir_ / "scan").header.geometry.projection_count(), 1);
+}
+
+// A dark of another pixel type is stored as the first one's type; its
+// resend is a duplicate, not a conflict.
+TEST_F(ScanStoreTest, AResentDarkOfAnotherPixelTypeIsADuplicate) {
+  ScanStore store(dir_ / "scan", header());
+  store.store_dark(0, cv::Mat(1, 8, CV_16U, cv::Scalar(100)));
+  const cv::Mat float_dark(1, 8, CV_32F, cv::Scalar(104.0f));
+  EXPECT_EQ(store.store_dark(1, float_dark), ScanStore::Stored::added);
+  EXPECT_EQ(store.store_dark(1, float_dark), ScanStore::Stored::duplicate);
+  EXPECT_THROW(store.store_dark(1, cv::Mat(1, 8, CV_32F, cv::Scalar(90.0f))), ScanError);
+}
+
 // A circular scan's frames come with angles: scan.json then lists angles_rad
 // (one number per projection, not a 6- or 12-number vector; each batch of
 // frames rewrites it), which read back as exactly the vectors the store

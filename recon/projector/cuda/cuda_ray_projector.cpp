@@ -31,7 +31,7 @@ CudaRayProjector::CudaRayProjector(const ProjectionGeometry& geometry, const Vol
 }
 
 at::Tensor CudaRayProjector::forward(const at::Tensor& volume_in) const {
-  const at::Tensor x = check_volume(volume_in);
+  const at::Tensor x = check_volume(volume_in).to(at::kCUDA).contiguous();
   const auto& g = geometry();
   at::Tensor y = at::empty({g.projection_count(), g.rows, g.cols}, x.options());
   cuda::DeviceGeometry dg{grid_desc(volume()),
@@ -43,11 +43,11 @@ at::Tensor CudaRayProjector::forward(const at::Tensor& volume_in) const {
   } else {
     check(cuda::forward_f32(dg, x.data_ptr<float>(), y.data_ptr<float>(), stream), "forward");
   }
-  return y;
+  return y.to(volume_in.device());
 }
 
 at::Tensor CudaRayProjector::back_impl(const at::Tensor& y_in, bool squared) const {
-  const at::Tensor y = check_sinogram(y_in);
+  const at::Tensor y = check_sinogram(y_in).to(at::kCUDA).contiguous();
   const auto& v = volume();
   const auto& g = geometry();
   at::Tensor x = at::zeros({v.nz, v.ny, v.nx}, y.options());
@@ -60,7 +60,7 @@ at::Tensor CudaRayProjector::back_impl(const at::Tensor& y_in, bool squared) con
   } else {
     check(cuda::back_f32(dg, y.data_ptr<float>(), x.data_ptr<float>(), squared, stream), "back projection");
   }
-  return x;
+  return x.to(y_in.device());
 }
 
 at::Tensor CudaRayProjector::back(const at::Tensor& s) const { return back_impl(s, false); }

@@ -1,6 +1,8 @@
 // Matrix-free projector on a CUDA device (built when the libtorch found is a
-// CUDA build). Tensors must live on the current CUDA device. The kernels are
-// in ray_kernels.cu behind a plain-C boundary (ray_kernels.h).
+// CUDA build). Tensors on the current CUDA device are projected in place;
+// CPU tensors (the solvers' own, which run on the CPU) are copied to the
+// device and the result back. The kernels are in ray_kernels.cu behind a
+// plain-C boundary (ray_kernels.h).
 #pragma once
 
 #include <ATen/Tensor.h>
