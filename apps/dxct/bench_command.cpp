@@ -228,6 +228,7 @@ BenchScene fig7_scene(const BenchPlan& plan, const ReconConfig& config, const st
                       int views, uint64_t seed) {
   BenchScene s;
   s.ray_weights = config.ray_weights;
+  s.projector = config.projector;
   s.scenario = scenario;
   s.dims = dims;
   s.size = dims == 2 ? plan.size_2d : plan.size_3d;
@@ -313,6 +314,8 @@ void figure4(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& gi
   variant("expectation-ideal", recon::Surrogate::expectation, recon::GradientKind::ideal);
   for (int views : plan.views_fig4) {
     BenchScene s;
+    s.ray_weights = config.ray_weights;
+    s.projector = config.projector;
     s.scenario = "full360";
     s.size = plan.size_fig4;
     s.materials = 5;
@@ -332,6 +335,8 @@ void figure4(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& gi
 void figure5(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& given) {
   const ReconConfig config = design_space_config(given);
   BenchScene s;
+  s.ray_weights = config.ray_weights;
+  s.projector = config.projector;
   s.scenario = "full360";
   s.size = plan.size_fig5;
   s.materials = 5;
@@ -532,6 +537,7 @@ void run_bench(const BenchCommand& c) {
   }
   const ReconConfig config = c.config ? load_recon_config(*c.config) : ReconConfig{};
   require_scan_grid(config, "bench");
+  require_no_detector_window(config, "dxct bench simulates its scans on the reconstruction grid");
   BenchCommand with_seeds = c;  // the figures read the phantoms from seeds alone
   if (with_seeds.seeds.empty()) with_seeds.seeds = {c.seed};
   std::set<uint64_t> distinct;

@@ -164,11 +164,16 @@ void run_bench_htc2022(const BenchHtc2022Command& c) {
     }
     objects = kept;
   }
+  if (objects.empty()) throw std::invalid_argument("no HTC2022 objects found in '" + c.data.string() + "'");
   if (c.no_test || c.quick) {
     objects.erase(std::remove_if(objects.begin(), objects.end(), [](const BenchObject& o) { return o.test; }),
                   objects.end());
+    if (objects.empty()) {
+      throw std::invalid_argument("every object chosen is a test object, which " +
+                                  std::string(c.quick ? "--quick" : "--no-test") +
+                                  " leaves out; name training objects (ta, tb, tc, td) or drop that flag");
+    }
   }
-  if (objects.empty()) throw std::invalid_argument("no HTC2022 objects found in '" + c.data.string() + "'");
   fs::create_directories(c.out / "images");
 
   std::vector<Row> rows;
@@ -219,9 +224,10 @@ void run_bench_htc2022(const BenchHtc2022Command& c) {
       std::snprintf(name, sizeof name, "%s_%03d_%03d.png", o.id.c_str(), static_cast<int>(std::lround(arc)),
                     static_cast<int>(std::lround(start)));
       write_png(c.out / "images" / name, comparison_image(run.labels, truth.labels, truth.ny));
+      // After every run, so that a failure or Ctrl-C later keeps what was measured.
+      storage::write_text_atomic(c.out / "results.csv", csv.str());
     }
   }
-  storage::write_text_atomic(c.out / "results.csv", csv.str());
 
   // Table: mean MCC over the start angles per object and arc, the CIL
   // anchor beside it where published.

@@ -91,6 +91,12 @@ Htc2022Scene parse_htc2022_scene(const json& j) {
     throw std::invalid_argument("the HTC2022 scene's recon.grid_refinement must be a factor (\"auto\" is dxct "
                                 "reconstruct's)");
   }
+  // What the scene's runs would not apply is refused, not ignored.
+  require_no_detector_window(s.recon, "the HTC2022 scene reconstructs the challenge's sinogram as it is");
+  if (j.contains("recon") && j["recon"].contains("refinement")) {
+    throw std::invalid_argument("the HTC2022 scene's recon.refinement is not used (a grid_refinement factor runs "
+                                "on the fine grid alone); remove it");
+  }
   if (j.contains("support")) {
     const json& p = j["support"];
     if (!p.is_object()) throw std::invalid_argument("scene key 'support' must be an object");
@@ -146,10 +152,11 @@ json to_json(const Htc2022Scene& s) {
 
 std::vector<int64_t> arc_indices(const std::vector<double>& angles_deg, double start_deg, double arc_deg) {
   std::vector<int64_t> out;
+  // An arc past 360 degrees goes on from 0 (--starts 300 --arcs 90: 300-360
+  // and 0-30 degrees).
+  auto within = [&](double a) { return a >= start_deg - 1e-6 && a <= start_deg + arc_deg + 1e-6; };
   for (size_t i = 0; i < angles_deg.size(); ++i) {
-    if (angles_deg[i] >= start_deg - 1e-6 && angles_deg[i] <= start_deg + arc_deg + 1e-6) {
-      out.push_back(static_cast<int64_t>(i));
-    }
+    if (within(angles_deg[i]) || within(angles_deg[i] + 360.0)) out.push_back(static_cast<int64_t>(i));
   }
   return out;
 }

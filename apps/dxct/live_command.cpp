@@ -97,6 +97,14 @@ class RoundWriter {
                    truth_->nz, truth_->ny, truth_->nx, header.volume.nz, header.volume.ny, header.volume.nx);
       truth_.reset();
     }
+    const size_t materials = header.materials.size();
+    if (truth_ && !truth_->labels.empty() &&
+        *std::max_element(truth_->labels.begin(), truth_->labels.end()) >= materials) {
+      spdlog::warn("--truth holds label {} but the scan has {} materials (labels 0..{}); rounds are not scored",
+                   static_cast<int>(*std::max_element(truth_->labels.begin(), truth_->labels.end())), materials,
+                   materials - 1);
+      truth_.reset();
+    }
   }
 
   const storage::ScanHeader& header() const { return *header_; }

@@ -178,6 +178,17 @@ void check_output_folder(const fs::path& out, const std::string& option) {
   }
 }
 
+void check_output_file(const fs::path& out, const std::string& option) {
+  if (out.empty()) throw std::invalid_argument(option + " is empty; give the file to write");
+  std::error_code ec;
+  if (fs::is_directory(out, ec)) {
+    throw std::invalid_argument(option + " '" + out.string() + "' is a folder; give a file name in it, e.g. '" +
+                                (out / "out.json").string() + "'");
+  }
+  check_output_folder(out.has_parent_path() ? out.parent_path() : fs::path("."), option + " '" + out.string() +
+                                                                                     "': its folder");
+}
+
 std::vector<std::string> write_label_previews(const std::filesystem::path& folder,
                                               const std::vector<uint8_t>& labels,
                                               const recon::VolumeGeometry& v, int material_count) {

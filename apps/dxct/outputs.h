@@ -69,5 +69,8 @@ size_t remove_stale_staging(const std::filesystem::path& folder);
 // not empty, not an existing file, and its nearest existing parent a folder
 // this process may write to. Throws std::invalid_argument naming `option`.
 void check_output_folder(const std::filesystem::path& out, const std::string& option = "--out");
+// The same for an output file: not empty, not a folder, and its folder
+// (created when written) allowed as by check_output_folder.
+void check_output_file(const std::filesystem::path& out, const std::string& option = "--out");
 
 }  // namespace dxct::apps

@@ -1,4 +1,5 @@
 #include <cmath>
+#include <fstream>
 #include <stdexcept>
 
 #include <nlohmann/json.hpp>
@@ -85,6 +86,16 @@ void run_phantom(const PhantomCommand& c) {
 
   // The template must be a scan header that dxct reads back.
   storage::parse_scan_header(storage::to_json(h));
+  check_output_folder(c.out);
+  // A phantom's folder holds a template scan.json without data; one with
+  // data is a scan (a simulated or measured one), which must not lose its header.
+  if (std::ifstream existing{c.out / "scan.json"}) {
+    const nlohmann::json old = nlohmann::json::parse(existing, nullptr, false);
+    if (old.is_object() && old.contains("data")) {
+      throw std::invalid_argument("--out '" + c.out.string() + "' holds a scan (its scan.json lists data); write "
+                                  "the phantom into another folder");
+    }
+  }
   std::filesystem::create_directories(c.out);
   recon::VolumeGeometry fine = h.volume;
   fine.nx *= c.supersample;

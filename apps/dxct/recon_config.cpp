@@ -201,6 +201,17 @@ void require_scan_grid(const ReconConfig& config, const std::string& command) {
   }
 }
 
+void require_no_detector_window(const ReconConfig& config, const std::string& why) {
+  const preprocessing::DetectorWindow& w = config.window;
+  const preprocessing::DetectorWindow standard = preprocessing::auto_binned_window();
+  if (w.row0 != 0 || w.col0 != 0 || w.rows != 0 || w.cols != 0 || w.bin != standard.bin ||
+      w.subrays != standard.subrays) {
+    throw std::invalid_argument("preprocessing crop / bin / subrays: " + why +
+                                " and applies none of them; remove them from the config (or set crop [0, 0, 0, "
+                                "0], bin \"auto\", subrays \"bin\")");
+  }
+}
+
 ReconConfig parse_recon_config(const json& j) {
   ReconConfig c;
   json grid_refinement = kGridRefinement.to_json(c.grid_refinement);

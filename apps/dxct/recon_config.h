@@ -130,6 +130,11 @@ void check_refinement(const ReconConfig& config);
 // scan's grid there, but for dxct live's final round, which refines as dxct
 // reconstruct does (pipeline/live_refiner.h).
 void require_scan_grid(const ReconConfig& config, const std::string& command);
+// Throws std::invalid_argument when the config crops, bins or sub-samples
+// the detector (preprocessing.crop / bin / subrays other than the
+// defaults), for a command that would not apply them; `why` says so ("dxct
+// bench simulates its scans on the reconstruction grid").
+void require_no_detector_window(const ReconConfig& config, const std::string& why);
 ReconConfig load_recon_config(const std::filesystem::path& path);
 nlohmann::json to_json(const ReconConfig& config);
 

@@ -49,9 +49,10 @@ void run_simulate(const SimulateCommand& c) {
   }
   const std::vector<uint8_t>& labels = phantom.labels;
   const auto& v = h.volume;
-  // The phantom may be an integer factor finer than the template's grid.
+  // The phantom may be an integer factor finer than the template's grid
+  // (in 2D one slice).
   if (px % v.nx != 0 || py % v.ny != 0 || pz % v.nz != 0 || px / v.nx != py / v.ny ||
-      (v.nz > 1 && pz / v.nz != px / v.nx)) {
+      (v.nz > 1 ? pz / v.nz != px / v.nx : pz != 1)) {
     throw std::invalid_argument("phantom is " + std::to_string(pz) + " x " + std::to_string(py) +
                                 " x " + std::to_string(px) + " but the template volume is " +
                                 std::to_string(v.nz) + " x " + std::to_string(v.ny) + " x " +

@@ -12,6 +12,7 @@
 #include "apps/dxct/bench_scenes.h"
 #include "apps/dxct/commands.h"
 #include "apps/dxct/methods.h"
+#include "apps/dxct/outputs.h"
 #include "apps/dxct/recon_config.h"
 #include "recon/metrics/metrics.h"
 #include "storage/atomic_file.h"
@@ -63,13 +64,16 @@ Candidate sample(const std::string& method, const ReconConfig& base, std::mt1993
 }  // namespace
 
 void run_tune(const TuneCommand& c) {
-  if (c.out.empty()) throw std::invalid_argument("--out is required");
+  // Before the search, which takes long: where its result goes.
+  check_output_file(c.out, "--out");
+  if (c.log) check_output_file(*c.log, "--log");
   check_method_name(c.method);
   if (c.candidates < 2) throw std::invalid_argument("--candidates must be >= 2");
   if (c.seeds.empty()) throw std::invalid_argument("--seeds needs at least one phantom seed");
   if (c.size < 16) throw std::invalid_argument("--size must be >= 16");
   const ReconConfig base = c.config ? load_recon_config(*c.config) : ReconConfig{};
   require_scan_grid(base, "tune");
+  require_no_detector_window(base, "dxct tune simulates its scans on the reconstruction grid");
   // The tuning scenes: limited-angle phantoms, as the paper tuned every
   // method; seeds other than the bench's (101).
   std::vector<BuiltScene> scenes;
@@ -77,6 +81,7 @@ void run_tune(const TuneCommand& c) {
   for (uint64_t seed : c.seeds) {
     BenchScene s;
     s.ray_weights = base.ray_weights;
+    s.projector = base.projector;
     s.scenario = c.scenario;
     s.size = c.size;
     s.materials = c.materials;
@@ -120,8 +125,12 @@ void run_tune(const TuneCommand& c) {
                    std::to_string(c.size) + "^2, " + std::to_string(c.views) + " views, " +
                    std::to_string(c.seeds.size()) + " seed(s)); mean accuracy " +
                    std::to_string(100 * best.score) + "%";
-  storage::write_text_atomic(c.out, out.dump(2) + "\n");
-  if (c.log) storage::write_text_atomic(*c.log, log.dump(2) + "\n");
+  auto write = [](const std::filesystem::path& file, const std::string& text) {
+    if (file.has_parent_path()) std::filesystem::create_directories(file.parent_path());
+    storage::write_text_atomic(file, text);
+  };
+  write(c.out, out.dump(2) + "\n");
+  if (c.log) write(*c.log, log.dump(2) + "\n");
   spdlog::info("best {}: {} (mean accuracy {:.2f}%) after {:.0f} s; wrote {}", c.method, best.values.dump(),
                100 * best.score, std::chrono::duration<double>(Clock::now() - t0).count(), c.out.string());
 }

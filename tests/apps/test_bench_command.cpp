@@ -13,6 +13,7 @@
 
 #include "apps/dxct/commands.h"
 #include "apps/dxct/recon_config.h"
+#include "recon/projector/projector.h"
 #include "tests/support/temp_dir_test.h"
 
 namespace dxct::apps {
@@ -228,7 +229,36 @@ TEST_F(Bench, BadOptionsAreRefusedBeforeAnythingRuns) {
   EXPECT_THROW(run_bench(c), std::invalid_argument);
   c.scenarios = {"poisson", "poisson"};
   EXPECT_THROW(run_bench(c), std::invalid_argument);
+  // A detector window applies to measured scans; the bench's are simulated.
+  c = tiny();
+  std::ofstream(dir_ / "crop.json") << R"({"preprocessing": {"crop": [0, 4, 1, 100]}})";
+  c.config = dir_ / "crop.json";
+  try {
+    run_bench(c);
+    FAIL() << "a crop was accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("applies none of them"), std::string::npos) << e.what();
+  }
   EXPECT_FALSE(fs::exists(c.out));
+}
+
+// The config's projector is the one the bench's scenes and methods use:
+// here "cuda", which a CPU build refuses.
+TEST_F(Bench, TheConfigsProjectorIsUsed) {
+  if (recon::cuda_projector_available()) GTEST_SKIP() << "a CUDA build runs it";
+  BenchCommand c = tiny();
+  c.figures = {"7"};
+  c.methods = {"sirt"};
+  c.dims = {2};
+  c.scenarios = {"full360"};
+  std::ofstream(dir_ / "cuda.json") << R"({"projector": "cuda"})";
+  c.config = dir_ / "cuda.json";
+  try {
+    run_bench(c);
+    FAIL() << "projector cuda was not used";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("projector 'cuda'"), std::string::npos) << e.what();
+  }
 }
 
 // --scenarios runs Fig. 7 on the scenarios named, in their order, and no other.

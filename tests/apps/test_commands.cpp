@@ -337,9 +337,46 @@ TEST_F(Commands, BadInputWritesNothing) {
   s.out = dir_ / "scan2";
   s.photons = 1e6;
   EXPECT_THROW(run_simulate(s), std::invalid_argument);
+  // A 3D phantom for a 2D template: refused naming both shapes.
+  s.photons.reset();
+  const storage::LabelVolume slice = storage::read_label_tiff(dir_ / "phantom" / "labels.tif");
+  std::vector<uint8_t> stack(slice.labels);
+  stack.insert(stack.end(), slice.labels.begin(), slice.labels.end());
+  storage::write_label_tiff(dir_ / "stack.tif", stack, 2, slice.ny, slice.nx);
+  s.phantom = dir_ / "stack.tif";
+  try {
+    run_simulate(s);
+    FAIL() << "a 2-slice phantom was simulated with a 2D template";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("phantom is 2 x"), std::string::npos) << e.what();
+  }
+  EXPECT_FALSE(fs::exists(s.out));
 }
 
 // dxct phantom refuses what would make a template dxct cannot read.
+// A phantom's folder holds a template scan.json without data; a scan's
+// scan.json (with data) is not replaced by one.
+TEST_F(Commands, PhantomDoesNotOverwriteAScan) {
+  const fs::path scan = make_scan(2, "parallel2d");
+  auto text = [](const fs::path& f) {
+    std::ifstream in(f);
+    return std::string(std::istreambuf_iterator<char>(in), {});
+  };
+  const std::string before = text(scan / "scan.json");
+  PhantomCommand p;
+  p.out = scan;
+  p.size = 16;
+  try {
+    run_phantom(p);
+    FAIL() << "a phantom was written into a scan folder";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("holds a scan"), std::string::npos) << e.what();
+  }
+  EXPECT_EQ(text(scan / "scan.json"), before);
+  p.out = dir_ / "phantom";  // a phantom's own folder: written again
+  EXPECT_NO_THROW(run_phantom(p));
+}
+
 TEST_F(Commands, PhantomRefusesAVoxelSizeOrMuThatMakesNoScan) {
   PhantomCommand p;
   p.out = dir_ / "phantom";

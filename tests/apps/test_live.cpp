@@ -18,6 +18,7 @@
 
 #include "apps/dxct/commands.h"
 #include "storage/scan_folder.h"
+#include "storage/tiff_io.h"
 #include "tests/apps/simulated_scan_test.h"
 
 namespace dxct::apps {
@@ -201,7 +202,12 @@ TEST_F(Live, VirtualScannerStreamsAPhantom) {
   make_scan(2, "parallel2d", std::nullopt, "recorded");  // writes the phantom and its template
   fs::path config = dir_ / "config.json";
   std::ofstream(config) << R"({"categorical": {"iterations": 200}})";
-  LiveServer server(dir_ / "live", config);
+  // A truth of another scene (labels beyond the scan's materials) leaves the
+  // rounds unscored and the scan running.
+  storage::LabelVolume other = storage::read_label_tiff(dir_ / "phantom" / "labels.tif");
+  for (auto& l : other.labels) l = static_cast<uint8_t>(l + 10);
+  storage::write_label_tiff(dir_ / "other_truth.tif", other.labels, other.nz, other.ny, other.nx);
+  LiveServer server(dir_ / "live", config, dir_ / "other_truth.tif");
   ScannerCommand scanner;
   scanner.like = dir_ / "phantom";
   scanner.phantom = dir_ / "phantom" / "labels.tif";
@@ -212,6 +218,7 @@ TEST_F(Live, VirtualScannerStreamsAPhantom) {
   server.join();
   EXPECT_EQ(storage::read_scan_folder(dir_ / "live" / "scan").header.geometry.projection_count(), 24);
   EXPECT_TRUE(fs::exists(dir_ / "live" / "final" / "labels.tif"));
+  EXPECT_FALSE(read_json(dir_ / "live" / "final" / "summary.json").contains("accuracy"));
 }
 
 // A free loopback port (bound once, then released for the child to take).

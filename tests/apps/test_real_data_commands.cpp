@@ -205,6 +205,14 @@ TEST_F(RealDataCommands, BenchScoresTrainingArcsAndTestObjects) {
 
   b.objects = {"nope"};
   EXPECT_THROW(run_bench_htc2022(b), std::invalid_argument);
+  b.objects = {"01x"};  // a test object, which --no-test leaves out: the message says so
+  b.no_test = true;
+  try {
+    run_bench_htc2022(b);
+    FAIL() << "a run of no object was accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("every object chosen is a test object"), std::string::npos) << e.what();
+  }
 }
 
 TEST_F(RealDataCommands, UnevenAnglesAndNegativeDepths) {
@@ -242,6 +250,8 @@ TEST_F(RealDataCommands, UnevenAnglesAndNegativeDepths) {
   EXPECT_GE(tvr.start->evaluations, tvr.start->iterations);
   EXPECT_LT(tvr.start->seconds, tvr.seconds);
   EXPECT_EQ(arc_indices(angles, 30, 2), (std::vector<int64_t>{4, 5, 6}));
+  // An arc past 360 degrees goes on from 0.
+  EXPECT_EQ(arc_indices(angles, 280, 100), (std::vector<int64_t>{0, 1, 2, 3, 16}));
 }
 
 // A solid rim (support.rim_mm): the categorical run keeps a band inside the
@@ -344,6 +354,12 @@ TEST_F(RealDataCommands, SceneConfigShippedEqualsBuiltIn) {
   EXPECT_THROW(parse_htc2022_scene(nlohmann::json{{"suport", {}}}), std::invalid_argument);
   // "auto" is dxct reconstruct's; the scene takes a factor.
   EXPECT_THROW(parse_htc2022_scene(nlohmann::json{{"recon", {{"grid_refinement", "auto"}}}}), std::invalid_argument);
+  // What its runs would not apply is refused, not ignored.
+  EXPECT_THROW(parse_htc2022_scene(nlohmann::json{{"recon", {{"preprocessing", {{"bin", 2}}}}}}),
+               std::invalid_argument);
+  EXPECT_THROW(parse_htc2022_scene(nlohmann::json{{"recon", {{"refinement", {{"tv_factor", 1.0}}}}}}),
+               std::invalid_argument);
+  EXPECT_NO_THROW(parse_htc2022_scene(nlohmann::json{{"recon", {{"preprocessing", {{"weights", "transmission"}}}}}}));
   EXPECT_THROW(parse_htc2022_scene(nlohmann::json{{"support", {{"edge_tau", -1}}}}), std::invalid_argument);
   EXPECT_THROW(parse_htc2022_scene(nlohmann::json{{"recon", {{"categorical", {{"tv_weight", "x"}}}}}}),
                std::invalid_argument);

@@ -19,7 +19,7 @@ TEST_F(Tune, WritesTheBestCandidateAsAConfig) {
   std::ofstream(dir_ / "base.json") << R"({"categorical": {"iterations": 200}})";
   TuneCommand t;
   t.method = "categorical";
-  t.out = dir_ / "tuned.json";
+  t.out = dir_ / "configs" / "tuned.json";  // its folder is created
   t.log = dir_ / "log.json";
   t.config = dir_ / "base.json";
   t.size = 24;
@@ -58,6 +58,19 @@ TEST_F(Tune, RefusesWhatItCannotSearch) {
   t.candidates = 1;
   EXPECT_THROW(run_tune(t), std::invalid_argument);
   EXPECT_FALSE(fs::exists(t.out));
+  // Where the result cannot go is refused before the search, not after it.
+  t.candidates = 2;
+  t.out = dir_;
+  try {
+    run_tune(t);
+    FAIL() << "--out naming a folder was accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("is a folder; give a file name"), std::string::npos) << e.what();
+  }
+  t.out = dir_ / "x.json";
+  std::ofstream(dir_ / "file") << "x";
+  t.log = dir_ / "file" / "log.json";
+  EXPECT_THROW(run_tune(t), std::invalid_argument);
 }
 
 }  // namespace
