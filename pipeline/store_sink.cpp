@@ -1,6 +1,7 @@
 #include "pipeline/store_sink.h"
 
 #include <cstring>
+#include <iterator>
 
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
@@ -269,20 +270,23 @@ SinkResult ScanStoreSink::on_end_of_scan(const ConnectionInfo&, const protocol::
   if (!store_) return open_error_.empty() ? SinkResult::refused("end of scan before the scan header") : not_open();
   // The counts name indices 0..count-1 (docs/protocol.md): each must be stored.
   std::string missing;
-  auto check = [&](const char* what, uint32_t count, auto&& stored) {
-    std::vector<int64_t> absent;
-    for (int64_t i = 0; i < count; ++i) {
-      if (!stored(i)) absent.push_back(i);
-    }
-    if (absent.empty()) return;
+  // (At most the stored frames plus 10 indices are looked at, whatever the
+  // counts announced.)
+  auto check = [&](const char* what, uint32_t count, const auto& stored) {
+    const int64_t stored_below = std::distance(stored.begin(), stored.lower_bound(static_cast<int64_t>(count)));
+    const int64_t absent = static_cast<int64_t>(count) - stored_below;
+    if (absent == 0) return;
     std::string list;
-    for (size_t k = 0; k < absent.size() && k < 10; ++k) list += (k ? ", " : "") + std::to_string(absent[k]);
-    if (absent.size() > 10) list += " and " + std::to_string(absent.size() - 10) + " more";
+    int64_t named = 0;
+    for (int64_t i = 0; i < count && named < 10; ++i) {
+      if (stored.count(i) == 0) list += (named++ ? ", " : "") + std::to_string(i);
+    }
+    if (absent > named) list += " and " + std::to_string(absent - named) + " more";
     missing += std::string(missing.empty() ? "" : "; ") + what + " " + list;
   };
-  check("projections", end.projection_count, [&](int64_t i) { return store_->projections().count(i) > 0; });
-  check("darks", end.dark_count, [&](int64_t i) { return store_->darks().count(i) > 0; });
-  check("flats", end.flat_count, [&](int64_t i) { return store_->flats().count(i) > 0; });
+  check("projections", end.projection_count, store_->projections());
+  check("darks", end.dark_count, store_->darks());
+  check("flats", end.flat_count, store_->flats());
   if (!missing.empty()) {
     return SinkResult::refused("end of scan announces " + std::to_string(end.projection_count) + " projections, " +
                                std::to_string(end.dark_count) + " darks and " + std::to_string(end.flat_count) +

@@ -261,7 +261,11 @@ void ScanStore::load_calibration() {
     const auto pages = read_tiff_pages(folder_ / file);
     std::vector<int64_t> listed;
     if (indices.contains(key)) {
-      listed = indices.at(key).get<std::vector<int64_t>>();
+      try {
+        listed = indices.at(key).get<std::vector<int64_t>>();
+      } catch (const json::exception& e) {
+        throw ScanError("'" + listing.string() + "' is damaged (" + e.what() + "); record into another --out");
+      }
     } else {
       for (size_t k = 0; k < pages.size(); ++k) listed.push_back(static_cast<int64_t>(k));
     }

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <sstream>
 #include <stdexcept>
 
 #include <ATen/ATen.h>
@@ -132,7 +133,9 @@ void CategoricalOptions::validate() const {
   // The TV kernels square ε in single precision: below about 1e-19 it is 0,
   // and flat regions' gradients turn into inf and NaN.
   if (tv_epsilon < 1e-12) {
-    throw std::invalid_argument("tv_epsilon " + std::to_string(tv_epsilon) +
+    std::ostringstream value;
+    value << tv_epsilon;
+    throw std::invalid_argument("tv_epsilon " + value.str() +
                                 " is too small for single precision; use 1e-12 or more (default 0.001)");
   }
   if (!(tv_weight >= 0) || !std::isfinite(tv_weight)) {

@@ -219,7 +219,8 @@ TEST_F(StoreSinkTest, EndOfScanNamesTheMissingFrames) {
   const ConnectionInfo from{1, "test"};
   ASSERT_TRUE(sink.on_scan_header(from, {header()}).is_stored());
   for (uint32_t i = 0; i < 11; ++i) {
-    if (i != 9) ASSERT_TRUE(sink.on_frame(from, frame(FrameKind::projection, i, 1000)).is_stored());
+    if (i == 9) continue;
+    ASSERT_TRUE(sink.on_frame(from, frame(FrameKind::projection, i, 1000)).is_stored());
   }
   const SinkResult gap = sink.on_end_of_scan(from, {10, 0, 0});
   EXPECT_FALSE(gap.is_stored());
@@ -232,6 +233,11 @@ TEST_F(StoreSinkTest, EndOfScanNamesTheMissingFrames) {
   EXPECT_NE(darks.reason().find("darks 0, 1; flats 0;"), std::string::npos) << darks.reason();
   ASSERT_TRUE(sink.on_frame(from, frame(FrameKind::dark, 0, 100)).is_stored());
   ASSERT_TRUE(sink.on_frame(from, frame(FrameKind::flat, 0, 5000)).is_stored());
+  // A count no scan has is answered at once, naming the first ten missing.
+  const SinkResult huge = sink.on_end_of_scan(from, {4000000000u, 1, 1});
+  EXPECT_NE(huge.reason().find("projections 11, 12, 13, 14, 15, 16, 17, 18, 19, 20 and 3999999979 more"),
+            std::string::npos)
+      << huge.reason();
   EXPECT_TRUE(sink.on_end_of_scan(from, {11, 1, 1}).is_stored());
 }
 

@@ -135,7 +135,8 @@ TEST(Stability, EqualCoefficientsAndATinyTvEpsilonAreRefused) {
     CategoricalSolver(s.problem, o);
     FAIL() << "tv_epsilon 1e-24 was accepted";
   } catch (const std::invalid_argument& e) {
-    EXPECT_NE(std::string(e.what()).find("too small for single precision"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("tv_epsilon 1e-24 is too small for single precision"), std::string::npos)
+        << e.what();
   }
   o.tv_epsilon = 1e-12;
   o.iterations = 50;
