@@ -14,6 +14,7 @@
 #include "apps/dxct/commands.h"
 #include "apps/dxct/recon_config.h"
 #include "recon/projector/projector.h"
+#include "tests/support/expect_throw.h"
 #include "tests/support/temp_dir_test.h"
 
 namespace dxct::apps {
@@ -233,12 +234,7 @@ TEST_F(Bench, BadOptionsAreRefusedBeforeAnythingRuns) {
   c = tiny();
   std::ofstream(dir_ / "crop.json") << R"({"preprocessing": {"crop": [0, 4, 1, 100]}})";
   c.config = dir_ / "crop.json";
-  try {
-    run_bench(c);
-    FAIL() << "a crop was accepted";
-  } catch (const std::invalid_argument& e) {
-    EXPECT_NE(std::string(e.what()).find("applies none of them"), std::string::npos) << e.what();
-  }
+  test_support::expect_throw_with<std::invalid_argument>([&] { run_bench(c); }, "applies none of them");
   EXPECT_FALSE(fs::exists(c.out));
 }
 
@@ -253,12 +249,7 @@ TEST_F(Bench, TheConfigsProjectorIsUsed) {
   c.scenarios = {"full360"};
   std::ofstream(dir_ / "cuda.json") << R"({"projector": "cuda"})";
   c.config = dir_ / "cuda.json";
-  try {
-    run_bench(c);
-    FAIL() << "projector cuda was not used";
-  } catch (const std::runtime_error& e) {
-    EXPECT_NE(std::string(e.what()).find("projector 'cuda'"), std::string::npos) << e.what();
-  }
+  test_support::expect_throw_with<std::runtime_error>([&] { run_bench(c); }, "projector 'cuda'");
 }
 
 // --scenarios runs Fig. 7 on the scenarios named, in their order, and no other.

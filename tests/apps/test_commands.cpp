@@ -14,6 +14,7 @@
 #include "storage/tiff_io.h"
 #include "tests/apps/simulated_scan_test.h"
 #include "tests/support/verbose.h"
+#include "tests/support/expect_throw.h"
 
 namespace dxct::apps {
 namespace {
@@ -344,12 +345,7 @@ TEST_F(Commands, BadInputWritesNothing) {
   stack.insert(stack.end(), slice.labels.begin(), slice.labels.end());
   storage::write_label_tiff(dir_ / "stack.tif", stack, 2, slice.ny, slice.nx);
   s.phantom = dir_ / "stack.tif";
-  try {
-    run_simulate(s);
-    FAIL() << "a 2-slice phantom was simulated with a 2D template";
-  } catch (const std::invalid_argument& e) {
-    EXPECT_NE(std::string(e.what()).find("phantom is 2 x"), std::string::npos) << e.what();
-  }
+  test_support::expect_throw_with<std::invalid_argument>([&] { run_simulate(s); }, "phantom is 2 x");
   EXPECT_FALSE(fs::exists(s.out));
 }
 
@@ -366,12 +362,7 @@ TEST_F(Commands, PhantomDoesNotOverwriteAScan) {
   PhantomCommand p;
   p.out = scan;
   p.size = 16;
-  try {
-    run_phantom(p);
-    FAIL() << "a phantom was written into a scan folder";
-  } catch (const std::invalid_argument& e) {
-    EXPECT_NE(std::string(e.what()).find("holds a scan"), std::string::npos) << e.what();
-  }
+  test_support::expect_throw_with<std::invalid_argument>([&] { run_phantom(p); }, "holds a scan");
   EXPECT_EQ(text(scan / "scan.json"), before);
   p.out = dir_ / "phantom";  // a phantom's own folder: written again
   EXPECT_NO_THROW(run_phantom(p));

@@ -22,6 +22,7 @@
 #include "storage/scan_folder.h"
 #include "storage/tiff_io.h"
 #include "tests/support/htc2022_mat_writer.h"
+#include "tests/support/expect_throw.h"
 #include "tests/support/temp_dir_test.h"
 #include "tests/support/verbose.h"
 
@@ -207,12 +208,8 @@ TEST_F(RealDataCommands, BenchScoresTrainingArcsAndTestObjects) {
   EXPECT_THROW(run_bench_htc2022(b), std::invalid_argument);
   b.objects = {"01x"};  // a test object, which --no-test leaves out: the message says so
   b.no_test = true;
-  try {
-    run_bench_htc2022(b);
-    FAIL() << "a run of no object was accepted";
-  } catch (const std::invalid_argument& e) {
-    EXPECT_NE(std::string(e.what()).find("every object chosen is a test object"), std::string::npos) << e.what();
-  }
+  test_support::expect_throw_with<std::invalid_argument>([&] { run_bench_htc2022(b); },
+      "every object chosen is a test object");
 }
 
 TEST_F(RealDataCommands, UnevenAnglesAndNegativeDepths) {

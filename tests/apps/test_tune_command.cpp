@@ -7,6 +7,7 @@
 
 #include "apps/dxct/commands.h"
 #include "apps/dxct/recon_config.h"
+#include "tests/support/expect_throw.h"
 #include "tests/support/temp_dir_test.h"
 
 namespace dxct::apps {
@@ -61,12 +62,8 @@ TEST_F(Tune, RefusesWhatItCannotSearch) {
   // Where the result cannot go is refused before the search, not after it.
   t.candidates = 2;
   t.out = dir_;
-  try {
-    run_tune(t);
-    FAIL() << "--out naming a folder was accepted";
-  } catch (const std::invalid_argument& e) {
-    EXPECT_NE(std::string(e.what()).find("is a folder; give a file name"), std::string::npos) << e.what();
-  }
+  test_support::expect_throw_with<std::invalid_argument>([&] { run_tune(t); },
+      "is a folder; give a file name");
   t.out = dir_ / "x.json";
   std::ofstream(dir_ / "file") << "x";
   t.log = dir_ / "file" / "log.json";

@@ -12,6 +12,19 @@ namespace {
 
 constexpr int64_t n = 64;
 
+// nz slices of n x n voxels of 1 mm, a disc of radius 20 mm and mu 0.02 / mm.
+at::Tensor disc(int64_t nz) {
+  at::Tensor x = at::zeros({nz, n, n});
+  auto acc = x.accessor<float, 3>();
+  for (int64_t s = 0; s < nz; ++s)
+    for (int64_t i = 0; i < n; ++i)
+      for (int64_t j = 0; j < n; ++j) {
+        const double xx = j - (n - 1) / 2.0, yy = (n - 1) / 2.0 - i;
+        if (xx * xx + yy * yy < 20.0 * 20.0) acc[s][i][j] = 0.02f;
+      }
+  return x;
+}
+
 // A uniform disc of mu = 0.02 / mm: FBP recovers its value in the interior.
 void check(GeometryType type, int64_t nz) {
   VolumeGeometry v;
@@ -26,14 +39,7 @@ void check(GeometryType type, int64_t nz) {
   c.origin_detector_mm = 100;
   for (int k = 0; k < 180; ++k) c.angles_rad.push_back(2 * M_PI * k / 180);
   const auto g = expand(c);
-  at::Tensor x = at::zeros({nz, n, n});
-  auto acc = x.accessor<float, 3>();
-  for (int64_t s = 0; s < nz; ++s)
-    for (int64_t i = 0; i < n; ++i)
-      for (int64_t j = 0; j < n; ++j) {
-        const double xx = j - (n - 1) / 2.0, yy = (n - 1) / 2.0 - i;
-        if (xx * xx + yy * yy < 20.0 * 20.0) acc[s][i][j] = 0.02f;
-      }
+  const at::Tensor x = disc(nz);
   CpuRayProjector a(g, v);
   Problem p{&a, a.forward(x).reshape({-1}), {}, {0.0, 0.02}, at::Tensor()};
   p.weights = at::ones_like(p.tau);
@@ -51,12 +57,6 @@ TEST(Fbp, ParallelBeamRecoversADisc) { check(GeometryType::parallel2d, 1); }
 TEST(Fbp, FanBeamRecoversADisc) { check(GeometryType::fan2d, 1); }
 TEST(Fbp, ConeBeamFdkRecoversACylinder) { check(GeometryType::cone3d, 8); }
 
-}  // namespace
-}  // namespace dxct::recon
-
-namespace dxct::recon {
-namespace {
-
 // A dead detector column in the disc's shadow (weight 0, NaN data): FBP
 // fills it in from its neighbours instead of taking it for a zero, which
 // would draw a ring through the disc.
@@ -69,13 +69,7 @@ TEST(Fbp, ADeadDetectorColumnDrawsNoRing) {
   c.spacing_u_mm = 1.0;
   for (int k = 0; k < 180; ++k) c.angles_rad.push_back(M_PI * k / 180);
   const auto g = expand(c);
-  at::Tensor x = at::zeros({1, n, n});
-  auto acc = x.accessor<float, 3>();
-  for (int64_t i = 0; i < n; ++i)
-    for (int64_t j = 0; j < n; ++j) {
-      const double xx = j - (n - 1) / 2.0, yy = (n - 1) / 2.0 - i;
-      if (xx * xx + yy * yy < 20.0 * 20.0) acc[0][i][j] = 0.02f;
-    }
+  const at::Tensor x = disc(1);
   CpuRayProjector a(g, v);
   Problem clean{&a, a.forward(x).reshape({-1}), {}, {0.0, 0.02}, at::Tensor()};
   clean.weights = at::ones_like(clean.tau);

@@ -14,6 +14,7 @@
 #include "recon/solvers/fbp_solver.h"
 #include "recon/solvers/sirt_solver.h"
 #include "tests/recon/disc_scene.h"
+#include "tests/support/expect_throw.h"
 
 namespace dxct::recon {
 namespace {
@@ -122,22 +123,13 @@ TEST(Stability, EqualCoefficientsAndATinyTvEpsilonAreRefused) {
   DiscScene s = scene(arc(12, 180), {0.0, 0.02, 0.04});
   Problem equal = s.problem;
   equal.mu_per_mm = {0.0, 0.02, 0.02};
-  try {
-    run(equal, 10);
-    FAIL() << "two materials of mu 0.02 were accepted";
-  } catch (const std::invalid_argument& e) {
-    EXPECT_NE(std::string(e.what()).find("materials 1 and 2 share mu_per_mm 0.02"), std::string::npos) << e.what();
-  }
+  test_support::expect_throw_with<std::invalid_argument>([&] { run(equal, 10); },
+      "materials 1 and 2 share mu_per_mm 0.02");
   EXPECT_THROW(SirtSolver(equal, {}), std::invalid_argument);
   CategoricalOptions o;
   o.tv_epsilon = 1e-24;
-  try {
-    CategoricalSolver(s.problem, o);
-    FAIL() << "tv_epsilon 1e-24 was accepted";
-  } catch (const std::invalid_argument& e) {
-    EXPECT_NE(std::string(e.what()).find("tv_epsilon 1e-24 is too small for single precision"), std::string::npos)
-        << e.what();
-  }
+  test_support::expect_throw_with<std::invalid_argument>([&] { CategoricalSolver(s.problem, o); },
+      "tv_epsilon 1e-24 is too small for single precision");
   o.tv_epsilon = 1e-12;
   o.iterations = 50;
   expect_sane(CategoricalSolver(s.problem, o).run());
