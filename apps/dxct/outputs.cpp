@@ -128,30 +128,81 @@ void ResultFolder::commit() {
       fail(folder_, "'" + target.string() + "' is not a file; remove it or choose another output folder");
     }
   }
-  // From here the old result is replaced; without a summary.json the folder
-  // says so while the files move. An older run's files go only where there
-  // was an older run (its summary.json): a folder of other files keeps them.
-  // Three folder syncs order it: the old summary gone before any file is
-  // replaced, every file in place before the new summary names them.
+  // From here the old result is replaced. Its files (summary.json first)
+  // are moved aside into the staging folder, the new ones moved in, and
+  // summary.json comes last; a move that fails puts the old files back, so
+  // a failed commit leaves the previous result. Killed midway, the folder
+  // has no summary.json. An older run's files go only where there was an
+  // older run (its summary.json): a folder of other files keeps them.
+  // Folder syncs order it: the old summary gone before any other file
+  // moves, every file in place before the new summary names them.
   const bool had_result = fs::exists(folder_ / kSummary, ec);
-  auto remove = [&](const fs::path& path) {
-    fs::remove(path, ec);
-    if (ec) fail(folder_, "cannot remove '" + path.string() + "': " + ec.message());
-  };
-  remove(folder_ / kSummary);
+  std::vector<std::string> displaced{kSummary};
+  for (const std::string& name : names) {
+    if (name != kSummary) displaced.push_back(name);
+  }
   if (had_result) {
     for (const char* name : kResultFiles) {
-      if (std::find(names.begin(), names.end(), name) == names.end()) remove(folder_ / name);
+      if (std::find(displaced.begin(), displaced.end(), name) == displaced.end()) displaced.push_back(name);
     }
   }
-  storage::sync_file(folder_);
+  const fs::path aside = staging_ / ".previous";
+  fs::create_directory(aside, ec);
+  if (ec) fail(folder_, "cannot create '" + aside.string() + "': " + ec.message());
+  std::vector<std::string> set_aside, moved_in;
+  auto roll_back = [&](const std::string& reason) {
+    std::error_code ignored;
+    bool restored = true;
+    for (auto it = moved_in.rbegin(); it != moved_in.rend(); ++it) {
+      fs::rename(folder_ / *it, staging_ / *it, ignored);
+      restored = restored && !ignored;
+    }
+    for (const std::string& name : set_aside) {
+      fs::rename(aside / name, folder_ / name, ignored);
+      restored = restored && !ignored;
+    }
+    try {
+      storage::sync_file(folder_);
+    } catch (const std::exception&) {
+      restored = false;
+    }
+    if (restored) fail(folder_, reason + "; the previous result is as it was");
+    // What could not be put back is kept where the staging folder's removal does not reach.
+    const fs::path kept = folder_ / ("previous-result-" + std::to_string(::getpid()));
+    fs::rename(aside, kept, ignored);
+    fail(folder_, reason + "; the previous result could not be put back in full (its files are in '" +
+                      (ignored ? aside : kept).string() + "')");
+  };
+  // The old summary first, synced: no summary.json names a set of files
+  // that is changing.
+  for (const std::string& name : displaced) {
+    // Files only: a folder named like a result file is the user's (a staged
+    // name's target was checked to be a file above).
+    const auto status = fs::symlink_status(folder_ / name);
+    if (!fs::is_regular_file(status) && !fs::is_symlink(status)) continue;
+    fs::rename(folder_ / name, aside / name, ec);
+    if (ec) roll_back("cannot move the old '" + name + "' aside: " + ec.message());
+    set_aside.push_back(name);
+    if (name == kSummary) {
+      try {
+        storage::sync_file(folder_);
+      } catch (const std::exception& e) {
+        roll_back(e.what());
+      }
+    }
+  }
   for (const std::string& name : names) {
     if (name == kSummary) continue;
     fs::rename(staging_ / name, folder_ / name, ec);
-    if (ec) fail(folder_, "cannot move '" + name + "' into it: " + ec.message());
+    if (ec) roll_back("cannot move '" + name + "' into it: " + ec.message());
+    moved_in.push_back(name);
   }
-  storage::sync_file(folder_);
-  storage::rename_durably(staging_ / kSummary, folder_ / kSummary);
+  try {
+    storage::sync_file(folder_);
+    storage::rename_durably(staging_ / kSummary, folder_ / kSummary);
+  } catch (const std::exception& e) {
+    roll_back(e.what());
+  }
   fs::remove_all(staging_, ec);
 }
 

@@ -31,10 +31,11 @@ std::vector<std::string> write_label_previews(const std::filesystem::path& folde
 // A result folder's files (labels.tif, confidence.tif, the previews,
 // summary.json) replaced as one. They are written into a staging folder
 // inside it (staging()) and moved over the old ones by commit(): first
-// the old summary.json is removed, then the other files are moved, and
-// summary.json comes last. So a run that fails or is killed while writing
-// leaves the old result as it was (killed during the moves, the folder has
-// no summary.json), and a folder with a summary.json holds the files of one
+// the old summary.json and files are moved aside, then the new files are
+// moved in, and summary.json comes last. So a run that fails while writing
+// or committing, or is killed while writing, leaves the old result as it
+// was (a failed move puts the old files back; killed during the moves, the
+// folder has no summary.json), and a folder with a summary.json holds the files of one
 // run: where the folder held an older result (its summary.json), that run's
 // files that this one does not write (labels.png after a 3D run's
 // labels_axial.png) are removed; other files in the folder are left alone.
@@ -52,7 +53,8 @@ class ResultFolder {
   // Where the new files are written, under their final names.
   const std::filesystem::path& staging() const { return staging_; }
   // Moves the staged files into the folder (summary.json must be one); throws
-  // std::runtime_error, before anything is moved, where a target is a folder.
+  // std::runtime_error, before anything is moved, where a target is a folder,
+  // and after putting the old files back where a move fails.
   void commit();
 
  private:

@@ -100,6 +100,25 @@ TEST_F(ResultFolderTest, ATargetThatIsAFolderIsRefusedBeforeAnythingMoves) {
   EXPECT_EQ(read_text(out / "summary.json"), "old summary");
 }
 
+// A folder named like an older run's file (here labels_axial.png) is not
+// that run's file: the commit leaves it and what it holds alone.
+TEST_F(ResultFolderTest, AFolderNamedLikeAnOlderRunsFileIsLeftAlone) {
+  const fs::path out = dir_ / "out";
+  write_old_result(out);
+  fs::remove(out / "labels_axial.png");
+  fs::create_directories(out / "labels_axial.png");
+  std::ofstream(out / "labels_axial.png" / "keep.txt") << "the user's";
+  ResultFolder next(out);
+  storage::write_text_atomic(next.staging() / "labels.tif", "new labels");
+  storage::write_text_atomic(next.staging() / "summary.json", "new summary");
+  next.commit();
+  EXPECT_EQ(read_text(out / "labels.tif"), "new labels");
+  EXPECT_EQ(read_text(out / "labels_axial.png" / "keep.txt"), "the user's");
+  EXPECT_FALSE(fs::exists(out / "labels_coronal.png"));
+  EXPECT_EQ(read_text(out / "summary.json"), "new summary");
+  EXPECT_FALSE(has_staging(out));
+}
+
 // Without an older result (no summary.json) the folder's files are the
 // user's: none is removed, whatever its name.
 TEST_F(ResultFolderTest, AFolderWithoutAnOlderResultKeepsItsFiles) {
