@@ -137,6 +137,15 @@ TEST(GridRefinement, CoarseToFineFitsAnObjectFinerThanTheGrid) {
   const CategoricalResult alone = run_categorical_refined(s.coarse, s.fine, 2, o, fresh);
   EXPECT_EQ(alone.iterations, 600);
   EXPECT_EQ(alone.labels.numel(), 32 * 32);
+  // Stopped once its labels settled, the fresh run says so.
+  CategoricalOptions settling = o;
+  settling.iterations = 3000;
+  settling.stable_label_steps = 100;
+  RefinementTest how;
+  const CategoricalResult settled = run_categorical_refined(s.coarse, s.fine, 2, settling, fresh, {}, &how);
+  EXPECT_TRUE(settled.labels_stable);
+  EXPECT_LT(settled.iterations, 3000);
+  EXPECT_EQ(how.ended, "stable");
   // Factor 1 is the plain scan-grid run.
   EXPECT_TRUE(at::equal(on_grid.labels, CategoricalSolver(s.coarse, o).run().labels));
   // Measured: 94.5% on the grid, 100% refined.
