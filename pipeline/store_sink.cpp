@@ -1,7 +1,6 @@
 #include "pipeline/store_sink.h"
 
 #include <cstring>
-#include <iterator>
 
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
@@ -270,23 +269,28 @@ SinkResult ScanStoreSink::on_end_of_scan(const ConnectionInfo&, const protocol::
   if (!store_) return open_error_.empty() ? SinkResult::refused("end of scan before the scan header") : not_open();
   // The counts name indices 0..count-1 (docs/protocol.md): each must be stored.
   std::string missing;
-  // (At most the stored frames plus 10 indices are looked at, whatever the
-  // counts announced.)
-  auto check = [&](const char* what, uint32_t count, const auto& stored) {
-    const int64_t stored_below = std::distance(stored.begin(), stored.lower_bound(static_cast<int64_t>(count)));
-    const int64_t absent = static_cast<int64_t>(count) - stored_below;
+  // A frame counts once it is stored and handed to the pipeline (a frame
+  // stored but refused is not, until its resend). At most the stored frames
+  // plus 10 indices are looked at, whatever the counts announced.
+  auto check = [&](const char* what, StoredKind kind, uint32_t count, const auto& stored) {
+    auto done = [&](int64_t i) {
+      return stored.count(i) > 0 && (listener_ == nullptr || told_.count({kind, i}) > 0);
+    };
+    int64_t present = 0;
+    for (auto it = stored.begin(); it != stored.end() && it->first < count; ++it) present += done(it->first) ? 1 : 0;
+    const int64_t absent = static_cast<int64_t>(count) - present;
     if (absent == 0) return;
     std::string list;
     int64_t named = 0;
     for (int64_t i = 0; i < count && named < 10; ++i) {
-      if (stored.count(i) == 0) list += (named++ ? ", " : "") + std::to_string(i);
+      if (!done(i)) list += (named++ ? ", " : "") + std::to_string(i);
     }
     if (absent > named) list += " and " + std::to_string(absent - named) + " more";
     missing += std::string(missing.empty() ? "" : "; ") + what + " " + list;
   };
-  check("projections", end.projection_count, store_->projections());
-  check("darks", end.dark_count, store_->darks());
-  check("flats", end.flat_count, store_->flats());
+  check("projections", StoredKind::projection, end.projection_count, store_->projections());
+  check("darks", StoredKind::dark, end.dark_count, store_->darks());
+  check("flats", StoredKind::flat, end.flat_count, store_->flats());
   if (!missing.empty()) {
     return SinkResult::refused("end of scan announces " + std::to_string(end.projection_count) + " projections, " +
                                std::to_string(end.dark_count) + " darks and " + std::to_string(end.flat_count) +

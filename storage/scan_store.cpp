@@ -270,13 +270,10 @@ void ScanStore::load_calibration() {
       for (size_t k = 0; k < pages.size(); ++k) listed.push_back(static_cast<int64_t>(k));
     }
     // The listing is written before the pages: an index beyond them is a
-    // frame whose write did not finish (never acknowledged).
-    if (listed.size() < pages.size()) {
-      throw ScanError("the scan store '" + folder_.string() + "' is inconsistent: " + file + " has " +
-                      std::to_string(pages.size()) + " pages but " + kCalibrationListing + " names " +
-                      std::to_string(listed.size()) + "; record into another --out");
-    }
-    for (size_t k = 0; k < pages.size(); ++k) {
+    // frame whose write did not finish, and a page beyond the listing one
+    // whose write failed late (its folder sync): neither was acknowledged,
+    // and the next write of the file leaves it out.
+    for (size_t k = 0; k < std::min(pages.size(), listed.size()); ++k) {
       c.frames[listed[k]] = pages[k];
       c.order.push_back(listed[k]);
     }

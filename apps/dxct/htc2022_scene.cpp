@@ -1,6 +1,7 @@
 #include "apps/dxct/htc2022_scene.h"
 
 #include <chrono>
+#include <algorithm>
 #include <cmath>
 #include <fstream>
 #include <stdexcept>
@@ -153,10 +154,16 @@ json to_json(const Htc2022Scene& s) {
 std::vector<int64_t> arc_indices(const std::vector<double>& angles_deg, double start_deg, double arc_deg) {
   std::vector<int64_t> out;
   // An arc past 360 degrees goes on from 0 (--starts 300 --arcs 90: 300-360
-  // and 0-30 degrees).
+  // and 0-30 degrees), without a view at 0 degrees where the data has one
+  // at 360 (the same view).
   auto within = [&](double a) { return a >= start_deg - 1e-6 && a <= start_deg + arc_deg + 1e-6; };
+  const bool wraps = start_deg + arc_deg > 360.0 + 1e-6;
+  auto measured = [&](double a) {
+    return std::any_of(angles_deg.begin(), angles_deg.end(), [&](double b) { return std::abs(b - a) < 1e-6; });
+  };
   for (size_t i = 0; i < angles_deg.size(); ++i) {
-    if (within(angles_deg[i]) || within(angles_deg[i] + 360.0)) out.push_back(static_cast<int64_t>(i));
+    const double a = angles_deg[i];
+    if (within(a) || (wraps && within(a + 360.0) && !measured(a + 360.0))) out.push_back(static_cast<int64_t>(i));
   }
   return out;
 }

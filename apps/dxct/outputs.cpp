@@ -109,7 +109,7 @@ ResultFolder::ResultFolder(fs::path folder) : folder_(std::move(folder)) {
 
 ResultFolder::~ResultFolder() {
   std::error_code ignored;
-  fs::remove_all(staging_, ignored);
+  if (!keep_staging_) fs::remove_all(staging_, ignored);
 }
 
 void ResultFolder::commit() {
@@ -150,26 +150,37 @@ void ResultFolder::commit() {
   fs::create_directory(aside, ec);
   if (ec) fail(folder_, "cannot create '" + aside.string() + "': " + ec.message());
   std::vector<std::string> set_aside, moved_in;
+  // The new files out (the new summary first, if it got in), the old ones
+  // back, and the old summary last, once its files are in place.
   auto roll_back = [&](const std::string& reason) {
     std::error_code ignored;
     bool restored = true;
-    for (auto it = moved_in.rbegin(); it != moved_in.rend(); ++it) {
-      fs::rename(folder_ / *it, staging_ / *it, ignored);
+    auto move = [&](const fs::path& from, const fs::path& to) {
+      fs::rename(from, to, ignored);
       restored = restored && !ignored;
-    }
+    };
+    auto sync = [&] {
+      try {
+        storage::sync_file(folder_);
+      } catch (const std::exception&) {
+        restored = false;
+      }
+    };
+    if (!fs::exists(staging_ / kSummary) && fs::exists(folder_ / kSummary)) move(folder_ / kSummary, staging_ / kSummary);
+    for (auto it = moved_in.rbegin(); it != moved_in.rend(); ++it) move(folder_ / *it, staging_ / *it);
     for (const std::string& name : set_aside) {
-      fs::rename(aside / name, folder_ / name, ignored);
-      restored = restored && !ignored;
+      if (name != kSummary) move(aside / name, folder_ / name);
     }
-    try {
-      storage::sync_file(folder_);
-    } catch (const std::exception&) {
-      restored = false;
+    sync();
+    if (std::find(set_aside.begin(), set_aside.end(), kSummary) != set_aside.end()) {
+      move(aside / kSummary, folder_ / kSummary);
+      sync();
     }
     if (restored) fail(folder_, reason + "; the previous result is as it was");
     // What could not be put back is kept where the staging folder's removal does not reach.
     const fs::path kept = folder_ / ("previous-result-" + std::to_string(::getpid()));
     fs::rename(aside, kept, ignored);
+    if (ignored) keep_staging_ = true;
     fail(folder_, reason + "; the previous result could not be put back in full (its files are in '" +
                       (ignored ? aside : kept).string() + "')");
   };

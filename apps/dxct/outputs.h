@@ -59,6 +59,7 @@ class ResultFolder {
 
  private:
   std::filesystem::path folder_, staging_;
+  bool keep_staging_ = false;  // a failed commit left the old result's files in it
 };
 
 // Removes the staging folders that killed runs left in folder (a result

@@ -66,15 +66,16 @@ at::Tensor CpuRayProjector::back_impl(const at::Tensor& y) const {
 
   // A fixed split of the rays into chunks, each summed into its own buffer
   // and the buffers summed in chunk order: the result does not depend on
-  // which thread took which rays (the machine's load), as the
-  // deterministic sums of the solvers (recon/solvers/deterministic_sum.h)
-  // require. Four chunks per thread (for the balance that work stealing
-  // gave), as many as the buffer budget allows.
+  // which thread took which rays (the machine's load, not its thread
+  // count), as the deterministic sums of the solvers
+  // (recon/solvers/deterministic_sum.h) require. Two chunks per thread (for
+  // the balance that work stealing gave; each chunk's buffer is zeroed and
+  // summed on every call), as many as the buffer budget allows.
   const int threads = tbb::this_task_arena::max_concurrency();
   const int fit = static_cast<int>(std::max(
       1.0, kBufferBudgetBytes / (static_cast<double>(n) * sizeof(double))));
   const int64_t chunks =
-      std::max<int64_t>(1, std::min<int64_t>({int64_t{4} * threads, fit, (rays + kRayGrain - 1) / kRayGrain}));
+      std::max<int64_t>(1, std::min<int64_t>({int64_t{2} * threads, fit, (rays + kRayGrain - 1) / kRayGrain}));
   std::vector<std::vector<double>> buffers(static_cast<size_t>(chunks));
   tbb::enumerable_thread_specific<PixelRow> rows_of_pixel;
   tbb::parallel_for(

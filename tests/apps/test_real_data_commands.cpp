@@ -247,8 +247,13 @@ TEST_F(RealDataCommands, UnevenAnglesAndNegativeDepths) {
   EXPECT_GE(tvr.start->evaluations, tvr.start->iterations);
   EXPECT_LT(tvr.start->seconds, tvr.seconds);
   EXPECT_EQ(arc_indices(angles, 30, 2), (std::vector<int64_t>{4, 5, 6}));
-  // An arc past 360 degrees goes on from 0.
+  // An arc past 360 degrees goes on from 0 (not from the 0-degree view where
+  // a 360-degree one is measured); one up to 360 does not.
   EXPECT_EQ(arc_indices(angles, 280, 100), (std::vector<int64_t>{0, 1, 2, 3, 16}));
+  std::vector<double> full;
+  for (int k = 0; k <= 12; ++k) full.push_back(30.0 * k);  // 0, 30, ..., 360
+  EXPECT_EQ(arc_indices(full, 270, 90), (std::vector<int64_t>{9, 10, 11, 12}));
+  EXPECT_EQ(arc_indices(full, 300, 90), (std::vector<int64_t>{1, 10, 11, 12}));
 }
 
 // A solid rim (support.rim_mm): the categorical run keeps a band inside the
