@@ -172,6 +172,9 @@ TEST_F(StoreSinkTest, AFrameStoredButRefusedReachesTheListenerWhenResent) {
 
   fs::create_directories(dir_ / "scan" / "projections" / "000002.tif" / "in-the-way");
   EXPECT_FALSE(sink.on_frame(from, frame(FrameKind::projection, 2, 1002)).is_stored());
+  // Listed in scan.json but not yet in the pipeline: the end of the scan still misses it.
+  const SinkResult early_end = sink.on_end_of_scan(from, {3, 0, 0});
+  EXPECT_NE(early_end.reason().find("projections 1, 2;"), std::string::npos) << early_end.reason();
   fs::remove_all(dir_ / "scan" / "projections" / "000002.tif");
   const SinkResult resent = sink.on_frame(from, frame(FrameKind::projection, 2, 1002));
   EXPECT_TRUE(resent.is_stored()) << resent.reason();
