@@ -48,7 +48,6 @@ void ScanStoreSink::writer_loop() {
 void ScanStoreSink::open_store(const std::string& header_json) {
   store_.emplace(folder_, header_json);
   try {
-    header_json_ = store_->header_text();
     ended_ = store_->ended();
     if (!listener_) return;
     listener_->on_recording(store_->header(), store_->nominal_view());
@@ -90,8 +89,8 @@ void ScanStoreSink::tell(StoredKind kind, int64_t index, const cv::Mat& pixels, 
   listener_->on_stored(std::move(f));
 }
 
-SinkResult ScanStoreSink::not_open() const {
-  return SinkResult::refused(open_error_.empty() ? "a frame arrived before the scan header" : open_error_);
+SinkResult ScanStoreSink::not_open(const char* before_header) const {
+  return SinkResult::refused(open_error_.empty() ? before_header : open_error_);
 }
 
 bool ScanStoreSink::resume_existing() {
@@ -110,7 +109,7 @@ SinkResult ScanStoreSink::on_scan_header(const ConnectionInfo&, const protocol::
     if (store_) {
       // A sender that reconnected sends the header again: the same one is
       // fine, compared as the store records it (also after a restart).
-      const nlohmann::json recorded = nlohmann::json::parse(header_json_);
+      const nlohmann::json recorded = nlohmann::json::parse(store_->header_text());
       const nlohmann::json incoming = nlohmann::json::parse(storage::ScanStore::recorded_form(header.json));
       if (incoming == recorded) return SinkResult::stored();
       const nlohmann::json patch = nlohmann::json::diff(recorded, incoming);
@@ -246,7 +245,8 @@ SinkResult ScanStoreSink::on_frame(const ConnectionInfo&, const protocol::FrameM
   try {
     const bool dark = frame.kind == protocol::FrameKind::dark;
     const int64_t index = frame.index;
-    dark ? store_->store_dark(index, copy_pixels(frame)) : store_->store_flat(index, copy_pixels(frame));
+    const cv::Mat pixels = copy_pixels(frame);
+    dark ? store_->store_dark(index, pixels) : store_->store_flat(index, pixels);
     // Also a duplicate that was stored but refused before (its listing failed).
     const StoredKind kind = dark ? StoredKind::dark : StoredKind::flat;
     if (listener_ && told_.count({kind, index}) == 0) {
@@ -266,12 +266,12 @@ SinkResult ScanStoreSink::on_end_of_scan(const ConnectionInfo&, const protocol::
     idle_cv_.wait(jobs, [&] { return unfinished_ == 0; });
   }
   std::lock_guard<std::mutex> lock(mutex_);
-  if (!store_) return open_error_.empty() ? SinkResult::refused("end of scan before the scan header") : not_open();
-  // The counts name indices 0..count-1 (docs/protocol.md): each must be stored.
+  if (!store_) return not_open("end of scan before the scan header");
+  // The counts name indices 0..count-1 (docs/protocol.md). A frame counts
+  // once it is stored and handed to the pipeline (a frame stored but refused
+  // is not, until its resend). At most the stored frames plus 10 indices are
+  // looked at, whatever the counts announced.
   std::string missing;
-  // A frame counts once it is stored and handed to the pipeline (a frame
-  // stored but refused is not, until its resend). At most the stored frames
-  // plus 10 indices are looked at, whatever the counts announced.
   auto check = [&](const char* what, StoredKind kind, uint32_t count, const auto& stored) {
     auto done = [&](int64_t i) {
       return stored.count(i) > 0 && (listener_ == nullptr || told_.count({kind, i}) > 0);

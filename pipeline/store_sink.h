@@ -85,7 +85,9 @@ class ScanStoreSink final : public acquisition::tcp::MessageSink {
   void open_store(const std::string& header_json);
   // Hands a stored frame to the listener (mutex_ held).
   void tell(StoredKind kind, int64_t index, const cv::Mat& pixels, Clock::time_point received);
-  acquisition::tcp::SinkResult not_open() const;
+  // The refusal of a message that needs the recording open: why it could
+  // not start, else `before_header`.
+  acquisition::tcp::SinkResult not_open(const char* before_header = "a frame arrived before the scan header") const;
   static Projection copy_projection(const acquisition::protocol::FrameMessage& frame);
   static cv::Mat copy_pixels(const acquisition::protocol::FrameMessage& frame);
   // Stores one projection; any thread. Waits while another thread writes
@@ -98,8 +100,7 @@ class ScanStoreSink final : public acquisition::tcp::MessageSink {
   mutable std::mutex mutex_;
   std::condition_variable ended_cv_;
   std::optional<storage::ScanStore> store_;
-  std::string header_json_;  // as the store records it
-  std::string open_error_;   // why the recording could not start
+  std::string open_error_;  // why the recording could not start
   bool ended_ = false;
   // The frames handed to the listener: a duplicate of a frame stored but
   // refused (a failed move or listing) is handed on when it is resent.

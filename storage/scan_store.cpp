@@ -43,6 +43,13 @@ bool same_pixels(const cv::Mat& a, const cv::Mat& b) {
 // Which frame index each page of dark.tif and flat.tif holds.
 constexpr const char* kCalibrationListing = "calibration.json";
 
+std::string read_text(const fs::path& path) {
+  std::ifstream in(path);
+  std::stringstream text;
+  text << in.rdbuf();
+  return text.str();
+}
+
 json parse_json(const std::string& text, const std::string& what) {
   try {
     return json::parse(text);
@@ -63,10 +70,12 @@ json recorded_header_json(const std::string& header_json) {
   return h;
 }
 
+std::string recorded_text(const json& recorded) { return recorded.dump(2) + "\n"; }
+
 }  // namespace
 
 std::string ScanStore::recorded_form(const std::string& header_json) {
-  return recorded_header_json(header_json).dump(2) + "\n";
+  return recorded_text(recorded_header_json(header_json));
 }
 
 ScanStore::ScanStore(fs::path folder, const std::string& header_json)
@@ -115,7 +124,7 @@ ScanStore::ScanStore(fs::path folder, const std::string& header_json)
   }
   header_.circular.reset();
 
-  header_text_ = recorded_form(header_json);
+  header_text_ = recorded_text(h);
   std::error_code ec;
   fs::create_directories(folder_ / "projections", ec);
   if (!ec) fs::create_directories(folder_ / "pending", ec);
@@ -125,10 +134,7 @@ ScanStore::ScanStore(fs::path folder, const std::string& header_json)
   }
   const fs::path header_path = folder_ / "header.json";
   if (fs::exists(header_path)) {
-    std::ifstream in(header_path);
-    std::stringstream old;
-    old << in.rdbuf();
-    if (parse_json(old.str(), header_path.string()) != h) {
+    if (parse_json(read_text(header_path), header_path.string()) != h) {
       throw ScanError("'" + folder_.string() +
                       "' already holds a recording of a different scan; use another --out");
     }
@@ -167,10 +173,7 @@ void ScanStore::resume() {
   std::vector<int64_t> listed;  // data.projection_indices
   std::vector<double> angles;   // geometry.angles_rad, when recorded by angle
   if (fs::exists(scan_json)) {
-    std::ifstream in(scan_json);
-    std::stringstream text;
-    text << in.rdbuf();
-    const json recorded_json = parse_json(text.str(), scan_json.string());
+    const json recorded_json = parse_json(read_text(scan_json), scan_json.string());
     const ScanHeader recorded = parse_scan_header(recorded_json);
     vectors = recorded.geometry.vectors;
     listed = recorded.projection_indices;
@@ -250,12 +253,7 @@ void ScanStore::load_calibration() {
   // it existed wrote its pages in index order from 0.
   json indices = json::object();
   const fs::path listing = folder_ / kCalibrationListing;
-  if (fs::exists(listing)) {
-    std::ifstream in(listing);
-    std::stringstream text;
-    text << in.rdbuf();
-    indices = parse_json(text.str(), listing.string());
-  }
+  if (fs::exists(listing)) indices = parse_json(read_text(listing), listing.string());
   auto load = [&](const char* file, const char* key, Calibration& c) {
     if (!fs::exists(folder_ / file)) return;
     const auto pages = read_tiff_pages(folder_ / file);
@@ -308,10 +306,7 @@ void ScanStore::mark_ended() {
 std::optional<std::string> ScanStore::recorded_header(const fs::path& folder) {
   const fs::path path = folder / "header.json";
   if (!fs::exists(path)) return std::nullopt;
-  std::ifstream in(path);
-  std::stringstream text;
-  text << in.rdbuf();
-  return text.str();
+  return read_text(path);
 }
 
 void ScanStore::check_pixels(const cv::Mat& pixels, const char* what) const {

@@ -5,11 +5,11 @@
 #include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
 
+#include "apps/dxct/outputs.h"
 #include "apps/dxct/real_data_commands.h"
 #include "preprocessing/beam_hardening.h"
 #include "recon/calibration/material_calibration.h"
 #include "recon/projector/projector.h"
-#include "storage/atomic_file.h"
 #include "storage/scan_folder.h"
 
 namespace dxct::apps {
@@ -102,8 +102,7 @@ void run_calibrate(const CalibrateCommand& c) {
                              {"relative_misfit_before", rel_before},
                              {"relative_misfit_after", rel_after}};
   }
-  if (c.out.has_parent_path()) std::filesystem::create_directories(c.out.parent_path());
-  storage::write_text_atomic(c.out, out.dump(2) + "\n");
+  write_output_file(c.out, out.dump(2) + "\n");
   spdlog::info("wrote {}", c.out.string());
 }
 

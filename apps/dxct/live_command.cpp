@@ -98,11 +98,12 @@ class RoundWriter {
       truth_.reset();
     }
     const size_t materials = header.materials.size();
-    if (truth_ && !truth_->labels.empty() &&
-        *std::max_element(truth_->labels.begin(), truth_->labels.end()) >= materials) {
-      spdlog::warn("--truth holds label {} but the scan has {} materials (labels 0..{}); rounds are not scored",
-                   static_cast<int>(*std::max_element(truth_->labels.begin(), truth_->labels.end())), materials,
-                   materials - 1);
+    const int top = truth_ && !truth_->labels.empty()
+                        ? *std::max_element(truth_->labels.begin(), truth_->labels.end())
+                        : 0;
+    if (static_cast<size_t>(top) >= materials) {
+      spdlog::warn("--truth holds label {} but the scan has {} materials (labels 0..{}); rounds are not scored", top,
+                   materials, materials - 1);
       truth_.reset();
     }
   }

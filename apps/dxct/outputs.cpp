@@ -251,6 +251,11 @@ void check_output_file(const fs::path& out, const std::string& option) {
                                                                                      "': its folder");
 }
 
+void write_output_file(const fs::path& out, const std::string& text) {
+  if (out.has_parent_path()) fs::create_directories(out.parent_path());
+  storage::write_text_atomic(out, text);
+}
+
 std::vector<std::string> write_label_previews(const std::filesystem::path& folder,
                                               const std::vector<uint8_t>& labels,
                                               const recon::VolumeGeometry& v, int material_count) {

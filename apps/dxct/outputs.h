@@ -75,5 +75,7 @@ void check_output_folder(const std::filesystem::path& out, const std::string& op
 // The same for an output file: not empty, not a folder, and its folder
 // (created when written) allowed as by check_output_folder.
 void check_output_file(const std::filesystem::path& out, const std::string& option = "--out");
+// Writes an output file atomically, creating its folder first.
+void write_output_file(const std::filesystem::path& out, const std::string& text);
 
 }  // namespace dxct::apps

@@ -15,7 +15,6 @@
 #include "apps/dxct/outputs.h"
 #include "apps/dxct/recon_config.h"
 #include "recon/metrics/metrics.h"
-#include "storage/atomic_file.h"
 
 namespace dxct::apps {
 
@@ -125,12 +124,8 @@ void run_tune(const TuneCommand& c) {
                    std::to_string(c.size) + "^2, " + std::to_string(c.views) + " views, " +
                    std::to_string(c.seeds.size()) + " seed(s)); mean accuracy " +
                    std::to_string(100 * best.score) + "%";
-  auto write = [](const std::filesystem::path& file, const std::string& text) {
-    if (file.has_parent_path()) std::filesystem::create_directories(file.parent_path());
-    storage::write_text_atomic(file, text);
-  };
-  write(c.out, out.dump(2) + "\n");
-  if (c.log) write(*c.log, log.dump(2) + "\n");
+  write_output_file(c.out, out.dump(2) + "\n");
+  if (c.log) write_output_file(*c.log, log.dump(2) + "\n");
   spdlog::info("best {}: {} (mean accuracy {:.2f}%) after {:.0f} s; wrote {}", c.method, best.values.dump(),
                100 * best.score, std::chrono::duration<double>(Clock::now() - t0).count(), c.out.string());
 }
