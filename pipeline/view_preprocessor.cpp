@@ -24,23 +24,30 @@ void ViewPreprocessor::add_to(std::map<int64_t, cv::Mat>& frames, const StoredFr
   frames[frame.index] = frame.pixels;
 }
 
-std::vector<float> ViewPreprocessor::average(const std::map<int64_t, cv::Mat>& frames) {
+std::vector<float> ViewPreprocessor::average(const std::map<int64_t, cv::Mat>& frames) const {
   std::vector<float> mean;
-  cv::Mat sum;
+  cv::Mat sum, largest;
   for (const auto& [index, pixels] : frames) {
     cv::Mat f;
     pixels.convertTo(f, CV_64F);
     if (sum.empty()) {
       sum = f;
+      largest = f.clone();
     } else {
       sum += f;
+      largest = cv::max(largest, f);
     }
   }
   if (sum.empty()) return mean;
-  cv::Mat m;
-  sum.convertTo(m, CV_32F, 1.0 / static_cast<double>(frames.size()));
-  m = m.reshape(1, 1);
-  mean.assign(m.ptr<float>(), m.ptr<float>() + m.total());
+  sum = sum.reshape(1, 1);
+  largest = largest.reshape(1, 1);
+  mean.resize(sum.total());
+  const double* s = sum.ptr<double>();
+  const double* l = largest.ptr<double>();
+  for (size_t k = 0; k < mean.size(); ++k) {
+    mean[k] = preprocessing::reference_mean_pixel(s[k], l[k], static_cast<double>(frames.size()),
+                                                  options_.saturation_counts);
+  }
   return mean;
 }
 

@@ -54,7 +54,7 @@ class ViewPreprocessor {
   PreparedView prepare(const StoredFrame& frame);
   bool calibrated() const;
   static void add_to(std::map<int64_t, cv::Mat>& frames, const StoredFrame& frame);
-  static std::vector<float> average(const std::map<int64_t, cv::Mat>& frames);
+  std::vector<float> average(const std::map<int64_t, cv::Mat>& frames) const;
 
   std::string data_kind_;
   int64_t rows_, cols_;

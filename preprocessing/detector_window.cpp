@@ -5,8 +5,6 @@
 #include <stdexcept>
 #include <string>
 
-#include <opencv2/core.hpp>
-#include <opencv2/imgproc.hpp>
 
 namespace dxct::preprocessing {
 
@@ -73,29 +71,26 @@ void apply_window(const DetectorWindow& window, int64_t rows, int64_t cols, cons
   if (static_cast<int64_t>(tau.size()) != rows * cols || weights.size() != tau.size()) {
     throw std::invalid_argument("a view must have rows x cols values and as many weights");
   }
-  const cv::Mat t(static_cast<int>(rows), static_cast<int>(cols), CV_32F, const_cast<float*>(tau.data()));
-  const cv::Mat w(static_cast<int>(rows), static_cast<int>(cols), CV_32F, const_cast<float*>(weights.data()));
-  const cv::Rect roi(static_cast<int>(a.col.start), static_cast<int>(a.row.start),
-                     static_cast<int>(a.col.binned * a.col_bin), static_cast<int>(a.row.binned * a.row_bin));
-  cv::Mat wt = t(roi).mul(w(roi));
-  cv::Mat wk = w(roi);  // read only: a view into weights
-  const cv::Size binned(static_cast<int>(a.col.binned), static_cast<int>(a.row.binned));
-  if (a.col_bin > 1 || a.row_bin > 1) {
-    // INTER_AREA with an integer factor is the exact block mean.
-    cv::resize(wt, wt, binned, 0, 0, cv::INTER_AREA);
-    cv::Mat binned_weights;
-    cv::resize(wk, binned_weights, binned, 0, 0, cv::INTER_AREA);
-    wk = binned_weights;
-  }
-  tau_out.assign(static_cast<size_t>(binned.area()), 0.0f);
+  const int64_t out_cols = a.col.binned, out_rows = a.row.binned;
+  tau_out.assign(static_cast<size_t>(out_rows * out_cols), 0.0f);
   weights_out.assign(tau_out.size(), 0.0f);
-  for (int i = 0; i < binned.height; ++i)
-    for (int j = 0; j < binned.width; ++j) {
-      const float wsum = wk.at<float>(i, j);
-      const size_t k = static_cast<size_t>(i) * binned.width + j;
-      if (wsum > 0) {
-        tau_out[k] = wt.at<float>(i, j) / wsum;
-        weights_out[k] = wsum;
+  const double n = static_cast<double>(a.row_bin) * a.col_bin;
+  for (int64_t i = 0; i < out_rows; ++i)
+    for (int64_t j = 0; j < out_cols; ++j) {
+      double valid = 0, tau_sum = 0, inverse_weight_sum = 0;
+      for (int64_t bi = 0; bi < a.row_bin; ++bi)
+        for (int64_t bj = 0; bj < a.col_bin; ++bj) {
+          const int64_t r = a.row.start + i * a.row_bin + bi, c = a.col.start + j * a.col_bin + bj;
+          const float wp = weights[static_cast<size_t>(r * cols + c)];
+          if (!(wp > 0)) continue;
+          valid += 1;
+          tau_sum += tau[static_cast<size_t>(r * cols + c)];
+          inverse_weight_sum += 1.0 / wp;
+        }
+      const size_t k = static_cast<size_t>(i * out_cols + j);
+      if (valid > 0 && std::isfinite(inverse_weight_sum)) {
+        tau_out[k] = static_cast<float>(tau_sum / valid);
+        weights_out[k] = static_cast<float>(valid * valid / (n * inverse_weight_sum));
       }
     }
 }

@@ -5,10 +5,12 @@
 // cols) (rows/cols 0: to the detector's edge), then averages bin x bin blocks
 // (in 2D: bin pixels along the row). A remainder that does not fill a block
 // is dropped at the far edge. Binning happens on optical depths: a binned
-// pixel's tau is the weighted mean of its valid pixels (that is the line
-// integral the linear model predicts for the bigger pixel) and its weight is
-// the mean weight, so a block with invalid pixels counts less and one with
-// none valid is left out.
+// pixel's tau is the plain mean of its valid pixels (weight > 0; that is the
+// line integral the linear model predicts for the bigger pixel, whatever the
+// pixels' weights) and its weight is that mean's inverse variance relative to
+// the pixels', n_valid^2 / (n * sum over the valid pixels of 1 / weight): the
+// mean weight where the valid pixels weigh alike, so a block with invalid
+// pixels counts less and one with none valid is left out.
 //
 // The geometry vector follows: u (v) grows by the bin factor and det moves
 // to the centre of the kept window, so a windowed view means the same rays.

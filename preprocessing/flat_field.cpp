@@ -54,7 +54,7 @@ InvalidPixelCounts correct_intensity(const float* counts, const float* dark,
       ++invalid.non_positive;
       continue;
     }
-    if (i >= saturation) {
+    if (i >= saturation || f >= saturation) {
       ++invalid.saturated;
       continue;
     }

@@ -3,7 +3,9 @@
 // tau = -log((I - D) / (F - D)) per detector pixel. A pixel is invalid (its
 // weight is 0 and its tau is 0) when any input is NaN or inf, when I - D <= 0
 // (zero or negative counts after dark subtraction), when F - D <= 0 (a dead
-// flat-field pixel), or when I >= saturation_counts (saturated). For data that
+// flat-field pixel), or when I or F >= saturation_counts (saturated: a flat
+// pixel saturated in any of its frames reads as such in the mean,
+// reference_mean_pixel). For data that
 // is already optical depth, only non-finite pixels are invalid. A valid
 // pixel's weight is 1, or its transmission with RayWeights::transmission.
 // Tests: tests/preprocessing/test_flat_field.cpp.
@@ -49,6 +51,14 @@ InvalidPixelCounts correct_intensity(const float* counts, const float* dark,
                                      const float* flat, size_t n, float* tau,
                                      float* weight,
                                      const CorrectionOptions& options = {});
+
+// One pixel of an averaged dark or flat: the mean of its frames, or, where
+// a frame reached saturation_counts, the largest value (>= saturation_counts,
+// so correct_intensity counts the pixel as saturated: a clipped flat would
+// make every view's tau there too low).
+inline float reference_mean_pixel(double sum, double largest, double frames, double saturation_counts) {
+  return static_cast<float>(largest >= saturation_counts ? largest : sum / frames);
+}
 
 // Log data: copies tau, sets weight 0 (and tau 0) on non-finite pixels
 // (saturation_counts does not apply to it).

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <fstream>
 #include <initializer_list>
+#include <limits>
 #include <system_error>
 
 #include <nlohmann/json.hpp>
@@ -592,29 +593,35 @@ std::vector<float> read_projections(const fs::path& path,
 }
 
 // A flat or dark frame averaged over its pages (and, in 2D, its rows):
-// rows * cols values.
+// rows * cols values; a pixel saturated in any of them stays saturated
+// (preprocessing::reference_mean_pixel).
 std::vector<float> read_reference(const fs::path& path,
                                   const std::string& field,
-                                  const recon::ProjectionGeometry& g) {
+                                  const recon::ProjectionGeometry& g,
+                                  double saturation_counts) {
   const std::vector<cv::Mat> pages = read_reference_pages(path, field, g);
   const bool two_d = recon::is_2d(g.type);
   const size_t frame = static_cast<size_t>(g.rows * g.cols);
-  std::vector<double> sum(frame, 0.0);
+  std::vector<double> sum(frame, 0.0), largest(frame, -std::numeric_limits<double>::infinity());
   int64_t frames = 0;
   for (const cv::Mat& page : pages) {
     cv::Mat values;
     page.convertTo(values, CV_64F);
     for (int r = 0; r < values.rows; ++r) {
       const double* row = values.ptr<double>(r);
-      double* target = two_d ? sum.data() : sum.data() + r * g.cols;
-      for (int c = 0; c < values.cols; ++c) target[c] += row[c];
+      const size_t first = two_d ? 0 : static_cast<size_t>(r * g.cols);
+      for (int c = 0; c < values.cols; ++c) {
+        sum[first + c] += row[c];
+        largest[first + c] = std::max(largest[first + c], row[c]);
+      }
       if (two_d) ++frames;
     }
     if (!two_d) ++frames;
   }
   std::vector<float> mean(frame);
   for (size_t k = 0; k < frame; ++k) {
-    mean[k] = static_cast<float>(sum[k] / static_cast<double>(frames));
+    mean[k] = preprocessing::reference_mean_pixel(sum[k], largest[k], static_cast<double>(frames),
+                                                  saturation_counts);
   }
   return mean;
 }
@@ -1029,9 +1036,9 @@ Scan read_scan_folder(const fs::path& folder, preprocessing::RayWeights ray_weig
                                            scan.weights.data(), options);
   } else {
     const std::vector<float> flat =
-        read_reference(folder / h.flat, "data.flat", g);
+        read_reference(folder / h.flat, "data.flat", g, h.saturation_counts);
     const std::vector<float> dark =
-        read_reference(folder / h.dark, "data.dark", g);
+        read_reference(folder / h.dark, "data.dark", g, h.saturation_counts);
     options.saturation_counts = h.saturation_counts;
     const size_t frame = flat.size();
     for (size_t offset = 0; offset < total; offset += frame) {

@@ -110,6 +110,11 @@ ScanStore::ScanStore(fs::path folder, const std::string& header_json)
                                        {"projections", "projections"},
                                        {"flat", "flat.tif"},
                                        {"dark", "dark.tif"}};
+  // The sender's saturation limit is kept (and checked) with the header;
+  // the file names are the store's own.
+  if (h.contains("data") && h["data"].is_object() && h["data"].contains("saturation_counts")) {
+    check["data"]["saturation_counts"] = h["data"]["saturation_counts"];
+  }
   check.erase("truth");
   header_ = parse_scan_header(check);
   header_.geometry.vectors.clear();

@@ -238,7 +238,8 @@ class ServerCore {
       : options_(std::move(options)),
         log_(web_logger()),
         acceptor_(io_),
-        heartbeat_(io_) {
+        heartbeat_(io_),
+        accept_retry_(io_) {
     validate(options_);
   }
 
@@ -275,6 +276,7 @@ class ServerCore {
 
   asio_tcp::acceptor acceptor_;
   asio::steady_timer heartbeat_;
+  asio::steady_timer accept_retry_;  // after a failed accept (e.g. out of descriptors)
   std::thread thread_;
   std::atomic<uint16_t> port_{0};
   bool started_ = false;  // owning thread
@@ -641,6 +643,7 @@ void ServerCore::stop() {
     error_code ec;
     acceptor_.close(ec);
     heartbeat_.cancel();
+    accept_retry_.cancel();
     const auto sessions = sessions_;  // close_now() erases
     for (const auto& session : sessions) session->close_now();
   });
@@ -668,20 +671,25 @@ void ServerCore::do_accept() {
 void ServerCore::on_accept(const error_code& ec, asio_tcp::socket socket) {
   if (!acceptor_.is_open()) return;
   if (ec) {
-    // EMFILE and the like: log and keep accepting.
-    log_->warn("monitor accept on {} failed: {}", listen_text_, ec.message());
+    // EMFILE and the like: the connection stays queued, so accepting again
+    // at once fails at once. Try again shortly rather than spin.
+    log_->warn("monitor accept on {} failed: {}; retrying", listen_text_, ec.message());
+    accept_retry_.expires_after(std::chrono::milliseconds(100));
+    accept_retry_.async_wait([this](const error_code& wait_ec) {
+      if (!wait_ec && acceptor_.is_open()) do_accept();
+    });
+    return;
+  }
+  ++counters_.accepted;
+  ++counters_.open;
+  const bool busy = sessions_.size() >= options_.max_connections;
+  auto session = std::make_shared<Session>(*this, std::move(socket), ++next_id_);
+  sessions_.insert(session);
+  if (busy) {
+    log_->warn("monitor refused a connection: {} open", sessions_.size() - 1);
+    session->refuse_busy();
   } else {
-    ++counters_.accepted;
-    ++counters_.open;
-    const bool busy = sessions_.size() >= options_.max_connections;
-    auto session = std::make_shared<Session>(*this, std::move(socket), ++next_id_);
-    sessions_.insert(session);
-    if (busy) {
-      log_->warn("monitor refused a connection: {} open", sessions_.size() - 1);
-      session->refuse_busy();
-    } else {
-      session->start();
-    }
+    session->start();
   }
   do_accept();
 }

@@ -1,5 +1,6 @@
 #include "acquisition/replay/scan_messages.h"
 
+#include <cmath>
 #include <cstring>
 
 #include <nlohmann/json.hpp>
@@ -83,6 +84,8 @@ std::vector<protocol::Message> scan_folder_messages(const fs::path& scan) {
                         {"volume", j.at("volume")},
                         {"materials", j.at("materials")},
                         {"data", {{"kind", h.data_kind}}}};
+  // What preprocessing needs besides the frames (the file names stay here).
+  if (std::isfinite(h.saturation_counts)) header["data"]["saturation_counts"] = h.saturation_counts;
   std::vector<protocol::Message> out;
   out.push_back(protocol::ScanHeaderMessage{header.dump()});
 

@@ -125,6 +125,20 @@ TEST_F(ScanMessages, AnIntensityScanSendsItsDarkAndFlatFrames) {
   const auto& end = std::get<protocol::EndOfScanMessage>(messages.back());
   EXPECT_EQ(end.dark_count, 1u);
   EXPECT_EQ(end.flat_count, 1u);
+  EXPECT_FALSE(json::parse(std::get<protocol::ScanHeaderMessage>(messages.front()).json)["data"].contains(
+      "saturation_counts"));
+}
+
+// The header carries what preprocessing needs: a server that records a
+// replay masks the same saturated pixels as `dxct reconstruct` of the scan.
+TEST_F(ScanMessages, TheHeaderCarriesTheSaturationCounts) {
+  const fs::path folder = write_intensity_scan("saturated", {6, 4}, {6, 4}, {6, 4});
+  json scan = json::parse(std::ifstream(folder / "scan.json"));
+  scan["data"]["saturation_counts"] = 4000;
+  std::ofstream(folder / "scan.json") << scan.dump(2);
+  const std::vector<protocol::Message> messages = scan_folder_messages(folder);
+  const json header = json::parse(std::get<protocol::ScanHeaderMessage>(messages.front()).json);
+  EXPECT_EQ(header["data"]["saturation_counts"], 4000.0);
 }
 
 // A circular scan goes out as a rotation stage sends it: the header with

@@ -55,6 +55,23 @@ TEST(ViewPreprocessor, MasksInvalidPixels) {
   EXPECT_FLOAT_EQ(views[0].tau[1], 0.0f);
 }
 
+TEST(ViewPreprocessor, AFlatSaturatedInOneFrameMasksItsPixel) {
+  preprocessing::CorrectionOptions options;
+  options.saturation_counts = 4000;
+  ViewPreprocessor p("intensity", 2, 3, options);
+  p.take(frame(StoredKind::dark, 0, 10));
+  p.take(frame(StoredKind::flat, 0, 3000));
+  StoredFrame clipped = frame(StoredKind::flat, 1, 3000);
+  clipped.pixels.at<uint16_t>(1, 2) = 4000;
+  p.take(clipped);
+  const auto views = p.take(frame(StoredKind::projection, 0, 500));
+  ASSERT_EQ(views.size(), 1u);
+  EXPECT_EQ(views[0].invalid.saturated, 1);
+  EXPECT_FLOAT_EQ(views[0].weights[5], 0.0f);
+  EXPECT_FLOAT_EQ(views[0].weights[4], 1.0f);
+  EXPECT_NEAR(views[0].tau[4], -std::log(490.0 / 2990.0), 1e-6);
+}
+
 TEST(ViewPreprocessor, LogDataNeedsNoCalibration) {
   ViewPreprocessor p("log", 2, 3);
   StoredFrame f = frame(StoredKind::projection, 3, 0.5f, CV_32F);
@@ -85,9 +102,12 @@ TEST(ViewPreprocessor, WeightsRaysByTransmissionBeforeTheWindow) {
   const auto views = p.take(f);
   ASSERT_EQ(views.size(), 1u);
   ASSERT_EQ(views[0].weights.size(), 1u);
-  // The binned pixel's weight is the mean of its pixels' transmissions
-  // (8 x 0.5 + 0.25) / 9, not the transmission of its mean depth (0.463).
-  EXPECT_NEAR(views[0].weights[0], 4.25 / 9.0, 1e-6);
+  // The binned pixel's depth is the mean of its pixels' depths, and its
+  // weight that mean's inverse variance from its pixels' transmissions,
+  // 9 / (8 / 0.5 + 1 / 0.25) = 0.45 (not the transmission of its mean
+  // depth, 0.463).
+  EXPECT_NEAR(views[0].tau[0], 10.0 * std::log(2.0) / 9.0, 1e-6);
+  EXPECT_NEAR(views[0].weights[0], 0.45, 1e-6);
 
   ViewPreprocessor log("log", 2, 3, options);
   const auto log_views = log.take(frame(StoredKind::projection, 1, 2.0f, CV_32F));

@@ -55,6 +55,23 @@ TEST(DetectorWindow, BinningAveragesValidPixels) {
   EXPECT_FLOAT_EQ(wt[2], 0.0f);
 }
 
+TEST(DetectorWindow, BinningAveragesDepthsWhateverTheirWeights) {
+  // A block across an edge with transmission weights e^-tau: its tau is the
+  // plain mean (the wider pixel's line integral), not pulled towards the
+  // brighter pixel, and its weight the mean's inverse variance.
+  DetectorWindow w;
+  w.bin = 2;
+  const std::vector<float> tau{0.1f, 4.02f, 1.0f, 1.0f};
+  const std::vector<float> weights{std::exp(-0.1f), std::exp(-4.02f), 0.25f, 0.0f};
+  std::vector<float> t, wt;
+  apply_window(w, 1, 4, tau, weights, t, wt);
+  ASSERT_EQ(t.size(), 2u);
+  EXPECT_NEAR(t[0], 2.06f, 1e-5);
+  EXPECT_NEAR(wt[0], 4.0 / (2.0 * (std::exp(0.1) + std::exp(4.02))), 1e-6);
+  EXPECT_FLOAT_EQ(t[1], 1.0f);
+  EXPECT_FLOAT_EQ(wt[1], 0.125f);  // one valid pixel of two, weight 0.25: 1 / (2 * 4)
+}
+
 TEST(DetectorWindow, CropKeepsValuesAndRays) {
   DetectorWindow w;
   w.col0 = 2;

@@ -64,6 +64,23 @@ TEST(CorrectIntensity, InvalidPixelsGetZeroWeightAndAreCounted) {
   EXPECT_NEAR(tau[6], -std::log(400.0 / 900.0), 1e-6);
 }
 
+TEST(CorrectIntensity, ASaturatedFlatPixelIsSaturated) {
+  // A flat clipped at the limit would make tau too low; a flat pixel that
+  // reached it in one of its frames keeps the largest value in the mean.
+  const std::vector<float> counts{500, 500}, dark{100, 100};
+  const std::vector<float> flat{4000, reference_mean_pixel(3000 + 4000, 4000, 2, 4000)};
+  EXPECT_EQ(flat[1], 4000.0f);
+  EXPECT_EQ(reference_mean_pixel(3000 + 3900, 3900, 2, 4000), 3450.0f);
+  std::vector<float> tau(2, -1), weight(2, -1);
+  CorrectionOptions options;
+  options.saturation_counts = 4000;
+  const InvalidPixelCounts invalid =
+      correct_intensity(counts.data(), dark.data(), flat.data(), 2, tau.data(), weight.data(), options);
+  EXPECT_EQ(invalid.saturated, 2);
+  EXPECT_EQ(weight[0], 0.0f);
+  EXPECT_EQ(weight[1], 0.0f);
+}
+
 TEST(CorrectIntensity, SaturationDisabledByDefault) {
   const float counts[1] = {65535}, dark[1] = {0}, flat[1] = {65535};
   float tau[1], weight[1];

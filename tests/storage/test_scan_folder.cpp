@@ -672,16 +672,23 @@ TEST_F(ScanFolderTest, SaturationCountsFromJson) {
   json j = base_2d();
   j["data"] = {{"kind", "intensity"}, {"projections", "p.tif"},
                {"flat", "f.tif"}, {"dark", "d.tif"},
-               {"saturation_counts", 900}};
+               {"saturation_counts", 2000}};
   write_json(j);
   cv::Mat counts = float_page(4, 8, 500.0f);
-  counts.at<float>(0, 0) = 900.0f;
+  counts.at<float>(0, 0) = 2000.0f;
   write_tiff_pages(dir_ / "p.tif", {counts});
-  write_tiff_pages(dir_ / "f.tif", {float_page(1, 8, 1000.0f)});
+  // Column 3 of the flat is clipped in one of its two pages: its mean (1500)
+  // would be too low, so that column is saturated in all 4 views.
+  cv::Mat clipped = float_page(1, 8, 1000.0f);
+  clipped.at<float>(0, 3) = 2000.0f;
+  write_tiff_pages(dir_ / "f.tif", {float_page(1, 8, 1000.0f), clipped});
   write_tiff_pages(dir_ / "d.tif", {float_page(1, 8, 0.0f)});
   Scan scan = read_scan_folder(dir_);
-  EXPECT_EQ(scan.invalid.saturated, 1);
+  EXPECT_EQ(scan.invalid.saturated, 5);
   EXPECT_EQ(scan.weights[0], 0.0f);
+  for (int view = 0; view < 4; ++view) EXPECT_EQ(scan.weights[8 * view + 3], 0.0f) << view;
+  EXPECT_EQ(scan.weights[4], 1.0f);
+  EXPECT_NEAR(scan.tau[4], std::log(2.0), 1e-6);
 }
 
 // ---------------------------------------------------------------------------

@@ -56,6 +56,24 @@ TEST_F(ScanStoreTest, RecordsAReadableScanFrameByFrameInAnyOrder) {
   EXPECT_NEAR(scan.tau[8], -std::log((500.0 - 100) / (2000.0 - 100)), 1e-5);
 }
 
+// The sender's saturation limit reaches the live preprocessing (header())
+// and the recorded scan.json, so both mask what `dxct reconstruct` masks.
+TEST_F(ScanStoreTest, TheHeadersSaturationCountsAreKept) {
+  nlohmann::json h = nlohmann::json::parse(header());
+  h["data"]["saturation_counts"] = 1500;
+  ScanStore store(dir_ / "scan", h.dump());
+  EXPECT_EQ(store.header().saturation_counts, 1500.0);
+  store.store_dark(0, cv::Mat(1, 8, CV_16U, cv::Scalar(100)));
+  store.store_flat(0, cv::Mat(1, 8, CV_16U, cv::Scalar(2000)));  // every flat pixel above it
+  store.store_projection(0, 0.0, std::nullopt, counts(600));
+  const Scan scan = read_scan_folder(dir_ / "scan");
+  EXPECT_EQ(scan.header.saturation_counts, 1500.0);
+  EXPECT_EQ(scan.invalid.saturated, 8);
+  EXPECT_TRUE(std::isinf(ScanStore(dir_ / "plain", header()).header().saturation_counts));
+  h["data"]["saturation_counts"] = -3;
+  EXPECT_THROW(ScanStore(dir_ / "bad", h.dump()), ScanError);
+}
+
 TEST_F(ScanStoreTest, ANominalViewComesFromACircularHeaderOnly) {
   const ScanStore store(dir_ / "scan", header());
   const auto v = store.nominal_view();

@@ -12,6 +12,9 @@
 #include <string>
 #include <thread>
 
+#include <boost/asio/connect.hpp>
+#include <boost/asio/io_context.hpp>
+#include <boost/asio/ip/tcp.hpp>
 #include <gtest/gtest.h>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -244,6 +247,69 @@ TEST_F(MonitorBrowserTest, A3dRoundShowsThreeCentralSlices) {
   ASSERT_FALSE(image.empty());
   EXPECT_GT(count_colour(image, label_colour(2)), 3 * 500);
   EXPECT_GT(count_colour(image, label_colour(1)), 3 * 5000);
+}
+
+// A thin 3D grid's slices keep their aspect: a 4 x 64 x 64 grid's coronal
+// and sagittal slices are 16 times wider than tall on the page too.
+TEST_F(MonitorBrowserTest, ThinSlicesKeepTheirAspect) {
+  MonitorRound r;
+  r.round = 1;
+  r.final = true;
+  r.shape = {4, 64, 64};
+  r.materials = 2;
+  r.labels.assign(4 * 64 * 64, 1);
+  server_.publish_round(r);
+  auto page = browser_.open(url_);
+  std::string shown, aspect;
+  for (const char* id : {"labels-img", "labels-img-coronal", "labels-img-sagittal"}) {
+    const std::string img = std::string("document.getElementById('") + id + "')";
+    shown += " && " + img + ".complete && " + img + ".naturalWidth > 0";
+    aspect += " && Math.abs(" + img + ".clientWidth * " + img + ".naturalHeight - " + img +
+              ".clientHeight * " + img + ".naturalWidth) <= 0.02 * " + img + ".clientHeight * " + img +
+              ".naturalWidth";
+  }
+  ASSERT_TRUE(page.wait_for(kRoundJs + " == 1" + shown, 10s)) << page.dom().substr(0, 3000);
+  EXPECT_TRUE(page.wait_for("true" + aspect, 2s))
+      << "coronal slice drawn at "
+      << page.evaluate("document.getElementById('labels-img-coronal').clientWidth + ' x ' + "
+                       "document.getElementById('labels-img-coronal').clientHeight")
+             .dump();
+}
+
+// A stream answered 503 (the monitor busy) is closed for good by the
+// browser; the page opens a new one later and goes on receiving rounds.
+TEST_F(MonitorBrowserTest, APageAnsweredBusyConnectsAgainLater) {
+  server_.publish_round(stripes_round(1));
+  auto page = browser_.open(url_);
+  ASSERT_TRUE(page.wait_for(kRoundJs + " == 1", 10s)) << page.dom().substr(0, 3000);
+  const uint16_t port = server_.port();
+  server_.stop();
+  // The same port, its one connection held by an idle client: every request
+  // of the page is answered 503.
+  MonitorOptions busy_options;
+  busy_options.port = port;
+  busy_options.max_connections = 1;
+  MonitorServer busy(busy_options);
+  busy.start();
+  boost::asio::io_context io;
+  boost::asio::ip::tcp::socket holder(io);
+  holder.connect({boost::asio::ip::make_address("127.0.0.1"), port});
+  const auto deadline = std::chrono::steady_clock::now() + 15s;
+  while (busy.stats().requests_refused == 0 && std::chrono::steady_clock::now() < deadline) {
+    std::this_thread::sleep_for(50ms);
+  }
+  ASSERT_GT(busy.stats().requests_refused, 0u) << "the page did not come back to a busy monitor";
+  std::this_thread::sleep_for(1500ms);  // long enough for a second refusal
+  holder.close();
+  busy.stop();
+  MonitorOptions again_options;
+  again_options.port = port;
+  MonitorServer again(again_options);
+  again.start();
+  again.publish_round(stripes_round(7));
+  EXPECT_TRUE(page.wait_for(kRoundJs + " == 7", 20s))
+      << "connection: " << element_text(page.dom(), "connection");
+  again.stop();
 }
 
 }  // namespace
