@@ -114,6 +114,10 @@ SinkResult ScanStoreSink::on_scan_header(const ConnectionInfo&, const protocol::
       if (incoming == recorded) return SinkResult::stored();
       const nlohmann::json patch = nlohmann::json::diff(recorded, incoming);
       const std::string where = patch.empty() ? "" : patch[0].value("path", "");
+      if (ended_) {
+        return SinkResult::refused("'" + folder_.string() + "' holds a scan that has ended (this header differs at '" +
+                                   where + "'); record this one with another --out");
+      }
       return SinkResult::refused("a different scan is already being recorded in '" + folder_.string() +
                                  "' (its header differs at '" + where +
                                  "'); let that scan end, or record this one with another --out");
@@ -163,7 +167,7 @@ void ScanStoreSink::on_frame_async(const ConnectionInfo& from, const protocol::F
     std::unique_lock<std::mutex> lock(jobs_mutex_);
     if (closing_) {
       lock.unlock();
-      done(SinkResult::refused("the scan store is closing; resend the frame to the next server"));
+      done(SinkResult::retry_later("the scan store is closing; resend the frame to the next server"));
       return;
     }
     job.done = std::move(done);

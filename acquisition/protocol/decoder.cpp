@@ -118,10 +118,12 @@ MessageType check_header(const wire::Header& h, const uint8_t* bytes,
              "(0x0081), ERROR (0x0082)");
   }
   const auto type = static_cast<MessageType>(h.type);
-  if (h.flags != 0) {
+  const uint32_t allowed = type == MessageType::error ? wire::kErrorRetryFlag : 0;
+  if ((h.flags & ~allowed) != 0) {
     fail(ProtocolErrorCode::unknown_flags,
-         "unknown flags " + hex32(h.flags) + " in a " + to_string(type) +
-             " header; protocol version 1 defines none: send 0");
+         "unknown flags " + hex32(h.flags) + " in a " + to_string(type) + " header; protocol version 1 " +
+             (type == MessageType::error ? "defines only 0x00000001 (retry) for it"
+                                         : "defines none for it: send 0"));
   }
   const uint64_t length = h.payload_length;
   if (type == MessageType::end_of_scan || type == MessageType::ack) {
@@ -357,6 +359,7 @@ std::optional<Message> Decoder::decode_front() {
     case MessageType::error: {
       ErrorMessage e;
       e.reason.assign(reinterpret_cast<const char*>(payload), n);
+      e.retry = (header.flags & wire::kErrorRetryFlag) != 0;
       if (auto problem = wire::check_error_reason(e.reason)) fail(*problem);
       message = std::move(e);
       break;

@@ -154,7 +154,7 @@ bool operator==(const AckMessage& a, const AckMessage& b) {
   return a.acked == b.acked && a.index == b.index;
 }
 bool operator==(const ErrorMessage& a, const ErrorMessage& b) {
-  return a.reason == b.reason;
+  return a.reason == b.reason && a.retry == b.retry;
 }
 bool operator!=(const ScanHeaderMessage& a, const ScanHeaderMessage& b) {
   return !(a == b);
@@ -177,9 +177,9 @@ namespace {
 std::vector<uint8_t> allocate(size_t payload_bytes) {
   return std::vector<uint8_t>(wire::kHeaderBytes + payload_bytes, 0);
 }
-void seal(std::vector<uint8_t>& bytes, MessageType type) {
+void seal(std::vector<uint8_t>& bytes, MessageType type, uint32_t flags = 0) {
   wire::write_header(bytes.data(), type, bytes.data() + wire::kHeaderBytes,
-                     bytes.size() - wire::kHeaderBytes);
+                     bytes.size() - wire::kHeaderBytes, flags);
 }
 
 [[noreturn]] void refuse(const std::string& what, const std::string& reason) {
@@ -305,7 +305,7 @@ std::vector<uint8_t> encode(const ErrorMessage& message) {
   auto bytes = allocate(message.reason.size());
   std::memcpy(bytes.data() + wire::kHeaderBytes, message.reason.data(),
               message.reason.size());
-  seal(bytes, MessageType::error);
+  seal(bytes, MessageType::error, message.retry ? wire::kErrorRetryFlag : 0);
   return bytes;
 }
 

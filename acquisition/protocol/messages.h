@@ -100,8 +100,13 @@ struct AckMessage {
 AckMessage ack_for(const FrameMessage& frame);
 
 // Server -> client: why the connection is being closed; non-empty UTF-8.
+// retry (the header's retry flag): the refusal is transient (an idle
+// connection closed, the server busy or not yet able to keep a frame); the
+// client reconnects after a pause and resends what is not acknowledged.
+// Without it the scan is refused and resending the same will not help.
 struct ErrorMessage {
   std::string reason;
+  bool retry = false;
 };
 
 using Message = std::variant<ScanHeaderMessage, FrameMessage, EndOfScanMessage,

@@ -39,11 +39,11 @@ Header read_header(const uint8_t* bytes) {
 }
 
 void write_header(uint8_t* out, MessageType type, const uint8_t* payload,
-                  uint64_t payload_length) {
+                  uint64_t payload_length, uint32_t flags) {
   std::memcpy(out, kMagic.data(), 4);
   put_u16(out + kVersionOffset, kVersion);
   put_u16(out + kTypeOffset, static_cast<uint16_t>(type));
-  put_u32(out + kFlagsOffset, 0);
+  put_u32(out + kFlagsOffset, flags);
   put_u64(out + kLengthOffset, payload_length);
   put_u32(out + kPayloadCrcOffset,
           crc32(payload, static_cast<size_t>(payload_length)));

@@ -7,7 +7,7 @@
 //   0  magic          4 bytes "DXCT" (44 58 43 54)
 //   4  version        u16, 1
 //   6  type           u16, MessageType
-//   8  flags          u32, 0 (version 1 defines none)
+//   8  flags          u32, 0 (ERROR: kErrorRetryFlag, below)
 //  12  payload_length u64, bytes after the header
 //  20  payload_crc32  u32, CRC-32 (IEEE 802.3, as zlib) of the payload
 //  24  header_crc32   u32, CRC-32 of header bytes 0..23
@@ -110,9 +110,12 @@ struct Header {
   uint32_t header_crc32 = 0;
 };
 Header read_header(const uint8_t* bytes);  // kHeaderBytes bytes
-// Writes a version-1 header with flags 0 and both CRCs into out[0..27].
+// ERROR's one flag (the only flag version 1 defines): the refusal is
+// transient; reconnect after a pause and resend what is not acknowledged.
+constexpr uint32_t kErrorRetryFlag = 0x1;
+// Writes a version-1 header with both CRCs into out[0..27].
 void write_header(uint8_t* out, MessageType type, const uint8_t* payload,
-                  uint64_t payload_length);
+                  uint64_t payload_length, uint32_t flags = 0);
 
 // The fixed part of a frame payload, unchecked.
 struct FramePrefix {

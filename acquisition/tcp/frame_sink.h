@@ -9,7 +9,9 @@
 //   returns stored(); returning early would let a server crash lose a frame
 //   that the client has already dropped.
 // * SinkResult::refused(reason) makes the server send ERROR with that reason
-//   and close the connection; nothing is acknowledged. Use it for a scan
+//   and close the connection; nothing is acknowledged. SinkResult::
+//   retry_later(reason) does the same with the ERROR's retry flag set, for a
+//   refusal that a resend on a new connection may get past. Use it for a scan
 //   header that does not validate, a full or unwritable store ("disk full:
 //   /data/scan has 0 bytes free; free space or choose another --out"), ...
 //   The reason is sent to the client as is: name the value and the fix.
@@ -57,20 +59,27 @@ namespace dxct::acquisition::tcp {
 class SinkResult {
  public:
   // Stored (and synced): the server sends ACK.
-  static SinkResult stored() { return SinkResult(true, {}); }
+  static SinkResult stored() { return SinkResult(true, {}, false); }
   // Not stored: the server sends ERROR with `reason` and closes the
   // connection. An empty reason is replaced by a generic one.
   static SinkResult refused(std::string reason) {
-    return SinkResult(false, std::move(reason));
+    return SinkResult(false, std::move(reason), false);
+  }
+  // Not stored for now (the store is closing, a sync failed): the ERROR
+  // carries the retry flag, so the client reconnects and resends.
+  static SinkResult retry_later(std::string reason) {
+    return SinkResult(false, std::move(reason), true);
   }
 
   bool is_stored() const { return stored_; }
+  bool retry() const { return retry_; }
   const std::string& reason() const { return reason_; }
 
  private:
-  SinkResult(bool stored, std::string reason)
-      : stored_(stored), reason_(std::move(reason)) {}
+  SinkResult(bool stored, std::string reason, bool retry)
+      : stored_(stored), retry_(retry), reason_(std::move(reason)) {}
   bool stored_;
+  bool retry_;
   std::string reason_;
 };
 

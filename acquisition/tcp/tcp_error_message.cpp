@@ -11,7 +11,7 @@ namespace {
 constexpr size_t kMaxReasonBytes = 60 << 10;
 }  // namespace
 
-std::vector<uint8_t> encode_error_message(const std::string& reason) {
+std::vector<uint8_t> encode_error_message(const std::string& reason, bool retry) {
   std::string text = reason.empty() ? "refused by the server" : reason;
   if (text.size() > kMaxReasonBytes) {
     size_t cut = kMaxReasonBytes;
@@ -22,11 +22,11 @@ std::vector<uint8_t> encode_error_message(const std::string& reason) {
     text += " [...]";
   }
   try {
-    return protocol::encode(protocol::ErrorMessage{text});
+    return protocol::encode(protocol::ErrorMessage{text, retry});
   } catch (const std::invalid_argument&) {
     for (char& c : text)
       if (static_cast<unsigned char>(c) >= 0x80) c = '?';
-    return protocol::encode(protocol::ErrorMessage{text});
+    return protocol::encode(protocol::ErrorMessage{text, retry});
   }
 }
 

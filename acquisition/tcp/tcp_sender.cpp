@@ -38,6 +38,9 @@ void validate(const TcpSenderOptions& options) {
   positive(options.max_backoff, "max_backoff", "2000 ms");
   positive(options.connect_timeout, "connect_timeout", "5000 ms");
   positive(options.ack_timeout, "ack_timeout", "10000 ms");
+  if (options.retry_for.count() < 0)
+    throw std::invalid_argument("TCP sender retry_for is " + std::to_string(options.retry_for.count()) +
+                                " ms; give 0 (max_attempts alone) or more");
   if (options.max_backoff < options.initial_backoff)
     throw std::invalid_argument(
         "TCP sender max_backoff (" +
@@ -208,12 +211,14 @@ SendReport TcpSender::Impl::send_all(const std::vector<Message>& messages,
 
   size_t failures = 0;
   auto backoff = options_.initial_backoff;
+  auto last_progress = start;
   for (;;) {
     std::string why;
     if (connect(why)) {
       ++report_.connections;
       const size_t acked_before = acked_count_;
       const Outcome outcome = run_connection(why);
+      if (acked_count_ > acked_before) last_progress = Clock::now();
       if (pending_error_) std::rethrow_exception(pending_error_);
       if (outcome == Outcome::done) {
         report_.elapsed = Clock::now() - start;
@@ -246,7 +251,9 @@ SendReport TcpSender::Impl::send_all(const std::vector<Message>& messages,
     } else {
       log_->warn("cannot connect to {}: {}", where_, why);
     }
-    if (++failures >= options_.max_attempts)
+    const bool within_retry_window =
+        report_.connections > 0 && Clock::now() - last_progress < options_.retry_for;
+    if (++failures >= options_.max_attempts && !within_retry_window)
       throw SendError(
           SendError::Kind::unreachable,
           "could not deliver the scan to " + where_ + ": " +
@@ -423,7 +430,12 @@ void TcpSender::Impl::on_read(const error_code& ec, size_t n) {
     if (const auto* ack = std::get_if<protocol::AckMessage>(&*message)) {
       on_ack(*ack);
     } else if (const auto* e = std::get_if<protocol::ErrorMessage>(&*message)) {
-      finish(Outcome::server_error, e->reason);
+      // With the retry flag the refusal is transient: reconnect and resend.
+      if (e->retry) {
+        finish(Outcome::lost, "the server asked to reconnect: " + e->reason);
+      } else {
+        finish(Outcome::server_error, e->reason);
+      }
     } else {
       finish(Outcome::protocol_violation,
              "it sent " + describe(*message) + ", which only a client sends");

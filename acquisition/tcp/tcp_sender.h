@@ -18,9 +18,12 @@
 // is sent again.
 //
 // send_all throws SendError when the server answers ERROR (the reason is the
-// server's, e.g. a malformed frame or a full disk: resending would not help)
-// or when max_attempts connections in a row fail without any message newly
-// acknowledged (server down, unreachable, or not answering). It throws
+// server's, e.g. a malformed frame or a full disk: resending would not help;
+// an ERROR with the retry flag, e.g. an idle connection closed or the server
+// busy, is a lost connection instead) or when max_attempts connections in a
+// row fail without any message newly acknowledged (server down, unreachable,
+// or not answering) and, once a connection was made, retry_for has passed
+// since the last new ACK. It throws
 // std::invalid_argument for messages that do not form a scan as above
 // (before connecting) and for a message that encode() refuses (when its turn
 // to be sent comes: messages are encoded one at a time, not all up front).
@@ -50,6 +53,11 @@ struct TcpSenderOptions {
   // Connections in a row that may fail (refused, timed out, lost) before a
   // new ACK arrives; then send_all gives up. A new ACK resets the count.
   size_t max_attempts = 10;
+  // Once a connection has been made, the server going away is likely a
+  // restart (`dxct live` resuming its --out re-reads the stored frames
+  // before it listens): send_all then goes on reconnecting until retry_for
+  // has passed without a new ACK, however many attempts that takes.
+  std::chrono::milliseconds retry_for{120'000};
   // Wait before reconnecting: initial_backoff, doubling per failed attempt
   // up to max_backoff.
   std::chrono::milliseconds initial_backoff{100};

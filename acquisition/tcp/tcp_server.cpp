@@ -149,7 +149,7 @@ class Connection : public std::enable_shared_from_this<Connection> {
   }
 
   // ERROR with `reason`, then close (a connection over max_connections).
-  void refuse(const std::string& reason) { fail(reason); }
+  void refuse(const std::string& reason, bool retry) { fail(reason, retry); }
 
   // Closes at once, without an ERROR (server stopping, socket failure).
   void close_now(const std::string& why) {
@@ -365,7 +365,8 @@ class Connection : public std::enable_shared_from_this<Connection> {
   bool acknowledge(const SinkResult& result, const protocol::AckMessage& ack, const std::string& what) {
     if (!result.is_stored())
       return refuse_message(result.reason().empty() ? what + " was refused by the server's store"
-                                                    : result.reason());
+                                                    : result.reason(),
+                            result.retry());
     if (server_.stopping_) {
       log_->debug("connection {}: {} stored, not acknowledged: stopping", info_.id, what);
       return false;
@@ -383,20 +384,23 @@ class Connection : public std::enable_shared_from_this<Connection> {
     return true;
   }
 
-  bool refuse_message(const std::string& reason) {
+  bool refuse_message(const std::string& reason, bool retry = false) {
     ++server_.counters_.refused;
-    fail(reason);
+    fail(reason, retry);
     return false;
   }
 
-  // Sends ERROR with `reason`, stops serving, closes after the peer has had
-  // the chance to read it.
-  void fail(const std::string& reason) {
+  // Sends ERROR with `reason` (retry: with its retry flag), stops serving,
+  // closes after the peer has had the chance to read it.
+  void fail(const std::string& reason, bool retry = false) {
     if (failing_ || closed_) return;
     failing_ = true;
     log_->warn("connection {} from {}: refused: {}; closing", info_.id,
                info_.peer, reason);
-    queue(encode_error_message(reason));
+    queue(encode_error_message(reason, retry));
+    // Bounded even when the ERROR waits behind writes a peer that reads
+    // nothing never lets finish (its written ERROR arms the linger instead).
+    arm_timer(server_.options_.idle_timeout);
   }
 
   void queue(std::vector<uint8_t> bytes) {
@@ -459,12 +463,16 @@ class Connection : public std::enable_shared_from_this<Connection> {
     if (timer_.expiry() > asio::steady_timer::clock_type::now()) return;
     if (lingering_) {
       close_now("closed after ERROR (peer did not close)");
+    } else if (failing_) {
+      close_now("closed: the peer read nothing for " + std::to_string(server_.options_.idle_timeout.count()) +
+                " ms, so its ERROR could not be written");
     } else if (frames_in_flight_ > 0 || held_) {
       arm_timer(server_.options_.idle_timeout);  // storing, not idle
     } else if (!failing_) {
       fail("no data for " +
            std::to_string(server_.options_.idle_timeout.count()) +
-           " ms: closing an idle connection; reconnect to resume the scan");
+           " ms: closing an idle connection; reconnect to resume the scan",
+           true);
     }
   }
 
@@ -601,7 +609,8 @@ void TcpServer::Impl::on_accept(const error_code& ec,
         "server busy: already serving " + std::to_string(served_open_) +
         " connections (max_connections " +
         std::to_string(options_.max_connections) +
-        "); retry later or raise the limit");
+        "); retry later or raise the limit",
+        true);
   } else {
     ++served_open_;
     connection->start();

@@ -91,6 +91,9 @@ struct ReplayCommand {
   std::filesystem::path scan;
   std::string to;  // HOST:PORT
   std::optional<double> fps;
+  // Seconds to go on reconnecting, once connected, without a new ACK (a
+  // server restarting); acquisition::tcp::TcpSenderOptions::retry_for.
+  double retry_for_s = 120;
 };
 void run_replay(const ReplayCommand& command);
 
@@ -105,6 +108,7 @@ struct ScannerCommand {
   std::optional<double> fps;
   std::optional<double> photons;
   uint64_t seed = 0;
+  double retry_for_s = 120;  // as ReplayCommand's
 };
 void run_scanner(const ScannerCommand& command);
 

@@ -83,6 +83,8 @@ int main(int argc, char** argv) {
   replay->add_option("scan", replay_cmd.scan, "scan folder")->required();
   replay->add_option("--to", replay_cmd.to, "HOST:PORT of the server")->required();
   replay->add_option("--fps", replay_cmd.fps, "frames per second (default: as fast as possible)");
+  const char* retry_help = "seconds to go on reconnecting without a new ACK once connected, e.g. while dxct live restarts (default 120)";
+  replay->add_option("--retry-for", replay_cmd.retry_for_s, retry_help);
 
   ScannerCommand scanner_cmd;
   auto* scanner = app.add_subcommand("scanner", "virtual scanner: render a phantom and stream it to dxct live");
@@ -90,6 +92,7 @@ int main(int argc, char** argv) {
   scanner->add_option("--phantom", scanner_cmd.phantom, "uint8 label TIFF (dxct phantom writes one)")->required();
   scanner->add_option("--to", scanner_cmd.to, "HOST:PORT of the server")->required();
   scanner->add_option("--fps", scanner_cmd.fps, "frames per second (default: as fast as possible)");
+  scanner->add_option("--retry-for", scanner_cmd.retry_for_s, retry_help);
   scanner->add_option("--photons", scanner_cmd.photons, "photons per detector pixel (Poisson noise)");
   scanner->add_option("--seed", scanner_cmd.seed, "noise seed");
 

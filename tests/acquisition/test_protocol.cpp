@@ -126,6 +126,7 @@ std::vector<Message> every_message() {
   m.push_back(AckMessage{MessageType::projection, 4294967295u});
   m.push_back(AckMessage{MessageType::end_of_scan, 0});
   m.push_back(ErrorMessage{"frame too large: bin the detector (größe > 8192)"});
+  m.push_back(ErrorMessage{"server busy: retry later", true});
   return m;
 }
 
@@ -526,6 +527,23 @@ TEST(ProtocolMalformed, UnknownFlags) {
   expect_refused(raw_message(kScanHeader, text_bytes("{}"), 1, 4),
                  ProtocolErrorCode::unknown_flags,
                  {"unknown flags 0x00000004", "send 0"});
+}
+
+// ERROR's retry flag is bit 0 of the header's flags; no other message
+// type has a flag, and ERROR no other bit.
+TEST(ProtocolMalformed, OnlyErrorCarriesOnlyTheRetryFlag) {
+  const Bytes retry = encode(ErrorMessage{"idle", true});
+  EXPECT_EQ(wire::get_u32(retry.data() + 8), 1u);
+  EXPECT_EQ(wire::get_u32(encode(ErrorMessage{"idle"}).data() + 8), 0u);
+  Decoder decoder;
+  decoder.feed(raw_message(static_cast<uint16_t>(MessageType::error), text_bytes("busy"), 1, 1));
+  const auto m = decoder.next();
+  ASSERT_TRUE(m.has_value());
+  EXPECT_TRUE(std::get<ErrorMessage>(*m).retry);
+  expect_refused(raw_message(kScanHeader, text_bytes("{}"), 1, 1), ProtocolErrorCode::unknown_flags,
+                 {"unknown flags 0x00000001", "defines none for it"});
+  expect_refused(raw_message(static_cast<uint16_t>(MessageType::error), text_bytes("x"), 1, 3),
+                 ProtocolErrorCode::unknown_flags, {"unknown flags 0x00000003", "only 0x00000001 (retry)"});
 }
 
 TEST(ProtocolMalformed, OversizedLengthsRefusedFromTheHeaderAlone) {

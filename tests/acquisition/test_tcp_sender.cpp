@@ -88,6 +88,7 @@ TcpSenderOptions fast_options() {
   o.max_backoff = 100ms;
   o.connect_timeout = 1s;
   o.ack_timeout = 3s;
+  o.retry_for = 0ms;  // max_attempts alone, unless a test says otherwise
   return o;
 }
 
@@ -225,6 +226,92 @@ TEST(TcpSender, ResendsUnacknowledgedMessagesAfterServerRestartOnSamePort) {
   // without an ACK are duplicates, stored once.
   for (const auto& [key, count] : sink.receive_counts()) EXPECT_GE(count, 1u);
   EXPECT_GE(sink.duplicate_frames(), 1u);  // projection 5 itself
+}
+
+// The server closes a connection idle longer than its idle_timeout with a
+// retry ERROR: a scanner slower than that resumes on a new connection.
+TEST(TcpSender, AnIdleConnectionClosedWithRetryIsResumed) {
+  MemorySink sink;
+  TcpServerOptions server_options;
+  server_options.idle_timeout = 150ms;
+  TcpServer server(sink, server_options);
+  server.start();
+  const auto messages = scan(3);
+  TcpSender sender("127.0.0.1", server.port(), fast_options());
+  const SendReport report = sender.send_all(messages, {}, 4.0);  // a frame every 250 ms
+  EXPECT_GE(report.connections, 2u);
+  expect_all_stored(sink, messages);
+}
+
+// A server at its connection limit answers "busy" with the retry flag.
+TEST(TcpSender, ABusyServerIsTriedAgain) {
+  MemorySink sink;
+  TcpServerOptions server_options;
+  server_options.max_connections = 1;
+  TcpServer server(sink, server_options);
+  server.start();
+  asio::io_context io;
+  asio_tcp::socket holder(io);
+  holder.connect({asio::ip::make_address("127.0.0.1"), server.port()});
+  std::thread release([&] {
+    std::this_thread::sleep_for(300ms);
+    error_code ignored;
+    holder.close(ignored);
+  });
+  const auto messages = scan(2);
+  TcpSenderOptions options = fast_options();
+  options.max_attempts = 100;
+  TcpSender sender("127.0.0.1", server.port(), options);
+  const SendReport report = sender.send_all(messages);
+  release.join();
+  EXPECT_GE(report.connections, 2u);
+  expect_all_stored(sink, messages);
+}
+
+// Once connected, the sender waits retry_for for a server that went away
+// (a `dxct live` restart re-reads its store before it listens), however
+// many attempts that takes; with retry_for 0 it gives up after max_attempts.
+TEST(TcpSender, AServerThatComesBackLateIsWaitedFor) {
+  for (const auto retry_for : {0ms, 10'000ms}) {
+    MemorySink sink;
+    TcpServerOptions server_options;
+    auto server = std::make_unique<TcpServer>(sink, server_options);
+    server->start();
+    server_options.port = server->port();
+    TcpSenderOptions options = fast_options();
+    options.max_attempts = 3;  // about 30 ms of attempts
+    options.retry_for = retry_for;
+    TcpSender sender("127.0.0.1", server->port(), options);
+    const auto messages = scan(6);
+    std::optional<SendReport> report;
+    std::exception_ptr error;
+    std::thread client([&] {
+      try {
+        report = sender.send_all(messages, {}, 10.0);
+      } catch (...) {
+        error = std::current_exception();
+      }
+    });
+    std::this_thread::sleep_for(250ms);  // the header and a few frames are in
+    server.reset();
+    std::this_thread::sleep_for(800ms);
+    TcpServer restarted(sink, server_options);
+    restarted.start();
+    client.join();
+    if (retry_for.count() == 0) {
+      ASSERT_TRUE(error) << "gave up only after the server was back";
+      try {
+        std::rethrow_exception(error);
+      } catch (const SendError& e) {
+        EXPECT_EQ(e.kind(), SendError::Kind::unreachable);
+      }
+    } else {
+      if (error) std::rethrow_exception(error);
+      ASSERT_TRUE(report.has_value());
+      EXPECT_GE(report->connections, 2u);
+      expect_all_stored(sink, messages);
+    }
+  }
 }
 
 TEST(TcpSender, ServerErrorThrowsWithTheServersReason) {
