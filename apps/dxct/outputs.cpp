@@ -7,6 +7,8 @@
 #include <algorithm>
 #include <cerrno>
 #include <cstring>
+#include <fstream>
+#include <sstream>
 #include <stdexcept>
 #include <system_error>
 
@@ -57,6 +59,7 @@ namespace fs = std::filesystem;
 
 constexpr const char* kSummary = "summary.json";
 constexpr const char* kStagingPrefix = ".staging-";
+constexpr const char* kJournal = ".commit";  // in the staging folder, outputs.h
 // What a result folder holds (reconstruct, live's rounds and final,
 // reconstruct-htc2022): an older run's file that the new one does not write
 // goes when it is committed.
@@ -78,6 +81,43 @@ bool left_by_a_dead_process(const std::string& name) {
   return pid <= 0 || (::kill(static_cast<pid_t>(pid), 0) != 0 && errno == ESRCH);
 }
 
+// The commit a killed run began (its journal and its new summary.json still
+// staged) carried to its end, as commit() would have: the old summary out,
+// every staged file in, an older result's other files removed, the new
+// summary last. Returns false (and leaves the staging folder) on a failure.
+bool finish_killed_commit(const fs::path& folder, const fs::path& staging) {
+  std::ifstream in(staging / kJournal);
+  std::string first;
+  if (!std::getline(in, first) || (first != "had_result 0" && first != "had_result 1")) return false;
+  std::vector<std::string> names;
+  for (std::string name; std::getline(in, name);) {
+    if (name.empty() || name.find('/') != std::string::npos || name == "." || name == "..") return false;
+    names.push_back(name);
+  }
+  std::error_code ec;
+  try {
+    if (fs::exists(folder / kSummary)) {
+      fs::remove(folder / kSummary);
+      storage::sync_file(folder);
+    }
+    for (const std::string& name : names) {
+      if (name != kSummary && fs::exists(staging / name)) fs::rename(staging / name, folder / name);
+    }
+    if (first == "had_result 1") {
+      for (const char* name : kResultFiles) {
+        if (std::find(names.begin(), names.end(), name) == names.end() && fs::is_regular_file(folder / name)) {
+          fs::remove(folder / name);
+        }
+      }
+    }
+    storage::sync_file(folder);
+    storage::rename_durably(staging / kSummary, folder / kSummary);
+  } catch (const std::exception&) {
+    return false;
+  }
+  return true;
+}
+
 }  // namespace
 
 size_t remove_stale_staging(const fs::path& folder) {
@@ -87,6 +127,12 @@ size_t remove_stale_staging(const fs::path& folder) {
     const std::string name = it->path().filename().string();
     std::error_code ignored;
     if (name.rfind(kStagingPrefix, 0) == 0 && it->is_directory(ignored) && left_by_a_dead_process(name)) {
+      // Killed while committing: the new result is whole in the staging
+      // folder and the folder; finish putting it in place.
+      if (fs::exists(it->path() / kJournal, ignored) && fs::exists(it->path() / kSummary, ignored) &&
+          !finish_killed_commit(folder, it->path())) {
+        continue;  // kept: nothing of it is lost
+      }
       removed += fs::remove_all(it->path(), ignored) > 0 ? 1 : 0;
     }
   }
@@ -146,6 +192,16 @@ void ResultFolder::commit() {
       if (std::find(displaced.begin(), displaced.end(), name) == displaced.end()) displaced.push_back(name);
     }
   }
+  // The journal: a run killed from here on has its commit finished by the
+  // next one (remove_stale_staging).
+  std::ostringstream journal;
+  journal << "had_result " << (had_result ? 1 : 0) << "\n";
+  for (const std::string& name : names) journal << name << "\n";
+  try {
+    storage::write_text_atomic(staging_ / kJournal, journal.str());
+  } catch (const std::exception& e) {
+    fail(folder_, e.what());
+  }
   const fs::path aside = staging_ / ".previous";
   fs::create_directory(aside, ec);
   if (ec) fail(folder_, "cannot create '" + aside.string() + "': " + ec.message());
@@ -154,6 +210,7 @@ void ResultFolder::commit() {
   // back, and the old summary last, once its files are in place.
   auto roll_back = [&](const std::string& reason) {
     std::error_code ignored;
+    fs::remove(staging_ / kJournal, ignored);  // this commit is not to be finished
     bool restored = true;
     auto move = [&](const fs::path& from, const fs::path& to) {
       fs::rename(from, to, ignored);

@@ -34,9 +34,11 @@ std::vector<std::string> write_label_previews(const std::filesystem::path& folde
 // the old summary.json and files are moved aside, then the new files are
 // moved in, and summary.json comes last. So a run that fails while writing
 // or committing, or is killed while writing, leaves the old result as it
-// was (a failed move puts the old files back; killed during the moves, the
-// folder has no summary.json), and a folder with a summary.json holds the files of one
-// run: where the folder held an older result (its summary.json), that run's
+// was (a failed move puts the old files back), one killed during the moves
+// leaves a folder without summary.json whose commit the next
+// remove_stale_staging finishes (the staging folder's `.commit` journal:
+// "had_result 0|1", then the staged names, one per line), and a folder with
+// a summary.json holds the files of one run: where the folder held an older result (its summary.json), that run's
 // files that this one does not write (labels.png after a 3D run's
 // labels_axial.png) are removed; other files in the folder are left alone.
 class ResultFolder {
@@ -63,7 +65,10 @@ class ResultFolder {
 };
 
 // Removes the staging folders that killed runs left in folder (a result
-// folder), not those of a process still running; returns how many. The
+// folder), not those of a process still running; returns how many. A run
+// killed while committing (its journal and new summary.json staged) has its
+// commit finished first (a staging folder whose commit cannot be finished
+// is kept). The
 // ResultFolder constructor calls it; dxct live calls it for the rounds
 // folders of a recording it resumes, which no later round writes again.
 size_t remove_stale_staging(const std::filesystem::path& folder);

@@ -151,6 +151,49 @@ TEST_F(ResultFolderTest, AKilledRunsStagingFolderIsRemovedAndASummaryIsRequired)
   EXPECT_FALSE(fs::exists(out / "labels.tif"));
 }
 
+// A run killed during its commit's moves leaves a folder without
+// summary.json; the next ResultFolder finishes that commit from the killed
+// run's staging folder (its journal and staged files), so the folder holds
+// one whole result again.
+TEST_F(ResultFolderTest, ACommitKilledMidwayIsFinishedByTheNextRun) {
+  for (const bool moving_in : {true, false}) {
+    const fs::path out = dir_ / (moving_in ? "moving_in" : "setting_aside");
+    write_old_result(out);  // 3D: labels.tif, three previews, summary.json
+    std::ofstream(out / "notes.txt") << "the user's own file";
+    const fs::path killed = out / ".staging-2147480000-abcdef";  // no such process
+    fs::create_directories(killed / ".previous");
+    std::ofstream(killed / ".commit") << "had_result 1\nlabels.tif\nlabels.png\nsummary.json\n";
+    std::ofstream(killed / "labels.png") << "new preview";
+    std::ofstream(killed / "summary.json") << "new summary";
+    fs::rename(out / "summary.json", killed / ".previous" / "summary.json");
+    if (moving_in) {
+      // Every old file set aside, the new labels.tif moved in.
+      for (const char* name : {"labels.tif", "labels_axial.png", "labels_coronal.png", "labels_sagittal.png"})
+        fs::rename(out / name, killed / ".previous" / name);
+      std::ofstream(out / "labels.tif") << "new labels";
+    } else {
+      // Killed while setting the old files aside: the new ones all staged.
+      fs::rename(out / "labels_axial.png", killed / ".previous" / "labels_axial.png");
+      std::ofstream(killed / "labels.tif") << "new labels";
+    }
+    ResultFolder next(out);
+    EXPECT_FALSE(fs::exists(killed)) << moving_in;
+    EXPECT_EQ(read_text(out / "summary.json"), "new summary");
+    EXPECT_EQ(read_text(out / "labels.tif"), "new labels");
+    EXPECT_EQ(read_text(out / "labels.png"), "new preview");
+    for (const char* name : {"labels_axial.png", "labels_coronal.png", "labels_sagittal.png"})
+      EXPECT_FALSE(fs::exists(out / name)) << name << " " << moving_in;
+    EXPECT_EQ(read_text(out / "notes.txt"), "the user's own file");
+  }
+  // A staging folder without a journal (killed before its commit) is only removed.
+  const fs::path out = dir_ / "before";
+  write_old_result(out);
+  fs::create_directories(out / ".staging-2147480000-abcdef");
+  std::ofstream(out / ".staging-2147480000-abcdef" / "summary.json") << "unfinished";
+  EXPECT_EQ(remove_stale_staging(out), 1u);
+  EXPECT_EQ(read_text(out / "summary.json"), "old summary");
+}
+
 TEST_F(ResultFolderTest, OutputFolderIsCheckedWithoutBeingCreated) {
   EXPECT_NO_THROW(check_output_folder(dir_ / "new" / "nested"));
   EXPECT_FALSE(fs::exists(dir_ / "new"));
