@@ -3,8 +3,16 @@
 // connections open.
 #include "web/monitor_server.h"
 
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <sys/resource.h>
+#include <sys/socket.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
 #include <chrono>
 #include <cstdlib>
+#include <filesystem>
 #include <fstream>
 #include <functional>
 #include <sstream>
@@ -422,6 +430,55 @@ TEST(MonitorServer, ConnectionsBeyondTheLimitGet503) {
   const auto response = get(server.port(), "/");
   EXPECT_EQ(response.result(), http::status::service_unavailable);
   EXPECT_NE(response.body().find("at most 1"), std::string::npos);
+}
+
+// Out of file descriptors, an accept fails while the connection stays
+// queued: the server waits before trying again instead of spinning on the
+// failing accept (which took a whole core).
+TEST(MonitorServer, AcceptFailuresDoNotSpin) {
+  MonitorServer server(MonitorOptions{});
+  server.start();
+  const uint16_t port = server.port();
+  rlimit before{};
+  ASSERT_EQ(::getrlimit(RLIMIT_NOFILE, &before), 0);
+  size_t open_fds = 0;
+  for (const auto& entry : std::filesystem::directory_iterator("/proc/self/fd")) {
+    (void)entry;
+    ++open_fds;
+  }
+  rlimit low = before;
+  low.rlim_cur = open_fds + 2;  // room for two accepted connections
+  ASSERT_EQ(::setrlimit(RLIMIT_NOFILE, &low), 0);
+  // The clients live in a child process, whose descriptors do not count here.
+  const pid_t child = ::fork();
+  ASSERT_GE(child, 0);
+  if (child == 0) {
+    ::setrlimit(RLIMIT_NOFILE, &before);
+    sockaddr_in address{};
+    address.sin_family = AF_INET;
+    address.sin_port = htons(port);
+    address.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    for (int i = 0; i < 8; ++i) {
+      const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+      if (fd >= 0) ::connect(fd, reinterpret_cast<const sockaddr*>(&address), sizeof address);
+    }
+    ::sleep(3);
+    ::_exit(0);
+  }
+  std::this_thread::sleep_for(500ms);  // the accepts have failed by now
+  rusage start{}, end{};
+  ::getrusage(RUSAGE_SELF, &start);
+  std::this_thread::sleep_for(1s);
+  ::getrusage(RUSAGE_SELF, &end);
+  ::setrlimit(RLIMIT_NOFILE, &before);
+  ::kill(child, SIGKILL);
+  ::waitpid(child, nullptr, 0);
+  const auto seconds = [](const timeval& t) { return t.tv_sec + 1e-6 * t.tv_usec; };
+  const double cpu = seconds(end.ru_utime) - seconds(start.ru_utime) + seconds(end.ru_stime) -
+                     seconds(start.ru_stime);
+  EXPECT_LT(cpu, 0.3) << "CPU seconds used in 1 s of failing accepts";
+  EXPECT_GE(server.stats().connections_accepted, 1u);
+  server.stop();
 }
 
 TEST_F(MonitorServerTest, AClientThatNeverReadsDoesNotBlockPublishing) {
