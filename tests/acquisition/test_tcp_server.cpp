@@ -556,7 +556,10 @@ TEST(TcpServer, ConnectionsOverTheLimitAreRefusedAsBusy) {
   expect_ack(first, ScanHeaderMessage{kScanJson});
 
   LoopbackClient second(server.port());
-  EXPECT_NE(expect_error(second).find("server busy"), std::string::npos);
+  const auto busy = second.read();
+  ASSERT_TRUE(busy && std::holds_alternative<ErrorMessage>(*busy));
+  EXPECT_NE(std::get<ErrorMessage>(*busy).reason.find("server busy"), std::string::npos);
+  EXPECT_TRUE(std::get<ErrorMessage>(*busy).retry);  // the client is to try again
   EXPECT_TRUE(second.wait_closed());
 
   first.close();  // frees the slot
@@ -573,8 +576,53 @@ TEST(TcpServer, IdleConnectionIsClosedWithError) {
   TcpServer server(sink, options);
   server.start();
   LoopbackClient client(server.port());
-  EXPECT_NE(expect_error(client).find("idle"), std::string::npos);
+  const auto idle = client.read();
+  ASSERT_TRUE(idle && std::holds_alternative<ErrorMessage>(*idle));
+  EXPECT_NE(std::get<ErrorMessage>(*idle).reason.find("idle"), std::string::npos);
+  EXPECT_TRUE(std::get<ErrorMessage>(*idle).retry);  // reconnect to resume
   EXPECT_TRUE(client.wait_closed());
+}
+
+// A peer that sends frames but reads none of their ACKs: the server stops
+// reading once its ACKs back up, and the ERROR for the idle connection
+// waits behind ACK writes that never finish. The connection is still closed.
+TEST(TcpServer, APeerThatReadsNothingIsClosed) {
+  MemorySink sink;
+  TcpServerOptions options = test_options();
+  options.idle_timeout = 300ms;
+  TcpServer server(sink, options);
+  server.start();
+  // More ACK bytes (36 each) than the kernel's buffers and the server's own
+  // 1 MiB hold: 250000 frames of one pixel.
+  Bytes bytes = protocol::encode(ScanHeaderMessage{kScanJson});
+  for (uint32_t i = 0; i < 250000; ++i) {
+    const Bytes frame = protocol::encode(make_frame(FrameKind::projection, i, 1, 1));
+    bytes.insert(bytes.end(), frame.begin(), frame.end());
+  }
+  asio::io_context io;
+  asio_tcp::socket peer(io);
+  peer.open(asio_tcp::v4());
+  peer.set_option(asio::socket_base::receive_buffer_size(2048));
+  peer.connect({asio::ip::make_address("127.0.0.1"), server.port()});
+  peer.non_blocking(true);
+  size_t sent = 0;
+  auto blocked_since = std::chrono::steady_clock::now();
+  while (sent < bytes.size() && std::chrono::steady_clock::now() - blocked_since < 500ms) {
+    error_code ec;
+    const size_t n = peer.write_some(asio::buffer(bytes.data() + sent, bytes.size() - sent), ec);
+    if (n > 0) {
+      sent += n;
+      blocked_since = std::chrono::steady_clock::now();
+    } else if (ec == asio::error::would_block) {
+      std::this_thread::sleep_for(5ms);
+    } else {
+      break;  // closed by the server
+    }
+  }
+  // The server stopped taking frames in once its ACKs backed up.
+  EXPECT_LT(sink.frame_count(), 250000u) << "nothing backed up: the test needs more frames";
+  EXPECT_TRUE(wait_until([&] { return server.stats().connections_open == 0; }, 5s))
+      << "a peer that reads nothing keeps its connection";
 }
 
 TEST(TcpServer, StopClosesConnectedClientsAndJoins) {
