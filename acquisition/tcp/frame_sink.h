@@ -65,8 +65,8 @@ class SinkResult {
   static SinkResult refused(std::string reason) {
     return SinkResult(false, std::move(reason), false);
   }
-  // Not stored for now (the store is closing, a sync failed): the ERROR
-  // carries the retry flag, so the client reconnects and resends.
+  // Not stored for now (e.g. the store is closing): the ERROR carries the
+  // retry flag, so the client reconnects and resends.
   static SinkResult retry_later(std::string reason) {
     return SinkResult(false, std::move(reason), true);
   }

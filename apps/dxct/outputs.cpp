@@ -8,6 +8,8 @@
 #include <cerrno>
 #include <cstring>
 #include <fstream>
+#include <mutex>
+#include <set>
 #include <sstream>
 #include <stdexcept>
 #include <system_error>
@@ -60,6 +62,18 @@ namespace fs = std::filesystem;
 constexpr const char* kSummary = "summary.json";
 constexpr const char* kStagingPrefix = ".staging-";
 constexpr const char* kJournal = ".commit";  // in the staging folder, outputs.h
+// A killed run's journal whose commit could not be finished: never retried
+// (a later run's result may be in place by then), its folder kept.
+constexpr const char* kFailedJournal = ".commit-failed";
+
+// The staging folders this process made: one named with this PID that is
+// not among them was left by an earlier process that had the same PID (a
+// restarted container's dxct is often PID 1 again).
+std::mutex own_staging_mutex;
+std::set<std::string>& own_staging() {
+  static std::set<std::string> names;
+  return names;
+}
 // What a result folder holds (reconstruct, live's rounds and final,
 // reconstruct-htc2022): an older run's file that the new one does not write
 // goes when it is committed.
@@ -78,6 +92,10 @@ bool left_by_a_dead_process(const std::string& name) {
   const size_t start = std::strlen(kStagingPrefix), end = name.find('-', start);
   if (end == std::string::npos) return true;
   const long pid = std::strtol(name.c_str() + start, nullptr, 10);
+  if (pid == static_cast<long>(::getpid())) {
+    std::lock_guard<std::mutex> lock(own_staging_mutex);
+    return own_staging().count(name) == 0;
+  }
   return pid <= 0 || (::kill(static_cast<pid_t>(pid), 0) != 0 && errno == ESRCH);
 }
 
@@ -127,11 +145,14 @@ size_t remove_stale_staging(const fs::path& folder) {
     const std::string name = it->path().filename().string();
     std::error_code ignored;
     if (name.rfind(kStagingPrefix, 0) == 0 && it->is_directory(ignored) && left_by_a_dead_process(name)) {
+      if (fs::exists(it->path() / kFailedJournal, ignored)) continue;  // kept, as below
       // Killed while committing: the new result is whole in the staging
       // folder and the folder; finish putting it in place.
       if (fs::exists(it->path() / kJournal, ignored) && fs::exists(it->path() / kSummary, ignored) &&
           !finish_killed_commit(folder, it->path())) {
-        continue;  // kept: nothing of it is lost
+        // Kept (nothing of it is lost) and not tried again.
+        fs::rename(it->path() / kJournal, it->path() / kFailedJournal, ignored);
+        continue;
       }
       removed += fs::remove_all(it->path(), ignored) > 0 ? 1 : 0;
     }
@@ -151,6 +172,8 @@ ResultFolder::ResultFolder(fs::path folder) : folder_(std::move(folder)) {
                       "; check that it is writable");
   }
   staging_ = pattern;
+  std::lock_guard<std::mutex> lock(own_staging_mutex);
+  own_staging().insert(staging_.filename().string());
 }
 
 ResultFolder::~ResultFolder() {

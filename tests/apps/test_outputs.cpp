@@ -135,13 +135,17 @@ TEST_F(ResultFolderTest, AFolderWithoutAnOlderResultKeepsItsFiles) {
 
 TEST_F(ResultFolderTest, AKilledRunsStagingFolderIsRemovedAndASummaryIsRequired) {
   const fs::path out = dir_ / "out";
+  // A run that is still writing (here, in this process) keeps its staging folder.
+  ResultFolder writing(out);
+  const fs::path running = writing.staging();
   fs::create_directories(out / ".staging-abc123");
   std::ofstream(out / ".staging-abc123" / "labels.tif") << "half written";
-  // A run that is still writing (this process) keeps its staging folder.
-  const fs::path running = out / (".staging-" + std::to_string(::getpid()) + "-abcdef");
-  fs::create_directories(running);
   fs::create_directories(out / ".staging-1-abcdef");  // pid 1 is not a dxct run, but lives: kept
-  EXPECT_EQ(remove_stale_staging(out), 1u);
+  // This PID's name, not made by this process: an earlier process with the
+  // same PID left it (a restarted container), so it goes.
+  fs::create_directories(out / (".staging-" + std::to_string(::getpid()) + "-abcdef"));
+  EXPECT_EQ(remove_stale_staging(out), 2u);
+  EXPECT_TRUE(fs::exists(running));
   fs::create_directories(out / ".staging-abc123");
   ResultFolder next(out);
   EXPECT_FALSE(fs::exists(out / ".staging-abc123"));
@@ -184,6 +188,31 @@ TEST_F(ResultFolderTest, ACommitKilledMidwayIsFinishedByTheNextRun) {
     for (const char* name : {"labels_axial.png", "labels_coronal.png", "labels_sagittal.png"})
       EXPECT_FALSE(fs::exists(out / name)) << name << " " << moving_in;
     EXPECT_EQ(read_text(out / "notes.txt"), "the user's own file");
+  }
+  // A commit that cannot be finished (a folder where a file goes) is kept,
+  // its journal marked, and not tried again by later runs.
+  {
+    const fs::path blocked = dir_ / "blocked";
+    write_old_result(blocked);
+    const fs::path killed = blocked / ".staging-2147480000-abcdef";
+    fs::create_directories(killed);
+    std::ofstream(killed / ".commit") << "had_result 1\nlabels.png\nsummary.json\n";
+    std::ofstream(killed / "labels.png") << "killed run's preview";
+    std::ofstream(killed / "summary.json") << "killed run's summary";
+    fs::create_directories(blocked / "labels.png" / "user");
+    EXPECT_EQ(remove_stale_staging(blocked), 0u);
+    EXPECT_TRUE(fs::exists(killed / ".commit-failed"));
+    EXPECT_FALSE(fs::exists(killed / ".commit"));
+    fs::remove_all(blocked / "labels.png");
+    {
+      ResultFolder later(blocked);  // does not retry it
+      storage::write_text_atomic(later.staging() / "labels.tif", "later labels");
+      storage::write_text_atomic(later.staging() / "summary.json", "later summary");
+      later.commit();
+    }
+    ResultFolder again(blocked);
+    EXPECT_EQ(read_text(blocked / "summary.json"), "later summary");
+    EXPECT_EQ(read_text(killed / "labels.png"), "killed run's preview");
   }
   // A staging folder without a journal (killed before its commit) is only removed.
   const fs::path out = dir_ / "before";
