@@ -8,6 +8,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <future>
@@ -415,6 +416,19 @@ TEST_F(Live, EndpointsAreChecked) {
   EXPECT_THROW(parse_endpoint("127.0.0.1:99999", true), std::invalid_argument);
   EXPECT_THROW(parse_endpoint("127.0.0.1:0", false), std::invalid_argument);
   EXPECT_EQ(parse_endpoint("127.0.0.1:5530", false).second, 5530);
+  // --retry-for is checked before the scan is read or anything connects.
+  for (const double bad : {-1.0, std::nan(""), 2e6}) {
+    ReplayCommand replay;
+    replay.scan = dir_ / "no such scan";
+    replay.to = "127.0.0.1:5530";
+    replay.retry_for_s = bad;
+    try {
+      run_replay(replay);
+      ADD_FAILURE() << "--retry-for " << bad << " accepted";
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find("--retry-for"), std::string::npos) << e.what();
+    }
+  }
 }
 
 }  // namespace
