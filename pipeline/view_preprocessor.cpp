@@ -102,6 +102,9 @@ std::vector<PreparedView> ViewPreprocessor::take(const StoredFrame& frame) {
       waiting_.push_back(frame);
       break;
   }
+  if (frame.kind != StoredKind::projection && !dark_mean_.empty() && !flat_mean_.empty()) {
+    options_.min_open_beam = preprocessing::open_beam_floor(dark_mean_.data(), flat_mean_.data(), flat_mean_.size());
+  }
   if (!calibrated()) return ready;
   for (const auto& f : waiting_) ready.push_back(prepare(f));
   waiting_.clear();

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <stdexcept>
+#include <vector>
 
 namespace dxct::preprocessing {
 
@@ -33,6 +34,19 @@ InvalidPixelCounts& InvalidPixelCounts::operator+=(
   return *this;
 }
 
+double open_beam_floor(const float* dark, const float* flat, size_t n) {
+  std::vector<double> open;
+  open.reserve(n);
+  for (size_t p = 0; p < n; ++p) {
+    const double f = static_cast<double>(flat[p]) - static_cast<double>(dark[p]);
+    if (f > 0 && std::isfinite(f)) open.push_back(f);
+  }
+  if (open.empty()) return 0.0;
+  auto middle = open.begin() + static_cast<std::ptrdiff_t>(open.size() / 2);
+  std::nth_element(open.begin(), middle, open.end());
+  return kDeadPixelFraction * *middle;
+}
+
 // Each invalid pixel is counted once, in the first class that applies:
 // non-finite, then non-positive, then saturated.
 InvalidPixelCounts correct_intensity(const float* counts, const float* dark,
@@ -50,7 +64,7 @@ InvalidPixelCounts correct_intensity(const float* counts, const float* dark,
       continue;
     }
     const double signal = i - d, open_beam = f - d;
-    if (!(signal > 0) || !(open_beam > 0)) {
+    if (!(signal > 0) || !(open_beam > 0) || open_beam < options.min_open_beam) {
       ++invalid.non_positive;
       continue;
     }

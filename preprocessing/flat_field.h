@@ -2,8 +2,8 @@
 //
 // tau = -log((I - D) / (F - D)) per detector pixel. A pixel is invalid (its
 // weight is 0 and its tau is 0) when any input is NaN or inf, when I - D <= 0
-// (zero or negative counts after dark subtraction), when F - D <= 0 (a dead
-// flat-field pixel), or when I or F >= saturation_counts (saturated: a flat
+// (zero or negative counts after dark subtraction), when F - D <= 0 or below
+// options.min_open_beam (a dead flat-field pixel), or when I or F >= saturation_counts (saturated: a flat
 // pixel saturated in any of its frames reads as such in the mean,
 // reference_mean_pixel). For data that
 // is already optical depth, only non-finite pixels are invalid. A valid
@@ -42,6 +42,9 @@ std::string to_string(RayWeights weights);
 struct CorrectionOptions {
   // Counts at or above this are saturated; infinity disables the check.
   double saturation_counts = std::numeric_limits<double>::infinity();
+  // F - D below this (but > 0) is a dead pixel as F - D <= 0 is: its depths
+  // would be noise at full weight. open_beam_floor gives the usual value.
+  double min_open_beam = 0.0;
   RayWeights ray_weights = RayWeights::uniform;
 };
 
@@ -51,6 +54,15 @@ InvalidPixelCounts correct_intensity(const float* counts, const float* dark,
                                      const float* flat, size_t n, float* tau,
                                      float* weight,
                                      const CorrectionOptions& options = {});
+
+// A pixel whose open beam F - D is below this fraction of the detector's
+// median open beam is dead (or shadowed): open_beam_floor.
+constexpr double kDeadPixelFraction = 0.01;
+
+// kDeadPixelFraction times the median F - D over the n pixels with F - D > 0
+// (0 when there are none): CorrectionOptions::min_open_beam for these
+// averaged dark and flat frames.
+double open_beam_floor(const float* dark, const float* flat, size_t n);
 
 // One pixel of an averaged dark or flat: the mean of its frames, or, where
 // a frame reached saturation_counts, the largest value (>= saturation_counts,

@@ -1041,6 +1041,7 @@ Scan read_scan_folder(const fs::path& folder, preprocessing::RayWeights ray_weig
         read_reference(folder / h.dark, "data.dark", g, h.saturation_counts);
     options.saturation_counts = h.saturation_counts;
     const size_t frame = flat.size();
+    options.min_open_beam = preprocessing::open_beam_floor(dark.data(), flat.data(), frame);
     for (size_t offset = 0; offset < total; offset += frame) {
       scan.invalid += preprocessing::correct_intensity(
           values.data() + offset, dark.data(), flat.data(), frame,

@@ -45,6 +45,22 @@ void run_calibrate(const CalibrateCommand& c) {
       throw std::invalid_argument("scan '" + folder.string() + "' has " +
                                   std::to_string(scan.header.materials.size()) +
                                   " materials, the first scan " + std::to_string(materials.size()));
+    } else {
+      // Each label must mean the same material in every scan, and the held
+      // mu must be one value.
+      for (size_t k = 0; k < materials.size(); ++k) {
+        if (scan.header.materials[k].name != materials[k].name) {
+          throw std::invalid_argument("scan '" + folder.string() + "' names label " + std::to_string(k) + " '" +
+                                      scan.header.materials[k].name + "', the first scan '" + materials[k].name +
+                                      "'; list the same materials in the same order in every scan");
+        }
+      }
+      if (!c.fit_all && scan.header.materials[0].mu_per_mm != materials[0].mu_per_mm) {
+        throw std::invalid_argument("scan '" + folder.string() + "' gives " + materials[0].name + " mu " +
+                                    std::to_string(scan.header.materials[0].mu_per_mm) + ", the first scan " +
+                                    std::to_string(materials[0].mu_per_mm) +
+                                    "; the held mu must be one value: make them equal or use --fit-all");
+      }
     }
     const auto projector = recon::make_projector(scan.header.geometry, scan.header.volume, po);
     cal->add(*projector, as_tensor(scan.tau), as_tensor(scan.weights), scan.truth);
@@ -85,6 +101,23 @@ void run_calibrate(const CalibrateCommand& c) {
     }
     const auto coefficients = preprocessing::fit_beam_hardening(measured.data(), target.data(), weights.data(),
                                                                 measured.size(), *c.beam_hardening_degree);
+    // The fit holds over the measured depths only; there it must increase,
+    // or two depths would map to one (a high degree can turn).
+    double tau_max = 0;
+    for (size_t i = 0; i < measured.size(); ++i) {
+      if (weights[i] > 0 && std::isfinite(measured[i])) tau_max = std::max(tau_max, static_cast<double>(measured[i]));
+    }
+    for (int step = 0; step <= 1000; ++step) {
+      const double t = tau_max * step / 1000.0;
+      double slope = 0;
+      for (size_t k = 0; k < coefficients.size(); ++k) slope += (k + 1) * coefficients[k] * std::pow(t, static_cast<double>(k));
+      if (!(slope > 0)) {
+        throw std::invalid_argument("the degree-" + std::to_string(*c.beam_hardening_degree) +
+                                    " beam-hardening polynomial does not increase at tau " + std::to_string(t) +
+                                    " (the measured depths reach " + std::to_string(tau_max) +
+                                    "): it would map two depths to one; use a lower --beam-hardening degree");
+      }
+    }
     std::vector<float> lin = measured;
     preprocessing::linearize_beam_hardening(lin.data(), lin.size(), coefficients);
     double before = 0, after = 0, norm = 0;
@@ -97,8 +130,10 @@ void run_calibrate(const CalibrateCommand& c) {
     const double rel_before = std::sqrt(before / norm), rel_after = std::sqrt(after / norm);
     spdlog::info("beam hardening (degree {}): relative misfit to the linear model {:.4f} -> {:.4f}",
                  *c.beam_hardening_degree, rel_before, rel_after);
+    spdlog::info("beam hardening fitted on depths up to {:.4g}; beyond them the polynomial is extrapolated", tau_max);
     out["beam_hardening"] = {{"coefficients", coefficients},
                              {"degree", *c.beam_hardening_degree},
+                             {"tau_max", tau_max},
                              {"relative_misfit_before", rel_before},
                              {"relative_misfit_after", rel_after}};
   }

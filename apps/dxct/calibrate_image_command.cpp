@@ -33,6 +33,13 @@ void run_calibrate_image(const CalibrateImageCommand& c) {
   const ValueMixture fit = fit_value_mixture(values, k);
   nlohmann::json bic = nlohmann::json::object();
   for (int m = 1; m <= 5; ++m) {
+    // The comparison only where the pixels support m components (10 each,
+    // as fit_value_mixture needs); null otherwise.
+    if (m != k && values.size() < static_cast<size_t>(10 * m)) {
+      bic[std::to_string(m)] = nullptr;
+      spdlog::info("{} components: too few pixels ({}) for a BIC", m, values.size());
+      continue;
+    }
     const double b = m == k ? fit.bic : fit_value_mixture(values, m).bic;
     bic[std::to_string(m)] = b;
     spdlog::info("{} components: BIC {:.1f}", m, b);

@@ -384,6 +384,15 @@ Htc2022ImportResult import_htc2022(const Htc2022ImportOptions& o) {
   if (!result.truth && o.find_truth) result.truth = find_htc2022_segmentation(o.input);
   std::vector<uint8_t> truth;
   if (result.truth) {
+    // The segmentations label the background 0 and the object 1.
+    if (materials.materials.size() >= 2 &&
+        !(materials.materials[0].mu_per_mm < materials.materials[1].mu_per_mm)) {
+      throw ImportError("the HTC2022 segmentation labels the background 0 and the object 1, but the materials list '" +
+                        materials.materials[0].name + "' (mu " + std::to_string(materials.materials[0].mu_per_mm) +
+                        ") before '" + materials.materials[1].name + "' (mu " +
+                        std::to_string(materials.materials[1].mu_per_mm) +
+                        "): list the background (air) first");
+    }
     const LabelImage seg = read_mat_labels(*result.truth);
     if (seg.ny != o.volume_size || seg.nx != o.volume_size) {
       throw ImportError("'" + result.truth->string() + "': the segmentation is " +

@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <numeric>
 #include <sstream>
 
 #include <nlohmann/json.hpp>
@@ -427,13 +428,19 @@ double nexus_magnification(const NexusAcquisition& d) {
 std::vector<uint8_t> segment_at_midpoints(const std::vector<float>& values,
                                           const std::vector<recon::Material>& materials) {
   recon::validate_materials(materials);
+  // Cut in the order of attenuation, whatever the file's order; each label
+  // is the material's index in the file.
+  std::vector<size_t> order(materials.size());
+  std::iota(order.begin(), order.end(), size_t{0});
+  std::sort(order.begin(), order.end(),
+            [&](size_t a, size_t b) { return materials[a].mu_per_mm < materials[b].mu_per_mm; });
   std::vector<double> cuts;
-  for (size_t k = 1; k < materials.size(); ++k) {
-    cuts.push_back(0.5 * (materials[k - 1].mu_per_mm + materials[k].mu_per_mm));
+  for (size_t k = 1; k < order.size(); ++k) {
+    cuts.push_back(0.5 * (materials[order[k - 1]].mu_per_mm + materials[order[k]].mu_per_mm));
   }
   std::vector<uint8_t> out(values.size());
   for (size_t i = 0; i < values.size(); ++i) {
-    out[i] = static_cast<uint8_t>(std::upper_bound(cuts.begin(), cuts.end(), values[i]) - cuts.begin());
+    out[i] = static_cast<uint8_t>(order[std::upper_bound(cuts.begin(), cuts.end(), values[i]) - cuts.begin()]);
   }
   return out;
 }
@@ -501,13 +508,20 @@ NexusImportResult import_nexus(const NexusImportOptions& o) {
   if (reference) {
     truth = segment_at_midpoints(reference->values, h.materials);
     h.truth = "truth.tif";
-    cv::Mat page(static_cast<int>(reference->ny), static_cast<int>(reference->nx), CV_32F,
-                 const_cast<float*>(reference->values.data()));
-    write_tiff_pages(o.out / "reference.tif", {page.clone()});
     provenance["reference"] = fs::absolute(*o.reference).string();
     provenance["truth"] = "the reference thresholded at the midpoints between the materials' mu (not a ground truth)";
   }
+  // An earlier import's reference.tif (a copy of its --reference) must not
+  // sit beside this scan: it goes first, the new one comes after the scan.
+  remove_durably(o.out / "reference.tif");
   write_scan_folder(o.out, h, log, truth);
+  if (reference) {
+    cv::Mat page(static_cast<int>(reference->ny), static_cast<int>(reference->nx), CV_32F,
+                 const_cast<float*>(reference->values.data()));
+    write_tiff_pages(o.out / "reference.tif", {page.clone()});
+  } else {
+    remove_durably(o.out / "truth.tif");  // an earlier import's, which scan.json no longer names
+  }
   write_text_atomic(o.out / "import.json", provenance.dump(2) + "\n");
   return result;
 }

@@ -80,9 +80,9 @@ recon::ProjectionGeometry nexus_projection_geometry(const NexusAcquisition& data
 // |source - axis| (cone), 1 (parallel).
 double nexus_magnification(const NexusAcquisition& data);
 
-// Labels of an image by nearest material (thresholds at the midpoints
-// between consecutive mu, materials sorted by mu as validate_materials
-// requires).
+// Labels of an image by nearest material: thresholds at the midpoints
+// between the materials' mu in increasing order, each label the material's
+// index in `materials` (which may list them in any order).
 std::vector<uint8_t> segment_at_midpoints(const std::vector<float>& values,
                                           const std::vector<recon::Material>& materials);
 

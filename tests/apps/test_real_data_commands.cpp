@@ -154,12 +154,32 @@ TEST_F(RealDataCommands, CalibrateRecoversMuAndALinearBeam) {
   for (const double t : {0.05, 0.1, 0.15}) {
     EXPECT_NEAR(file.beam_hardening[0] * t + file.beam_hardening[1] * t * t, t, 0.02 * t);
   }
+  // The depths it was fitted on are recorded.
+  const double tau_max = read_json(cal.out)["beam_hardening"]["tau_max"].get<double>();
+  EXPECT_GT(tau_max, 0.1);
+  EXPECT_LT(tau_max, 0.3);
   // Importing with the calibrated file and its linearization.
   imp.out = dir_ / "scan_bh";
   imp.materials = cal.out;
   imp.beam_hardening = true;
   run_import_htc2022(imp);
   EXPECT_NEAR(storage::read_scan_folder(imp.out).header.materials[1].mu_per_mm, kMu, 0.002 * kMu);
+  // Scans whose labels name other materials are not calibrated together.
+  imp.out = dir_ / "renamed";
+  imp.materials = dir_ / "renamed.json";
+  imp.beam_hardening = false;
+  std::ofstream(*imp.materials) << R"({"materials": [{"name": "air", "mu_per_mm": 0},
+                                                     {"name": "pvc", "mu_per_mm": 0.05}]})";
+  run_import_htc2022(imp);
+  cal.scans = {dir_ / "scan", imp.out};
+  cal.beam_hardening_degree.reset();
+  try {
+    run_calibrate(cal);
+    ADD_FAILURE() << "scans with other material names calibrated together";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("same materials in the same order"), std::string::npos) << e.what();
+  }
+  imp.materials.reset();
   // A scan without truth cannot calibrate.
   imp.out = dir_ / "no_truth";
   imp.no_truth = true;

@@ -72,6 +72,19 @@ TEST(ViewPreprocessor, AFlatSaturatedInOneFrameMasksItsPixel) {
   EXPECT_NEAR(views[0].tau[4], -std::log(490.0 / 2990.0), 1e-6);
 }
 
+TEST(ViewPreprocessor, ANearlyDeadFlatPixelIsMasked) {
+  ViewPreprocessor p("intensity", 2, 3);
+  p.take(frame(StoredKind::dark, 0, 10));
+  StoredFrame flat = frame(StoredKind::flat, 0, 1010);
+  flat.pixels.at<uint16_t>(0, 2) = 12;  // 2 counts of open beam: dead
+  p.take(flat);
+  const auto views = p.take(frame(StoredKind::projection, 0, 510));
+  ASSERT_EQ(views.size(), 1u);
+  EXPECT_EQ(views[0].invalid.non_positive, 1);
+  EXPECT_FLOAT_EQ(views[0].weights[2], 0.0f);
+  EXPECT_NEAR(views[0].tau[0], std::log(2.0), 1e-6);
+}
+
 TEST(ViewPreprocessor, LogDataNeedsNoCalibration) {
   ViewPreprocessor p("log", 2, 3);
   StoredFrame f = frame(StoredKind::projection, 3, 0.5f, CV_32F);

@@ -81,6 +81,25 @@ TEST(CorrectIntensity, ASaturatedFlatPixelIsSaturated) {
   EXPECT_EQ(weight[1], 0.0f);
 }
 
+// A pixel whose open beam is a sliver above its dark (a dead pixel reading
+// dark plus read noise) gives depths that are noise: below 1% of the
+// detector's median open beam it is invalid like F - D <= 0.
+TEST(CorrectIntensity, ANearlyDeadFlatPixelIsInvalid) {
+  const std::vector<float> dark{100, 100, 100, 100, 100.2f};
+  const std::vector<float> flat{1000, 1100, 1200, 90, 100.5f};  // open beams 900, 1000, 1100, <0, 0.3
+  EXPECT_DOUBLE_EQ(open_beam_floor(dark.data(), flat.data(), 5), 0.01 * 1000);
+  const std::vector<float> counts{500, 500, 500, 500, 101};
+  std::vector<float> tau(5), weight(5);
+  CorrectionOptions options;
+  options.min_open_beam = open_beam_floor(dark.data(), flat.data(), 5);
+  const InvalidPixelCounts invalid =
+      correct_intensity(counts.data(), dark.data(), flat.data(), 5, tau.data(), weight.data(), options);
+  EXPECT_EQ(invalid.non_positive, 2);
+  EXPECT_EQ(weight[4], 0.0f);
+  EXPECT_EQ(weight[0], 1.0f);
+  EXPECT_EQ(open_beam_floor(dark.data(), dark.data(), 5), 0.0);  // no open beam anywhere
+}
+
 TEST(CorrectIntensity, SaturationDisabledByDefault) {
   const float counts[1] = {65535}, dark[1] = {0}, flat[1] = {65535};
   float tau[1], weight[1];

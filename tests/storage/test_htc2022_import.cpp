@@ -223,6 +223,22 @@ TEST_F(Htc2022Import, ImportWritesAScanFolderWithTruthAndKeepsNegativeDepths) {
   o.find_truth = false;
   import_htc2022(o);
   EXPECT_TRUE(read_scan_folder(o.out).truth.empty());
+
+  // Materials that list the object first would give the segmentation's
+  // labels the other meaning: refused, naming the fix.
+  o.volume_size = n;
+  o.find_truth = true;
+  o.out = dir_ / "swapped";
+  o.materials = dir_ / "swapped.json";
+  std::ofstream(*o.materials) << R"({"materials": [{"name": "acrylic", "mu_per_mm": 0.04},
+                                                   {"name": "air", "mu_per_mm": 0}]})";
+  try {
+    import_htc2022(o);
+    ADD_FAILURE() << "swapped materials accepted";
+  } catch (const ImportError& e) {
+    EXPECT_NE(std::string(e.what()).find("list the background (air) first"), std::string::npos) << e.what();
+  }
+  EXPECT_FALSE(fs::exists(o.out / "scan.json"));
 }
 
 TEST_F(Htc2022Import, BeamHardeningNeedsCoefficients) {

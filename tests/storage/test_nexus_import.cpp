@@ -250,6 +250,23 @@ TEST_F(NexusImport, ImportWritesAScanFolderOnTheReferenceGrid) {
   const auto pages = read_tiff_pages(o.out / "reference.tif");
   ASSERT_EQ(pages.size(), 1u);
   EXPECT_FLOAT_EQ(pages[0].at<float>(3, 2), 3.02f);
+  // Imported again without a reference: no earlier reference or truth stays
+  // beside the new scan.
+  o.reference.reset();
+  import_nexus(o);
+  EXPECT_FALSE(fs::exists(o.out / "reference.tif"));
+  EXPECT_FALSE(fs::exists(o.out / "truth.tif"));
+  EXPECT_TRUE(read_scan_folder(o.out).truth.empty());
+}
+
+// The truth's labels are the materials' indices in the file, whatever
+// order the file lists them in: cuts between the mu in increasing order.
+TEST_F(NexusImport, TruthLabelsFollowTheFilesOrderOfMaterials) {
+  const std::vector<float> values{0.0f, 0.9f, 1.2f, 2.4f, 2.6f, 5.0f};
+  const std::vector<recon::Material> sorted{{"air", 0}, {"plastic", 2}, {"gel", 3}};
+  const std::vector<recon::Material> shuffled{{"gel", 3}, {"air", 0}, {"plastic", 2}};
+  EXPECT_EQ(segment_at_midpoints(values, sorted), (std::vector<uint8_t>{0, 0, 1, 1, 2, 2}));
+  EXPECT_EQ(segment_at_midpoints(values, shuffled), (std::vector<uint8_t>{1, 1, 2, 2, 0, 0}));
 }
 
 TEST_F(NexusImport, DefaultVoxelIsPixelOverMagnification) {

@@ -689,6 +689,14 @@ TEST_F(ScanFolderTest, SaturationCountsFromJson) {
   for (int view = 0; view < 4; ++view) EXPECT_EQ(scan.weights[8 * view + 3], 0.0f) << view;
   EXPECT_EQ(scan.weights[4], 1.0f);
   EXPECT_NEAR(scan.tau[4], std::log(2.0), 1e-6);
+
+  // A flat pixel a sliver above its dark is dead in every view.
+  cv::Mat weak = float_page(1, 8, 1000.0f);
+  weak.at<float>(0, 6) = 1.0f;
+  write_tiff_pages(dir_ / "f.tif", {weak});
+  const Scan dead = read_scan_folder(dir_);
+  EXPECT_EQ(dead.invalid.non_positive, 4);
+  for (int view = 0; view < 4; ++view) EXPECT_EQ(dead.weights[8 * view + 6], 0.0f) << view;
 }
 
 // ---------------------------------------------------------------------------
