@@ -1,4 +1,5 @@
 #include <cmath>
+#include <fstream>
 #include <stdexcept>
 
 #include <ATen/ATen.h>
@@ -20,6 +21,15 @@ at::Tensor as_tensor(const std::vector<float>& v) {
   return at::from_blob(const_cast<float*>(v.data()), {static_cast<int64_t>(v.size())}, at::kFloat).clone();
 }
 
+// Whether `dxct import htc2022 --beam-hardening` made this scan folder: its
+// import.json's beam_hardening is the list of coefficients it applied.
+bool linearized_on_import(const std::filesystem::path& folder) {
+  std::ifstream in(folder / "import.json");
+  if (!in) return false;
+  const nlohmann::json provenance = nlohmann::json::parse(in, nullptr, false);
+  return provenance.is_object() && provenance.contains("beam_hardening") && provenance["beam_hardening"].is_array();
+}
+
 }  // namespace
 
 void run_calibrate(const CalibrateCommand& c) {
@@ -33,6 +43,12 @@ void run_calibrate(const CalibrateCommand& c) {
   std::unique_ptr<recon::MaterialCalibration> cal;
   nlohmann::json scans = nlohmann::json::array();
   for (const auto& folder : c.scans) {
+    if (c.beam_hardening_degree && linearized_on_import(folder)) {
+      throw std::invalid_argument("scan '" + folder.string() +
+                                  "' was linearized when imported (its import.json names beam_hardening "
+                                  "coefficients): a beam-hardening fit is for raw depths; import the scan again "
+                                  "without --beam-hardening");
+    }
     const storage::Scan scan = storage::read_scan_folder(folder);
     if (scan.truth.empty()) {
       throw std::invalid_argument("scan '" + folder.string() +

@@ -179,8 +179,9 @@ void expect_ack(LoopbackClient& client, const Message& for_message) {
   EXPECT_EQ(std::get<AckMessage>(*m), expected_ack(for_message));
 }
 
-// The ERROR's reason; fails the test when the next message is not an ERROR.
-std::string expect_error(LoopbackClient& client) {
+// The next message as an ERROR; fails the test (and returns an empty one)
+// when it is not one.
+ErrorMessage expect_error_message(LoopbackClient& client) {
   const auto m = client.read();
   if (!m) {
     ADD_FAILURE() << "no ERROR (connection "
@@ -191,8 +192,11 @@ std::string expect_error(LoopbackClient& client) {
     ADD_FAILURE() << "expected ERROR, got " << protocol::describe(*m);
     return {};
   }
-  return std::get<ErrorMessage>(*m).reason;
+  return std::get<ErrorMessage>(*m);
 }
+
+// The ERROR's reason (expect_error_message).
+std::string expect_error(LoopbackClient& client) { return expect_error_message(client).reason; }
 
 // Refuses the projection with index refuse_index, stores the rest.
 class RefusingSink : public MemorySink {
@@ -556,10 +560,9 @@ TEST(TcpServer, ConnectionsOverTheLimitAreRefusedAsBusy) {
   expect_ack(first, ScanHeaderMessage{kScanJson});
 
   LoopbackClient second(server.port());
-  const auto busy = second.read();
-  ASSERT_TRUE(busy && std::holds_alternative<ErrorMessage>(*busy));
-  EXPECT_NE(std::get<ErrorMessage>(*busy).reason.find("server busy"), std::string::npos);
-  EXPECT_TRUE(std::get<ErrorMessage>(*busy).retry);  // the client is to try again
+  const ErrorMessage busy = expect_error_message(second);
+  EXPECT_NE(busy.reason.find("server busy"), std::string::npos);
+  EXPECT_TRUE(busy.retry);  // the client is to try again
   EXPECT_TRUE(second.wait_closed());
 
   first.close();  // frees the slot
@@ -576,10 +579,9 @@ TEST(TcpServer, IdleConnectionIsClosedWithError) {
   TcpServer server(sink, options);
   server.start();
   LoopbackClient client(server.port());
-  const auto idle = client.read();
-  ASSERT_TRUE(idle && std::holds_alternative<ErrorMessage>(*idle));
-  EXPECT_NE(std::get<ErrorMessage>(*idle).reason.find("idle"), std::string::npos);
-  EXPECT_TRUE(std::get<ErrorMessage>(*idle).retry);  // reconnect to resume
+  const ErrorMessage idle = expect_error_message(client);
+  EXPECT_NE(idle.reason.find("idle"), std::string::npos);
+  EXPECT_TRUE(idle.retry);  // reconnect to resume
   EXPECT_TRUE(client.wait_closed());
 }
 

@@ -164,6 +164,14 @@ TEST_F(RealDataCommands, CalibrateRecoversMuAndALinearBeam) {
   imp.beam_hardening = true;
   run_import_htc2022(imp);
   EXPECT_NEAR(storage::read_scan_folder(imp.out).header.materials[1].mu_per_mm, kMu, 0.002 * kMu);
+  // Its depths are linearized already: no beam-hardening fit on them.
+  cal.scans = {imp.out};
+  try {
+    run_calibrate(cal);
+    ADD_FAILURE() << "a beam-hardening fit on linearized depths";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("linearized when imported"), std::string::npos) << e.what();
+  }
   // Scans whose labels name other materials are not calibrated together.
   imp.out = dir_ / "renamed";
   imp.materials = dir_ / "renamed.json";

@@ -217,15 +217,21 @@ TEST_F(MonitorBrowserTest, ScreenshotShowsTheFinalSegmentation) {
   EXPECT_LT(blue, 200) << "label 3 (blue) is in earlier rounds only: the image is stale";
 }
 
-TEST_F(MonitorBrowserTest, A3dRoundShowsThreeCentralSlices) {
-  // A ball of label 2 in a 20 x 24 x 28 grid of label 1: every central slice
-  // shows both colours.
+// A final round 1 of a 3D grid nz x ny x nx, all label 1.
+MonitorRound uniform_3d_round(int64_t nz, int64_t ny, int64_t nx, int materials) {
   MonitorRound r;
   r.round = 1;
   r.final = true;
-  r.shape = {20, 24, 28};
-  r.materials = 3;
-  r.labels.assign(20 * 24 * 28, 1);
+  r.shape = {nz, ny, nx};
+  r.materials = materials;
+  r.labels.assign(static_cast<size_t>(nz * ny * nx), 1);
+  return r;
+}
+
+TEST_F(MonitorBrowserTest, A3dRoundShowsThreeCentralSlices) {
+  // A ball of label 2 in a 20 x 24 x 28 grid of label 1: every central slice
+  // shows both colours.
+  MonitorRound r = uniform_3d_round(20, 24, 28, 3);
   for (int64_t z = 0; z < 20; ++z)
     for (int64_t y = 0; y < 24; ++y)
       for (int64_t x = 0; x < 28; ++x)
@@ -252,13 +258,7 @@ TEST_F(MonitorBrowserTest, A3dRoundShowsThreeCentralSlices) {
 // A thin 3D grid's slices keep their aspect: a 4 x 64 x 64 grid's coronal
 // and sagittal slices are 16 times wider than tall on the page too.
 TEST_F(MonitorBrowserTest, ThinSlicesKeepTheirAspect) {
-  MonitorRound r;
-  r.round = 1;
-  r.final = true;
-  r.shape = {4, 64, 64};
-  r.materials = 2;
-  r.labels.assign(4 * 64 * 64, 1);
-  server_.publish_round(r);
+  server_.publish_round(uniform_3d_round(4, 64, 64, 2));
   auto page = browser_.open(url_);
   std::string shown, aspect;
   for (const char* id : {"labels-img", "labels-img-coronal", "labels-img-sagittal"}) {
