@@ -7,15 +7,34 @@
 
 namespace dxct::preprocessing {
 
-void linearize_beam_hardening(float* tau, size_t n, const std::vector<double>& coefficients) {
+namespace {
+
+// Horner: t (c1 + t (c2 + t (c3 + ...))).
+double polynomial(const std::vector<double>& coefficients, double t) {
+  double acc = 0.0;
+  for (size_t k = coefficients.size(); k-- > 0;) acc = acc * t + coefficients[k];
+  return acc * t;
+}
+
+// sum_k k c_k t^(k-1).
+double slope(const std::vector<double>& coefficients, double t) {
+  double acc = 0.0;
+  for (size_t k = coefficients.size(); k-- > 0;) acc = acc * t + static_cast<double>(k + 1) * coefficients[k];
+  return acc;
+}
+
+}  // namespace
+
+void linearize_beam_hardening(float* tau, size_t n, const std::vector<double>& coefficients, double tau_max) {
   if (coefficients.empty()) return;
+  const bool bounded = tau_max > 0 && std::isfinite(tau_max);
+  const double at_max = bounded ? polynomial(coefficients, tau_max) : 0.0;
+  const double slope_at_max = bounded ? slope(coefficients, tau_max) : 0.0;
   for (size_t i = 0; i < n; ++i) {
     const double t = tau[i];
     if (!std::isfinite(t)) continue;
-    // Horner: t (c1 + t (c2 + t (c3 + ...)))
-    double acc = 0.0;
-    for (size_t k = coefficients.size(); k-- > 0;) acc = acc * t + coefficients[k];
-    tau[i] = static_cast<float>(acc * t);
+    tau[i] = static_cast<float>(bounded && t > tau_max ? at_max + slope_at_max * (t - tau_max)
+                                                       : polynomial(coefficients, t));
   }
 }
 

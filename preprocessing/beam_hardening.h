@@ -15,7 +15,11 @@ namespace dxct::preprocessing {
 // tau[i] <- sum_k coefficients[k-1] * tau[i]^k, in place. Non-finite values
 // stay as they are (the scan's mask handles them); negative values (noise
 // around 0) go through the same polynomial, which is close to c_1 tau there.
-void linearize_beam_hardening(float* tau, size_t n, const std::vector<double>& coefficients);
+// tau_max > 0 (the largest depth the polynomial was fitted on): beyond it
+// the polynomial goes on as its tangent there, not as a high power that may
+// swing far from the data; 0: the polynomial everywhere.
+void linearize_beam_hardening(float* tau, size_t n, const std::vector<double>& coefficients,
+                              double tau_max = 0.0);
 
 // Least-squares fit of c_1..c_degree minimizing
 // sum_i w_i (sum_k c_k measured_i^k - target_i)^2 over the pixels with

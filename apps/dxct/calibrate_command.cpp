@@ -146,7 +146,7 @@ void run_calibrate(const CalibrateCommand& c) {
     const double rel_before = std::sqrt(before / norm), rel_after = std::sqrt(after / norm);
     spdlog::info("beam hardening (degree {}): relative misfit to the linear model {:.4f} -> {:.4f}",
                  *c.beam_hardening_degree, rel_before, rel_after);
-    spdlog::info("beam hardening fitted on depths up to {:.4g}; beyond them the polynomial is extrapolated", tau_max);
+    spdlog::info("beam hardening fitted on depths up to {:.4g}; beyond them it goes on as its tangent", tau_max);
     out["beam_hardening"] = {{"coefficients", coefficients},
                              {"degree", *c.beam_hardening_degree},
                              {"tau_max", tau_max},

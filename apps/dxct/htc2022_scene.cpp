@@ -193,7 +193,10 @@ Htc2022Run reconstruct_htc2022(const storage::Htc2022Sinogram& data, const std::
   preprocessing::CorrectionOptions correction;
   correction.ray_weights = scene.recon.ray_weights;
   preprocessing::mask_log(tau.data(), tau.size(), tau.data(), weights.data(), correction);
-  if (scene.beam_hardening) preprocessing::linearize_beam_hardening(tau.data(), tau.size(), materials.beam_hardening);
+  if (scene.beam_hardening) {
+    preprocessing::linearize_beam_hardening(tau.data(), tau.size(), materials.beam_hardening,
+                                            materials.beam_hardening_tau_max);
+  }
 
   recon::ProjectorOptions po;
   po.kind = recon::parse_projector_kind(scene.recon.projector);

@@ -337,6 +337,12 @@ MaterialFile read_material_file(const fs::path& path) {
       if (!c.is_number()) throw ImportError(w + "beam_hardening.coefficients must be numbers");
       out.beam_hardening.push_back(c.get<double>());
     }
+    if (b.contains("tau_max")) {
+      if (!b["tau_max"].is_number() || !(b["tau_max"].get<double>() > 0)) {
+        throw ImportError(w + "beam_hardening.tau_max must be a number > 0 (the largest depth fitted)");
+      }
+      out.beam_hardening_tau_max = b["tau_max"].get<double>();
+    }
   }
   return out;
 }
@@ -415,7 +421,10 @@ Htc2022ImportResult import_htc2022(const Htc2022ImportOptions& o) {
     log.tau[i] = static_cast<float>(data.sinogram[i]);
     if (data.sinogram[i] < 0) ++result.negative_values;
   }
-  if (o.beam_hardening) preprocessing::linearize_beam_hardening(log.tau.data(), log.tau.size(), materials.beam_hardening);
+  if (o.beam_hardening) {
+    preprocessing::linearize_beam_hardening(log.tau.data(), log.tau.size(), materials.beam_hardening,
+                                            materials.beam_hardening_tau_max);
+  }
 
   json provenance{{"source", fs::absolute(o.input).string()},
                   {"struct", data.struct_name},

@@ -78,12 +78,15 @@ std::optional<std::filesystem::path> find_htc2022_segmentation(const std::filesy
 
 // A materials file (configs/materials/htc2022.json):
 //   {"materials": [{"name", "mu_per_mm"}, ...], "calibration": {...},
-//    "beam_hardening": {"coefficients": [c1, c2, ...]}}   (optional)
+//    "beam_hardening": {"coefficients": [c1, c2, ...], "tau_max": T}}
+//   (optional; tau_max, where dxct calibrate records it: the largest depth
+//   fitted, beyond which the polynomial goes on as its tangent)
 // Only "materials" and "beam_hardening" are read; "calibration" documents
 // how the values were obtained.
 struct MaterialFile {
   std::vector<recon::Material> materials;
   std::vector<double> beam_hardening;  // tau_lin = sum_k c_k tau^k, k >= 1; empty: none
+  double beam_hardening_tau_max = 0;   // 0: not recorded (the polynomial everywhere)
 };
 MaterialFile read_material_file(const std::filesystem::path& path);
 // The calibrated HTC2022 materials built in (equal to

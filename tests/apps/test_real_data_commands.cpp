@@ -158,6 +158,7 @@ TEST_F(RealDataCommands, CalibrateRecoversMuAndALinearBeam) {
   const double tau_max = read_json(cal.out)["beam_hardening"]["tau_max"].get<double>();
   EXPECT_GT(tau_max, 0.1);
   EXPECT_LT(tau_max, 0.3);
+  EXPECT_DOUBLE_EQ(file.beam_hardening_tau_max, tau_max);  // read back for the linearization
   // Importing with the calibrated file and its linearization.
   imp.out = dir_ / "scan_bh";
   imp.materials = cal.out;

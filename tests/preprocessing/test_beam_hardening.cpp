@@ -25,6 +25,16 @@ TEST(BeamHardening, LinearizeEvaluatesThePolynomialWithoutConstant) {
   EXPECT_FLOAT_EQ(same[0], 1.5f);
 }
 
+// Beyond the depths it was fitted on the linearization is the polynomial's
+// tangent there: f(1) = 1.75, f'(1) = 1 + 2 * 0.5 + 3 * 0.25 = 2.75.
+TEST(BeamHardening, BeyondTauMaxItGoesOnAsTheTangent) {
+  std::vector<float> tau{0.5f, 1.0f, 3.0f};
+  linearize_beam_hardening(tau.data(), tau.size(), {1.0, 0.5, 0.25}, 1.0);
+  EXPECT_FLOAT_EQ(tau[0], 0.5f + 0.125f + 0.03125f);  // inside: the polynomial
+  EXPECT_FLOAT_EQ(tau[1], 1.75f);
+  EXPECT_FLOAT_EQ(tau[2], 1.75f + 2.75f * 2.0f);  // not 3 + 4.5 + 6.75
+}
+
 TEST(BeamHardening, FitRecoversAKnownPolynomial) {
   // Measured depths saturate like a polychromatic beam; the target is the
   // linear model. target = 1.1 t + 0.3 t^2 - 0.02 t^3 exactly.
