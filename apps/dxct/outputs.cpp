@@ -112,7 +112,6 @@ bool finish_killed_commit(const fs::path& folder, const fs::path& staging) {
     if (name.empty() || name.find('/') != std::string::npos || name == "." || name == "..") return false;
     names.push_back(name);
   }
-  std::error_code ec;
   try {
     if (fs::exists(folder / kSummary)) {
       fs::remove(folder / kSummary);
