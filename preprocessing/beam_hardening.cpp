@@ -16,20 +16,19 @@ double polynomial(const std::vector<double>& coefficients, double t) {
   return acc * t;
 }
 
-// sum_k k c_k t^(k-1).
-double slope(const std::vector<double>& coefficients, double t) {
+}  // namespace
+
+double beam_hardening_slope(const std::vector<double>& coefficients, double t) {
   double acc = 0.0;
   for (size_t k = coefficients.size(); k-- > 0;) acc = acc * t + static_cast<double>(k + 1) * coefficients[k];
   return acc;
 }
 
-}  // namespace
-
 void linearize_beam_hardening(float* tau, size_t n, const std::vector<double>& coefficients, double tau_max) {
   if (coefficients.empty()) return;
   const bool bounded = tau_max > 0 && std::isfinite(tau_max);
   const double at_max = bounded ? polynomial(coefficients, tau_max) : 0.0;
-  const double slope_at_max = bounded ? slope(coefficients, tau_max) : 0.0;
+  const double slope_at_max = bounded ? beam_hardening_slope(coefficients, tau_max) : 0.0;
   for (size_t i = 0; i < n; ++i) {
     const double t = tau[i];
     if (!std::isfinite(t)) continue;

@@ -21,6 +21,9 @@ namespace dxct::preprocessing {
 void linearize_beam_hardening(float* tau, size_t n, const std::vector<double>& coefficients,
                               double tau_max = 0.0);
 
+// The polynomial's slope at t, sum_k k c_k t^(k-1).
+double beam_hardening_slope(const std::vector<double>& coefficients, double t);
+
 // Least-squares fit of c_1..c_degree minimizing
 // sum_i w_i (sum_k c_k measured_i^k - target_i)^2 over the pixels with
 // w_i > 0 and finite values (weights may be null: all 1). Throws

@@ -125,9 +125,7 @@ void run_calibrate(const CalibrateCommand& c) {
     }
     for (int step = 0; step <= 1000; ++step) {
       const double t = tau_max * step / 1000.0;
-      double slope = 0;
-      for (size_t k = 0; k < coefficients.size(); ++k) slope += (k + 1) * coefficients[k] * std::pow(t, static_cast<double>(k));
-      if (!(slope > 0)) {
+      if (!(preprocessing::beam_hardening_slope(coefficients, t) > 0)) {
         throw std::invalid_argument("the degree-" + std::to_string(*c.beam_hardening_degree) +
                                     " beam-hardening polynomial does not increase at tau " + std::to_string(t) +
                                     " (the measured depths reach " + std::to_string(tau_max) +

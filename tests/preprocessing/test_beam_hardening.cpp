@@ -33,6 +33,8 @@ TEST(BeamHardening, BeyondTauMaxItGoesOnAsTheTangent) {
   EXPECT_FLOAT_EQ(tau[0], 0.5f + 0.125f + 0.03125f);  // inside: the polynomial
   EXPECT_FLOAT_EQ(tau[1], 1.75f);
   EXPECT_FLOAT_EQ(tau[2], 1.75f + 2.75f * 2.0f);  // not 3 + 4.5 + 6.75
+  EXPECT_DOUBLE_EQ(beam_hardening_slope({1.0, 0.5, 0.25}, 1.0), 2.75);
+  EXPECT_DOUBLE_EQ(beam_hardening_slope({1.0, 0.5, 0.25}, 0.0), 1.0);
 }
 
 TEST(BeamHardening, FitRecoversAKnownPolynomial) {
