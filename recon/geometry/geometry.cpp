@@ -3,10 +3,12 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <numeric>
 #include <sstream>
 #include <stdexcept>
 #include <vector>
 
+#include "recon/geometry/material_labels.h"
 #include "recon/geometry/materials.h"
 
 namespace dxct::recon {
@@ -187,6 +189,21 @@ ProjectionGeometry expand(const CircularGeometry& c) {
   }
   return g;
 }
+
+template <class T>
+void labels_at_midpoints(const T* values, size_t n, const std::vector<double>& mu, uint8_t* labels) {
+  std::vector<size_t> order(mu.size());
+  std::iota(order.begin(), order.end(), size_t{0});
+  std::sort(order.begin(), order.end(), [&](size_t a, size_t b) { return mu[a] < mu[b]; });
+  std::vector<double> cuts;
+  for (size_t k = 1; k < order.size(); ++k) cuts.push_back(0.5 * (mu[order[k - 1]] + mu[order[k]]));
+  for (size_t i = 0; i < n; ++i) {
+    const double v = static_cast<double>(values[i]);
+    labels[i] = static_cast<uint8_t>(order[std::upper_bound(cuts.begin(), cuts.end(), v) - cuts.begin()]);
+  }
+}
+template void labels_at_midpoints<float>(const float*, size_t, const std::vector<double>&, uint8_t*);
+template void labels_at_midpoints<double>(const double*, size_t, const std::vector<double>&, uint8_t*);
 
 void validate_materials(const std::vector<Material>& materials) {
   if (materials.size() < 2) {

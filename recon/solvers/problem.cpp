@@ -2,12 +2,13 @@
 
 #include <algorithm>
 #include <cmath>
-#include <numeric>
 #include <sstream>
 #include <string>
 #include <stdexcept>
 
 #include <ATen/ATen.h>
+
+#include "recon/geometry/material_labels.h"
 
 namespace dxct::recon {
 
@@ -117,16 +118,9 @@ double labels_residual(const Problem& problem, const at::Tensor& labels) {
 
 at::Tensor threshold_labels(const at::Tensor& mu_volume,
                             const std::vector<double>& mu) {
-  std::vector<size_t> order(mu.size());
-  std::iota(order.begin(), order.end(), 0);
-  std::sort(order.begin(), order.end(), [&](size_t a, size_t b) { return mu[a] < mu[b]; });
   const at::Tensor x = mu_volume.to(at::kDouble).contiguous();
-  at::Tensor labels = at::full(x.sizes(), static_cast<int64_t>(order[0]),
-                               at::TensorOptions().dtype(at::kByte));
-  for (size_t s = 1; s < order.size(); ++s) {
-    const double mid = 0.5 * (mu[order[s - 1]] + mu[order[s]]);
-    labels.masked_fill_(x >= mid, static_cast<int64_t>(order[s]));
-  }
+  at::Tensor labels = at::empty(x.sizes(), at::TensorOptions().dtype(at::kByte));
+  labels_at_midpoints(x.data_ptr<double>(), static_cast<size_t>(x.numel()), mu, labels.data_ptr<uint8_t>());
   return labels;
 }
 

@@ -5,12 +5,12 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
-#include <numeric>
 #include <sstream>
 
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 
+#include "recon/geometry/material_labels.h"
 #include "storage/atomic_file.h"
 #include "storage/tiff_io.h"
 
@@ -428,20 +428,10 @@ double nexus_magnification(const NexusAcquisition& d) {
 std::vector<uint8_t> segment_at_midpoints(const std::vector<float>& values,
                                           const std::vector<recon::Material>& materials) {
   recon::validate_materials(materials);
-  // Cut in the order of attenuation, whatever the file's order; each label
-  // is the material's index in the file.
-  std::vector<size_t> order(materials.size());
-  std::iota(order.begin(), order.end(), size_t{0});
-  std::sort(order.begin(), order.end(),
-            [&](size_t a, size_t b) { return materials[a].mu_per_mm < materials[b].mu_per_mm; });
-  std::vector<double> cuts;
-  for (size_t k = 1; k < order.size(); ++k) {
-    cuts.push_back(0.5 * (materials[order[k - 1]].mu_per_mm + materials[order[k]].mu_per_mm));
-  }
+  std::vector<double> mu;
+  for (const recon::Material& m : materials) mu.push_back(m.mu_per_mm);
   std::vector<uint8_t> out(values.size());
-  for (size_t i = 0; i < values.size(); ++i) {
-    out[i] = static_cast<uint8_t>(order[std::upper_bound(cuts.begin(), cuts.end(), values[i]) - cuts.begin()]);
-  }
+  recon::labels_at_midpoints(values.data(), values.size(), mu, out.data());
   return out;
 }
 
