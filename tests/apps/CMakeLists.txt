@@ -10,7 +10,8 @@ target_compile_definitions(dxct_apps_tests PRIVATE DXCT_BINARY="$<TARGET_FILE:dx
 dxct_add_test(dxct_real_data_apps_tests
   SOURCES test_real_data_commands.cpp
   LIBS dxct_commands PkgConfig::MATIO)
-# calibrate-image's Gaussian mixture (OpenCV EM) on synthetic values.
+# calibrate-image: its Gaussian mixture (OpenCV EM) on synthetic values, and
+# the command on .nxs images written with libhdf5.
 dxct_add_test(dxct_value_mixture_tests
-  SOURCES test_value_mixture.cpp
-  LIBS dxct_commands)
+  SOURCES test_value_mixture.cpp test_calibrate_image.cpp
+  LIBS dxct_commands PkgConfig::HDF5)

@@ -4,6 +4,7 @@
 // sinogram our projector renders in the importer's geometry, stored
 // column-major as MATLAB does; plus negative optical depths and unevenly
 // spaced angles.
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -195,6 +196,42 @@ TEST_F(RealDataCommands, CalibrateRecoversMuAndALinearBeam) {
   run_import_htc2022(imp);
   cal.scans = {imp.out};
   EXPECT_THROW(run_calibrate(cal), std::invalid_argument);
+}
+
+// A fit whose polynomial turns within the measured depths is refused: the
+// rays through the disc's thick middle are measured at 0.3 of their depth
+// (as where a detector saturates dark), so over the low depths the fit
+// climbs to the thick rays' model and must fall back to the thin rays'.
+TEST_F(RealDataCommands, CalibrateRefusesABeamHardeningFitThatTurns) {
+  HtcMat m = HtcMat::valid(static_cast<int64_t>(full_angles_.size()), kDet, full_angles_);
+  std::vector<double> tau = render(m, full_angles_, labels_, 0.0);
+  const double peak = *std::max_element(tau.begin(), tau.end());
+  for (double& t : tau) {
+    if (t > 0.7 * peak) t *= 0.3;
+  }
+  m.top["sinogram"] = test_support::MatValue::matrix(full_angles_.size(), kDet, tau);
+  m.write(dir_ / "drooped.mat");
+  ImportHtc2022Command imp;
+  imp.input = dir_ / "drooped.mat";
+  imp.out = dir_ / "drooped";
+  imp.volume_size = kN;
+  imp.truth = dir_ / "training" / "htc2022_syn_full_recon_fbp_seg.mat";
+  run_import_htc2022(imp);
+  CalibrateCommand cal;
+  cal.scans = {imp.out};
+  cal.out = dir_ / "materials.json";
+  cal.beam_hardening_degree = 3;
+  try {
+    run_calibrate(cal);
+    ADD_FAILURE() << "a turning beam-hardening polynomial was written";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("does not increase"), std::string::npos) << e.what();
+  }
+  EXPECT_FALSE(fs::exists(cal.out));
+  // The same scan without the fit calibrates.
+  cal.beam_hardening_degree.reset();
+  run_calibrate(cal);
+  EXPECT_TRUE(fs::exists(cal.out));
 }
 
 TEST_F(RealDataCommands, BenchScoresTrainingArcsAndTestObjects) {
