@@ -37,7 +37,7 @@ struct BenchPlan {
   std::vector<int> views_3d{12, 24, 48};
   int fig11_views = 45;
   std::map<std::string, std::vector<int>> fig11_budgets{
-      {"categorical", {100, 300, 1000, 2000}}, {"sirt", {20, 50, 200, 1000}}, {"dart", {5, 10, 25, 50}},
+      {"categorical", {100, 300, 1000, 2000, 3000}}, {"sirt", {20, 50, 200, 1000}}, {"dart", {5, 10, 25, 50}},
       {"tvr-dart", {30, 100, 300, 1000}}};
   int64_t size_fig4 = 128;
   std::vector<int> views_fig4{10, 15, 25, 40, 60};
@@ -56,7 +56,7 @@ BenchPlan quick_or_full(bool quick) {
   p.views_2d = {15, 45};
   p.views_3d = {12, 24};
   p.fig11_views = 30;
-  p.fig11_budgets = {{"categorical", {100, 300, 500, 2000}}, {"sirt", {20, 200, 1000}}, {"dart", {5, 20, 50}},
+  p.fig11_budgets = {{"categorical", {100, 300, 500, 2000, 3000}}, {"sirt", {20, 200, 1000}}, {"dart", {5, 20, 50}},
                      {"tvr-dart", {30, 300, 1000}}};
   p.size_fig4 = 64;
   p.views_fig4 = {10, 25};
@@ -69,11 +69,11 @@ BenchPlan quick_or_full(bool quick) {
 BenchPlan plan_for(const BenchCommand& c) {
   BenchPlan p = quick_or_full(c.quick);
   if (c.size_2d) {
-    if (*c.size_2d < 8) throw std::invalid_argument("--size must be >= 8");
+    if (*c.size_2d < 16) throw std::invalid_argument("--size must be >= 16 (the phantoms' smallest grid)");
     p.size_2d = p.size_fig4 = p.size_fig5 = *c.size_2d;
   }
   if (c.size_3d) {
-    if (*c.size_3d < 8) throw std::invalid_argument("--size-3d must be >= 8");
+    if (*c.size_3d < 16) throw std::invalid_argument("--size-3d must be >= 16 (the phantoms' smallest grid)");
     p.size_3d = *c.size_3d;
   }
   for (int v : c.views_2d) {
@@ -107,13 +107,26 @@ struct Row {
   int budget = 0;
 };
 
-// results.csv, rewritten (atomically) after every run so that an
-// interrupted bench keeps what it measured.
+void write_markdown(const fs::path& path, const std::vector<Row>& runs, const std::string& command_line);
+
+// results.csv and results.md, rewritten (atomically) when the run starts
+// and after every run, so that an interrupted bench keeps what it measured
+// and the two files always describe the same runs (this bench's, never an
+// earlier one's in the same folder).
 class ResultsTable {
  public:
-  explicit ResultsTable(fs::path out) : out_(std::move(out)) {}
+  ResultsTable(fs::path out, std::string command_line)
+      : out_(std::move(out)), command_line_(std::move(command_line)) {
+    write();
+  }
   void add(Row row) {
     rows_.push_back(std::move(row));
+    write();
+  }
+  const std::vector<Row>& rows() const { return rows_; }
+
+ private:
+  void write() const {
     std::ostringstream csv;
     csv << "scenario,method,n_proj,accuracy,mean_iou,seconds,iterations,figure,dims,size,seed,budget\n";
     for (const auto& r : rows_) {
@@ -124,11 +137,11 @@ class ResultsTable {
       csv << '\n';
     }
     storage::write_text_atomic(out_ / "results.csv", csv.str());
+    write_markdown(out_ / "results.md", rows_, command_line_);
   }
-  const std::vector<Row>& rows() const { return rows_; }
 
- private:
   fs::path out_;
+  std::string command_line_;
   std::vector<Row> rows_;
 };
 
@@ -263,18 +276,24 @@ void figure11(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& c
     const BuiltScene built = build_bench_scene(s);
     for (const auto& m : c.methods) {
       const auto budgets = plan.fig11_budgets.find(m);
-      if (budgets == plan.fig11_budgets.end()) continue;
+      if (budgets == plan.fig11_budgets.end()) {
+        spdlog::warn("fig 11 has no iteration budgets for {}; it runs {} only", m,
+                     "categorical, sirt, dart and tvr-dart");
+        continue;
+      }
       for (int iterations : budgets->second) {
         ReconConfig cfg = config;
         set_method_iterations(cfg, m, iterations);
-        // The categorical start (TVR-DART here under "auto") gets half the
-        // budget, at most its configured count: a small budget is then a
-        // short run, start included, not one behind the full 1000-iteration
-        // start (100 steps: 79.99% in 0.3 s on the quick scene,
-        // docs/bench/results.md).
-        if (m == "categorical") {
-          cfg.categorical.init_tvr_dart_iterations =
-              std::max(1, std::min(cfg.categorical.init_tvr_dart_iterations, iterations / 2));
+        // A TVR-DART start (what "auto" takes on this limited-angle scene)
+        // is half of a categorical budget, at most its configured count, and
+        // the categorical steps the rest: a budget of B is B iterations in
+        // all, as for the other methods, and a small budget a short run,
+        // start included, not one behind the full 1000-iteration start.
+        if (m == "categorical" && cfg.categorical.init != recon::InitKind::sirt &&
+            cfg.categorical.init != recon::InitKind::uniform) {
+          const int start = std::max(1, std::min(cfg.categorical.init_tvr_dart_iterations, iterations / 2));
+          cfg.categorical.init_tvr_dart_iterations = start;
+          cfg.categorical.iterations = std::max(1, iterations - start);
         }
         table.add(run_one("fig11", s, built, m, named(m, cfg), iterations));
       }
@@ -299,8 +318,11 @@ ReconConfig design_space_config(ReconConfig config) {
 void figure4(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& given, ResultsTable& table) {
   const ReconConfig config = design_space_config(given);
   std::vector<std::pair<std::string, Runner>> formulations;
+  // One iteration budget for every formulation: the categorical one's.
   for (const char* baseline : {"continuous-rounding", "entropy-relaxation", "gumbel-softmax", "multilabeling"}) {
-    formulations.emplace_back(baseline, named(baseline, config));
+    ReconConfig cfg = config;
+    set_method_iterations(cfg, baseline, config.categorical.iterations);
+    formulations.emplace_back(baseline, named(baseline, cfg));
   }
   auto variant = [&](const std::string& name, recon::Surrogate surrogate, recon::GradientKind gradient) {
     ReconConfig cfg = config;
@@ -374,22 +396,24 @@ void figure5(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& gi
         o.iterations = plan.fig5_iterations;
         o.learning_rate = configured * factor;
         Trace t{{name, {}, {}}, {name, {}, {}}, {}, 0.0, 0.0, o.learning_rate};
-        const auto t0 = Clock::now();
+        // The seconds are the solver's (its start and steps), not the scoring's.
+        double seconds = 0;
+        auto t0 = Clock::now();
         recon::CategoricalSolver solver(built.problem, o);
         double total = 0;
         for (int it = 1; it <= plan.fig5_iterations; ++it) {
-          const recon::CategoricalStep st = solver.step();
-          total = st.data_loss + o.tv_weight * st.tv;
+          total = solver.objective(solver.step());
           if (it == 1) t.first_loss = total;
           if (it % plan.fig5_every != 0 && it != 1) continue;
+          seconds += std::chrono::duration<double>(Clock::now() - t0).count();
           const auto score = recon::score_segmentation(labels_vector(solver.labels()), built.truth, s.materials);
-          const double seconds = std::chrono::duration<double>(Clock::now() - t0).count();
           t.csv << recon::to_string(simplex) << ',' << recon::to_string(optimizer) << ',' << it << ',' << total
                 << ',' << score.accuracy << ',' << seconds << ',' << o.learning_rate << '\n';
           t.loss.x.push_back(it);
           t.loss.y.push_back(std::log10(std::max(total, 1e-12)));
           t.acc.x.push_back(it);
           t.acc.y.push_back(100 * score.accuracy);
+          t0 = Clock::now();
         }
         t.final_loss = std::isfinite(total) ? total : std::numeric_limits<double>::infinity();
         const bool descended = t.final_loss < t.first_loss;
@@ -464,6 +488,7 @@ void write_markdown(const fs::path& path, const std::vector<Row>& runs, const st
       if (std::find(xs.begin(), xs.end(), x) == xs.end()) xs.push_back(x);
       cell[{x, r.method}] = &r;
     }
+    std::sort(xs.begin(), xs.end());
     std::vector<uint64_t> seeds;
     for (const auto& r : runs) {
       if (r.figure == figure && r.scenario == scenario &&
@@ -513,6 +538,19 @@ void write_markdown(const fs::path& path, const std::vector<Row>& runs, const st
   storage::write_text_atomic(path, md.str());
 }
 
+// Each value once: a repeated one would run the same work again and add its
+// rows twice.
+template <typename T>
+void refuse_repeats(const std::vector<T>& values, const std::string& flag, const std::string& what) {
+  for (size_t i = 0; i < values.size(); ++i) {
+    if (std::find(values.begin(), values.begin() + i, values[i]) != values.begin() + i) {
+      std::ostringstream v;
+      v << values[i];
+      throw std::invalid_argument(flag + " names " + what + " " + v.str() + " twice; give each once");
+    }
+  }
+}
+
 }  // namespace
 
 void run_bench(const BenchCommand& c) {
@@ -525,6 +563,11 @@ void run_bench(const BenchCommand& c) {
   for (int d : c.dims) {
     if (d != 2 && d != 3) throw std::invalid_argument("--dims takes 2 and/or 3");
   }
+  refuse_repeats(c.figures, "--figure", "figure");
+  refuse_repeats(c.methods, "--methods", "method");
+  refuse_repeats(c.dims, "--dims", "dimension");
+  refuse_repeats(c.views_2d, "--views", "projection count");
+  refuse_repeats(c.views_3d, "--views-3d", "projection count");
   const std::vector<std::string> scenarios = bench_scenarios();
   std::set<std::string> named_scenarios;
   for (const auto& s : c.scenarios) {
@@ -551,13 +594,12 @@ void run_bench(const BenchCommand& c) {
   fs::create_directories(c.out, ec);
   if (ec) throw std::runtime_error("cannot create --out '" + c.out.string() + "': " + ec.message());
   const auto t0 = Clock::now();
-  ResultsTable table(c.out);
+  ResultsTable table(c.out, c.command_line.empty() ? "dxct bench" : c.command_line);
   auto wants = [&](const char* f) { return std::find(c.figures.begin(), c.figures.end(), f) != c.figures.end(); };
   if (wants("7")) figure7(plan, with_seeds, config, table);
   if (wants("11")) figure11(plan, with_seeds, config, table);
   if (wants("4")) figure4(plan, with_seeds, config, table);
   if (wants("5")) figure5(plan, with_seeds, config);
-  write_markdown(c.out / "results.md", table.rows(), c.command_line.empty() ? "dxct bench" : c.command_line);
   spdlog::info("bench finished in {:.1f} s; wrote {}", std::chrono::duration<double>(Clock::now() - t0).count(),
                (c.out / "results.csv").string());
 }

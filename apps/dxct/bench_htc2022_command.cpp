@@ -180,6 +180,14 @@ void run_bench_htc2022(const BenchHtc2022Command& c) {
   std::ostringstream csv;
   csv << "object,set,arc_deg,start_deg,views,method,mcc,accuracy,seconds,iterations,disc_cx_mm,disc_cy_mm,"
          "disc_radius_mm\n";
+  // This bench's settings and an empty table first, and an earlier run's
+  // results.md out: an interrupted run leaves its own rows beside its own
+  // scene, never an earlier run's.
+  storage::write_text_atomic(c.out / "scene.json", to_json(scene).dump(2) + "\n");
+  storage::write_text_atomic(c.out / "results.csv", csv.str());
+  std::error_code stale;
+  fs::remove(c.out / "results.md", stale);
+  if (stale) throw std::runtime_error("cannot remove the earlier '" + (c.out / "results.md").string() + "': " + stale.message());
   for (const auto& o : objects) {
     const storage::Htc2022Sinogram data = storage::read_htc2022_sinogram(o.sinogram);
     const storage::LabelImage truth = storage::read_mat_labels(o.segmentation);
@@ -296,7 +304,6 @@ void run_bench_htc2022(const BenchHtc2022Command& c) {
   }
   md << "\nScene: `" << to_json(scene).dump() << "`\n";
   storage::write_text_atomic(c.out / "results.md", md.str());
-  storage::write_text_atomic(c.out / "scene.json", to_json(scene).dump(2) + "\n");
   spdlog::info("wrote {} runs to {}", rows.size(), (c.out / "results.csv").string());
 }
 

@@ -203,7 +203,7 @@ int main(int argc, char** argv) {
 
   TuneCommand tune_cmd;
   auto* tune = app.add_subcommand("tune", "search a method's hyperparameters on limited-angle phantoms");
-  tune->add_option("--method", tune_cmd.method, "categorical (default), dart, sirt");
+  tune->add_option("--method", tune_cmd.method, "categorical (default), dart, tvr-dart, sirt");
   tune->add_option("--out", tune_cmd.out, "config JSON to write (e.g. configs/tuned.json)")->required();
   tune->add_option("--config", tune_cmd.config, "base config (default: built in)");
   tune->add_option("--log", tune_cmd.log, "write every evaluation to this JSON file");

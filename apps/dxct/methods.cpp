@@ -1,6 +1,8 @@
 #include "apps/dxct/methods.h"
 
+#include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <stdexcept>
 #include <string>
 
@@ -124,11 +126,41 @@ MethodRun from_categorical(const recon::CategoricalResult& r) {
 
 }  // namespace
 
+std::optional<std::string> close_materials_warning(const std::vector<double>& mu,
+                                                   recon::DataNormalization normalization) {
+  if (normalization != recon::DataNormalization::range || mu.size() < 2) return std::nullopt;
+  std::vector<size_t> order(mu.size());
+  for (size_t k = 0; k < order.size(); ++k) order[k] = k;
+  std::sort(order.begin(), order.end(), [&](size_t a, size_t b) { return mu[a] < mu[b]; });
+  const double range = mu[order.back()] - mu[order.front()];
+  for (size_t k = 1; k < order.size(); ++k) {
+    const double gap = mu[order[k]] - mu[order[k - 1]];
+    if (!(range > 0) || gap >= kCloseMaterialsFraction * range) continue;
+    char text[400];
+    std::snprintf(text, sizeof text,
+                  "materials %zu and %zu (mu %.6g and %.6g /mm) are %.2g%% of the attenuation range apart: with "
+                  "categorical.normalization \"range\" the TV prior merges such materials; set it to \"gap\" "
+                  "(docs/method.md, \"Nearly equal materials\")",
+                  order[k - 1], order[k], mu[order[k - 1]], mu[order[k]], 100 * gap / range);
+    return std::string(text);
+  }
+  return std::nullopt;
+}
+
+namespace {
+
+void warn_close_materials(const recon::Problem& problem, const ReconConfig& config) {
+  if (auto w = close_materials_warning(problem.mu_per_mm, config.categorical.normalization)) spdlog::warn("{}", *w);
+}
+
+}  // namespace
+
 MethodRun run_method(const std::string& name, const recon::Problem& problem, const ReconConfig& config,
                      const recon::ProgressCallback& progress) {
   check_method_name(name);
   MethodRun out;
   if (name == "categorical") {
+    warn_close_materials(problem, config);
     recon::CategoricalSolver solver(problem, categorical_options(config));
     out = from_categorical(solver.run(progress));
   } else if (name == "sirt") {
@@ -205,6 +237,7 @@ MethodRun run_method_refined(const std::string& name, const recon::Problem& prob
     recon::GridRefinementOptions options = config.refinement;
     options.automatic = automatic;
     recon::RefinementTest test;
+    warn_close_materials(problem, config);
     run = from_categorical(recon::run_categorical_refined(problem, refined, f, categorical_options(config), options,
                                                           progress, &test));
     // What the fine run measured (an explicit factor keeps it unless it was

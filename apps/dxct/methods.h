@@ -12,6 +12,7 @@
 #pragma once
 
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -71,6 +72,18 @@ MethodRun run_method_refined(const std::string& name, const recon::Problem& prob
 // so). dxct reconstruct and dxct live's final round.
 nlohmann::json refinement_test_json(const recon::RefinementTest& test);
 void log_refinement(const recon::RefinementTest& test, const recon::GridRefinementOptions& options, int factor);
+
+// The warning for a categorical run whose data normalization makes its TV
+// prior merge two materials: with "range" the cost of a voxel changing
+// between two materials is (gap / range)^2 of a change across the whole
+// range, so materials closer than kCloseMaterialsFraction of the range are
+// nearly free to merge under the TV term (0.0200 and 0.0202 /mm beside air:
+// none of the 0.0200 insert found, against all of it with "gap";
+// tests/recon/test_numerical_stability.cpp). Nothing for "gap", or
+// materials farther apart. mu in label order (any order of values).
+constexpr double kCloseMaterialsFraction = 0.05;
+std::optional<std::string> close_materials_warning(const std::vector<double>& mu_per_mm,
+                                                   recon::DataNormalization normalization);
 
 // Sets the iteration count of `name` in config (categorical iterations, SIRT
 // iterations, DART iterations).

@@ -4,6 +4,7 @@
 #include <chrono>
 #include <cmath>
 #include <fstream>
+#include <filesystem>
 #include <random>
 
 #include <ATen/ATen.h>
@@ -50,12 +51,17 @@ Candidate sample(const std::string& method, const ReconConfig& base, std::mt1993
     d.sirt_iterations = std::uniform_int_distribution<int>(2, 12)(rng);
     c.values = {{"free_probability", d.free_probability}, {"smoothing", d.smoothing},
                 {"sirt_iterations", d.sirt_iterations}};
+  } else if (method == "tvr-dart") {
+    auto& t = c.config.tvr_dart;
+    t.tv_weight = log_uniform(rng, 1e-4, 0.3);
+    t.sharpness = log_uniform(rng, 1.0, 16.0);
+    c.values = {{"tv_weight", t.tv_weight}, {"sharpness", t.sharpness}};
   } else if (method == "sirt") {
     c.config.sirt.iterations = static_cast<int>(std::lround(log_uniform(rng, 20, 3000)));
     c.values = {{"iterations", c.config.sirt.iterations}};
   } else {
     throw std::invalid_argument("dxct tune has no search space for '" + method +
-                                "'; use categorical, dart or sirt");
+                                "'; use categorical, dart, tvr-dart or sirt");
   }
   return c;
 }
@@ -66,10 +72,15 @@ void run_tune(const TuneCommand& c) {
   // Before the search, which takes long: where its result goes.
   check_output_file(c.out, "--out");
   if (c.log) check_output_file(*c.log, "--log");
+  if (c.log && std::filesystem::weakly_canonical(*c.log) == std::filesystem::weakly_canonical(c.out)) {
+    throw std::invalid_argument("--log and --out are the same file '" + c.out.string() +
+                                "'; the log would overwrite the tuned config: give two names");
+  }
   check_method_name(c.method);
   if (c.candidates < 2) throw std::invalid_argument("--candidates must be >= 2");
   if (c.seeds.empty()) throw std::invalid_argument("--seeds needs at least one phantom seed");
   if (c.size < 16) throw std::invalid_argument("--size must be >= 16");
+  if (c.views < 1) throw std::invalid_argument("--views must be >= 1");
   const ReconConfig base = c.config ? load_recon_config(*c.config) : ReconConfig{};
   require_scan_grid(base, "tune");
   require_no_detector_window(base, "dxct tune simulates its scans on the reconstruction grid");
@@ -95,10 +106,13 @@ void run_tune(const TuneCommand& c) {
 
   // Successive halving: every survivor at a quarter, half, then the full
   // iteration budget; the better half goes on.
+  // SIRT's searched value is its iteration count, so it has no budget to
+  // halve: every candidate runs once, in full.
   const int full = c.method == "categorical" ? base.categorical.iterations
                    : c.method == "dart"      ? base.dart.dart_iterations
+                   : c.method == "tvr-dart"  ? base.tvr_dart.iterations
                                              : 0;
-  std::vector<double> fractions{0.25, 0.5, 1.0};
+  const std::vector<double> fractions = full > 0 ? std::vector<double>{0.25, 0.5, 1.0} : std::vector<double>{1.0};
   const auto t0 = Clock::now();
   nlohmann::json log = nlohmann::json::array();
   for (size_t stage = 0; stage < fractions.size() && !pool.empty(); ++stage) {

@@ -8,6 +8,7 @@
 #include <torch/optim/adam.h>
 
 #include "recon/projector/differentiable_projection.h"
+#include "recon/solvers/measured_rays.h"
 #include "recon/solvers/sirt_solver.h"
 
 namespace dxct::recon::baselines {
@@ -20,11 +21,7 @@ DataTerm make_data_term(const Problem& problem) {
                            ? p.squared_backprojection
                            : p.projector->back_squared(p.weights).reshape({-1});
   const double c_mean = c.mean().item<double>();
-  if (!(c_mean > 0) || !std::isfinite(c_mean)) {
-    throw std::invalid_argument(
-        "no ray with a non-zero weight crosses the volume; check the geometry "
-        "and the data (every pixel may be masked as invalid)");
-  }
+  require_measured_rays(c_mean);
   const auto [lo, hi] = mu_range(p.mu_per_mm);
   if (!(hi > lo)) throw std::invalid_argument("the materials' attenuations must not all be equal");
   d.mu_min = lo;

@@ -14,6 +14,7 @@
 #include <torch/optim/sgd.h>
 
 #include "recon/solvers/categorical_update.h"
+#include "recon/solvers/measured_rays.h"
 #include "recon/solvers/simplex.h"
 #include "recon/solvers/sirt_solver.h"
 #include "recon/solvers/total_variation.h"
@@ -280,11 +281,7 @@ CategoricalSolver::CategoricalSolver(const Problem& problem, CategoricalOptions 
            : problem_.projector->back_squared(problem_.weights).reshape({-1}).contiguous();
   const double gap = normalization_gap(problem_.mu_per_mm, options_.normalization);
   const double c_mean = c_.mean().item<double>();
-  if (!(c_mean > 0)) {
-    throw std::invalid_argument(
-        "no ray with a non-zero weight crosses the volume; check the geometry "
-        "and the data (every pixel may be masked as invalid)");
-  }
+  require_measured_rays(c_mean);
   scale_ = 1.0 / (c_mean * gap * gap);
   // One tv_weight for 2D and 3D: a volume's TV term is scaled by
   // tv_dimension_factor (categorical_solver.h says how it was measured).
@@ -621,7 +618,7 @@ CategoricalResult CategoricalSolver::run(const ProgressCallback& progress) {
   int unchanged_since = 0;
   for (int it = 0; it < options_.iterations; ++it) {
     const CategoricalStep s = step();
-    const double loss = s.data_loss + tv_weight_ * s.tv + s.offset_prior;
+    const double loss = objective(s);
     out.loss_history.push_back(loss);
     ++out.iterations;
     if (!std::isfinite(loss)) {

@@ -297,6 +297,10 @@ class CategoricalSolver {
   // frees every voxel. Throws std::invalid_argument on a wrong size or index.
   void set_fixed_labels(const at::Tensor& labels);
   CategoricalStep step();
+  // The objective a step measured, as run() records it in loss_history:
+  // data_loss + the TV weight in effect (tv_weight with its ray and start
+  // factors) * tv + offset_prior.
+  double objective(const CategoricalStep& s) const { return s.data_loss + tv_weight_ * s.tv + s.offset_prior; }
   CategoricalResult run(const ProgressCallback& progress = {});
 
   const at::Tensor& theta() const { return theta_; }

@@ -4,6 +4,8 @@
 
 #include <ATen/ATen.h>
 
+#include "recon/solvers/measured_rays.h"
+
 namespace dxct::recon {
 
 SirtWeights sirt_weights(const Projector& a, const at::Tensor& weights,
@@ -24,7 +26,9 @@ SirtSolver::SirtSolver(const Problem& problem, SirtOptions options)
   const Projector& a = *problem_.projector;
   const auto& vol = a.volume();
   std::tie(lo_, hi_) = mu_range(problem_.mu_per_mm);
-  norm_ = sirt_weights(a, problem_.weights, a.back(problem_.weights));
+  const at::Tensor back_weights = a.back(problem_.weights);
+  require_measured_rays(back_weights.sum().item<double>());
+  norm_ = sirt_weights(a, problem_.weights, back_weights);
   x_ = at::zeros({vol.nz, vol.ny, vol.nx}, problem_.tau.options());
   if (options_.clamp) x_.clamp_(lo_, hi_);
 }

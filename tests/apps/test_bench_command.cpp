@@ -92,7 +92,7 @@ TEST_F(Bench, Figures11And4And5) {
     fig11 += r.size() > 7 && r[7] == "fig11";
     fig4 += r.size() > 7 && r[7] == "fig4";
   }
-  EXPECT_EQ(fig11, 4 * 4);  // four methods at four budgets each
+  EXPECT_EQ(fig11, 5 + 3 * 4);  // categorical at five budgets, the other three methods at four
   ASSERT_EQ(rows[0].size(), 12u);
   EXPECT_EQ(rows[0][11], "budget");
   for (const auto& r : rows) {
@@ -101,6 +101,13 @@ TEST_F(Bench, Figures11And4And5) {
     EXPECT_LE(std::stoi(r[6]), std::stoi(r[11]));
   }
   EXPECT_EQ(fig4, 8);       // four baselines and four categorical variants at one count
+  // Every formulation is given the categorical iteration budget.
+  const int budget = ReconConfig{}.categorical.iterations;
+  for (const auto& r : rows) {
+    if (r.size() < 8 || r[7] != "fig4") continue;
+    EXPECT_LE(std::stoi(r[6]), budget) << r[1];
+    if (r[1] == "continuous-rounding" || r[1] == "gumbel-softmax") EXPECT_EQ(std::stoi(r[6]), budget) << r[1];
+  }
   for (const char* f : {"fig11_limited120-2d.png", "fig4j_accuracy.png", "fig4j_iou.png", "fig5_loss.png",
                         "fig5_accuracy.png", "convergence.csv"}) {
     EXPECT_TRUE(fs::exists(c.out / f)) << f;
@@ -217,6 +224,24 @@ TEST_F(Bench, Figure7OnSeveralPhantomsTablesTheirMean) {
 
 TEST_F(Bench, BadOptionsAreRefusedBeforeAnythingRuns) {
   BenchCommand c = tiny();
+  c.size_2d = 12;  // the phantoms need 16
+  test_support::expect_throw_with<std::invalid_argument>([&] { run_bench(c); }, "--size must be >= 16");
+  c = tiny();
+  c.size_3d = 15;
+  test_support::expect_throw_with<std::invalid_argument>([&] { run_bench(c); }, "--size-3d must be >= 16");
+  c = tiny();
+  c.methods = {"sirt", "dart", "sirt"};
+  test_support::expect_throw_with<std::invalid_argument>([&] { run_bench(c); }, "--methods names method sirt twice");
+  c = tiny();
+  c.views_2d = {10, 10};
+  test_support::expect_throw_with<std::invalid_argument>([&] { run_bench(c); }, "--views names");
+  c = tiny();
+  c.dims = {2, 2};
+  EXPECT_THROW(run_bench(c), std::invalid_argument);
+  c = tiny();
+  c.figures = {"7", "7"};
+  EXPECT_THROW(run_bench(c), std::invalid_argument);
+  c = tiny();
   c.figures = {"8"};
   EXPECT_THROW(run_bench(c), std::invalid_argument);
   c = tiny();
@@ -266,6 +291,50 @@ TEST_F(Bench, Figure7RunsOnlyTheScenariosNamed) {
   EXPECT_EQ(rows[2][0], "limited90-2d");
   EXPECT_TRUE(fs::exists(c.out / "fig7_poisson-2d.png"));
   EXPECT_FALSE(fs::exists(c.out / "fig7_full360-2d.png"));
+}
+
+// results.csv and results.md describe one bench, the latest: a run of
+// Fig. 5 alone into the folder of a Fig. 7 run leaves neither file's Fig. 7
+// rows, and both are in step after every run.
+TEST_F(Bench, ResultsCsvAndMarkdownAreAlwaysTheSameRuns) {
+  BenchCommand c = tiny();
+  c.figures = {"7"};
+  c.methods = {"sirt"};
+  c.dims = {2};
+  c.scenarios = {"full360"};
+  run_bench(c);
+  ASSERT_EQ(read_csv(c.out / "results.csv").size(), 2u);
+  auto markdown = [&] {
+    std::ifstream in(c.out / "results.md");
+    return std::string(std::istreambuf_iterator<char>(in), {});
+  };
+  EXPECT_NE(markdown().find("## fig7 full360-2d"), std::string::npos);
+  c.figures = {"5"};
+  c.command_line = "dxct bench --figure 5";
+  run_bench(c);
+  EXPECT_EQ(read_csv(c.out / "results.csv").size(), 1u);  // the header
+  EXPECT_EQ(markdown().find("## fig7"), std::string::npos) << markdown();
+  EXPECT_NE(markdown().find("dxct bench --figure 5"), std::string::npos);
+}
+
+// Fig. 11's budget B for a run from TVR-DART is B iterations in all: half
+// the TVR-DART start, half the categorical steps.
+TEST_F(Bench, Figure11CountsTheTvrDartStartInTheBudget) {
+  BenchCommand c = tiny();
+  c.figures = {"11"};
+  c.methods = {"categorical"};
+  c.dims = {2};
+  c.quick = true;
+  c.size_2d = 24;
+  c.config = dir_ / "tvr_start.json";
+  std::ofstream(*c.config) << R"({"categorical": {"init": "tvr-dart", "stable_label_steps": 0}})";
+  run_bench(c);
+  const auto rows = read_csv(c.out / "results.csv");
+  ASSERT_EQ(rows.size(), 1u + 5);
+  for (size_t i = 1; i < rows.size(); ++i) {
+    const int budget = std::stoi(rows[i][11]);
+    EXPECT_EQ(std::stoi(rows[i][6]), budget - std::min(1000, budget / 2)) << "budget " << budget;
+  }
 }
 
 }  // namespace

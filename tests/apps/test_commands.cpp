@@ -1,5 +1,6 @@
 // End to end in-process: phantom -> simulate -> reconstruct, and bad input.
 #include "apps/dxct/commands.h"
+#include "apps/dxct/methods.h"
 #include "apps/dxct/recon_config.h"
 
 #include <cmath>
@@ -12,6 +13,7 @@
 #include <nlohmann/json.hpp>
 
 #include "storage/tiff_io.h"
+#include "tests/recon/disc_scene.h"
 #include "tests/apps/simulated_scan_test.h"
 #include "tests/support/verbose.h"
 #include "tests/support/expect_throw.h"
@@ -439,6 +441,32 @@ TEST_F(Commands, TheOutputFolderIsCheckedFirstAndAFailedWriteKeepsTheOldResult) 
   for (const auto& entry : fs::directory_iterator(r.out)) {
     EXPECT_NE(entry.path().filename().string().rfind(".staging-", 0), 0u) << entry.path();
   }
+}
+
+// Materials nearly free to merge under the TV prior are named, with the
+// setting that keeps them apart; "gap" or farther materials get no warning.
+TEST(CloseMaterials, AreWarnedAboutUnderRangeNormalization) {
+  const auto w = close_materials_warning({0.0202, 0.0, 0.0200}, recon::DataNormalization::range);
+  ASSERT_TRUE(w.has_value());
+  EXPECT_NE(w->find("materials 2 and 0"), std::string::npos) << *w;
+  EXPECT_NE(w->find("set it to \"gap\""), std::string::npos) << *w;
+  EXPECT_FALSE(close_materials_warning({0.0, 0.0200, 0.0202}, recon::DataNormalization::gap));
+  EXPECT_FALSE(close_materials_warning({0.0, 0.008, 0.016, 0.024, 0.032, 0.04}, recon::DataNormalization::range));
+  EXPECT_FALSE(close_materials_warning({0.0}, recon::DataNormalization::range));
+}
+
+// summary.json's "converged" is false where the data fit several
+// segmentations equally (one view: any arrangement along a ray with the
+// same sum), and true on a well-posed scene.
+TEST(RunMethod, ReportsWhetherTheDistributionConverged) {
+  ReconConfig config;
+  config.categorical.iterations = 400;
+  config.categorical.tv_weight = 0.0;
+  const auto one_view = recon::test_scenes::make_disc_scene({0.0}, 16);
+  EXPECT_FALSE(run_method("categorical", one_view.problem, config).details["converged"].get<bool>());
+  config.categorical.tv_weight = ReconConfig{}.categorical.tv_weight;
+  const auto many = recon::test_scenes::make_disc_scene(recon::test_scenes::golden_angles(24), 16);
+  EXPECT_TRUE(run_method("categorical", many.problem, config).details["converged"].get<bool>());
 }
 
 }  // namespace

@@ -68,6 +68,47 @@ TEST_F(Tune, RefusesWhatItCannotSearch) {
   std::ofstream(dir_ / "file") << "x";
   t.log = dir_ / "file" / "log.json";
   EXPECT_THROW(run_tune(t), std::invalid_argument);
+  // The log would overwrite the config.
+  t.log = dir_ / "." / "x.json";
+  test_support::expect_throw_with<std::invalid_argument>([&] { run_tune(t); }, "--log and --out are the same file");
+  t.log.reset();
+  t.views = 0;
+  test_support::expect_throw_with<std::invalid_argument>([&] { run_tune(t); }, "--views must be >= 1");
+}
+
+// TVR-DART is searched like the others (its TV weight and sharpness, halved
+// over its L-BFGS iterations); SIRT, whose searched value is its iteration
+// count, runs each candidate once.
+TEST_F(Tune, SearchesTvrDartAndRunsSirtsCandidatesOnce) {
+  std::ofstream(dir_ / "base.json") << R"({"tvr_dart": {"iterations": 40}, "sirt": {"iterations": 30}})";
+  TuneCommand t;
+  t.method = "tvr-dart";
+  t.out = dir_ / "tvr.json";
+  t.log = dir_ / "tvr_log.json";
+  t.config = dir_ / "base.json";
+  t.size = 24;
+  t.views = 30;
+  t.materials = 3;
+  t.seeds = {1};
+  t.candidates = 4;
+  run_tune(t);
+  auto log = nlohmann::json::parse(std::ifstream(*t.log));
+  ASSERT_EQ(log.size(), 7u);
+  const ReconConfig tuned = load_recon_config(t.out);
+  EXPECT_EQ(tuned.tvr_dart.iterations, 40);
+  const auto& best = log.back()["values"];
+  EXPECT_DOUBLE_EQ(best["tv_weight"].get<double>(), tuned.tvr_dart.tv_weight);
+  EXPECT_DOUBLE_EQ(best["sharpness"].get<double>(), tuned.tvr_dart.sharpness);
+  EXPECT_GE(tuned.tvr_dart.sharpness, 1.0);
+  EXPECT_LE(tuned.tvr_dart.sharpness, 16.0);
+
+  t.method = "sirt";
+  t.out = dir_ / "sirt.json";
+  t.log = dir_ / "sirt_log.json";
+  run_tune(t);
+  log = nlohmann::json::parse(std::ifstream(*t.log));
+  ASSERT_EQ(log.size(), 4u);
+  for (const auto& e : log) EXPECT_EQ(e["stage"], 0);
 }
 
 }  // namespace

@@ -11,8 +11,10 @@
 #include "recon/projector/cpu_matrix_projector.h"
 #include "recon/projector/cpu_ray_projector.h"
 #include "recon/solvers/categorical_solver.h"
+#include "recon/solvers/dart_solver.h"
 #include "recon/solvers/fbp_solver.h"
 #include "recon/solvers/sirt_solver.h"
+#include "recon/solvers/tvr_dart_solver.h"
 #include "tests/recon/disc_scene.h"
 #include "tests/support/expect_throw.h"
 
@@ -36,6 +38,13 @@ CategoricalResult run(const Problem& p, int iterations = 800, double tv = -1) {
   return CategoricalSolver(p, o).run();
 }
 
+// The fraction of material k's voxels labelled k.
+double recall(const at::Tensor& labels, const at::Tensor& truth, int64_t k) {
+  const at::Tensor of_k = truth == k;
+  return (labels.reshape({-1}).to(at::kLong) == k).logical_and(of_k).sum().item<double>() /
+         of_k.sum().item<double>();
+}
+
 void expect_sane(const CategoricalResult& r) {
   EXPECT_TRUE(r.finite);
   EXPECT_TRUE(at::isfinite(r.theta).all().item<bool>());
@@ -43,13 +52,25 @@ void expect_sane(const CategoricalResult& r) {
   for (double l : r.loss_history) ASSERT_TRUE(std::isfinite(l));
 }
 
+// With the data term normalized by the smallest gap ("gap"), which is what
+// `dxct reconstruct` tells a user with such materials to set. With the
+// default "range" the TV prior merges the insert into the disc (recall 0 of
+// material 1 here), and the run must still be sane.
 TEST(Stability, MaterialsOnePercentApart) {
   DiscScene s = scene(arc(30, 180), {0.0, 0.0200, 0.0202});
-  const auto r = run(s.problem, 1500);
+  expect_sane(run(s.problem, 1500));
+  CategoricalOptions o;
+  o.iterations = 1500;
+  o.normalization = DataNormalization::gap;
+  const auto r = CategoricalSolver(s.problem, o).run();
   expect_sane(r);
   // Air against the rest is easy; the two 1%-apart materials must still
-  // mostly separate on noise-free data.
+  // mostly separate on noise-free data: each is found where it is (the
+  // insert, material 1, is only 8% of the scene, so the accuracy alone
+  // would pass with it merged into the disc).
   EXPECT_GT(accuracy(r.labels, s.truth), 0.9);
+  EXPECT_GT(recall(r.labels, s.truth, 1), 0.8);
+  EXPECT_GT(recall(r.labels, s.truth, 2), 0.8);
 }
 
 TEST(Stability, FiveViews) {
@@ -81,6 +102,18 @@ TEST(Stability, AllAirDataAndMaskedPixels) {
   EXPECT_EQ(r.labels.to(at::kLong).sum().item<int64_t>(), 0);
   EXPECT_TRUE(at::isfinite(SirtSolver(s.problem, {}).run().mu).all().item<bool>());
   EXPECT_TRUE(at::isfinite(reconstruct_fbp(s.problem).mu).all().item<bool>());
+}
+
+// With every pixel masked there is nothing to reconstruct from: each solver
+// refuses, saying so, instead of returning its all-air start as a result.
+TEST(Stability, EverySolverRefusesDataWithEveryPixelMasked) {
+  DiscScene s = scene(arc(12, 180), {0.0, 0.02, 0.04});
+  s.problem.weights.zero_();
+  const char* why = "no ray with a non-zero weight crosses the volume";
+  test_support::expect_throw_with<std::invalid_argument>([&] { run(s.problem, 10); }, why);
+  test_support::expect_throw_with<std::invalid_argument>([&] { SirtSolver(s.problem, {}); }, why);
+  test_support::expect_throw_with<std::invalid_argument>([&] { reconstruct_dart(s.problem, {}); }, why);
+  test_support::expect_throw_with<std::invalid_argument>([&] { reconstruct_tvr_dart(s.problem, {}); }, why);
 }
 
 // An optical depth no detector measures (a corrupt pixel, counts read as
@@ -160,6 +193,15 @@ TEST(Stability, LongRaysAccumulateInDouble) {
   const at::Tensor x = at::full({512, 512, 512}, 0.0137f);
   const double tau = a.forward(x).item<double>();
   EXPECT_NEAR(tau, 512 * std::sqrt(3.0) * 0.1 * 0.0137, 1e-5 * tau);
+  // Unequal values, one per z slab, which the diagonal crosses along
+  // 0.1 sqrt(3) mm each: summed in float32, the ~1500 segments would err by
+  // about 1e-6 of the total; accumulated in double the result is the exact
+  // sum to float32's own rounding.
+  at::manual_seed(0);
+  const at::Tensor slabs = at::rand({512, 1, 1}, at::TensorOptions().dtype(at::kFloat)).mul_(0.04f).add_(0.01f);
+  const at::Tensor layered = slabs.expand({512, 512, 512}).contiguous();
+  const double exact = 0.1 * std::sqrt(3.0) * slabs.to(at::kDouble).sum().item<double>();
+  EXPECT_NEAR(a.forward(layered).item<double>(), exact, 2e-7 * exact);
 }
 
 TEST(Stability, AmbiguousSceneStaysMixedAndSaysSo) {
@@ -169,7 +211,8 @@ TEST(Stability, AmbiguousSceneStaysMixedAndSaysSo) {
   DiscScene s = scene({0.0}, {0.0, 0.02, 0.04}, 16);
   const auto r = run(s.problem, 400, 0.0);
   expect_sane(r);
-  EXPECT_LT(r.confident_fraction, 0.99);
+  // Below the 0.9 under which `dxct reconstruct` reports "not converged".
+  EXPECT_LT(r.confident_fraction, 0.9);
 }
 
 }  // namespace
