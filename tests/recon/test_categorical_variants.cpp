@@ -73,6 +73,7 @@ TEST_P(EveryCombination, LowersTheLossAndStaysOnTheSimplex) {
     o.learning_rate /= 256.0;
   }
   CategoricalSolver solver(s.problem, o);
+  const at::Tensor start = solver.theta().clone();
   const double data_before = solver.step().data_loss;
   const auto r = solver.run();
   ASSERT_TRUE(r.finite);
@@ -82,11 +83,15 @@ TEST_P(EveryCombination, LowersTheLossAndStaysOnTheSimplex) {
   CategoricalSolver probe(s.problem, o);
   probe.set_theta(r.theta);
   const double data_after = probe.step().data_loss;
-  if (simplex == SimplexMethod::projected && optimizer == OptimizerKind::adam) {
-    // The paper's Fig. 5: the raw ideal gradient is all-positive and Adam's
-    // per-coordinate normalization turns it into a near-uniform shift that
-    // the projection cancels, so this pair barely moves. It must not diverge.
+  if (simplex == SimplexMethod::projected && optimizer == OptimizerKind::adam &&
+      gradient == GradientKind::ideal && surrogate == Surrogate::expectation) {
+    // The paper's Fig. 5 ("fails with Adam"): the raw ideal gradient is
+    // all-positive and Adam's per-coordinate normalization turns it into a
+    // near-uniform shift that the projection cancels, so this pair barely
+    // moves (here under 1e-6). It must not diverge. The other projected +
+    // Adam runs must lower the loss like every other combination.
     EXPECT_LE(data_after, data_before * (1 + 1e-6));
+    EXPECT_LT((r.theta - start).abs().max().item<double>(), 1e-3);
   } else {
     EXPECT_LT(data_after, data_before);
   }
@@ -108,10 +113,20 @@ INSTANTIATE_TEST_SUITE_P(
       return name;
     });
 
-TEST(Convergence, ConvergedStateIsAOneFlipLocalMinimum) {
+class OneFlip : public ::testing::TestWithParam<double> {};
+
+TEST_P(OneFlip, ConvergedStateIsAOneFlipLocalMinimum) {
   // Without TV the converged one-hot state must not be improvable by changing
-  // any single voxel to any other material (supplement, section 1).
+  // any single voxel to any other material (supplement, section 1). With
+  // noise (sd a fraction of the mean depth) the minimum is not the truth and
+  // its loss not 0, so the check is not passed by the truth alone.
   DiscScene s = make_scene(5, 10);
+  const double noise = GetParam();
+  if (noise > 0) {
+    at::manual_seed(11);
+    const double mean = s.problem.tau.mean().item<double>();
+    s.problem.tau = s.problem.tau + at::randn_like(s.problem.tau) * static_cast<float>(noise * mean);
+  }
   CategoricalOptions o;
   o.tv_weight = 0.0;
   o.iterations = 3000;
@@ -138,7 +153,13 @@ TEST(Convergence, ConvergedStateIsAOneFlipLocalMinimum) {
     }
   }
   EXPECT_EQ(improving, 0) << "loss " << base;
+  if (noise > 0) EXPECT_GT(base, 1e-3 * (tau * tau).sum().item<double>() * noise * noise);
 }
+
+INSTANTIATE_TEST_SUITE_P(Convergence, OneFlip, ::testing::Values(0.0, 0.05),
+                         [](const ::testing::TestParamInfo<double>& info) {
+                           return info.param > 0 ? std::string("Noisy") : std::string("NoiseFree");
+                         });
 
 }  // namespace
 }  // namespace dxct::recon
