@@ -50,6 +50,48 @@ TEST(SurrogateGradient, ClosedFormMatchesAutograd) {
             1e-9 * reference.abs().max().item<double>());
 }
 
+// The same closed form against Eq. 7 evaluated literally, without the
+// algebra above: J = (1/N) sum_i sum_k theta_ik L~_i(k), each L~_i(k) the
+// loss of the expectation with voxel i set to material k, one projection
+// each, differentiated by autograd through all of them: Eq. 8, its direct
+// and its coupling terms.
+TEST(SurrogateGradient, ClosedFormIsTheDerivativeOfEquationSevenTermByTerm) {
+  DiscScene s = make_scene(4, 6);
+  const Projector& a = *s.projector;
+  const std::vector<double> mu = s.problem.mu_per_mm;
+  const int64_t n = 36, m = 3;
+  at::manual_seed(9);
+  at::Tensor theta = at::rand({n, m}, at::kDouble);
+  theta = (theta / theta.sum(1, true)).detach().set_requires_grad(true);
+  const at::Tensor mu_t = at::tensor(mu, at::kDouble);
+  const at::Tensor w = at::rand({a.geometry().ray_count()}, at::kDouble);
+  const at::Tensor tau = s.problem.tau.to(at::kDouble);
+  const at::Tensor mu_hat = at::matmul(theta, mu_t);
+  at::Tensor j = at::zeros({}, at::kDouble);
+  for (int64_t i = 0; i < n; ++i) {
+    const at::Tensor one_i = at::zeros({n}, at::kDouble).index_fill_(0, at::tensor({i}), 1.0);
+    for (int64_t k = 0; k < m; ++k) {
+      const at::Tensor x = mu_hat + one_i * (mu[k] - mu_hat[i]);
+      const at::Tensor e = differentiable_forward(a, x).reshape({-1}) - tau;
+      j = j + theta[i][k] * (w * e * e).sum();
+    }
+  }
+  j = j / static_cast<double>(n);
+  j.backward();
+  const at::Tensor e = a.forward(mu_hat.detach()).reshape({-1}) - tau;
+  const at::Tensor b = a.back(w * e).reshape({-1});
+  const at::Tensor c = a.back_squared(w).reshape({-1});
+  const double scale = 0.7;
+  const at::Tensor closed = expectation_surrogate_gradient(theta.detach(), b, c, mu, scale);
+  const at::Tensor reference = scale * static_cast<double>(n) * theta.grad();
+  // The literal J and the simplified one agree on the simplex only (the
+  // simplification uses sum_k theta_ik = 1), so their gradients agree along
+  // it: up to a constant per voxel, which every simplex method removes.
+  auto along_simplex = [](const at::Tensor& g) { return g - g.mean(1, true); };
+  const at::Tensor diff = along_simplex(closed) - along_simplex(reference);
+  EXPECT_LT(diff.abs().max().item<double>(), 1e-9 * along_simplex(reference).abs().max().item<double>());
+}
+
 using Combination = std::tuple<Surrogate, GradientKind, SimplexMethod, OptimizerKind>;
 
 class EveryCombination : public ::testing::TestWithParam<Combination> {};
