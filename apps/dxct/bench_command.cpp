@@ -270,31 +270,24 @@ void figure7(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& co
 }
 
 void figure11(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& config, ResultsTable& table) {
+  for (const auto& m : c.methods) {
+    if (!plan.fig11_budgets.count(m)) {
+      spdlog::warn("fig 11 has no iteration budgets for {}; it runs categorical, sirt, dart and tvr-dart only", m);
+    }
+  }
   for (int dims : c.dims) {
     const BenchScene s =
         fig7_scene(plan, config, "limited120", dims, dims == 2 ? plan.fig11_views : plan.views_3d.back(), c.seeds.front());
     const BuiltScene built = build_bench_scene(s);
     for (const auto& m : c.methods) {
       const auto budgets = plan.fig11_budgets.find(m);
-      if (budgets == plan.fig11_budgets.end()) {
-        spdlog::warn("fig 11 has no iteration budgets for {}; it runs {} only", m,
-                     "categorical, sirt, dart and tvr-dart");
-        continue;
-      }
+      if (budgets == plan.fig11_budgets.end()) continue;
       for (int iterations : budgets->second) {
-        ReconConfig cfg = config;
-        set_method_iterations(cfg, m, iterations);
-        // A TVR-DART start (what "auto" takes on this limited-angle scene)
-        // is half of a categorical budget, at most its configured count, and
-        // the categorical steps the rest: a budget of B is B iterations in
-        // all, as for the other methods, and a small budget a short run,
-        // start included, not one behind the full 1000-iteration start.
-        if (m == "categorical" && cfg.categorical.init != recon::InitKind::sirt &&
-            cfg.categorical.init != recon::InitKind::uniform) {
-          const int start = std::max(1, std::min(cfg.categorical.init_tvr_dart_iterations, iterations / 2));
-          cfg.categorical.init_tvr_dart_iterations = start;
-          cfg.categorical.iterations = std::max(1, iterations - start);
-        }
+        // A budget of B is B iterations in all, as for the other methods:
+        // "auto" takes the TVR-DART start on this limited-angle scene.
+        const bool tvr_dart_start = config.categorical.init == recon::InitKind::tvr_dart ||
+                                    config.categorical.init == recon::InitKind::automatic;
+        const ReconConfig cfg = with_iteration_budget(config, m, iterations, tvr_dart_start);
         table.add(run_one("fig11", s, built, m, named(m, cfg), iterations));
       }
     }

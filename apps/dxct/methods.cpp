@@ -55,6 +55,16 @@ void set_method_iterations(ReconConfig& config, const std::string& name, int ite
   if (name == "multilabeling") config.multilabeling.iterations = iterations;
 }
 
+ReconConfig with_iteration_budget(ReconConfig config, const std::string& name, int budget, bool tvr_dart_start) {
+  set_method_iterations(config, name, budget);
+  if (name == "categorical" && tvr_dart_start) {
+    const int start = std::max(1, std::min(config.categorical.init_tvr_dart_iterations, budget / 2));
+    config.categorical.init_tvr_dart_iterations = start;
+    config.categorical.iterations = std::max(1, budget - start);
+  }
+  return config;
+}
+
 nlohmann::json start_json(const recon::StartReport& s) {
   nlohmann::json j = {{"method", recon::to_string(s.kind)}, {"iterations", s.iterations}, {"seconds", s.seconds}};
   if (s.kind == recon::InitKind::tvr_dart) {

@@ -89,4 +89,12 @@ std::optional<std::string> close_materials_warning(const std::vector<double>& mu
 // iterations, DART iterations).
 void set_method_iterations(ReconConfig& config, const std::string& name, int iterations);
 
+// config with a budget of `budget` iterations in all for `name` (Fig. 11's
+// budgets): set_method_iterations, except that a categorical run from a
+// TVR-DART start (init tvr-dart, or auto on limited-angle data, which takes
+// it; the caller says which with tvr_dart_start) gives half the budget to
+// the start, at most its configured count, and the rest to its steps, so
+// that a small budget is a short run, start included.
+ReconConfig with_iteration_budget(ReconConfig config, const std::string& name, int budget, bool tvr_dart_start);
+
 }  // namespace dxct::apps

@@ -8,6 +8,8 @@
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 
+#include "recon/solvers/measured_rays.h"
+
 namespace dxct::recon {
 
 namespace {
@@ -105,6 +107,7 @@ FbpResult reconstruct_fbp(const Problem& problem) {
   for (const auto& pv : g.vectors) frames.push_back(make_frame(pv, parallel));
 
   const Problem ready = prepared(problem);
+  require_measured_rays(a.back(ready.weights).sum().item<double>());
   const at::Tensor tau_t = ready.tau.to(at::kDouble).contiguous();
   const double* tau = tau_t.data_ptr<double>();
   const float* ray_weight = ready.weights.data_ptr<float>();

@@ -8,8 +8,9 @@
 
 namespace dxct::recon {
 
-// backprojected_weight: a sum or mean of A^T w (or of A^T w squared), > 0
-// exactly when a weighted ray crosses a voxel.
+// backprojected_weight: a sum or mean of A^T w or of (A o A)^T w (the
+// squared entries of A weighted by w), > 0 exactly when a ray of positive
+// weight crosses a voxel (weights are >= 0).
 inline void require_measured_rays(double backprojected_weight) {
   if (!(backprojected_weight > 0) || !std::isfinite(backprojected_weight)) {
     throw std::invalid_argument(

@@ -12,6 +12,7 @@
 #include <gtest/gtest.h>
 
 #include "apps/dxct/commands.h"
+#include "apps/dxct/methods.h"
 #include "apps/dxct/recon_config.h"
 #include "recon/projector/projector.h"
 #include "tests/support/expect_throw.h"
@@ -318,7 +319,25 @@ TEST_F(Bench, ResultsCsvAndMarkdownAreAlwaysTheSameRuns) {
 }
 
 // Fig. 11's budget B for a run from TVR-DART is B iterations in all: half
-// the TVR-DART start, half the categorical steps.
+// the TVR-DART start (at most its configured count), the rest categorical
+// steps; the other methods and starts get B as their own count.
+TEST(IterationBudget, ATvrDartStartTakesHalfOfACategoricalBudget) {
+  const ReconConfig base;
+  ReconConfig c = with_iteration_budget(base, "categorical", 300, true);
+  EXPECT_EQ(c.categorical.init_tvr_dart_iterations, 150);
+  EXPECT_EQ(c.categorical.iterations, 150);
+  c = with_iteration_budget(base, "categorical", 3001, true);
+  EXPECT_EQ(c.categorical.init_tvr_dart_iterations, base.categorical.init_tvr_dart_iterations);
+  EXPECT_EQ(c.categorical.iterations, 3001 - base.categorical.init_tvr_dart_iterations);
+  c = with_iteration_budget(base, "categorical", 300, false);
+  EXPECT_EQ(c.categorical.init_tvr_dart_iterations, base.categorical.init_tvr_dart_iterations);
+  EXPECT_EQ(c.categorical.iterations, 300);
+  c = with_iteration_budget(base, "tvr-dart", 300, true);
+  EXPECT_EQ(c.tvr_dart.iterations, 300);
+  EXPECT_EQ(c.categorical.iterations, base.categorical.iterations);
+}
+
+// The same through the bench: each categorical row's steps.
 TEST_F(Bench, Figure11CountsTheTvrDartStartInTheBudget) {
   BenchCommand c = tiny();
   c.figures = {"11"};

@@ -114,6 +114,7 @@ TEST(Stability, EverySolverRefusesDataWithEveryPixelMasked) {
   test_support::expect_throw_with<std::invalid_argument>([&] { SirtSolver(s.problem, {}); }, why);
   test_support::expect_throw_with<std::invalid_argument>([&] { reconstruct_dart(s.problem, {}); }, why);
   test_support::expect_throw_with<std::invalid_argument>([&] { reconstruct_tvr_dart(s.problem, {}); }, why);
+  test_support::expect_throw_with<std::invalid_argument>([&] { reconstruct_fbp(s.problem); }, why);
 }
 
 // An optical depth no detector measures (a corrupt pixel, counts read as
@@ -190,9 +191,11 @@ TEST(Stability, LongRaysAccumulateInDouble) {
   v.nz = v.ny = v.nx = 512;
   v.vx_mm = v.vy_mm = v.vz_mm = 0.1;
   CpuRayProjector a(g, v);
-  const at::Tensor x = at::full({512, 512, 512}, 0.0137f);
-  const double tau = a.forward(x).item<double>();
-  EXPECT_NEAR(tau, 512 * std::sqrt(3.0) * 0.1 * 0.0137, 1e-5 * tau);
+  {
+    const at::Tensor x = at::full({512, 512, 512}, 0.0137f);  // 512 MiB, freed before the next
+    const double tau = a.forward(x).item<double>();
+    EXPECT_NEAR(tau, 512 * std::sqrt(3.0) * 0.1 * 0.0137, 1e-5 * tau);
+  }
   // Unequal values, one per z slab, which the diagonal crosses along
   // 0.1 sqrt(3) mm each: summed in float32, the ~1500 segments would err by
   // about 1e-6 of the total; accumulated in double the result is the exact
