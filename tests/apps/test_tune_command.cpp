@@ -16,18 +16,27 @@ namespace {
 namespace fs = std::filesystem;
 using Tune = test_support::TempDirTest;
 
-TEST_F(Tune, WritesTheBestCandidateAsAConfig) {
-  std::ofstream(dir_ / "base.json") << R"({"categorical": {"iterations": 200}})";
+// A search small enough for a test: 4 candidates on one 24^2 phantom of 3
+// materials, from the base config base.json in `dir`.
+TuneCommand tiny_search(const fs::path& dir, const std::string& method, const fs::path& out,
+                        const fs::path& log) {
   TuneCommand t;
-  t.method = "categorical";
-  t.out = dir_ / "configs" / "tuned.json";  // its folder is created
-  t.log = dir_ / "log.json";
-  t.config = dir_ / "base.json";
+  t.method = method;
+  t.out = out;
+  t.log = log;
+  t.config = dir / "base.json";
   t.size = 24;
   t.views = 30;
   t.materials = 3;
   t.seeds = {1};
   t.candidates = 4;
+  return t;
+}
+
+TEST_F(Tune, WritesTheBestCandidateAsAConfig) {
+  std::ofstream(dir_ / "base.json") << R"({"categorical": {"iterations": 200}})";
+  // The config's folder is created.
+  TuneCommand t = tiny_search(dir_, "categorical", dir_ / "configs" / "tuned.json", dir_ / "log.json");
   run_tune(t);
   const ReconConfig tuned = load_recon_config(t.out);
   std::ifstream in(dir_ / "log.json");
@@ -81,16 +90,7 @@ TEST_F(Tune, RefusesWhatItCannotSearch) {
 // count, runs each candidate once.
 TEST_F(Tune, SearchesTvrDartAndRunsSirtsCandidatesOnce) {
   std::ofstream(dir_ / "base.json") << R"({"tvr_dart": {"iterations": 40}, "sirt": {"iterations": 30}})";
-  TuneCommand t;
-  t.method = "tvr-dart";
-  t.out = dir_ / "tvr.json";
-  t.log = dir_ / "tvr_log.json";
-  t.config = dir_ / "base.json";
-  t.size = 24;
-  t.views = 30;
-  t.materials = 3;
-  t.seeds = {1};
-  t.candidates = 4;
+  TuneCommand t = tiny_search(dir_, "tvr-dart", dir_ / "tvr.json", dir_ / "tvr_log.json");
   run_tune(t);
   auto log = nlohmann::json::parse(std::ifstream(*t.log));
   ASSERT_EQ(log.size(), 7u);
