@@ -165,9 +165,9 @@ struct CategoricalOptions {
   //   J(l) = s sum_r w_r (A mu(l) - tau)_r^2 + tv_weight * TV(onehot(l)),
   // better than the final labels do: a relaxed run can end with a Theta
   // whose relaxed loss is lower but whose labels fit worse. That happened
-  // where the noise is strong (bench 256^2 poisson, 20 views, seed 101:
-  // J 265.3 for TVR-DART's labels, 268.7 for the final ones), and in no run
-  // of the bench's quick plan (docs/method.md, "Keeping the start").
+  // where the noise is strong (session 25, bench 256^2 poisson, 20 views,
+  // seed 101: J 265.3 for TVR-DART's labels, 268.7 for the final ones);
+  // docs/method.md, "Keeping the start", lists the bench runs that keep it.
   bool keep_better_start = true;
   double tv_weight = 0.05;  // relative to the normalized data term
   double tv_epsilon = 1e-3;
