@@ -278,6 +278,32 @@ TEST_F(RealDataCommands, BenchScoresTrainingArcsAndTestObjects) {
       "every object chosen is a test object");
 }
 
+// A bench stopped by an error keeps its own rows beside its own scene.json,
+// and no earlier run's results.md: here the second object's file is not a
+// MATLAB file, after the first object's run.
+TEST_F(RealDataCommands, AnInterruptedBenchLeavesOnlyItsOwnFiles) {
+  fs::copy_file(dir_ / "test" / "htc2022_01x_recon_fbp_seg.mat", dir_ / "test" / "htc2022_02x_recon_fbp_seg.mat");
+  std::ofstream(dir_ / "test" / "htc2022_02x_limited.mat") << "not a MATLAB file";
+  BenchHtc2022Command b;
+  b.data = dir_;
+  b.out = dir_ / "bench";
+  b.objects = {"01x", "02x"};
+  b.iterations = 150;
+  b.beam_hardening = false;
+  b.rim_mm = 0.0;
+  fs::create_directories(b.out);
+  std::ofstream(b.out / "results.md") << "an earlier run's table";
+  std::ofstream(b.out / "scene.json") << "an earlier run's scene";
+  EXPECT_ANY_THROW(run_bench_htc2022(b));
+  EXPECT_FALSE(fs::exists(b.out / "results.md"));
+  EXPECT_EQ(read_json(b.out / "scene.json")["beam_hardening"], false);
+  std::ifstream csv(b.out / "results.csv");
+  std::string line;
+  int rows = 0;
+  while (std::getline(csv, line)) rows += line.rfind("01x,", 0) == 0;
+  EXPECT_EQ(rows, 1);
+}
+
 TEST_F(RealDataCommands, UnevenAnglesAndNegativeDepths) {
   const std::vector<double> angles{0, 3, 4, 11, 30, 31, 32, 47, 60, 75, 88, 90, 91.5, 140, 200, 201, 290};
   HtcMat m = HtcMat::valid(static_cast<int64_t>(angles.size()), kDet, angles);
