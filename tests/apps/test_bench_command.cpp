@@ -107,7 +107,9 @@ TEST_F(Bench, Figures11And4And5) {
   for (const auto& r : rows) {
     if (r.size() < 8 || r[7] != "fig4") continue;
     EXPECT_LE(std::stoi(r[6]), budget) << r[1];
-    if (r[1] == "continuous-rounding" || r[1] == "gumbel-softmax") EXPECT_EQ(std::stoi(r[6]), budget) << r[1];
+    if (r[1] == "continuous-rounding" || r[1] == "gumbel-softmax") {
+      EXPECT_EQ(std::stoi(r[6]), budget) << r[1];
+    }
   }
   for (const char* f : {"fig11_limited120-2d.png", "fig4j_accuracy.png", "fig4j_iou.png", "fig5_loss.png",
                         "fig5_accuracy.png", "convergence.csv"}) {

@@ -23,17 +23,28 @@ DiscScene make_scene(int views, int64_t n) {
   return test_scenes::make_disc_scene(test_scenes::golden_angles(views), n);
 }
 
+// A random state for the gradient checks on a scene's N voxels: Theta on
+// the simplex (a leaf that autograd differentiates), random ray weights, the
+// scene's depths, all in double.
+struct GradientState {
+  at::Tensor theta, w, tau, mu;
+};
+
+GradientState random_state(const DiscScene& s, uint64_t seed) {
+  const int64_t n = s.projector->volume().voxel_count(), m = static_cast<int64_t>(s.problem.mu_per_mm.size());
+  at::manual_seed(seed);
+  const at::Tensor theta = at::rand({n, m}, at::kDouble);
+  return {(theta / theta.sum(1, true)).detach().set_requires_grad(true),
+          at::rand({s.projector->geometry().ray_count()}, at::kDouble), s.problem.tau.to(at::kDouble),
+          at::tensor(s.problem.mu_per_mm, at::kDouble)};
+}
+
 TEST(SurrogateGradient, ClosedFormMatchesAutograd) {
   DiscScene s = make_scene(6, 10);
   const Projector& a = *s.projector;
   const std::vector<double> mu = s.problem.mu_per_mm;
-  const int64_t n = 100, m = 3;
-  at::manual_seed(5);
-  at::Tensor theta = at::rand({n, m}, at::kDouble);
-  theta = (theta / theta.sum(1, true)).detach().set_requires_grad(true);
-  const at::Tensor mu_t = at::tensor(mu, at::kDouble);
-  const at::Tensor w = at::rand({a.geometry().ray_count()}, at::kDouble);
-  const at::Tensor tau = s.problem.tau.to(at::kDouble);
+  const int64_t n = 100;
+  const auto [theta, w, tau, mu_t] = random_state(s, 5);
   const at::Tensor c = a.back_squared(w).reshape({-1});
   // J = (1/N) sum_i sum_k theta_ik L_i(k) with L_i(k) = sum_r w (e + d_ik A_ri)^2,
   // written as sum w e^2 + (1/N) sum_i c_i var_i.
@@ -60,12 +71,7 @@ TEST(SurrogateGradient, ClosedFormIsTheDerivativeOfEquationSevenTermByTerm) {
   const Projector& a = *s.projector;
   const std::vector<double> mu = s.problem.mu_per_mm;
   const int64_t n = 36, m = 3;
-  at::manual_seed(9);
-  at::Tensor theta = at::rand({n, m}, at::kDouble);
-  theta = (theta / theta.sum(1, true)).detach().set_requires_grad(true);
-  const at::Tensor mu_t = at::tensor(mu, at::kDouble);
-  const at::Tensor w = at::rand({a.geometry().ray_count()}, at::kDouble);
-  const at::Tensor tau = s.problem.tau.to(at::kDouble);
+  const auto [theta, w, tau, mu_t] = random_state(s, 9);
   const at::Tensor mu_hat = at::matmul(theta, mu_t);
   at::Tensor j = at::zeros({}, at::kDouble);
   for (int64_t i = 0; i < n; ++i) {
@@ -195,7 +201,9 @@ TEST_P(OneFlip, ConvergedStateIsAOneFlipLocalMinimum) {
     }
   }
   EXPECT_EQ(improving, 0) << "loss " << base;
-  if (noise > 0) EXPECT_GT(base, 1e-3 * (tau * tau).sum().item<double>() * noise * noise);
+  if (noise > 0) {
+    EXPECT_GT(base, 1e-3 * (tau * tau).sum().item<double>() * noise * noise);
+  }
 }
 
 INSTANTIATE_TEST_SUITE_P(Convergence, OneFlip, ::testing::Values(0.0, 0.05),

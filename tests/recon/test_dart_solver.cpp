@@ -12,15 +12,22 @@
 namespace dxct::recon {
 namespace {
 
-TEST(Dart, KeepsUpWithSirtAndFixesInteriorVoxels) {
-  const int64_t n = 32;
+// A 2D parallel beam of `views` angles evenly over 180 degrees and `cols`
+// detector pixels, on an n x n grid.
+std::unique_ptr<CpuMatrixProjector> parallel_projector(int64_t n, int64_t cols, int views) {
   CircularGeometry c;
   c.type = GeometryType::parallel2d;
-  c.cols = 48;
-  for (int k = 0; k < 5; ++k) c.angles_rad.push_back(M_PI * k / 5);
+  c.cols = cols;
+  for (int k = 0; k < views; ++k) c.angles_rad.push_back(M_PI * k / views);
   VolumeGeometry v;
   v.ny = v.nx = n;
-  CpuMatrixProjector a(expand(c), v);
+  return std::make_unique<CpuMatrixProjector>(expand(c), v);
+}
+
+TEST(Dart, KeepsUpWithSirtAndFixesInteriorVoxels) {
+  const int64_t n = 32;
+  const auto projector = parallel_projector(n, 48, 5);
+  const CpuMatrixProjector& a = *projector;
   at::Tensor truth = at::zeros({n * n}, at::kLong);
   auto t = truth.accessor<int64_t, 1>();
   for (int64_t i = 0; i < n; ++i)
@@ -60,13 +67,7 @@ TEST(Dart, KeepsUpWithSirtAndFixesInteriorVoxels) {
 class DartStep : public ::testing::Test {
  protected:
   void SetUp() override {
-    CircularGeometry c;
-    c.type = GeometryType::parallel2d;
-    c.cols = 36;
-    for (int k = 0; k < 8; ++k) c.angles_rad.push_back(M_PI * k / 8);
-    VolumeGeometry v;
-    v.ny = v.nx = kN;
-    a_ = std::make_unique<CpuMatrixProjector>(expand(c), v);
+    a_ = parallel_projector(kN, 36, 8);
     truth_ = at::zeros({kN * kN}, at::kLong);
     auto t = truth_.accessor<int64_t, 1>();
     for (int64_t i = 0; i < kN; ++i)
