@@ -8,6 +8,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <chrono>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -30,12 +31,13 @@ namespace fs = std::filesystem;
 // `dxct live --once` on an ephemeral loopback port in a thread of its own.
 class LiveServer {
  public:
-  LiveServer(const fs::path& out, const fs::path& config, std::optional<fs::path> truth = {}) {
+  LiveServer(const fs::path& out, const fs::path& config, std::optional<fs::path> truth = {},
+             double timeout_s = 120) {
     command_.truth = truth;
     command_.listen = "127.0.0.1:0";
     command_.out = out;
     command_.once = true;
-    command_.timeout_s = 120;
+    command_.timeout_s = timeout_s;
     command_.progress = false;
     command_.config = config;
     command_.on_listening = [this](uint16_t p) { port_.set_value(p); };
@@ -429,6 +431,39 @@ TEST_F(Live, EndpointsAreChecked) {
       EXPECT_NE(std::string(e.what()).find("--retry-for"), std::string::npos) << e.what();
     }
   }
+}
+
+TEST_F(Live, NoScanEndingWithinTheTimeoutIsAnErrorThatKeepsTheFolder) {
+  const fs::path config = dir_ / "config.json";
+  std::ofstream(config) << "{}";
+  for (const double bad : {0.0, -1.0, std::nan("")}) {
+    LiveCommand c;
+    c.listen = "127.0.0.1:0";
+    c.out = dir_ / "refused";
+    c.timeout_s = bad;
+    try {
+      run_live(c);
+      ADD_FAILURE() << "--timeout " << bad << " accepted";
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find("--timeout"), std::string::npos) << e.what();
+    }
+    EXPECT_FALSE(fs::exists(dir_ / "refused"));
+  }
+  // Nothing connects: after the timeout the command fails, names the
+  // option, and the folder it listened for stays for a restart to resume.
+  const auto t0 = std::chrono::steady_clock::now();
+  LiveServer server(dir_ / "live", config, {}, 0.5);
+  try {
+    server.join();
+    ADD_FAILURE() << "dxct live returned without a scan";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("no scan ended within --timeout"), std::string::npos) << e.what();
+  }
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  EXPECT_GE(seconds, 0.5);
+  EXPECT_LT(seconds, 10.0);
+  EXPECT_TRUE(fs::is_directory(dir_ / "live"));
+  EXPECT_FALSE(fs::exists(dir_ / "live" / "final"));
 }
 
 }  // namespace

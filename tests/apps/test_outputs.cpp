@@ -2,6 +2,9 @@
 // result kept when a run fails while writing; --out checked before a run.
 #include "apps/dxct/outputs.h"
 
+#include <fcntl.h>
+#include <linux/fs.h>
+#include <sys/ioctl.h>
 #include <unistd.h>
 
 #include <filesystem>
@@ -32,6 +35,22 @@ bool has_staging(const fs::path& folder) {
     if (entry.path().filename().string().rfind(".staging-", 0) == 0) return true;
   }
   return false;
+}
+
+// Sets or clears a file's immutable attribute (chattr +i): the kernel then
+// refuses to rename it, even for root, which makes a commit's move fail
+// midway. False where the file system or the user may not set it.
+bool set_immutable(const fs::path& path, bool on) {
+  const int fd = ::open(path.c_str(), O_RDONLY | O_NONBLOCK);
+  if (fd < 0) return false;
+  int flags = 0;
+  bool ok = ::ioctl(fd, FS_IOC_GETFLAGS, &flags) == 0;
+  if (ok) {
+    flags = on ? (flags | FS_IMMUTABLE_FL) : (flags & ~FS_IMMUTABLE_FL);
+    ok = ::ioctl(fd, FS_IOC_SETFLAGS, &flags) == 0;
+  }
+  ::close(fd);
+  return ok;
 }
 
 // A 3D run's result: labels.tif, the three previews, summary.json.
@@ -80,6 +99,42 @@ TEST_F(ResultFolderTest, ARunThatFailsWhileWritingLeavesTheOldResult) {
   EXPECT_EQ(read_text(out / "labels_axial.png"), "old labels_axial.png");
   EXPECT_EQ(read_text(out / "summary.json"), "old summary");
   EXPECT_FALSE(has_staging(out));
+}
+
+// A move that fails midway (here one the kernel refuses: an immutable file)
+// puts back what had moved: the old result whole, the new files in the
+// staging folder, which goes with the run.
+TEST_F(ResultFolderTest, AMoveThatFailsMidwayPutsThePreviousResultBack) {
+  for (const bool setting_aside : {true, false}) {
+    const fs::path out = dir_ / (setting_aside ? "setting_aside" : "moving_in");
+    write_old_result(out);  // 3D: labels.tif, three previews, summary.json
+    std::ofstream(out / "notes.txt") << "the user's own file";
+    {
+      ResultFolder next(out);
+      storage::write_text_atomic(next.staging() / "labels.tif", "new labels");
+      storage::write_text_atomic(next.staging() / "labels.png", "new preview");
+      storage::write_text_atomic(next.staging() / "summary.json", "new summary");
+      // The old summary and labels.tif are set aside before an old preview
+      // that no new file replaces; the new labels.tif moves in before the
+      // new preview.
+      const fs::path stuck = setting_aside ? out / "labels_sagittal.png" : next.staging() / "labels.png";
+      if (!set_immutable(stuck, true)) GTEST_SKIP() << "cannot set the immutable attribute here (needs root, ext4)";
+      try {
+        next.commit();
+        ADD_FAILURE() << "the commit moved an immutable file";
+      } catch (const std::runtime_error& e) {
+        EXPECT_NE(std::string(e.what()).find("the previous result is as it was"), std::string::npos) << e.what();
+      }
+      set_immutable(stuck, false);
+    }
+    EXPECT_EQ(read_text(out / "summary.json"), "old summary") << setting_aside;
+    for (const char* name : {"labels.tif", "labels_axial.png", "labels_coronal.png", "labels_sagittal.png"}) {
+      EXPECT_EQ(read_text(out / name), std::string("old ") + name) << setting_aside;
+    }
+    EXPECT_FALSE(fs::exists(out / "labels.png")) << setting_aside;
+    EXPECT_EQ(read_text(out / "notes.txt"), "the user's own file");
+    EXPECT_FALSE(has_staging(out)) << setting_aside;
+  }
 }
 
 TEST_F(ResultFolderTest, ATargetThatIsAFolderIsRefusedBeforeAnythingMoves) {
