@@ -28,6 +28,20 @@ TEST(ReconConfig, ShippedTunedConfigIsReadable) {
   EXPECT_NE(tuned.dart.free_probability, ReconConfig{}.dart.free_probability);
 }
 
+// configs/tuned_256.json: the same tuning at 256^2 (its comment), which
+// moved only the categorical and TVR-DART settings that dxct tune searches.
+TEST(ReconConfig, TheShipped256ConfigDiffersFromTunedOnlyInWhatTheTuningMoved) {
+  const ReconConfig tuned = load_recon_config(source_dir() / "configs/tuned.json");
+  ReconConfig at_256 = load_recon_config(source_dir() / "configs/tuned_256.json");
+  EXPECT_GT(at_256.tvr_dart.tv_weight, 5 * tuned.tvr_dart.tv_weight);
+  EXPECT_GT(at_256.categorical.tv_weight, 2 * tuned.categorical.tv_weight);
+  at_256.categorical.tv_weight = tuned.categorical.tv_weight;
+  at_256.categorical.learning_rate = tuned.categorical.learning_rate;
+  at_256.tvr_dart.tv_weight = tuned.tvr_dart.tv_weight;
+  at_256.tvr_dart.sharpness = tuned.tvr_dart.sharpness;
+  EXPECT_EQ(to_json(at_256), to_json(tuned));
+}
+
 // The categorical method's TVR-DART start is the configured tvr-dart
 // baseline, only with init_tvr_dart_iterations.
 TEST(ReconConfig, TheCategoricalTvrDartStartTakesTheTvrDartSection) {
