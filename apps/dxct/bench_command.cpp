@@ -13,6 +13,7 @@
 #include <spdlog/spdlog.h>
 
 #include "apps/dxct/bench_scenes.h"
+#include "apps/dxct/option_checks.h"
 #include "apps/dxct/commands.h"
 #include "apps/dxct/methods.h"
 #include "apps/dxct/plots.h"
@@ -529,19 +530,6 @@ void write_markdown(const fs::path& path, const std::vector<Row>& runs, const st
     }
   }
   storage::write_text_atomic(path, md.str());
-}
-
-// Each value once: a repeated one would run the same work again and add its
-// rows twice.
-template <typename T>
-void refuse_repeats(const std::vector<T>& values, const std::string& flag, const std::string& what) {
-  for (size_t i = 0; i < values.size(); ++i) {
-    if (std::find(values.begin(), values.begin() + i, values[i]) != values.begin() + i) {
-      std::ostringstream v;
-      v << values[i];
-      throw std::invalid_argument(flag + " names " + what + " " + v.str() + " twice; give each once");
-    }
-  }
 }
 
 }  // namespace

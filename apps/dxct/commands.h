@@ -153,7 +153,7 @@ struct TuneCommand {
   std::string scenario = "limited120";
   int64_t size = 96;
   int materials = 6;
-  int views = 45;
+  std::vector<int> views{45};  // every count on every seed
   std::vector<uint64_t> seeds{1, 2};
   int candidates = 12;
   uint64_t search_seed = 0;

@@ -210,7 +210,7 @@ int main(int argc, char** argv) {
   tune->add_option("--scenario", tune_cmd.scenario, "full360, limited120 (default), limited90, poisson");
   tune->add_option("--size", tune_cmd.size, "2D grid size (default 96)");
   tune->add_option("--materials", tune_cmd.materials, "materials of the phantoms (default 6)");
-  tune->add_option("--views", tune_cmd.views, "projections (default 45)");
+  tune->add_option("--views", tune_cmd.views, "projection counts, each on every seed (default 45)");
   tune->add_option("--seeds", tune_cmd.seeds, "phantom seeds (default 1 2)");
   tune->add_option("--candidates", tune_cmd.candidates, "random candidates of the first stage (default 12)");
   tune->add_option("--search-seed", tune_cmd.search_seed, "seed of the random search");

@@ -13,6 +13,7 @@
 #include "apps/dxct/bench_scenes.h"
 #include "apps/dxct/commands.h"
 #include "apps/dxct/methods.h"
+#include "apps/dxct/option_checks.h"
 #include "apps/dxct/outputs.h"
 #include "apps/dxct/recon_config.h"
 #include "recon/metrics/metrics.h"
@@ -80,25 +81,33 @@ void run_tune(const TuneCommand& c) {
   if (c.candidates < 2) throw std::invalid_argument("--candidates must be >= 2");
   if (c.seeds.empty()) throw std::invalid_argument("--seeds needs at least one phantom seed");
   if (c.size < 16) throw std::invalid_argument("--size must be >= 16");
-  if (c.views < 1) throw std::invalid_argument("--views must be >= 1");
+  if (c.views.empty()) throw std::invalid_argument("--views needs at least one projection count");
+  for (int v : c.views) {
+    if (v < 1) throw std::invalid_argument("--views must be >= 1");
+  }
+  refuse_repeats(c.views, "--views", "projection count");
+  refuse_repeats(c.seeds, "--seeds", "seed");
   const ReconConfig base = c.config ? load_recon_config(*c.config) : ReconConfig{};
   require_scan_grid(base, "tune");
   require_no_detector_window(base, "dxct tune simulates its scans on the reconstruction grid");
   // The tuning scenes: limited-angle phantoms, as the paper tuned every
-  // method; seeds other than the bench's (101).
+  // method; seeds other than the bench's (101); every projection count on
+  // every seed.
   std::vector<BuiltScene> scenes;
   std::vector<BenchScene> specs;
-  for (uint64_t seed : c.seeds) {
-    BenchScene s;
-    s.ray_weights = base.ray_weights;
-    s.projector = base.projector;
-    s.scenario = c.scenario;
-    s.size = c.size;
-    s.materials = c.materials;
-    s.n_proj = c.views;
-    s.seed = seed;
-    specs.push_back(s);
-    scenes.push_back(build_bench_scene(s));
+  for (int views : c.views) {
+    for (uint64_t seed : c.seeds) {
+      BenchScene s;
+      s.ray_weights = base.ray_weights;
+      s.projector = base.projector;
+      s.scenario = c.scenario;
+      s.size = c.size;
+      s.materials = c.materials;
+      s.n_proj = views;
+      s.seed = seed;
+      specs.push_back(s);
+      scenes.push_back(build_bench_scene(s));
+    }
   }
   std::mt19937_64 rng(c.search_seed);
   std::vector<Candidate> pool;
@@ -120,12 +129,16 @@ void run_tune(const TuneCommand& c) {
       ReconConfig cfg = cand.config;
       if (full > 0) set_method_iterations(cfg, c.method, std::max(1, static_cast<int>(full * fractions[stage])));
       double sum = 0.0;
+      nlohmann::json per_scene = nlohmann::json::array();
       for (size_t k = 0; k < scenes.size(); ++k) {
         const MethodRun run = run_method(c.method, scenes[k].problem, cfg);
-        sum += recon::score_segmentation(labels_vector(run.labels), scenes[k].truth, specs[k].materials).accuracy;
+        const double accuracy =
+            recon::score_segmentation(labels_vector(run.labels), scenes[k].truth, specs[k].materials).accuracy;
+        sum += accuracy;
+        per_scene.push_back({{"views", specs[k].n_proj}, {"seed", specs[k].seed}, {"accuracy", accuracy}});
       }
       cand.score = sum / static_cast<double>(scenes.size());
-      log.push_back({{"stage", stage}, {"values", cand.values}, {"accuracy", cand.score}});
+      log.push_back({{"stage", stage}, {"values", cand.values}, {"accuracy", cand.score}, {"scenes", per_scene}});
       spdlog::info("tune {} stage {}: {} -> mean accuracy {:.2f}%", c.method, stage, cand.values.dump(),
                    100 * cand.score);
     }
@@ -134,8 +147,10 @@ void run_tune(const TuneCommand& c) {
   }
   const Candidate& best = pool.front();
   nlohmann::json out = to_json(best.config);
+  std::string views;
+  for (int v : c.views) views += (views.empty() ? "" : " ") + std::to_string(v);
   out["comment"] = "written by dxct tune --method " + c.method + " (" + c.scenario + ", " +
-                   std::to_string(c.size) + "^2, " + std::to_string(c.views) + " views, " +
+                   std::to_string(c.size) + "^2, " + views + " views, " +
                    std::to_string(c.seeds.size()) + " seed(s)); mean accuracy " +
                    std::to_string(100 * best.score) + "%";
   write_output_file(c.out, out.dump(2) + "\n");

@@ -1,6 +1,8 @@
 // dxct tune on a tiny search: the best candidate is written as a config that
 // dxct reconstruct/bench read back, and it is the best one evaluated.
 #include <fstream>
+#include <utility>
+#include <vector>
 
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
@@ -26,7 +28,7 @@ TuneCommand tiny_search(const fs::path& dir, const std::string& method, const fs
   t.log = log;
   t.config = dir / "base.json";
   t.size = 24;
-  t.views = 30;
+  t.views = {30};
   t.materials = 3;
   t.seeds = {1};
   t.candidates = 4;
@@ -81,8 +83,16 @@ TEST_F(Tune, RefusesWhatItCannotSearch) {
   t.log = dir_ / "." / "x.json";
   test_support::expect_throw_with<std::invalid_argument>([&] { run_tune(t); }, "--log and --out are the same file");
   t.log.reset();
-  t.views = 0;
+  t.views = {30, 0};
   test_support::expect_throw_with<std::invalid_argument>([&] { run_tune(t); }, "--views must be >= 1");
+  t.views = {};
+  test_support::expect_throw_with<std::invalid_argument>([&] { run_tune(t); }, "--views needs at least one");
+  t.views = {20, 45, 20};
+  test_support::expect_throw_with<std::invalid_argument>([&] { run_tune(t); }, "--views names projection count 20 twice");
+  t.views = {45};
+  t.seeds = {1, 1};
+  test_support::expect_throw_with<std::invalid_argument>([&] { run_tune(t); }, "--seeds names seed 1 twice");
+  EXPECT_FALSE(fs::exists(t.out));
 }
 
 // TVR-DART is searched like the others (its TV weight and sharpness, halved
@@ -109,6 +119,36 @@ TEST_F(Tune, SearchesTvrDartAndRunsSirtsCandidatesOnce) {
   log = nlohmann::json::parse(std::ifstream(*t.log));
   ASSERT_EQ(log.size(), 4u);
   for (const auto& e : log) EXPECT_EQ(e["stage"], 0);
+}
+
+// Several projection counts: every count on every seed, each scene's
+// accuracy in the log, the candidate's score their mean.
+TEST_F(Tune, ScoresEveryProjectionCountOnEverySeed) {
+  std::ofstream(dir_ / "base.json") << R"({"dart": {"dart_iterations": 8}})";
+  TuneCommand t = tiny_search(dir_, "dart", dir_ / "dart.json", dir_ / "dart_log.json");
+  t.views = {12, 30};
+  t.seeds = {1, 2};
+  t.candidates = 2;
+  run_tune(t);
+  const auto log = nlohmann::json::parse(std::ifstream(*t.log));
+  ASSERT_EQ(log.size(), 4u);  // 2 candidates, 1, 1
+  for (const auto& e : log) {
+    ASSERT_EQ(e["scenes"].size(), 4u);
+    double sum = 0;
+    std::vector<std::pair<int, int>> seen;
+    for (const auto& s : e["scenes"]) {
+      sum += s["accuracy"].get<double>();
+      seen.emplace_back(s["views"].get<int>(), s["seed"].get<int>());
+    }
+    EXPECT_EQ(seen, (std::vector<std::pair<int, int>>{{12, 1}, {12, 2}, {30, 1}, {30, 2}}));
+    EXPECT_NEAR(e["accuracy"].get<double>(), sum / 4, 1e-12);
+  }
+  // Fewer views are harder: the same candidate scores lower on them.
+  const auto& first = log.front()["scenes"];
+  EXPECT_LT(first[0]["accuracy"].get<double>() + first[1]["accuracy"].get<double>(),
+            first[2]["accuracy"].get<double>() + first[3]["accuracy"].get<double>());
+  const auto written = nlohmann::json::parse(std::ifstream(t.out));
+  EXPECT_NE(written["comment"].get<std::string>().find("12 30 views"), std::string::npos) << written["comment"];
 }
 
 }  // namespace
