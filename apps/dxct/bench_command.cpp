@@ -13,9 +13,9 @@
 #include <spdlog/spdlog.h>
 
 #include "apps/dxct/bench_scenes.h"
-#include "apps/dxct/option_checks.h"
 #include "apps/dxct/commands.h"
 #include "apps/dxct/methods.h"
+#include "apps/dxct/option_checks.h"
 #include "apps/dxct/plots.h"
 #include "apps/dxct/recon_config.h"
 #include "recon/metrics/metrics.h"

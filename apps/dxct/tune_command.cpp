@@ -83,7 +83,7 @@ void run_tune(const TuneCommand& c) {
   if (c.size < 16) throw std::invalid_argument("--size must be >= 16");
   if (c.views.empty()) throw std::invalid_argument("--views needs at least one projection count");
   for (int v : c.views) {
-    if (v < 1) throw std::invalid_argument("--views must be >= 1");
+    if (v < 1) throw std::invalid_argument("--views must be >= 1, got " + std::to_string(v));
   }
   refuse_repeats(c.views, "--views", "projection count");
   refuse_repeats(c.seeds, "--seeds", "seed");
@@ -147,10 +147,10 @@ void run_tune(const TuneCommand& c) {
   }
   const Candidate& best = pool.front();
   nlohmann::json out = to_json(best.config);
-  std::string views;
-  for (int v : c.views) views += (views.empty() ? "" : " ") + std::to_string(v);
+  std::string views_text;
+  for (int v : c.views) views_text += (views_text.empty() ? "" : " ") + std::to_string(v);
   out["comment"] = "written by dxct tune --method " + c.method + " (" + c.scenario + ", " +
-                   std::to_string(c.size) + "^2, " + views + " views, " +
+                   std::to_string(c.size) + "^2, " + views_text + " views, " +
                    std::to_string(c.seeds.size()) + " seed(s)); mean accuracy " +
                    std::to_string(100 * best.score) + "%";
   write_output_file(c.out, out.dump(2) + "\n");

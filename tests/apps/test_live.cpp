@@ -440,6 +440,7 @@ TEST_F(Live, NoScanEndingWithinTheTimeoutIsAnErrorThatKeepsTheFolder) {
     LiveCommand c;
     c.listen = "127.0.0.1:0";
     c.out = dir_ / "refused";
+    c.config = dir_ / "no such config.json";  // read after the check
     c.timeout_s = bad;
     try {
       run_live(c);

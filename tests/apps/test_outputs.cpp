@@ -12,6 +12,7 @@
 #include <iterator>
 #include <stdexcept>
 #include <string>
+#include <utility>
 
 #include <gtest/gtest.h>
 
@@ -101,39 +102,62 @@ TEST_F(ResultFolderTest, ARunThatFailsWhileWritingLeavesTheOldResult) {
   EXPECT_FALSE(has_staging(out));
 }
 
+// A file made immutable for one scope: its flag is cleared however the
+// scope ends, so the temporary folder can be removed.
+class Immutable {
+ public:
+  explicit Immutable(fs::path path) : path_(std::move(path)), set_(set_immutable(path_, true)) {}
+  ~Immutable() {
+    if (set_) {
+      EXPECT_TRUE(set_immutable(path_, false)) << path_;
+    }
+  }
+  Immutable(const Immutable&) = delete;
+  Immutable& operator=(const Immutable&) = delete;
+  bool set() const { return set_; }
+
+ private:
+  fs::path path_;
+  bool set_;
+};
+
 // A move that fails midway (here one the kernel refuses: an immutable file)
 // puts back what had moved: the old result whole, the new files in the
-// staging folder, which goes with the run.
+// staging folder, which goes with the run. Runs only where this process may
+// set the immutable attribute (CAP_LINUX_IMMUTABLE, as root normally has,
+// on ext4, xfs, btrfs, ...); skipped elsewhere.
 TEST_F(ResultFolderTest, AMoveThatFailsMidwayPutsThePreviousResultBack) {
-  for (const bool setting_aside : {true, false}) {
-    const fs::path out = dir_ / (setting_aside ? "setting_aside" : "moving_in");
+  // The old result has no labels.png and no confidence.tif, so whichever of
+  // the two moves in first (the staging folder's listing order) has to be
+  // taken out again when the other cannot follow.
+  for (const std::string stuck_name : {"labels_sagittal.png", "labels.png", "confidence.tif"}) {
+    const bool setting_aside = stuck_name == "labels_sagittal.png";  // an old file no new one replaces
+    const fs::path out = dir_ / stuck_name;
     write_old_result(out);  // 3D: labels.tif, three previews, summary.json
     std::ofstream(out / "notes.txt") << "the user's own file";
     {
       ResultFolder next(out);
       storage::write_text_atomic(next.staging() / "labels.tif", "new labels");
       storage::write_text_atomic(next.staging() / "labels.png", "new preview");
+      storage::write_text_atomic(next.staging() / "confidence.tif", "new confidence");
       storage::write_text_atomic(next.staging() / "summary.json", "new summary");
-      // The old summary and labels.tif are set aside before an old preview
-      // that no new file replaces; the new labels.tif moves in before the
-      // new preview.
-      const fs::path stuck = setting_aside ? out / "labels_sagittal.png" : next.staging() / "labels.png";
-      if (!set_immutable(stuck, true)) GTEST_SKIP() << "cannot set the immutable attribute here (needs root, ext4)";
+      const Immutable stuck(setting_aside ? out / stuck_name : next.staging() / stuck_name);
+      if (!stuck.set()) GTEST_SKIP() << "this process may not set the immutable attribute here";
       try {
         next.commit();
         ADD_FAILURE() << "the commit moved an immutable file";
       } catch (const std::runtime_error& e) {
         EXPECT_NE(std::string(e.what()).find("the previous result is as it was"), std::string::npos) << e.what();
       }
-      set_immutable(stuck, false);
     }
-    EXPECT_EQ(read_text(out / "summary.json"), "old summary") << setting_aside;
+    EXPECT_EQ(read_text(out / "summary.json"), "old summary") << stuck_name;
     for (const char* name : {"labels.tif", "labels_axial.png", "labels_coronal.png", "labels_sagittal.png"}) {
-      EXPECT_EQ(read_text(out / name), std::string("old ") + name) << setting_aside;
+      EXPECT_EQ(read_text(out / name), std::string("old ") + name) << stuck_name;
     }
-    EXPECT_FALSE(fs::exists(out / "labels.png")) << setting_aside;
+    EXPECT_FALSE(fs::exists(out / "labels.png")) << stuck_name;
+    EXPECT_FALSE(fs::exists(out / "confidence.tif")) << stuck_name;
     EXPECT_EQ(read_text(out / "notes.txt"), "the user's own file");
-    EXPECT_FALSE(has_staging(out)) << setting_aside;
+    EXPECT_FALSE(has_staging(out)) << stuck_name;
   }
 }
 

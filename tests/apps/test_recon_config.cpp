@@ -30,7 +30,7 @@ TEST(ReconConfig, ShippedTunedConfigIsReadable) {
 
 // configs/tuned_256.json: the same tuning at 256^2 (its comment), which
 // moved only the categorical and TVR-DART settings that dxct tune searches.
-TEST(ReconConfig, TheShipped256ConfigDiffersFromTunedOnlyInWhatTheTuningMoved) {
+TEST(ReconConfig, TheShipped256ConfigsDifferFromTunedOnlyInWhatTheTuningMoved) {
   const ReconConfig tuned = load_recon_config(source_dir() / "configs/tuned.json");
   ReconConfig at_256 = load_recon_config(source_dir() / "configs/tuned_256.json");
   EXPECT_GT(at_256.tvr_dart.tv_weight, 5 * tuned.tvr_dart.tv_weight);
@@ -40,6 +40,14 @@ TEST(ReconConfig, TheShipped256ConfigDiffersFromTunedOnlyInWhatTheTuningMoved) {
   at_256.tvr_dart.tv_weight = tuned.tvr_dart.tv_weight;
   at_256.tvr_dart.sharpness = tuned.tvr_dart.sharpness;
   EXPECT_EQ(to_json(at_256), to_json(tuned));
+  // configs/tuned_256_fewviews.json: tuned on 20 and 45 views, where only
+  // the categorical setting moved.
+  const ReconConfig at_256_45 = load_recon_config(source_dir() / "configs/tuned_256.json");
+  ReconConfig few = load_recon_config(source_dir() / "configs/tuned_256_fewviews.json");
+  EXPECT_NE(few.categorical.tv_weight, at_256_45.categorical.tv_weight);
+  few.categorical.tv_weight = at_256_45.categorical.tv_weight;
+  few.categorical.learning_rate = at_256_45.categorical.learning_rate;
+  EXPECT_EQ(to_json(few), to_json(at_256_45));
 }
 
 // The categorical method's TVR-DART start is the configured tvr-dart
