@@ -150,7 +150,7 @@ struct TuneCommand {
   std::filesystem::path out;
   std::optional<std::filesystem::path> config;  // the base (default: built in)
   std::optional<std::filesystem::path> log;     // every evaluation, JSON
-  std::string scenario = "limited120";
+  std::vector<std::string> scenarios{"limited120"};  // every scenario with every count and seed
   int64_t size = 96;
   int materials = 6;
   std::vector<int> views{45};  // every count on every seed

@@ -207,7 +207,8 @@ int main(int argc, char** argv) {
   tune->add_option("--out", tune_cmd.out, "config JSON to write (e.g. configs/tuned.json)")->required();
   tune->add_option("--config", tune_cmd.config, "base config (default: built in)");
   tune->add_option("--log", tune_cmd.log, "write every evaluation to this JSON file");
-  tune->add_option("--scenario", tune_cmd.scenario, "full360, limited120 (default), limited90, poisson");
+  tune->add_option("--scenario,--scenarios", tune_cmd.scenarios,
+                   "full360, limited120 (default), limited90, poisson; several: each with every count and seed");
   tune->add_option("--size", tune_cmd.size, "2D grid size (default 96)");
   tune->add_option("--materials", tune_cmd.materials, "materials of the phantoms (default 6)");
   tune->add_option("--views", tune_cmd.views, "projection counts, each on every seed (default 45)");

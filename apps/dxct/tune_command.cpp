@@ -86,27 +86,31 @@ void run_tune(const TuneCommand& c) {
     if (v < 1) throw std::invalid_argument("--views must be >= 1, got " + std::to_string(v));
   }
   refuse_repeats(c.views, "--views", "projection count");
+  if (c.scenarios.empty()) throw std::invalid_argument("--scenario needs at least one scenario");
+  refuse_repeats(c.scenarios, "--scenario", "scenario");
   refuse_repeats(c.seeds, "--seeds", "seed");
   const ReconConfig base = c.config ? load_recon_config(*c.config) : ReconConfig{};
   require_scan_grid(base, "tune");
   require_no_detector_window(base, "dxct tune simulates its scans on the reconstruction grid");
-  // The tuning scenes: limited-angle phantoms, as the paper tuned every
-  // method; seeds other than the bench's (101); every projection count on
-  // every seed.
+  // The tuning scenes: limited-angle phantoms by default, as the paper
+  // tuned every method; seeds other than the bench's (101); every scenario
+  // with every projection count on every seed.
   std::vector<BuiltScene> scenes;
   std::vector<BenchScene> specs;
-  for (int views : c.views) {
-    for (uint64_t seed : c.seeds) {
-      BenchScene s;
-      s.ray_weights = base.ray_weights;
-      s.projector = base.projector;
-      s.scenario = c.scenario;
-      s.size = c.size;
-      s.materials = c.materials;
-      s.n_proj = views;
-      s.seed = seed;
-      specs.push_back(s);
-      scenes.push_back(build_bench_scene(s));
+  for (const std::string& scenario : c.scenarios) {
+    for (int views : c.views) {
+      for (uint64_t seed : c.seeds) {
+        BenchScene s;
+        s.ray_weights = base.ray_weights;
+        s.projector = base.projector;
+        s.scenario = scenario;
+        s.size = c.size;
+        s.materials = c.materials;
+        s.n_proj = views;
+        s.seed = seed;
+        specs.push_back(s);
+        scenes.push_back(build_bench_scene(s));
+      }
     }
   }
   std::mt19937_64 rng(c.search_seed);
@@ -135,7 +139,10 @@ void run_tune(const TuneCommand& c) {
         const double accuracy =
             recon::score_segmentation(labels_vector(run.labels), scenes[k].truth, specs[k].materials).accuracy;
         sum += accuracy;
-        per_scene.push_back({{"views", specs[k].n_proj}, {"seed", specs[k].seed}, {"accuracy", accuracy}});
+        per_scene.push_back({{"scenario", specs[k].scenario},
+                             {"views", specs[k].n_proj},
+                             {"seed", specs[k].seed},
+                             {"accuracy", accuracy}});
       }
       cand.score = sum / static_cast<double>(scenes.size());
       log.push_back({{"stage", stage}, {"values", cand.values}, {"accuracy", cand.score}, {"scenes", per_scene}});
@@ -147,9 +154,10 @@ void run_tune(const TuneCommand& c) {
   }
   const Candidate& best = pool.front();
   nlohmann::json out = to_json(best.config);
-  std::string views_text;
+  std::string views_text, scenarios_text;
   for (int v : c.views) views_text += (views_text.empty() ? "" : " ") + std::to_string(v);
-  out["comment"] = "written by dxct tune --method " + c.method + " (" + c.scenario + ", " +
+  for (const auto& s : c.scenarios) scenarios_text += (scenarios_text.empty() ? "" : " ") + s;
+  out["comment"] = "written by dxct tune --method " + c.method + " (" + scenarios_text + ", " +
                    std::to_string(c.size) + "^2, " + views_text + " views, " +
                    std::to_string(c.seeds.size()) + " seed(s)); mean accuracy " +
                    std::to_string(100 * best.score) + "%";

@@ -151,5 +151,32 @@ TEST_F(Tune, ScoresEveryProjectionCountOnEverySeed) {
   EXPECT_NE(written["comment"].get<std::string>().find("12 30 views"), std::string::npos) << written["comment"];
 }
 
+// Several scenarios (a noisy one beside the limited-angle one): each with
+// every count and seed; unknown or repeated names refused before the search.
+TEST_F(Tune, ScoresEveryScenario) {
+  std::ofstream(dir_ / "base.json") << R"({"dart": {"dart_iterations": 8}})";
+  TuneCommand t = tiny_search(dir_, "dart", dir_ / "dart.json", dir_ / "dart_log.json");
+  t.scenarios = {"limited120", "limited120"};
+  test_support::expect_throw_with<std::invalid_argument>([&] { run_tune(t); },
+                                                         "--scenario names scenario limited120 twice");
+  t.scenarios = {"limited120", "nonsense"};
+  test_support::expect_throw_with<std::invalid_argument>([&] { run_tune(t); }, "unknown bench scenario 'nonsense'");
+  EXPECT_FALSE(fs::exists(t.out));
+  t.scenarios = {"limited120", "poisson"};
+  t.candidates = 2;
+  run_tune(t);
+  const auto log = nlohmann::json::parse(std::ifstream(*t.log));
+  ASSERT_EQ(log.size(), 4u);
+  for (const auto& e : log) {
+    ASSERT_EQ(e["scenes"].size(), 2u);
+    EXPECT_EQ(e["scenes"][0]["scenario"], "limited120");
+    EXPECT_EQ(e["scenes"][1]["scenario"], "poisson");
+    EXPECT_NE(e["scenes"][0]["accuracy"].get<double>(), e["scenes"][1]["accuracy"].get<double>());
+  }
+  const auto written = nlohmann::json::parse(std::ifstream(t.out));
+  EXPECT_NE(written["comment"].get<std::string>().find("(limited120 poisson, 24^2"), std::string::npos)
+      << written["comment"];
+}
+
 }  // namespace
 }  // namespace dxct::apps
