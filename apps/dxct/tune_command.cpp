@@ -6,6 +6,7 @@
 #include <fstream>
 #include <filesystem>
 #include <random>
+#include <sstream>
 
 #include <ATen/ATen.h>
 #include <spdlog/spdlog.h>
@@ -67,6 +68,36 @@ Candidate sample(const std::string& method, const ReconConfig& base, std::mt1993
   return c;
 }
 
+// The tuning scenes: limited-angle phantoms by default, as the paper tuned
+// every method; seeds other than the bench's (101); every scenario with
+// every projection count on every seed, in that order.
+std::vector<BenchScene> tuning_scenes(const TuneCommand& c, const ReconConfig& base) {
+  std::vector<BenchScene> specs;
+  for (const std::string& scenario : c.scenarios) {
+    for (int views : c.views) {
+      for (uint64_t seed : c.seeds) {
+        BenchScene s;
+        s.ray_weights = base.ray_weights;
+        s.projector = base.projector;
+        s.scenario = scenario;
+        s.size = c.size;
+        s.materials = c.materials;
+        s.n_proj = views;
+        s.seed = seed;
+        specs.push_back(s);
+      }
+    }
+  }
+  return specs;
+}
+
+template <typename T>
+std::string space_separated(const std::vector<T>& values) {
+  std::ostringstream out;
+  for (size_t i = 0; i < values.size(); ++i) out << (i ? " " : "") << values[i];
+  return out.str();
+}
+
 }  // namespace
 
 void run_tune(const TuneCommand& c) {
@@ -92,27 +123,9 @@ void run_tune(const TuneCommand& c) {
   const ReconConfig base = c.config ? load_recon_config(*c.config) : ReconConfig{};
   require_scan_grid(base, "tune");
   require_no_detector_window(base, "dxct tune simulates its scans on the reconstruction grid");
-  // The tuning scenes: limited-angle phantoms by default, as the paper
-  // tuned every method; seeds other than the bench's (101); every scenario
-  // with every projection count on every seed.
+  const std::vector<BenchScene> specs = tuning_scenes(c, base);
   std::vector<BuiltScene> scenes;
-  std::vector<BenchScene> specs;
-  for (const std::string& scenario : c.scenarios) {
-    for (int views : c.views) {
-      for (uint64_t seed : c.seeds) {
-        BenchScene s;
-        s.ray_weights = base.ray_weights;
-        s.projector = base.projector;
-        s.scenario = scenario;
-        s.size = c.size;
-        s.materials = c.materials;
-        s.n_proj = views;
-        s.seed = seed;
-        specs.push_back(s);
-        scenes.push_back(build_bench_scene(s));
-      }
-    }
-  }
+  for (const BenchScene& s : specs) scenes.push_back(build_bench_scene(s));
   std::mt19937_64 rng(c.search_seed);
   std::vector<Candidate> pool;
   for (int k = 0; k < c.candidates; ++k) pool.push_back(sample(c.method, base, rng));
@@ -154,11 +167,8 @@ void run_tune(const TuneCommand& c) {
   }
   const Candidate& best = pool.front();
   nlohmann::json out = to_json(best.config);
-  std::string views_text, scenarios_text;
-  for (int v : c.views) views_text += (views_text.empty() ? "" : " ") + std::to_string(v);
-  for (const auto& s : c.scenarios) scenarios_text += (scenarios_text.empty() ? "" : " ") + s;
-  out["comment"] = "written by dxct tune --method " + c.method + " (" + scenarios_text + ", " +
-                   std::to_string(c.size) + "^2, " + views_text + " views, " +
+  out["comment"] = "written by dxct tune --method " + c.method + " (" + space_separated(c.scenarios) + ", " +
+                   std::to_string(c.size) + "^2, " + space_separated(c.views) + " views, " +
                    std::to_string(c.seeds.size()) + " seed(s)); mean accuracy " +
                    std::to_string(100 * best.score) + "%";
   write_output_file(c.out, out.dump(2) + "\n");
