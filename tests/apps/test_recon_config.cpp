@@ -48,6 +48,17 @@ TEST(ReconConfig, TheShipped256ConfigsDifferFromTunedOnlyInWhatTheTuningMoved) {
   few.categorical.tv_weight = at_256_45.categorical.tv_weight;
   few.categorical.learning_rate = at_256_45.categorical.learning_rate;
   EXPECT_EQ(to_json(few), to_json(at_256_45));
+  // configs/tuned_256_noisy.json: poisson in the tuning set moved the
+  // categorical, DART and SIRT settings, not TVR-DART's.
+  ReconConfig noisy = load_recon_config(source_dir() / "configs/tuned_256_noisy.json");
+  EXPECT_LT(noisy.categorical.tv_weight, at_256_45.categorical.tv_weight);
+  noisy.categorical.tv_weight = at_256_45.categorical.tv_weight;
+  noisy.categorical.learning_rate = at_256_45.categorical.learning_rate;
+  noisy.dart.free_probability = at_256_45.dart.free_probability;
+  noisy.dart.sirt_iterations = at_256_45.dart.sirt_iterations;
+  noisy.dart.smoothing = at_256_45.dart.smoothing;
+  noisy.sirt.iterations = at_256_45.sirt.iterations;
+  EXPECT_EQ(to_json(noisy), to_json(at_256_45));
 }
 
 // The categorical method's TVR-DART start is the configured tvr-dart
