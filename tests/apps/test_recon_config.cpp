@@ -28,11 +28,13 @@ TEST(ReconConfig, ShippedTunedConfigIsReadable) {
   EXPECT_NE(tuned.dart.free_probability, ReconConfig{}.dart.free_probability);
 }
 
-// configs/tuned_256.json: the same tuning at 256^2 (its comment), which
-// moved only the categorical and TVR-DART settings that dxct tune searches.
+// configs/tuned_256*.json, the tunings at 256^2 (their comments): each moved
+// only settings that dxct tune searches. tuned_256.json, the same tuning as
+// tuned.json at another size, moved the categorical and TVR-DART ones.
 TEST(ReconConfig, TheShipped256ConfigsDifferFromTunedOnlyInWhatTheTuningMoved) {
   const ReconConfig tuned = load_recon_config(source_dir() / "configs/tuned.json");
-  ReconConfig at_256 = load_recon_config(source_dir() / "configs/tuned_256.json");
+  const ReconConfig at_256_45 = load_recon_config(source_dir() / "configs/tuned_256.json");
+  ReconConfig at_256 = at_256_45;
   EXPECT_GT(at_256.tvr_dart.tv_weight, 5 * tuned.tvr_dart.tv_weight);
   EXPECT_GT(at_256.categorical.tv_weight, 2 * tuned.categorical.tv_weight);
   at_256.categorical.tv_weight = tuned.categorical.tv_weight;
@@ -42,7 +44,6 @@ TEST(ReconConfig, TheShipped256ConfigsDifferFromTunedOnlyInWhatTheTuningMoved) {
   EXPECT_EQ(to_json(at_256), to_json(tuned));
   // configs/tuned_256_fewviews.json: tuned on 20 and 45 views, where only
   // the categorical setting moved.
-  const ReconConfig at_256_45 = load_recon_config(source_dir() / "configs/tuned_256.json");
   ReconConfig few = load_recon_config(source_dir() / "configs/tuned_256_fewviews.json");
   EXPECT_NE(few.categorical.tv_weight, at_256_45.categorical.tv_weight);
   few.categorical.tv_weight = at_256_45.categorical.tv_weight;
