@@ -33,7 +33,7 @@ using Clock = std::chrono::steady_clock;
 struct BenchPlan {
   int64_t size_2d = 256;
   int64_t size_3d = 48;
-  double feature_scale_3d = 2.67;
+  double feature_scale_3d = kBenchFeatureScale3d;
   std::vector<int> views_2d{10, 20, 30, 45, 60, 90};
   std::vector<int> views_3d{12, 24, 48};
   int fig11_views = 45;
@@ -53,7 +53,7 @@ BenchPlan quick_or_full(bool quick) {
   if (!quick) return p;
   p.size_2d = 96;
   p.size_3d = 24;
-  p.feature_scale_3d = 4.0;
+  p.feature_scale_3d = kQuickBenchFeatureScale3d;
   p.views_2d = {15, 45};
   p.views_3d = {12, 24};
   p.fig11_views = 30;
@@ -246,7 +246,7 @@ BenchScene fig7_scene(const BenchPlan& plan, const ReconConfig& config, const st
   s.scenario = scenario;
   s.dims = dims;
   s.size = dims == 2 ? plan.size_2d : plan.size_3d;
-  s.materials = dims == 2 ? 6 : 7;
+  s.materials = bench_materials(dims);
   s.feature_scale = dims == 2 ? 1.0 : plan.feature_scale_3d;
   s.n_proj = views;
   s.seed = seed;

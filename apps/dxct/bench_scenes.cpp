@@ -21,6 +21,8 @@ constexpr double kPoissonPhotons = 5e4;  // per detector pixel, paper section 4
 
 std::vector<std::string> bench_scenarios() { return {"full360", "limited120", "limited90", "poisson"}; }
 
+int bench_materials(int dims) { return dims == 3 ? 7 : 6; }
+
 std::string scenario_label(const std::string& scenario, int dims) {
   return scenario + (dims == 3 ? "-3d" : "-2d");
 }

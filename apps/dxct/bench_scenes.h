@@ -48,6 +48,12 @@ struct BuiltScene {
 };
 
 std::vector<std::string> bench_scenarios();
+// The bench's materials per phantom: 6 in 2D, 7 in 3D (paper section 4).
+int bench_materials(int dims);
+// The 3D phantoms' feature scale of the full bench (48^3) and of --quick's
+// (24^3): coarser features on small grids.
+constexpr double kBenchFeatureScale3d = 2.67;
+constexpr double kQuickBenchFeatureScale3d = 4.0;
 // Throws std::invalid_argument naming the scenario or size that is wrong.
 BuiltScene build_bench_scene(const BenchScene& scene);
 

@@ -151,8 +151,14 @@ struct TuneCommand {
   std::optional<std::filesystem::path> config;  // the base (default: built in)
   std::optional<std::filesystem::path> log;     // every evaluation, JSON
   std::vector<std::string> scenarios{"limited120"};  // every scenario with every count and seed
-  int64_t size = 96;
-  int materials = 6;
+  // 2: parallel-beam slices; 3: cone-beam volumes, as the bench's scenes.
+  int dims = 2;
+  // Unset: the full bench's for dims (96^2 for 2D, the grid the shipped
+  // configs/tuned.json was tuned on; 48^3; 6 or 7 materials; the 3D
+  // phantoms' feature scale).
+  std::optional<int64_t> size;
+  std::optional<int> materials;
+  std::optional<double> feature_scale;
   std::vector<int> views{45};  // every count on every seed
   std::vector<uint64_t> seeds{1, 2};
   int candidates = 12;

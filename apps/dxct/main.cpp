@@ -209,8 +209,11 @@ int main(int argc, char** argv) {
   tune->add_option("--log", tune_cmd.log, "write every evaluation to this JSON file");
   tune->add_option("--scenario,--scenarios", tune_cmd.scenarios,
                    "full360, limited120 (default), limited90, poisson; several: each with every count and seed");
-  tune->add_option("--size", tune_cmd.size, "2D grid size (default 96)");
-  tune->add_option("--materials", tune_cmd.materials, "materials of the phantoms (default 6)");
+  tune->add_option("--dims", tune_cmd.dims, "2: parallel-beam slices (default); 3: cone-beam volumes");
+  tune->add_option("--size", tune_cmd.size, "grid size (default 96 in 2D, 48 in 3D)");
+  tune->add_option("--materials", tune_cmd.materials, "materials of the phantoms (default 6 in 2D, 7 in 3D)");
+  tune->add_option("--feature-scale", tune_cmd.feature_scale,
+                   "phantom feature scale, 1 to 4 (default 1 in 2D, the 48^3 bench's 2.67 in 3D)");
   tune->add_option("--views", tune_cmd.views, "projection counts, each on every seed (default 45)");
   tune->add_option("--seeds", tune_cmd.seeds, "phantom seeds (default 1 2)");
   tune->add_option("--candidates", tune_cmd.candidates, "random candidates of the first stage (default 12)");

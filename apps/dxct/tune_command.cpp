@@ -68,9 +68,14 @@ Candidate sample(const std::string& method, const ReconConfig& base, std::mt1993
   return c;
 }
 
+// --size, or the grid of the shipped tunings: 96^2 (configs/tuned.json) or
+// the full 3D bench's 48^3.
+int64_t tuning_size(const TuneCommand& c) { return c.size.value_or(c.dims == 3 ? 48 : 96); }
+
 // The tuning scenes: limited-angle phantoms by default, as the paper tuned
 // every method; seeds other than the bench's (101); every scenario with
-// every projection count on every seed, in that order.
+// every projection count on every seed, in that order; 2D or 3D with the
+// bench's grid, materials and feature scale where the command leaves them.
 std::vector<BenchScene> tuning_scenes(const TuneCommand& c, const ReconConfig& base) {
   std::vector<BenchScene> specs;
   for (const std::string& scenario : c.scenarios) {
@@ -80,8 +85,10 @@ std::vector<BenchScene> tuning_scenes(const TuneCommand& c, const ReconConfig& b
         s.ray_weights = base.ray_weights;
         s.projector = base.projector;
         s.scenario = scenario;
-        s.size = c.size;
-        s.materials = c.materials;
+        s.dims = c.dims;
+        s.size = tuning_size(c);
+        s.materials = c.materials.value_or(bench_materials(c.dims));
+        s.feature_scale = c.feature_scale.value_or(c.dims == 3 ? kBenchFeatureScale3d : 1.0);
         s.n_proj = views;
         s.seed = seed;
         specs.push_back(s);
@@ -111,7 +118,11 @@ void run_tune(const TuneCommand& c) {
   check_method_name(c.method);
   if (c.candidates < 2) throw std::invalid_argument("--candidates must be >= 2");
   if (c.seeds.empty()) throw std::invalid_argument("--seeds needs at least one phantom seed");
-  if (c.size < 16) throw std::invalid_argument("--size must be >= 16");
+  if (c.dims != 2 && c.dims != 3) {
+    throw std::invalid_argument("--dims must be 2 (parallel-beam slices) or 3 (cone-beam volumes), got " +
+                                std::to_string(c.dims));
+  }
+  if (tuning_size(c) < 16) throw std::invalid_argument("--size must be >= 16");
   if (c.views.empty()) throw std::invalid_argument("--views needs at least one projection count");
   for (int v : c.views) {
     if (v < 1) throw std::invalid_argument("--views must be >= 1, got " + std::to_string(v));
@@ -168,7 +179,8 @@ void run_tune(const TuneCommand& c) {
   const Candidate& best = pool.front();
   nlohmann::json out = to_json(best.config);
   out["comment"] = "written by dxct tune --method " + c.method + " (" + space_separated(c.scenarios) + ", " +
-                   std::to_string(c.size) + "^2, " + space_separated(c.views) + " views, " +
+                   std::to_string(tuning_size(c)) + "^" + std::to_string(c.dims) + ", " +
+                   space_separated(c.views) + " views, " +
                    std::to_string(c.seeds.size()) + " seed(s)); mean accuracy " +
                    std::to_string(100 * best.score) + "%";
   write_output_file(c.out, out.dump(2) + "\n");

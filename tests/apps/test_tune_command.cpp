@@ -7,8 +7,11 @@
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
+#include "apps/dxct/bench_scenes.h"
 #include "apps/dxct/commands.h"
+#include "apps/dxct/methods.h"
 #include "apps/dxct/recon_config.h"
+#include "recon/metrics/metrics.h"
 #include "tests/support/expect_throw.h"
 #include "tests/support/temp_dir_test.h"
 
@@ -175,6 +178,52 @@ TEST_F(Tune, ScoresEveryScenario) {
   }
   const auto written = nlohmann::json::parse(std::ifstream(t.out));
   EXPECT_NE(written["comment"].get<std::string>().find("(limited120 poisson, 24^2"), std::string::npos)
+      << written["comment"];
+}
+
+// --dims 3 tunes on the bench's cone-beam volumes: the score of the written
+// config is its accuracy on that volume (a 2D slice of the same seed scores
+// otherwise), the comment names the grid as N^3, and other dims are refused.
+TEST_F(Tune, TunesOnConeBeamVolumes) {
+  std::ofstream(dir_ / "base.json") << "{}";
+  TuneCommand t = tiny_search(dir_, "sirt", dir_ / "sirt3d.json", dir_ / "sirt3d_log.json");
+  t.size = 16;
+  t.views = {8};
+  t.candidates = 2;
+  t.dims = 4;
+  test_support::expect_throw_with<std::invalid_argument>([&] { run_tune(t); }, "--dims must be 2");
+  EXPECT_FALSE(fs::exists(t.out));
+  t.dims = 3;
+  run_tune(t);
+  const auto log = nlohmann::json::parse(std::ifstream(*t.log));
+  ASSERT_EQ(log.size(), 2u);
+  const ReconConfig tuned = load_recon_config(t.out);
+  double best = -1;
+  for (const auto& e : log) {
+    if (e["values"]["iterations"].get<int>() == tuned.sirt.iterations) best = e["accuracy"];
+  }
+  ASSERT_GE(best, 0.0) << "the written config is not one of the log's candidates";
+
+  BenchScene volume;
+  volume.scenario = "limited120";
+  volume.dims = 3;
+  volume.size = 16;
+  volume.materials = 3;
+  volume.feature_scale = kBenchFeatureScale3d;
+  volume.n_proj = 8;
+  volume.seed = 1;
+  BenchScene slice = volume;
+  slice.dims = 2;
+  slice.feature_scale = 1.0;
+  const auto accuracy = [&](const BenchScene& spec) {
+    const BuiltScene scene = build_bench_scene(spec);
+    const MethodRun run = run_method("sirt", scene.problem, tuned);
+    return recon::score_segmentation(labels_vector(run.labels), scene.truth, spec.materials).accuracy;
+  };
+  EXPECT_NEAR(best, accuracy(volume), 1e-4);
+  EXPECT_GT(std::abs(best - accuracy(slice)), 1e-3);
+  const auto written = nlohmann::json::parse(std::ifstream(t.out));
+  EXPECT_NE(written["comment"].get<std::string>().find("(limited120, 16^3, 8 views"), std::string::npos)
       << written["comment"];
 }
 
