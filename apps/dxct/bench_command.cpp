@@ -549,27 +549,14 @@ void run_bench(const BenchCommand& c) {
   refuse_repeats(c.dims, "--dims", "dimension");
   refuse_repeats(c.views_2d, "--views", "projection count");
   refuse_repeats(c.views_3d, "--views-3d", "projection count");
-  const std::vector<std::string> scenarios = bench_scenarios();
-  std::set<std::string> named_scenarios;
-  for (const auto& s : c.scenarios) {
-    if (std::find(scenarios.begin(), scenarios.end(), s) == scenarios.end()) {
-      throw std::invalid_argument("unknown --scenarios '" + s + "'; use full360, limited120, limited90 or poisson");
-    }
-    if (!named_scenarios.insert(s).second) {
-      throw std::invalid_argument("--scenarios names '" + s + "' twice; give each scenario once");
-    }
-  }
+  for (const auto& s : c.scenarios) check_bench_scenario(s, "--scenarios");
+  refuse_repeats(c.scenarios, "--scenarios", "scenario");
   const ReconConfig config = c.config ? load_recon_config(*c.config) : ReconConfig{};
   require_scan_grid(config, "bench");
   require_no_detector_window(config, "dxct bench simulates its scans on the reconstruction grid");
   BenchCommand with_seeds = c;  // the figures read the phantoms from seeds alone
   if (with_seeds.seeds.empty()) with_seeds.seeds = {c.seed};
-  std::set<uint64_t> distinct;
-  for (uint64_t seed : with_seeds.seeds) {
-    if (!distinct.insert(seed).second) {
-      throw std::invalid_argument("--seeds names seed " + std::to_string(seed) + " twice; give each phantom once");
-    }
-  }
+  refuse_repeats(with_seeds.seeds, "--seeds", "seed");
   const BenchPlan plan = plan_for(c);
   std::error_code ec;
   fs::create_directories(c.out, ec);

@@ -1,5 +1,7 @@
 #include "apps/dxct/bench_scenes.h"
 
+#include <algorithm>
+
 #include <cmath>
 #include <random>
 #include <stdexcept>
@@ -21,6 +23,13 @@ constexpr double kPoissonPhotons = 5e4;  // per detector pixel, paper section 4
 
 std::vector<std::string> bench_scenarios() { return {"full360", "limited120", "limited90", "poisson"}; }
 
+void check_bench_scenario(const std::string& name, const std::string& what) {
+  const std::vector<std::string> known = bench_scenarios();
+  if (std::find(known.begin(), known.end(), name) == known.end()) {
+    throw std::invalid_argument("unknown " + what + " '" + name + "'; use full360, limited120, limited90 or poisson");
+  }
+}
+
 int bench_materials(int dims) { return dims == 3 ? 7 : 6; }
 
 std::string scenario_label(const std::string& scenario, int dims) {
@@ -30,16 +39,14 @@ std::string scenario_label(const std::string& scenario, int dims) {
 BuiltScene build_bench_scene(const BenchScene& s) {
   if (s.dims != 2 && s.dims != 3) throw std::invalid_argument("bench dims must be 2 or 3");
   if (s.n_proj < 1) throw std::invalid_argument("bench projection counts must be >= 1");
+  check_bench_scenario(s.scenario, "bench scenario");
   std::vector<double> angles;
   if (s.scenario == "full360" || s.scenario == "poisson") {
     angles = acquisition::golden_ratio_angles(s.n_proj);
   } else if (s.scenario == "limited120") {
     angles = acquisition::uniform_arc_angles(s.n_proj, 120.0 * M_PI / 180.0);
-  } else if (s.scenario == "limited90") {
+  } else {  // limited90
     angles = acquisition::uniform_arc_angles(s.n_proj, 90.0 * M_PI / 180.0);
-  } else {
-    throw std::invalid_argument("unknown bench scenario '" + s.scenario +
-                                "'; use full360, limited120, limited90 or poisson");
   }
   acquisition::PhantomOptions po;
   po.size = s.size;

@@ -48,6 +48,9 @@ struct BuiltScene {
 };
 
 std::vector<std::string> bench_scenarios();
+// Throws std::invalid_argument "unknown <what> '<name>'; use ..." unless name
+// is one of bench_scenarios(); what names the option it came from.
+void check_bench_scenario(const std::string& name, const std::string& what);
 // The bench's materials per phantom: 6 in 2D, 7 in 3D (paper section 4).
 int bench_materials(int dims);
 // The 3D phantoms' feature scale of the full bench (48^3) and of --quick's

@@ -130,6 +130,7 @@ void run_tune(const TuneCommand& c) {
   refuse_repeats(c.views, "--views", "projection count");
   if (c.scenarios.empty()) throw std::invalid_argument("--scenario needs at least one scenario");
   refuse_repeats(c.scenarios, "--scenario", "scenario");
+  for (const std::string& s : c.scenarios) check_bench_scenario(s, "--scenario");
   refuse_repeats(c.seeds, "--seeds", "seed");
   const ReconConfig base = c.config ? load_recon_config(*c.config) : ReconConfig{};
   require_scan_grid(base, "tune");

@@ -222,7 +222,7 @@ TEST_F(Bench, Figure7OnSeveralPhantomsTablesTheirMean) {
   EXPECT_NE(cells[3].find(margin5 <= margin6 ? "(seed 5)" : "(seed 6)"), std::string::npos) << table;
 
   c.seeds = {5, 5};
-  EXPECT_THROW(run_bench(c), std::invalid_argument);
+  test_support::expect_throw_with<std::invalid_argument>([&] { run_bench(c); }, "--seeds names seed 5 twice");
 }
 
 TEST_F(Bench, BadOptionsAreRefusedBeforeAnythingRuns) {
@@ -255,9 +255,10 @@ TEST_F(Bench, BadOptionsAreRefusedBeforeAnythingRuns) {
   EXPECT_THROW(run_bench(c), std::invalid_argument);
   c = tiny();
   c.scenarios = {"limited60"};
-  EXPECT_THROW(run_bench(c), std::invalid_argument);
+  test_support::expect_throw_with<std::invalid_argument>([&] { run_bench(c); }, "unknown --scenarios 'limited60'");
   c.scenarios = {"poisson", "poisson"};
-  EXPECT_THROW(run_bench(c), std::invalid_argument);
+  test_support::expect_throw_with<std::invalid_argument>([&] { run_bench(c); },
+                                                         "--scenarios names scenario poisson twice");
   // A detector window applies to measured scans; the bench's are simulated.
   c = tiny();
   std::ofstream(dir_ / "crop.json") << R"({"preprocessing": {"crop": [0, 4, 1, 100]}})";

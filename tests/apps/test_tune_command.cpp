@@ -163,7 +163,7 @@ TEST_F(Tune, ScoresEveryScenario) {
   test_support::expect_throw_with<std::invalid_argument>([&] { run_tune(t); },
                                                          "--scenario names scenario limited120 twice");
   t.scenarios = {"limited120", "nonsense"};
-  test_support::expect_throw_with<std::invalid_argument>([&] { run_tune(t); }, "unknown bench scenario 'nonsense'");
+  test_support::expect_throw_with<std::invalid_argument>([&] { run_tune(t); }, "unknown --scenario 'nonsense'");
   EXPECT_FALSE(fs::exists(t.out));
   t.scenarios = {"limited120", "poisson"};
   t.candidates = 2;
