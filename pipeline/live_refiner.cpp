@@ -189,6 +189,9 @@ RoundResult LiveRefiner::run_round(bool final, const recon::ProgressCallback& pr
 
   recon::CategoricalOptions co = options_.categorical;
   co.iterations = final ? options_.final_iterations : options_.round_iterations;
+  // A round is short and warm-started: not converging is its normal state,
+  // not a sign that the prior is too strong (the offline run may back off).
+  co.tv_backoffs = 0;
   if (theta_.defined()) co.init = recon::InitKind::uniform;  // replaced by the warm start
   // The first round starts from SIRT unless told otherwise: the automatic
   // start's TVR-DART run would hold up the first published round.

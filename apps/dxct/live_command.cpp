@@ -15,6 +15,7 @@
 #include "pipeline/live_pipeline.h"
 #include "pipeline/store_sink.h"
 #include "recon/metrics/metrics.h"
+#include "recon/solvers/categorical_solver.h"
 #include "storage/atomic_file.h"
 #include "storage/tiff_io.h"
 #include "web/monitor_server.h"
@@ -128,7 +129,7 @@ class RoundWriter {
                      {"stable", r.stable},
                      {"stable_since_projections", r.stable_since_projections},
                      {"latency_s", r.latency_s},
-                     {"converged", r.finite && r.confident_fraction >= 0.9}};
+                     {"converged", r.finite && r.confident_fraction >= recon::kConvergedFraction}};
     if (r.final) {
       s["final_kept"] = r.final_kept;
       s["grid_refinement"] = r.grid_refinement;

@@ -57,6 +57,7 @@ void set_method_iterations(ReconConfig& config, const std::string& name, int ite
 
 ReconConfig with_iteration_budget(ReconConfig config, const std::string& name, int budget, bool tvr_dart_start) {
   set_method_iterations(config, name, budget);
+  config.categorical.tv_backoffs = 0;
   if (name == "categorical" && tvr_dart_start) {
     const int start = std::max(1, std::min(config.categorical.init_tvr_dart_iterations, budget / 2));
     config.categorical.init_tvr_dart_iterations = start;
@@ -123,10 +124,17 @@ MethodRun from_categorical(const recon::CategoricalResult& r) {
     spdlog::info("kept the start's labels: they fit the objective better than the final ones ({:.6g} against {:.6g})",
                  r.start.label_objective, r.label_objective);
   }
+  out.details["tv_weight"] = r.tv_weight;
+  if (r.tv_backoffs > 0) {
+    out.details["tv_backoffs"] = r.tv_backoffs;
+    spdlog::info("ran again from the start with a weaker TV prior {} time(s) (categorical.tv_backoffs): "
+                 "the run had not converged; TV weight in effect {:.4g}",
+                 r.tv_backoffs, r.tv_weight);
+  }
   // Converged: the distribution has concentrated (at least 90% of the
   // voxels with max_k theta > 0.99).
-  out.details["converged"] = r.confident_fraction >= 0.9;
-  if (r.confident_fraction < 0.9) {
+  out.details["converged"] = r.confident_fraction >= recon::kConvergedFraction;
+  if (r.confident_fraction < recon::kConvergedFraction) {
     spdlog::warn("not converged: only {:.1f}% of voxels have max theta > 0.99 (mean {:.3f}); "
                  "run more iterations, or the data may fit several segmentations equally",
                  100 * r.confident_fraction, r.mean_confidence);

@@ -94,7 +94,9 @@ void set_method_iterations(ReconConfig& config, const std::string& name, int ite
 // TVR-DART start (init tvr-dart, or auto on limited-angle data, which takes
 // it; the caller says which with tvr_dart_start) gives half the budget to
 // the start, at most its configured count, and the rest to its steps, so
-// that a small budget is a short run, start included.
+// that a small budget is a short run, start included. The categorical
+// tv_backoffs are off: a run stopped by its budget is mixed by design, and a
+// run again would take steps past the budget.
 ReconConfig with_iteration_budget(ReconConfig config, const std::string& name, int budget, bool tvr_dart_start);
 
 }  // namespace dxct::apps

@@ -225,6 +225,8 @@ ReconConfig parse_recon_config(const json& j) {
                  s.field("iterations", o.iterations)
                      .field("stable_label_steps", o.stable_label_steps)
                      .field("keep_better_start", o.keep_better_start)
+                     .field("tv_backoffs", o.tv_backoffs)
+                     .field("tv_backoff_factor", o.tv_backoff_factor)
                      .field("learning_rate", o.learning_rate)
                      .field("tv_weight", o.tv_weight)
                      .field("tv_epsilon", o.tv_epsilon)
@@ -373,6 +375,8 @@ json to_json(const ReconConfig& c) {
                {{"iterations", o.iterations},
                 {"stable_label_steps", o.stable_label_steps},
                 {"keep_better_start", o.keep_better_start},
+                {"tv_backoffs", o.tv_backoffs},
+                {"tv_backoff_factor", o.tv_backoff_factor},
                 {"learning_rate", o.learning_rate},
                 {"tv_weight", o.tv_weight},
                 {"tv_epsilon", o.tv_epsilon},

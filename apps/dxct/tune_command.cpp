@@ -157,6 +157,9 @@ void run_tune(const TuneCommand& c) {
     for (auto& cand : pool) {
       ReconConfig cfg = cand.config;
       if (full > 0) set_method_iterations(cfg, c.method, std::max(1, static_cast<int>(full * fractions[stage])));
+      // A shortened run is not expected to converge: no categorical run
+      // again with a weaker prior before the full budget.
+      if (fractions[stage] < 1.0) cfg.categorical.tv_backoffs = 0;
       double sum = 0.0;
       nlohmann::json per_scene = nlohmann::json::array();
       for (size_t k = 0; k < scenes.size(); ++k) {

@@ -147,6 +147,10 @@ void CategoricalOptions::validate() const {
     throw std::invalid_argument("stable_label_steps must be >= 0 (0: run every iteration), got " +
                                 std::to_string(stable_label_steps));
   }
+  if (tv_backoffs < 0) throw std::invalid_argument("tv_backoffs must be >= 0 (0: never), got " + std::to_string(tv_backoffs));
+  if (!(tv_backoff_factor > 0 && tv_backoff_factor < 1)) {
+    throw std::invalid_argument("tv_backoff_factor must be in (0, 1), got " + std::to_string(tv_backoff_factor));
+  }
   if (init_sirt_iterations < 0) throw std::invalid_argument("init_sirt_iterations must be >= 0");
   if (init_tvr_dart_iterations < 1) {
     throw std::invalid_argument("init_tvr_dart_iterations must be >= 1");
@@ -604,8 +608,16 @@ bool CategoricalSolver::keep_start_if_better(CategoricalResult& out) {
   return true;
 }
 
-CategoricalResult CategoricalSolver::run(const ProgressCallback& progress) {
-  CategoricalResult out;
+namespace {
+
+double confident_fraction(const at::Tensor& theta) {
+  const at::Tensor conf = std::get<0>(theta.max(1));
+  return (conf > 0.99).to(at::kFloat).mean().item<double>();
+}
+
+}  // namespace
+
+bool CategoricalSolver::run_steps(CategoricalResult& out, const ProgressCallback& progress) {
   // The labels (and offsets) at the last check that found them changed, and
   // since which step.
   const bool watch_labels = options_.stable_label_steps > 0;
@@ -616,6 +628,7 @@ CategoricalResult CategoricalSolver::run(const ProgressCallback& progress) {
           ? at::tensor(sigma_, at::kDouble).reciprocal().div(kStableOffsetFraction).to(at::kFloat).reshape({1, -1})
           : at::Tensor();
   int unchanged_since = 0;
+  out.labels_stable = false;
   for (int it = 0; it < options_.iterations; ++it) {
     const CategoricalStep s = step();
     const double loss = objective(s);
@@ -623,25 +636,45 @@ CategoricalResult CategoricalSolver::run(const ProgressCallback& progress) {
     ++out.iterations;
     if (!std::isfinite(loss)) {
       out.finite = false;
-      break;
+      return true;
     }
     const bool last = it + 1 == options_.iterations;
-    if (watch_labels && !last && out.iterations % kStableLabelCheckSteps == 0) {
+    if (watch_labels && !last && (it + 1) % kStableLabelCheckSteps == 0) {
       at::Tensor now = theta_.argmax(1);
       const bool offsets_moved =
           checked_offsets.defined() && ((delta_ - checked_offsets).abs() * offset_units).max().item<double>() > 1.0;
       if (!now.equal(checked) || offsets_moved) {
         checked = std::move(now);
         if (checked_offsets.defined()) checked_offsets = delta_.clone();
-        unchanged_since = out.iterations;
-      } else if (out.iterations - unchanged_since >= options_.stable_label_steps) {
+        unchanged_since = it + 1;
+      } else if (it + 1 - unchanged_since >= options_.stable_label_steps) {
         out.labels_stable = true;
         if (progress) progress(options_.iterations, options_.iterations);  // the bar ends where the run does
-        break;
+        return true;
       }
     }
-    if (progress && !progress(it + 1, options_.iterations)) break;
+    if (progress && !progress(it + 1, options_.iterations)) return false;
   }
+  return true;
+}
+
+CategoricalResult CategoricalSolver::run(const ProgressCallback& progress) {
+  CategoricalResult out;
+  // tv_backoffs: the state to run again from with a weaker prior.
+  const at::Tensor rerun_theta = options_.tv_backoffs > 0 ? theta_.clone() : at::Tensor();
+  const at::Tensor rerun_offsets = rerun_theta.defined() && delta_.defined() ? delta_.clone() : at::Tensor();
+  while (run_steps(out, progress) && out.finite && out.tv_backoffs < options_.tv_backoffs &&
+         confident_fraction(theta_) < kConvergedFraction) {
+    tv_weight_ *= options_.tv_backoff_factor;
+    ++out.tv_backoffs;
+    theta_ = rerun_theta.clone();
+    if (rerun_offsets.defined()) delta_ = rerun_offsets.clone();
+    mu_hat_ = at::matmul(theta_, mu_).contiguous();
+    if (delta_.defined()) mu_hat_.add_((theta_ * delta_).sum(1));
+    apply_fixed();
+    reset_optimizer();
+  }
+  out.tv_weight = tv_weight_;
   const bool compared = keep_start_if_better(out);  // before out.start is copied
   out.theta = theta_.clone();
   out.finite = out.finite && at::isfinite(out.theta).all().item<bool>();
@@ -649,9 +682,8 @@ CategoricalResult CategoricalSolver::run(const ProgressCallback& progress) {
   if (!compared) out.residual = label_residual();
   out.data_scale = scale_;
   out.start = start_;
-  const at::Tensor conf = std::get<0>(out.theta.max(1));
-  out.mean_confidence = conf.mean().item<double>();
-  out.confident_fraction = (conf > 0.99).to(at::kFloat).mean().item<double>();
+  out.mean_confidence = std::get<0>(out.theta.max(1)).mean().item<double>();
+  out.confident_fraction = confident_fraction(out.theta);
   if (delta_.defined()) {
     out.offsets = delta_.clone();
     const at::Tensor chosen = delta_.gather(1, theta_.argmax(1).reshape({-1, 1}));

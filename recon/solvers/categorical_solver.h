@@ -140,6 +140,9 @@ struct OffsetOptions {
 };
 
 constexpr int kStableLabelCheckSteps = 10;
+// A run has converged when at least this fraction of its voxels is
+// confident, max_k theta_ik > 0.99 (CategoricalResult::confident_fraction).
+constexpr double kConvergedFraction = 0.9;
 // With per-voxel offsets a run has settled only once no offset has moved by
 // more than this fraction of its material's sigma within the window either.
 constexpr double kStableOffsetFraction = 0.01;
@@ -169,6 +172,16 @@ struct CategoricalOptions {
   // seed 101: J 265.3 for TVR-DART's labels, 268.7 for the final ones);
   // docs/method.md, "Keeping the start", lists the bench runs that keep it.
   bool keep_better_start = true;
+  // A run that ends with fewer than kConvergedFraction of its voxels
+  // confident (max_k theta_ik > 0.99) runs again from its start with the TV
+  // weight times tv_backoff_factor, at most tv_backoffs times (0: never).
+  // Where the data are noisy a prior strong enough for few clean views holds
+  // the relaxation inside the simplex (256^2 poisson, TV weight 0.094: 0-45%
+  // of the voxels confident), and the labels of such a run are neither a
+  // vertex nor a fit; a weaker prior lets it reach one. Clean runs converge
+  // and are not run again. docs/method.md, "TV back-off".
+  int tv_backoffs = 0;
+  double tv_backoff_factor = 0.125;
   double tv_weight = 0.05;  // relative to the normalized data term
   double tv_epsilon = 1e-3;
   InitKind init = InitKind::sirt;
@@ -242,7 +255,7 @@ struct StartReport {
 struct CategoricalResult {
   at::Tensor theta;   // [N, m] float32
   at::Tensor labels;  // [nz, ny, nx] uint8
-  int iterations = 0;
+  int iterations = 0;                // steps, of every run when tv_backoffs ran it again
   bool labels_stable = false;        // ended early: no label (nor offset) changed for stable_label_steps steps
   // keep_better_start: J of the final labels (NaN where not compared: a
   // warm start, a uniform start, no step run; start.label_objective is the
@@ -251,6 +264,8 @@ struct CategoricalResult {
   std::vector<double> loss_history;  // data_loss + tv_weight * tv + offset_prior per step
   double residual = 0.0;             // of the final labels' one-hot state
   double mean_confidence = 0.0;      // mean_i max_k theta_ik
+  int tv_backoffs = 0;               // runs again with a weaker prior (CategoricalOptions::tv_backoffs)
+  double tv_weight = 0.0;            // the TV weight in effect at the end (all factors)
   double confident_fraction = 0.0;   // fraction with max_k theta_ik > 0.99
   bool finite = true;                // false: the run diverged (NaN/inf)
   double data_scale = 0.0;           // s, the data term's normalization
@@ -336,6 +351,10 @@ class CategoricalSolver {
   // final state, keeps the better, and fills the result's fields, residual
   // included; false where there was nothing to compare.
   bool keep_start_if_better(CategoricalResult& out);
+  // The step loop of run(): appends to out's iterations and loss history,
+  // sets labels_stable and, on a non-finite loss, finite = false. False
+  // when the progress callback stopped the run.
+  bool run_steps(CategoricalResult& out, const ProgressCallback& progress);
 
   Problem problem_;
   CategoricalOptions options_;

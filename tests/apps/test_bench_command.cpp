@@ -349,7 +349,10 @@ TEST_F(Bench, Figure11CountsTheTvrDartStartInTheBudget) {
   c.quick = true;
   c.size_2d = 24;
   c.config = dir_ / "tvr_start.json";
-  std::ofstream(*c.config) << R"({"categorical": {"init": "tvr-dart", "stable_label_steps": 0}})";
+  // A prior so strong that no budget converges, and tv_backoffs on: a
+  // budget is still every step the run takes, no run again.
+  std::ofstream(*c.config)
+      << R"({"categorical": {"init": "tvr-dart", "stable_label_steps": 0, "tv_weight": 50, "tv_backoffs": 2}})";
   run_bench(c);
   const auto rows = read_csv(c.out / "results.csv");
   ASSERT_EQ(rows.size(), 1u + 5);

@@ -225,6 +225,65 @@ TEST(CategoricalSolver, KeepsTheStartWhenItsLabelsFitTheObjectiveBetter) {
   EXPECT_NEAR(step.loss_history.front(), j, 1e-5 * j);
 }
 
+// tv_backoffs: a noisy scene whose strong prior keeps the run mixed is run
+// again from the same start with the TV weight times tv_backoff_factor, and
+// that second run is the run a config with the weaker weight makes; a clean
+// scene converges and is not run again; a run its caller stops is not run
+// again either; bad settings are refused.
+TEST(CategoricalSolver, RunsAgainWithAWeakerPriorWhenTheRunStaysMixed) {
+  DiscScene s = small_scene(12);
+  const DiscScene clean = small_scene(12);
+  at::manual_seed(3);
+  const double mean = s.problem.tau.mean().item<double>();
+  s.problem.tau = s.problem.tau + at::randn_like(s.problem.tau) * static_cast<float>(0.1 * mean);
+  CategoricalOptions o;
+  o.init = InitKind::sirt;
+  o.stable_label_steps = 0;
+  o.iterations = 300;
+  o.tv_weight = 2.0;
+  const auto mixed = CategoricalSolver(s.problem, o).run();
+  ASSERT_LT(mixed.confident_fraction, kConvergedFraction) << "the scene no longer stays mixed";
+  EXPECT_EQ(mixed.tv_backoffs, 0);
+
+  o.tv_backoffs = 2;
+  o.tv_backoff_factor = 0.1;
+  const auto backed = CategoricalSolver(s.problem, o).run();
+  CategoricalOptions weak = o;
+  weak.tv_backoffs = 0;
+  weak.tv_weight = 0.2;
+  const auto direct = CategoricalSolver(s.problem, weak).run();
+  ASSERT_GE(direct.confident_fraction, kConvergedFraction) << "the weaker prior no longer converges";
+  EXPECT_EQ(backed.tv_backoffs, 1);  // converged after one: no second
+  EXPECT_NEAR(backed.tv_weight, 0.2, 1e-12);
+  EXPECT_EQ(backed.iterations, 600);
+  EXPECT_EQ(backed.loss_history.size(), 600u);
+  EXPECT_TRUE(backed.labels.equal(direct.labels));
+  EXPECT_NEAR(backed.confident_fraction, direct.confident_fraction, 1e-6);
+  EXPECT_GT(accuracy(backed.labels, s.truth), accuracy(mixed.labels, s.truth));
+
+  const auto converged = CategoricalSolver(clean.problem, weak).run();
+  ASSERT_GE(converged.confident_fraction, kConvergedFraction);
+  CategoricalOptions clean_backoff = weak;
+  clean_backoff.tv_backoffs = 1;
+  const auto once = CategoricalSolver(clean.problem, clean_backoff).run();
+  EXPECT_EQ(once.tv_backoffs, 0);
+  EXPECT_EQ(once.iterations, 300);
+  EXPECT_TRUE(once.labels.equal(converged.labels));
+
+  int calls = 0;
+  const auto stopped = CategoricalSolver(s.problem, o).run([&](int, int) { return ++calls < 50; });
+  EXPECT_EQ(stopped.tv_backoffs, 0);
+  EXPECT_EQ(stopped.iterations, 50);
+
+  o.tv_backoff_factor = 1.0;
+  EXPECT_THROW(CategoricalSolver(s.problem, o), std::invalid_argument);
+  o.tv_backoff_factor = 0.0;
+  EXPECT_THROW(CategoricalSolver(s.problem, o), std::invalid_argument);
+  o.tv_backoff_factor = 0.5;
+  o.tv_backoffs = -1;
+  EXPECT_THROW(CategoricalSolver(s.problem, o), std::invalid_argument);
+}
+
 // The TVR-DART start: in limited angle (90 degrees) it reaches what the SIRT
 // start does not, and the automatic start is it for 2D limited-angle data.
 TEST(CategoricalSolver, TvrDartStartHelpsInLimitedAngleAndIsTheAutomatic2dStart) {
