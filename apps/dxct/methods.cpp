@@ -127,9 +127,12 @@ MethodRun from_categorical(const recon::CategoricalResult& r) {
   out.details["tv_weight"] = r.tv_weight;
   if (r.tv_backoffs > 0) {
     out.details["tv_backoffs"] = r.tv_backoffs;
-    spdlog::info("ran again from the start with a weaker TV prior {} time(s) (categorical.tv_backoffs): "
-                 "the run had not converged; TV weight in effect {:.4g}",
-                 r.tv_backoffs, r.tv_weight);
+    out.details["backoff_kept"] = r.backoff_kept;
+    out.details["backoff_objective"] = r.backoff_objective;
+    spdlog::info("not converged: ran again from the start with a weaker TV prior {} time(s) "
+                 "(categorical.tv_backoffs); {} (J at the run's own TV weight {:.6g}); TV weight of the result {:.4g}",
+                 r.tv_backoffs, r.backoff_kept ? "kept its labels" : "kept the earlier labels, which fit J better",
+                 r.backoff_objective, r.tv_weight);
   }
   // Converged: the distribution has concentrated (at least 90% of the
   // voxels with max_k theta > 0.99).

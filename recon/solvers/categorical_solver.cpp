@@ -355,6 +355,10 @@ void CategoricalSolver::set_theta(const at::Tensor& theta) {
   theta_ = theta.detach().to(at::kFloat).contiguous().clone();
   start_theta_ = at::Tensor();  // a warm start replaces the constructor's
   project_rows_to_simplex_(theta_);
+  restart_from_theta();
+}
+
+void CategoricalSolver::restart_from_theta() {
   mu_hat_ = at::matmul(theta_, mu_).contiguous();
   if (delta_.defined()) mu_hat_.add_((theta_ * delta_).sum(1));
   apply_fixed();
@@ -586,8 +590,12 @@ double CategoricalSolver::tv_of(const at::Tensor& labels) const {
 double CategoricalSolver::label_residual() const { return residual_of(theta_.argmax(1)); }
 
 double CategoricalSolver::label_objective(const at::Tensor& theta) const {
+  return labels_objective_at(theta, tv_weight_);
+}
+
+double CategoricalSolver::labels_objective_at(const at::Tensor& theta, double tv_weight) const {
   const at::Tensor labels = theta.argmax(1);
-  return scale_ * residual_of(labels) + tv_weight_ * tv_of(labels);
+  return scale_ * residual_of(labels) + tv_weight * tv_of(labels);
 }
 
 bool CategoricalSolver::keep_start_if_better(CategoricalResult& out) {
@@ -660,21 +668,43 @@ bool CategoricalSolver::run_steps(CategoricalResult& out, const ProgressCallback
 
 CategoricalResult CategoricalSolver::run(const ProgressCallback& progress) {
   CategoricalResult out;
-  // tv_backoffs: the state to run again from with a weaker prior.
+  // tv_backoffs: the state to run again from with a weaker prior, and the
+  // best run so far by J at the run's own TV weight.
   const at::Tensor rerun_theta = options_.tv_backoffs > 0 ? theta_.clone() : at::Tensor();
   const at::Tensor rerun_offsets = rerun_theta.defined() && delta_.defined() ? delta_.clone() : at::Tensor();
+  const double own_tv_weight = tv_weight_;
+  at::Tensor best_theta, best_offsets;
+  double best_j = INFINITY, best_tv_weight = tv_weight_;
   while (run_steps(out, progress) && out.finite && out.tv_backoffs < options_.tv_backoffs &&
          confident_fraction(theta_) < kConvergedFraction) {
+    const double j = labels_objective_at(theta_, own_tv_weight);
+    if (j < best_j) {
+      best_j = j;
+      best_theta = theta_.clone();
+      best_offsets = delta_.defined() ? delta_.clone() : at::Tensor();
+      best_tv_weight = tv_weight_;
+    }
     tv_weight_ *= options_.tv_backoff_factor;
     ++out.tv_backoffs;
     theta_ = rerun_theta.clone();
     if (rerun_offsets.defined()) delta_ = rerun_offsets.clone();
-    mu_hat_ = at::matmul(theta_, mu_).contiguous();
-    if (delta_.defined()) mu_hat_.add_((theta_ * delta_).sum(1));
-    apply_fixed();
-    reset_optimizer();
+    restart_from_theta();
+  }
+  if (out.tv_backoffs > 0 && out.finite) {
+    // The weaker prior is a way to a better vertex, not another objective:
+    // its labels are kept only where they fit J at the run's own weight
+    // better than those of the runs before it.
+    out.backoff_objective = labels_objective_at(theta_, own_tv_weight);
+    out.backoff_kept = out.backoff_objective < best_j;
+    if (!out.backoff_kept) {
+      theta_ = best_theta;
+      if (best_offsets.defined()) delta_ = best_offsets;
+      tv_weight_ = best_tv_weight;
+      restart_from_theta();
+    }
   }
   out.tv_weight = tv_weight_;
+  tv_weight_ = own_tv_weight;  // the objective stays the run's: keep_better_start compares with it
   const bool compared = keep_start_if_better(out);  // before out.start is copied
   out.theta = theta_.clone();
   out.finite = out.finite && at::isfinite(out.theta).all().item<bool>();

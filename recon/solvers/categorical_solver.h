@@ -174,7 +174,9 @@ struct CategoricalOptions {
   bool keep_better_start = true;
   // A run that ends with fewer than kConvergedFraction of its voxels
   // confident (max_k theta_ik > 0.99) runs again from its start with the TV
-  // weight times tv_backoff_factor, at most tv_backoffs times (0: never).
+  // weight times tv_backoff_factor, at most tv_backoffs times (0: never),
+  // and its labels are kept where they fit J at the run's own TV weight
+  // better than the earlier run's (the J of keep_better_start).
   // Where the data are noisy a prior strong enough for few clean views holds
   // the relaxation inside the simplex (256^2 poisson, TV weight 0.094: 0-45%
   // of the voxels confident), and the labels of such a run are neither a
@@ -264,8 +266,13 @@ struct CategoricalResult {
   std::vector<double> loss_history;  // data_loss + tv_weight * tv + offset_prior per step
   double residual = 0.0;             // of the final labels' one-hot state
   double mean_confidence = 0.0;      // mean_i max_k theta_ik
-  int tv_backoffs = 0;               // runs again with a weaker prior (CategoricalOptions::tv_backoffs)
-  double tv_weight = 0.0;            // the TV weight in effect at the end (all factors)
+  // CategoricalOptions::tv_backoffs: how often the run ran again with a
+  // weaker prior; J at the run's own TV weight of the last such run's labels
+  // and whether they were kept (else the labels of the best run before it).
+  int tv_backoffs = 0;
+  double backoff_objective = NAN;
+  bool backoff_kept = false;
+  double tv_weight = 0.0;            // the TV weight of the run returned (all factors)
   double confident_fraction = 0.0;   // fraction with max_k theta_ik > 0.99
   bool finite = true;                // false: the run diverged (NaN/inf)
   double data_scale = 0.0;           // s, the data term's normalization
@@ -337,6 +344,9 @@ class CategoricalSolver {
   // (automatic resolved) and its cost.
   StartReport initialize();
   void reset_optimizer();
+  // After Theta (and the offsets) were replaced: the surrogate cache, the
+  // fixed voxels and a fresh optimizer.
+  void restart_from_theta();
   bool fused_path() const;
   // The variants' path: separate tensor ops and torch::optim. Returns TV.
   double general_update(const at::Tensor& mu_hat, const at::Tensor& b, double residual);
@@ -355,6 +365,8 @@ class CategoricalSolver {
   // sets labels_stable and, on a non-finite loss, finite = false. False
   // when the progress callback stopped the run.
   bool run_steps(CategoricalResult& out, const ProgressCallback& progress);
+  // J of theta's argmax labels with the given TV weight.
+  double labels_objective_at(const at::Tensor& theta, double tv_weight) const;
 
   Problem problem_;
   CategoricalOptions options_;

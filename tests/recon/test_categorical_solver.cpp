@@ -227,9 +227,11 @@ TEST(CategoricalSolver, KeepsTheStartWhenItsLabelsFitTheObjectiveBetter) {
 
 // tv_backoffs: a noisy scene whose strong prior keeps the run mixed is run
 // again from the same start with the TV weight times tv_backoff_factor, and
-// that second run is the run a config with the weaker weight makes; a clean
-// scene converges and is not run again; a run its caller stops is not run
-// again either; bad settings are refused.
+// that second run is the run a config with the weaker weight makes, kept
+// because its labels fit J at the first weight better; a far weaker prior's
+// labels fit it worse and are not kept; a clean scene converges and is not
+// run again; a run its caller stops is not run again either; bad settings
+// are refused.
 TEST(CategoricalSolver, RunsAgainWithAWeakerPriorWhenTheRunStaysMixed) {
   DiscScene s = small_scene(12);
   const DiscScene clean = small_scene(12);
@@ -254,12 +256,28 @@ TEST(CategoricalSolver, RunsAgainWithAWeakerPriorWhenTheRunStaysMixed) {
   const auto direct = CategoricalSolver(s.problem, weak).run();
   ASSERT_GE(direct.confident_fraction, kConvergedFraction) << "the weaker prior no longer converges";
   EXPECT_EQ(backed.tv_backoffs, 1);  // converged after one: no second
+  EXPECT_TRUE(backed.backoff_kept);
   EXPECT_NEAR(backed.tv_weight, 0.2, 1e-12);
+  CategoricalSolver at_own_weight(s.problem, o);
+  EXPECT_LT(backed.backoff_objective, at_own_weight.label_objective(mixed.theta));
   EXPECT_EQ(backed.iterations, 600);
   EXPECT_EQ(backed.loss_history.size(), 600u);
   EXPECT_TRUE(backed.labels.equal(direct.labels));
   EXPECT_NEAR(backed.confident_fraction, direct.confident_fraction, 1e-6);
   EXPECT_GT(accuracy(backed.labels, s.truth), accuracy(mixed.labels, s.truth));
+
+  // A prior so weak that its labels follow the noise: they fit J at the
+  // run's own weight worse, so the mixed run's labels are returned.
+  CategoricalOptions too_weak = o;
+  too_weak.tv_backoffs = 1;
+  too_weak.tv_backoff_factor = 1e-4;
+  const auto rejected = CategoricalSolver(s.problem, too_weak).run();
+  EXPECT_EQ(rejected.tv_backoffs, 1);
+  EXPECT_FALSE(rejected.backoff_kept);
+  EXPECT_GT(rejected.backoff_objective, at_own_weight.label_objective(mixed.theta));
+  EXPECT_NEAR(rejected.tv_weight, 2.0, 1e-12);
+  EXPECT_EQ(rejected.iterations, 600);
+  EXPECT_TRUE(rejected.labels.equal(mixed.labels));
 
   const auto converged = CategoricalSolver(clean.problem, weak).run();
   ASSERT_GE(converged.confident_fraction, kConvergedFraction);
