@@ -30,7 +30,8 @@ TEST(ReconConfig, ShippedTunedConfigIsReadable) {
 
 // configs/tuned_256*.json, the tunings at 256^2 (their comments): each moved
 // only settings that dxct tune searches. tuned_256.json, the same tuning as
-// tuned.json at another size, moved the categorical and TVR-DART ones.
+// tuned.json at another size, moved the categorical and TVR-DART ones, and
+// turns the categorical tv_backoffs on (session 30).
 TEST(ReconConfig, TheShipped256ConfigsDifferFromTunedOnlyInWhatTheTuningMoved) {
   const ReconConfig tuned = load_recon_config(source_dir() / "configs/tuned.json");
   const ReconConfig at_256_45 = load_recon_config(source_dir() / "configs/tuned_256.json");
@@ -41,6 +42,9 @@ TEST(ReconConfig, TheShipped256ConfigsDifferFromTunedOnlyInWhatTheTuningMoved) {
   at_256.categorical.learning_rate = tuned.categorical.learning_rate;
   at_256.tvr_dart.tv_weight = tuned.tvr_dart.tv_weight;
   at_256.tvr_dart.sharpness = tuned.tvr_dart.sharpness;
+  // Session 30: its categorical runs back off once where they end unconverged.
+  EXPECT_EQ(at_256.categorical.tv_backoffs, 1);
+  at_256.categorical.tv_backoffs = tuned.categorical.tv_backoffs;
   EXPECT_EQ(to_json(at_256), to_json(tuned));
   // configs/tuned_256_fewviews.json: tuned on 20 and 45 views, where only
   // the categorical setting moved.
@@ -48,6 +52,7 @@ TEST(ReconConfig, TheShipped256ConfigsDifferFromTunedOnlyInWhatTheTuningMoved) {
   EXPECT_NE(few.categorical.tv_weight, at_256_45.categorical.tv_weight);
   few.categorical.tv_weight = at_256_45.categorical.tv_weight;
   few.categorical.learning_rate = at_256_45.categorical.learning_rate;
+  few.categorical.tv_backoffs = at_256_45.categorical.tv_backoffs;
   EXPECT_EQ(to_json(few), to_json(at_256_45));
   // configs/tuned_256_noisy.json: poisson in the tuning set moved the
   // categorical, DART and SIRT settings, not TVR-DART's.
@@ -59,7 +64,22 @@ TEST(ReconConfig, TheShipped256ConfigsDifferFromTunedOnlyInWhatTheTuningMoved) {
   noisy.dart.sirt_iterations = at_256_45.dart.sirt_iterations;
   noisy.dart.smoothing = at_256_45.dart.smoothing;
   noisy.sirt.iterations = at_256_45.sirt.iterations;
+  noisy.categorical.tv_backoffs = at_256_45.categorical.tv_backoffs;
   EXPECT_EQ(to_json(noisy), to_json(at_256_45));
+}
+
+// configs/tuned_3d.json, every method tuned on the 3D bench's volumes
+// (dxct tune --dims 3, session 30): TVR-DART and SIRT moved; DART and the
+// categorical method chose configs/tuned.json's settings again.
+TEST(ReconConfig, TheShipped3dConfigDiffersFromTunedOnlyInWhatTheTuningMoved) {
+  const ReconConfig tuned = load_recon_config(source_dir() / "configs/tuned.json");
+  ReconConfig in_3d = load_recon_config(source_dir() / "configs/tuned_3d.json");
+  EXPECT_GT(in_3d.tvr_dart.tv_weight, 5 * tuned.tvr_dart.tv_weight);
+  EXPECT_NE(in_3d.sirt.iterations, tuned.sirt.iterations);
+  in_3d.tvr_dart.tv_weight = tuned.tvr_dart.tv_weight;
+  in_3d.tvr_dart.sharpness = tuned.tvr_dart.sharpness;
+  in_3d.sirt.iterations = tuned.sirt.iterations;
+  EXPECT_EQ(to_json(in_3d), to_json(tuned));
 }
 
 // The categorical method's TVR-DART start is the configured tvr-dart
