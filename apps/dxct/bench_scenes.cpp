@@ -1,7 +1,6 @@
 #include "apps/dxct/bench_scenes.h"
 
 #include <algorithm>
-
 #include <cmath>
 #include <random>
 #include <stdexcept>
