@@ -310,14 +310,14 @@ RoundResult LiveRefiner::finish_round(const recon::CategoricalResult& r, bool fi
   const at::Tensor conf = r.theta.gather(1, labels.to(at::kLong).reshape({-1, 1})).reshape({-1}).contiguous();
   out.confidence.assign(conf.data_ptr<float>(), conf.data_ptr<float>() + conf.numel());
   out.mean_confidence = conf.mean().item<double>();
-  out.confident_fraction = (conf > 0.99).to(at::kFloat).mean().item<double>();
+  out.confident_fraction = (conf > recon::kConfidentProbability).to(at::kFloat).mean().item<double>();
   if (last_labels_.size() == out.labels.size()) {
     for (size_t i = 0; i < out.labels.size(); ++i) out.changed_voxels += out.labels[i] != last_labels_[i];
   } else {
     out.changed_voxels = static_cast<int64_t>(out.labels.size());
   }
   last_labels_ = out.labels;
-  out.uncertain_voxels = (conf <= 0.99f).sum().item<int64_t>();
+  out.uncertain_voxels = (conf <= recon::kConfidentProbability).sum().item<int64_t>();
   history_.push_back({out.changed_voxels, out.uncertain_voxels, out.projections});
   if (history_.size() > static_cast<size_t>(kStableRounds)) history_.erase(history_.begin());
   const double n = static_cast<double>(out.labels.size());

@@ -620,7 +620,7 @@ namespace {
 
 double confident_fraction(const at::Tensor& theta) {
   const at::Tensor conf = std::get<0>(theta.max(1));
-  return (conf > 0.99).to(at::kFloat).mean().item<double>();
+  return (conf > kConfidentProbability).to(at::kFloat).mean().item<double>();
 }
 
 }  // namespace

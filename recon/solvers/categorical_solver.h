@@ -140,8 +140,10 @@ struct OffsetOptions {
 };
 
 constexpr int kStableLabelCheckSteps = 10;
-// A run has converged when at least this fraction of its voxels is
-// confident, max_k theta_ik > 0.99 (CategoricalResult::confident_fraction).
+// A voxel is confident when its label's probability exceeds this, and a run
+// has converged when at least kConvergedFraction of its voxels are
+// (CategoricalResult::confident_fraction; the live rounds' too).
+constexpr double kConfidentProbability = 0.99;
 constexpr double kConvergedFraction = 0.9;
 // With per-voxel offsets a run has settled only once no offset has moved by
 // more than this fraction of its material's sigma within the window either.
