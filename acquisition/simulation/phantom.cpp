@@ -1046,10 +1046,10 @@ void validate(const PhantomOptions& options, const char* what,
         << kMaxMaterials << " (labels 0..materials-1, 0 = air)";
     throw std::invalid_argument(msg.str());
   }
-  if (!(options.feature_scale >= 1.0 && options.feature_scale <= 4.0)) {
+  if (!(options.feature_scale >= 1.0 && options.feature_scale <= kMaxFeatureScale)) {
     std::ostringstream msg;
     msg << what << ": feature_scale " << options.feature_scale
-        << " is outside the supported range [1, 4]";
+        << " is outside the supported range [1, " << kMaxFeatureScale << "]";
     throw std::invalid_argument(msg.str());
   }
   if (options.supersample < 1) {

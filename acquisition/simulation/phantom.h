@@ -26,10 +26,11 @@ struct PhantomOptions {
   int materials = 6;       // labels 0..materials-1, all present
   uint64_t seed = 0;       // the same seed gives the same phantom
   int supersample = 1;     // render at size*supersample (for "twice as fine")
-  // In [1, 4]: every thickness of the design (multiples of the minimum
-  // feature width) grows by this factor, for small grids (e.g. 48^3).
+  // In [1, kMaxFeatureScale]: every thickness of the design (multiples of
+  // the minimum feature width) grows by this factor, for small grids (e.g. 48^3).
   double feature_scale = 1.0;
 };
+constexpr double kMaxFeatureScale = 4.0;
 
 // [size][size] labels, row-major, row 0 at the top (y up).
 std::vector<uint8_t> make_phantom_2d(const PhantomOptions& options);

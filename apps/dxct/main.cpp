@@ -27,7 +27,7 @@ int main(int argc, char** argv) {
   phantom->add_option("--dims", ph.dims, "2 or 3 (3D: the 2D pattern rotated about z)");
   phantom->add_option("--seed", ph.seed, "random seed of the pattern");
   phantom->add_option("--supersample", ph.supersample, "phantom this many times finer than the grid");
-  phantom->add_option("--feature-scale", ph.feature_scale, "> 1: coarser features (scale factor)");
+  phantom->add_option("--feature-scale", ph.feature_scale, "1 to 4; > 1: coarser features (scale factor)");
   phantom->add_option("--geometry", ph.geometry, "parallel2d, fan2d, parallel3d, cone3d");
   phantom->add_option("--views", ph.views, "number of projections");
   phantom->add_option("--angles", ph.angles, "golden (golden ratio over 360 deg) or arc (uniform)");

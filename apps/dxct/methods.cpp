@@ -219,6 +219,12 @@ MethodRun run_method(const std::string& name, const recon::Problem& problem, con
   return out;
 }
 
+MethodRun run_categorical_from(const recon::Problem& problem, const ReconConfig& config,
+                               const recon::CategoricalStart& start) {
+  warn_close_materials(problem, config);
+  return from_categorical(recon::CategoricalSolver(problem, categorical_options(config), start).run());
+}
+
 MethodRun run_method_refined(const std::string& name, const recon::Problem& problem,
                              const recon::ProjectionGeometry& geometry, const recon::VolumeGeometry& volume,
                              const recon::ProjectorOptions& projector_options, const ReconConfig& config,

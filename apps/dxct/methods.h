@@ -47,6 +47,11 @@ void check_method_name(const std::string& name);
 MethodRun run_method(const std::string& name, const recon::Problem& problem, const ReconConfig& config,
                      const recon::ProgressCallback& progress = {});
 
+// run_method("categorical", ...) from a start that
+// recon::make_categorical_start made with categorical_options(config).
+MethodRun run_categorical_from(const recon::Problem& problem, const ReconConfig& config,
+                               const recon::CategoricalStart& start);
+
 // run_method on a grid refined by config.grid_refinement (f): the volume's
 // voxels split into f x f (x f in 3D) voxels (recon/geometry/label_grid.h)
 // and a projector for that grid, the same data. For data from a world finer

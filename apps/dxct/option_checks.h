@@ -7,6 +7,8 @@
 #include <string>
 #include <vector>
 
+#include "acquisition/simulation/phantom.h"
+
 namespace dxct::apps {
 
 // Each value once: a repeated one would run the same work again and count
@@ -19,6 +21,19 @@ void refuse_repeats(const std::vector<T>& values, const std::string& flag, const
       v << values[i];
       throw std::invalid_argument(flag + " names " + what + " " + v.str() + " twice; give each once");
     }
+  }
+}
+
+// The phantom generator's feature scale (acquisition/simulation/phantom.h),
+// refused under the flag's name before any work starts.
+inline void check_feature_scale(double value, const std::string& flag) {
+  if (!(value >= 1.0 && value <= acquisition::kMaxFeatureScale)) {
+    std::ostringstream v;
+    v << value;
+    std::ostringstream hi;
+    hi << acquisition::kMaxFeatureScale;
+    throw std::invalid_argument(flag + " must be between 1 (the finest features) and " + hi.str() +
+                                ", got " + v.str());
   }
 }
 

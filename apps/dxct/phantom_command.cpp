@@ -8,6 +8,7 @@
 #include "acquisition/simulation/angles.h"
 #include "acquisition/simulation/phantom.h"
 #include "apps/dxct/commands.h"
+#include "apps/dxct/option_checks.h"
 #include "apps/dxct/outputs.h"
 #include "storage/atomic_file.h"
 #include "storage/scan_folder.h"
@@ -19,6 +20,7 @@ void run_phantom(const PhantomCommand& c) {
   if (c.dims != 2 && c.dims != 3) throw std::invalid_argument("--dims must be 2 or 3");
   if (c.supersample < 1) throw std::invalid_argument("--supersample must be >= 1");
   if (c.materials < 2 || c.materials > 32) throw std::invalid_argument("--materials must be in [2, 32]");
+  check_feature_scale(c.feature_scale, "--feature-scale");
   if (c.views < 1) throw std::invalid_argument("--views must be >= 1");
   if (!(c.mu_max_per_mm > 0 && std::isfinite(c.mu_max_per_mm))) {
     throw std::invalid_argument("--mu-max must be a finite number > 0 (1/mm)");

@@ -123,6 +123,7 @@ void run_tune(const TuneCommand& c) {
                                 std::to_string(c.dims));
   }
   if (tuning_size(c) < 16) throw std::invalid_argument("--size must be >= 16");
+  if (c.feature_scale) check_feature_scale(*c.feature_scale, "--feature-scale");
   if (c.views.empty()) throw std::invalid_argument("--views needs at least one projection count");
   for (int v : c.views) {
     if (v < 1) throw std::invalid_argument("--views must be >= 1, got " + std::to_string(v));
@@ -138,6 +139,12 @@ void run_tune(const TuneCommand& c) {
   const std::vector<BenchScene> specs = tuning_scenes(c, base);
   std::vector<BuiltScene> scenes;
   for (const BenchScene& s : specs) scenes.push_back(build_bench_scene(s));
+  // The categorical candidates share their start (they differ in the TV
+  // weight and the learning rate): each scene's is made once.
+  std::vector<recon::CategoricalStart> starts;
+  if (c.method == "categorical") {
+    for (const BuiltScene& s : scenes) starts.push_back(recon::make_categorical_start(s.problem, categorical_options(base)));
+  }
   std::mt19937_64 rng(c.search_seed);
   std::vector<Candidate> pool;
   for (int k = 0; k < c.candidates; ++k) pool.push_back(sample(c.method, base, rng));
@@ -163,7 +170,8 @@ void run_tune(const TuneCommand& c) {
       double sum = 0.0;
       nlohmann::json per_scene = nlohmann::json::array();
       for (size_t k = 0; k < scenes.size(); ++k) {
-        const MethodRun run = run_method(c.method, scenes[k].problem, cfg);
+        const MethodRun run = starts.empty() ? run_method(c.method, scenes[k].problem, cfg)
+                                             : run_categorical_from(scenes[k].problem, cfg, starts[k]);
         const double accuracy =
             recon::score_segmentation(labels_vector(run.labels), scenes[k].truth, specs[k].materials).accuracy;
         sum += accuracy;

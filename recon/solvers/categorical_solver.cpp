@@ -274,7 +274,70 @@ at::Tensor offset_gradient(const at::Tensor& theta, const at::Tensor& b, const a
          weight * offsets.to(theta.scalar_type()) * inv_var;
 }
 
+namespace {
+
+// The start options.init names for a prepared problem (automatic resolved).
+InitKind start_kind(const Problem& problem, const CategoricalOptions& options) {
+  InitKind kind = options.init;
+  if (kind == InitKind::automatic) {
+    const bool limited_angle = largest_view_gap_rad(problem.projector->geometry()) > kLimitedAngleGapRad;
+    kind = limited_angle ? InitKind::tvr_dart : InitKind::sirt;
+  }
+  if (kind == InitKind::sirt && options.init_sirt_iterations == 0) kind = InitKind::uniform;
+  return kind;
+}
+
+CategoricalStart start_of_prepared(const Problem& problem, const CategoricalOptions& options) {
+  const auto t0 = std::chrono::steady_clock::now();
+  const int64_t n = problem.projector->volume().voxel_count();
+  const int64_t m = static_cast<int64_t>(problem.mu_per_mm.size());
+  CategoricalStart start;
+  start.report.kind = start_kind(problem, options);
+  if (start.report.kind != InitKind::uniform) {
+    at::Tensor x;
+    if (start.report.kind == InitKind::sirt) {
+      SirtOptions so;
+      so.iterations = options.init_sirt_iterations;
+      SirtSolver sirt(problem, so);
+      const SirtResult r = sirt.run();
+      x = r.mu.reshape({n, 1});
+      start.report.iterations = r.iterations;
+    } else {
+      TvrDartOptions to = options.init_tvr_dart;
+      to.iterations = options.init_tvr_dart_iterations;
+      const TvrDartResult r = reconstruct_tvr_dart(problem, to);
+      x = r.mu.reshape({n, 1});
+      start.report.iterations = r.iterations;
+      start.report.evaluations = r.evaluations;
+      start.report.budget_reached = r.budget_reached;
+    }
+    std::vector<float> mu_f(problem.mu_per_mm.begin(), problem.mu_per_mm.end());
+    const double gap = normalization_gap(problem.mu_per_mm, DataNormalization::gap);
+    const at::Tensor z = (x - at::tensor(mu_f, at::kFloat).reshape({1, m})) / gap;
+    start.theta = at::softmax(-(z * z), 1);
+  } else {
+    start.theta = at::full({n, m}, 1.0 / static_cast<double>(m), at::kFloat);
+  }
+  start.report.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return start;
+}
+
+}  // namespace
+
+CategoricalStart make_categorical_start(const Problem& problem, const CategoricalOptions& options) {
+  options.validate();
+  return start_of_prepared(prepared(problem), options);
+}
+
 CategoricalSolver::CategoricalSolver(const Problem& problem, CategoricalOptions options)
+    : CategoricalSolver(problem, std::move(options), nullptr) {}
+
+CategoricalSolver::CategoricalSolver(const Problem& problem, CategoricalOptions options,
+                                     const CategoricalStart& start)
+    : CategoricalSolver(problem, std::move(options), &start) {}
+
+CategoricalSolver::CategoricalSolver(const Problem& problem, CategoricalOptions options,
+                                     const CategoricalStart* start)
     : problem_(prepared(problem)), options_(options) {
   options_.validate();
   if (problem_.mu_per_mm.size() > 64) throw std::invalid_argument("at most 64 materials");
@@ -296,7 +359,22 @@ CategoricalSolver::CategoricalSolver(const Problem& problem, CategoricalOptions 
     sigma_ = options_.offsets.sigmas(problem_.mu_per_mm);
     delta_ = at::zeros({vol.voxel_count(), static_cast<int64_t>(problem_.mu_per_mm.size())}, at::kFloat);
   }
-  start_ = initialize();
+  if (start) {
+    const InitKind asked = start_kind(problem_, options_);
+    if (start->report.kind != asked) {
+      throw std::invalid_argument("the given start is a " + to_string(start->report.kind) +
+                                  " start, but the options ask for " + to_string(asked) +
+                                  "; make it with make_categorical_start and these options");
+    }
+    set_theta(start->theta);  // checks its size
+    start_ = start->report;
+  } else {
+    const CategoricalStart made = start_of_prepared(problem_, options_);
+    set_theta(made.theta);
+    start_ = made.report;
+  }
+  start_.label_objective = NAN;
+  start_.kept = false;
   if (start_.kind == InitKind::tvr_dart) {
     tv_weight_ *= tvr_dart_start_tv_factor(options_, vol);
   }
@@ -304,46 +382,6 @@ CategoricalSolver::CategoricalSolver(const Problem& problem, CategoricalOptions 
 }
 
 CategoricalSolver::~CategoricalSolver() = default;
-
-StartReport CategoricalSolver::initialize() {
-  const auto t0 = std::chrono::steady_clock::now();
-  const auto& vol = problem_.projector->volume();
-  const int64_t n = vol.voxel_count();
-  const int64_t m = static_cast<int64_t>(problem_.mu_per_mm.size());
-  StartReport report;
-  report.kind = options_.init;
-  if (report.kind == InitKind::automatic) {
-    const bool limited_angle = largest_view_gap_rad(problem_.projector->geometry()) > kLimitedAngleGapRad;
-    report.kind = limited_angle ? InitKind::tvr_dart : InitKind::sirt;
-  }
-  if (report.kind == InitKind::sirt && options_.init_sirt_iterations == 0) report.kind = InitKind::uniform;
-  if (report.kind != InitKind::uniform) {
-    at::Tensor x;
-    if (report.kind == InitKind::sirt) {
-      SirtOptions so;
-      so.iterations = options_.init_sirt_iterations;
-      SirtSolver sirt(problem_, so);
-      const SirtResult r = sirt.run();
-      x = r.mu.reshape({n, 1});
-      report.iterations = r.iterations;
-    } else {
-      TvrDartOptions to = options_.init_tvr_dart;
-      to.iterations = options_.init_tvr_dart_iterations;
-      const TvrDartResult r = reconstruct_tvr_dart(problem_, to);
-      x = r.mu.reshape({n, 1});
-      report.iterations = r.iterations;
-      report.evaluations = r.evaluations;
-      report.budget_reached = r.budget_reached;
-    }
-    const double gap = normalization_gap(problem_.mu_per_mm, DataNormalization::gap);
-    const at::Tensor z = (x - mu_.reshape({1, m})) / gap;
-    set_theta(at::softmax(-(z * z), 1));
-  } else {
-    set_theta(at::full({n, m}, 1.0 / static_cast<double>(m), at::kFloat));
-  }
-  report.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  return report;
-}
 
 void CategoricalSolver::set_theta(const at::Tensor& theta) {
   const int64_t n = problem_.projector->volume().voxel_count();

@@ -256,6 +256,16 @@ struct StartReport {
   bool kept = false;
 };
 
+// A run's start made once for several solvers on one problem whose options
+// agree on it (init, init_sirt_iterations, init_tvr_dart*): dxct tune's
+// candidates differ only in the TV weight and the learning rate, and a
+// TVR-DART start costs about as much as their run.
+struct CategoricalStart {
+  at::Tensor theta;  // [N, m] float32
+  StartReport report;
+};
+CategoricalStart make_categorical_start(const Problem& problem, const CategoricalOptions& options);
+
 struct CategoricalResult {
   at::Tensor theta;   // [N, m] float32
   at::Tensor labels;  // [nz, ny, nx] uint8
@@ -309,6 +319,9 @@ at::Tensor expectation_surrogate_gradient(const at::Tensor& theta, const at::Ten
 class CategoricalSolver {
  public:
   CategoricalSolver(const Problem& problem, CategoricalOptions options);
+  // From a start that make_categorical_start made for this problem (throws
+  // std::invalid_argument when its size or kind is not what options ask for).
+  CategoricalSolver(const Problem& problem, CategoricalOptions options, const CategoricalStart& start);
   ~CategoricalSolver();
 
   // Warm start from a given Theta ([N, m]); otherwise init per options.
@@ -342,9 +355,8 @@ class CategoricalSolver {
   double label_objective(const at::Tensor& theta) const;
 
  private:
-  // Sets Theta from the start options_.init names; returns the start taken
-  // (automatic resolved) and its cost.
-  StartReport initialize();
+  // start: given, or null to make it here.
+  CategoricalSolver(const Problem& problem, CategoricalOptions options, const CategoricalStart* start);
   void reset_optimizer();
   // After Theta (and the offsets) were replaced: the surrogate cache, the
   // fixed voxels and a fresh optimizer.

@@ -370,7 +370,7 @@ TEST_F(Commands, PhantomDoesNotOverwriteAScan) {
   EXPECT_NO_THROW(run_phantom(p));
 }
 
-TEST_F(Commands, PhantomRefusesAVoxelSizeOrMuThatMakesNoScan) {
+TEST_F(Commands, PhantomRefusesValuesThatMakeNoScan) {
   PhantomCommand p;
   p.out = dir_ / "phantom";
   p.size = 16;
@@ -387,6 +387,11 @@ TEST_F(Commands, PhantomRefusesAVoxelSizeOrMuThatMakesNoScan) {
   p.detector_cols = 0;
   p.detector_rows = 5;  // 2D: one row
   EXPECT_THROW(run_phantom(p), std::invalid_argument);
+  p.detector_rows = 0;
+  for (double scale : {0.5, 4.5, double(NAN)}) {
+    p.feature_scale = scale;
+    test_support::expect_throw_with<std::invalid_argument>([&] { run_phantom(p); }, "--feature-scale must be between 1");
+  }
   EXPECT_FALSE(fs::exists(p.out));
 }
 

@@ -95,6 +95,10 @@ TEST_F(Tune, RefusesWhatItCannotSearch) {
   t.views = {45};
   t.seeds = {1, 1};
   test_support::expect_throw_with<std::invalid_argument>([&] { run_tune(t); }, "--seeds names seed 1 twice");
+  t.seeds = {1};
+  t.feature_scale = 9.0;  // under the flag's name, not the phantom generator's
+  test_support::expect_throw_with<std::invalid_argument>([&] { run_tune(t); },
+      "--feature-scale must be between 1 (the finest features) and 4, got 9");
   EXPECT_FALSE(fs::exists(t.out));
 }
 

@@ -460,6 +460,46 @@ TEST(CategoricalSolver, TvrDartStartUsesItsOptions) {
   EXPECT_THROW(o.validate(), std::invalid_argument);
 }
 
+// A start made once (make_categorical_start) gives what the solver's own
+// start gives, for runs that differ in the TV weight and the learning rate;
+// one of another kind or size is refused.
+TEST(CategoricalSolver, RunsFromAStartMadeOnceAsFromItsOwn) {
+  DiscScene s = test_scenes::make_disc_scene(test_scenes::arc_angles(12, 90.0), 24,
+                                             {0.0, 0.02, 0.04}, true);
+  CategoricalOptions o;
+  o.iterations = 200;
+  o.init = InitKind::automatic;  // TVR-DART: a 90-degree arc
+  o.init_tvr_dart_iterations = 40;
+  const CategoricalStart start = make_categorical_start(s.problem, o);
+  EXPECT_EQ(start.report.kind, InitKind::tvr_dart);
+  EXPECT_GT(start.report.evaluations, 0);
+  for (const double tv_weight : {0.02, 0.2}) {
+    o.tv_weight = tv_weight;
+    o.learning_rate = tv_weight;
+    const CategoricalResult own = CategoricalSolver(s.problem, o).run();
+    const CategoricalResult given = CategoricalSolver(s.problem, o, start).run();
+    EXPECT_TRUE(at::equal(own.theta, given.theta)) << tv_weight;
+    EXPECT_EQ(own.loss_history, given.loss_history);
+    EXPECT_EQ(own.start.kind, given.start.kind);
+    EXPECT_EQ(own.start.evaluations, given.start.evaluations);
+    EXPECT_DOUBLE_EQ(own.start.label_objective, given.start.label_objective);
+    EXPECT_EQ(own.start.kept, given.start.kept);
+  }
+  o.init = InitKind::sirt;
+  try {
+    CategoricalSolver(s.problem, o, start);
+    ADD_FAILURE() << "a TVR-DART start was taken for a SIRT run";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("the given start is a tvr-dart start, but the options ask for sirt"),
+              std::string::npos)
+        << e.what();
+  }
+  o.init = InitKind::tvr_dart;
+  CategoricalStart wrong = start;
+  wrong.theta = start.theta.narrow(0, 0, 10);
+  EXPECT_THROW(CategoricalSolver(s.problem, o, wrong), std::invalid_argument);
+}
+
 TEST(CategoricalSolver, AutomaticStartIsSirtForFullAngle2d) {
   DiscScene s = small_scene(12);
   auto theta_after_start = [&](InitKind init) {
