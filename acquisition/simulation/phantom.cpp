@@ -36,9 +36,6 @@ namespace {
 constexpr double kPi = 3.14159265358979323846;
 constexpr double kTwoPi = 2.0 * kPi;
 constexpr double kObjectRadius = 0.9;
-constexpr int kMinMaterials = 2;
-constexpr int kMaxMaterials = 16;
-constexpr int64_t kMinSize = 16;
 constexpr int64_t kMaxSide2d = 8192;
 constexpr int64_t kMaxSide3d = 1024;
 constexpr int kBalanceRaster = 256;
@@ -1033,17 +1030,17 @@ void LabelledPattern::assign_labels(int materials, Rng& rng) {
 
 void validate(const PhantomOptions& options, const char* what,
               int64_t max_side) {
-  if (options.size < kMinSize) {
+  if (options.size < kMinPhantomSize) {
     std::ostringstream msg;
     msg << what << ": size " << options.size << " is too small; use "
-        << kMinSize << " or more";
+        << kMinPhantomSize << " or more";
     throw std::invalid_argument(msg.str());
   }
-  if (options.materials < kMinMaterials || options.materials > kMaxMaterials) {
+  if (options.materials < kMinPhantomMaterials || options.materials > kMaxPhantomMaterials) {
     std::ostringstream msg;
     msg << what << ": materials " << options.materials
-        << " is outside the supported range " << kMinMaterials << ".."
-        << kMaxMaterials << " (labels 0..materials-1, 0 = air)";
+        << " is outside the supported range " << kMinPhantomMaterials << ".."
+        << kMaxPhantomMaterials << " (labels 0..materials-1, 0 = air)";
     throw std::invalid_argument(msg.str());
   }
   if (!(options.feature_scale >= 1.0 && options.feature_scale <= kMaxFeatureScale)) {

@@ -30,6 +30,10 @@ struct PhantomOptions {
   // the minimum feature width) grows by this factor, for small grids (e.g. 48^3).
   double feature_scale = 1.0;
 };
+// The generator's limits: make_phantom_2d / make_phantom_3d throw outside them.
+constexpr int kMinPhantomMaterials = 2;
+constexpr int kMaxPhantomMaterials = 16;
+constexpr int64_t kMinPhantomSize = 16;
 constexpr double kMaxFeatureScale = 4.0;
 
 // [size][size] labels, row-major, row 0 at the top (y up).

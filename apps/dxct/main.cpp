@@ -23,7 +23,7 @@ int main(int argc, char** argv) {
   phantom->add_option("--out", ph.out, "output folder (labels.tif, scan.json template)")->required();
   phantom->add_option("--kind", ph.kind, "pattern: rings, spokes, holes, lattice, turbine, mixed");
   phantom->add_option("--size", ph.size, "grid size in voxels per side");
-  phantom->add_option("--materials", ph.materials, "number of materials (evenly spaced mu)");
+  phantom->add_option("--materials", ph.materials, "number of materials, 2 to 16 (evenly spaced mu)");
   phantom->add_option("--dims", ph.dims, "2 or 3 (3D: the 2D pattern rotated about z)");
   phantom->add_option("--seed", ph.seed, "random seed of the pattern");
   phantom->add_option("--supersample", ph.supersample, "phantom this many times finer than the grid");
@@ -211,7 +211,7 @@ int main(int argc, char** argv) {
                    "full360, limited120 (default), limited90, poisson; several: each with every count and seed");
   tune->add_option("--dims", tune_cmd.dims, "2: parallel-beam slices (default); 3: cone-beam volumes");
   tune->add_option("--size", tune_cmd.size, "grid size (default 96 in 2D, 48 in 3D)");
-  tune->add_option("--materials", tune_cmd.materials, "materials of the phantoms (default 6 in 2D, 7 in 3D)");
+  tune->add_option("--materials", tune_cmd.materials, "materials of the phantoms, 2 to 16 (default 6 in 2D, 7 in 3D)");
   tune->add_option("--feature-scale", tune_cmd.feature_scale,
                    "phantom feature scale, 1 to 4 (default 1 in 2D, the 48^3 bench's 2.67 in 3D)");
   tune->add_option("--views", tune_cmd.views, "projection counts, each on every seed (default 45)");

@@ -37,4 +37,13 @@ inline void check_feature_scale(double value, const std::string& flag) {
   }
 }
 
+// The phantom generator's material count, likewise.
+inline void check_phantom_materials(int value, const std::string& flag) {
+  if (value < acquisition::kMinPhantomMaterials || value > acquisition::kMaxPhantomMaterials) {
+    throw std::invalid_argument(flag + " must be between " + std::to_string(acquisition::kMinPhantomMaterials) +
+                                " and " + std::to_string(acquisition::kMaxPhantomMaterials) +
+                                " (air and the phantom's materials), got " + std::to_string(value));
+  }
+}
+
 }  // namespace dxct::apps

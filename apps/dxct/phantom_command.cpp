@@ -16,10 +16,12 @@
 namespace dxct::apps {
 
 void run_phantom(const PhantomCommand& c) {
-  if (c.size < 8) throw std::invalid_argument("--size must be at least 8");
+  if (c.size < acquisition::kMinPhantomSize) {
+    throw std::invalid_argument("--size must be at least " + std::to_string(acquisition::kMinPhantomSize));
+  }
   if (c.dims != 2 && c.dims != 3) throw std::invalid_argument("--dims must be 2 or 3");
   if (c.supersample < 1) throw std::invalid_argument("--supersample must be >= 1");
-  if (c.materials < 2 || c.materials > 32) throw std::invalid_argument("--materials must be in [2, 32]");
+  check_phantom_materials(c.materials, "--materials");
   check_feature_scale(c.feature_scale, "--feature-scale");
   if (c.views < 1) throw std::invalid_argument("--views must be >= 1");
   if (!(c.mu_max_per_mm > 0 && std::isfinite(c.mu_max_per_mm))) {

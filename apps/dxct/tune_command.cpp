@@ -124,6 +124,7 @@ void run_tune(const TuneCommand& c) {
   }
   if (tuning_size(c) < 16) throw std::invalid_argument("--size must be >= 16");
   if (c.feature_scale) check_feature_scale(*c.feature_scale, "--feature-scale");
+  if (c.materials) check_phantom_materials(*c.materials, "--materials");
   if (c.views.empty()) throw std::invalid_argument("--views needs at least one projection count");
   for (int v : c.views) {
     if (v < 1) throw std::invalid_argument("--views must be >= 1, got " + std::to_string(v));

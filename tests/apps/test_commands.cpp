@@ -392,6 +392,15 @@ TEST_F(Commands, PhantomRefusesValuesThatMakeNoScan) {
     p.feature_scale = scale;
     test_support::expect_throw_with<std::invalid_argument>([&] { run_phantom(p); }, "--feature-scale must be between 1");
   }
+  p.feature_scale = 1.0;
+  // The generator's limits, under the flags' names (it makes 2 to 16
+  // materials on grids of 16 and more).
+  p.materials = 17;
+  test_support::expect_throw_with<std::invalid_argument>([&] { run_phantom(p); },
+      "--materials must be between 2 and 16 (air and the phantom's materials), got 17");
+  p.materials = 5;
+  p.size = 12;
+  test_support::expect_throw_with<std::invalid_argument>([&] { run_phantom(p); }, "--size must be at least 16");
   EXPECT_FALSE(fs::exists(p.out));
 }
 

@@ -99,6 +99,10 @@ TEST_F(Tune, RefusesWhatItCannotSearch) {
   t.feature_scale = 9.0;  // under the flag's name, not the phantom generator's
   test_support::expect_throw_with<std::invalid_argument>([&] { run_tune(t); },
       "--feature-scale must be between 1 (the finest features) and 4, got 9");
+  t.feature_scale.reset();
+  t.materials = 40;
+  test_support::expect_throw_with<std::invalid_argument>([&] { run_tune(t); },
+      "--materials must be between 2 and 16 (air and the phantom's materials), got 40");
   EXPECT_FALSE(fs::exists(t.out));
 }
 
