@@ -68,13 +68,16 @@ BenchPlan quick_or_full(bool quick) {
 }
 
 BenchPlan plan_for(const BenchCommand& c) {
+  auto too_small = [](const std::string& flag) {
+    return flag + " must be >= " + std::to_string(acquisition::kMinPhantomSize) + " (the phantoms' smallest grid)";
+  };
   BenchPlan p = quick_or_full(c.quick);
   if (c.size_2d) {
-    if (*c.size_2d < 16) throw std::invalid_argument("--size must be >= 16 (the phantoms' smallest grid)");
+    if (*c.size_2d < acquisition::kMinPhantomSize) throw std::invalid_argument(too_small("--size"));
     p.size_2d = p.size_fig4 = p.size_fig5 = *c.size_2d;
   }
   if (c.size_3d) {
-    if (*c.size_3d < 16) throw std::invalid_argument("--size-3d must be >= 16 (the phantoms' smallest grid)");
+    if (*c.size_3d < acquisition::kMinPhantomSize) throw std::invalid_argument(too_small("--size-3d"));
     p.size_3d = *c.size_3d;
   }
   for (int v : c.views_2d) {

@@ -122,7 +122,9 @@ void run_tune(const TuneCommand& c) {
     throw std::invalid_argument("--dims must be 2 (parallel-beam slices) or 3 (cone-beam volumes), got " +
                                 std::to_string(c.dims));
   }
-  if (tuning_size(c) < 16) throw std::invalid_argument("--size must be >= 16");
+  if (tuning_size(c) < acquisition::kMinPhantomSize) {
+    throw std::invalid_argument("--size must be >= " + std::to_string(acquisition::kMinPhantomSize));
+  }
   if (c.feature_scale) check_feature_scale(*c.feature_scale, "--feature-scale");
   if (c.materials) check_phantom_materials(*c.materials, "--materials");
   if (c.views.empty()) throw std::invalid_argument("--views needs at least one projection count");
@@ -144,7 +146,8 @@ void run_tune(const TuneCommand& c) {
   // weight and the learning rate): each scene's is made once.
   std::vector<recon::CategoricalStart> starts;
   if (c.method == "categorical") {
-    for (const BuiltScene& s : scenes) starts.push_back(recon::make_categorical_start(s.problem, categorical_options(base)));
+    const recon::CategoricalOptions options = categorical_options(base);
+    for (const BuiltScene& s : scenes) starts.push_back(recon::make_categorical_start(s.problem, options));
   }
   std::mt19937_64 rng(c.search_seed);
   std::vector<Candidate> pool;

@@ -390,7 +390,8 @@ TEST_F(Commands, PhantomRefusesValuesThatMakeNoScan) {
   p.detector_rows = 0;
   for (double scale : {0.5, 4.5, double(NAN)}) {
     p.feature_scale = scale;
-    test_support::expect_throw_with<std::invalid_argument>([&] { run_phantom(p); }, "--feature-scale must be between 1");
+    test_support::expect_throw_with<std::invalid_argument>([&] { run_phantom(p); },
+                                                           "--feature-scale must be between 1");
   }
   p.feature_scale = 1.0;
   // The generator's limits, under the flags' names (it makes 2 to 16
