@@ -28,12 +28,10 @@ void refuse_repeats(const std::vector<T>& values, const std::string& flag, const
 // refused under the flag's name before any work starts.
 inline void check_feature_scale(double value, const std::string& flag) {
   if (!(value >= 1.0 && value <= acquisition::kMaxFeatureScale)) {
-    std::ostringstream v;
-    v << value;
-    std::ostringstream hi;
-    hi << acquisition::kMaxFeatureScale;
-    throw std::invalid_argument(flag + " must be between 1 (the finest features) and " + hi.str() +
-                                ", got " + v.str());
+    std::ostringstream msg;
+    msg << flag << " must be between 1 (the finest features) and " << acquisition::kMaxFeatureScale << ", got "
+        << value;
+    throw std::invalid_argument(msg.str());
   }
 }
 
