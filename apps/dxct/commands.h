@@ -149,7 +149,10 @@ struct TuneCommand {
   std::string method = "categorical";
   std::filesystem::path out;
   std::optional<std::filesystem::path> config;  // the base (default: built in)
-  std::optional<std::filesystem::path> log;     // every evaluation, JSON
+  std::optional<std::filesystem::path> log;     // every evaluation, JSON, rewritten after each
+  // A --log of an earlier run of the same search (interrupted, say): its
+  // evaluations are taken from there instead of being run again.
+  std::optional<std::filesystem::path> resume;
   std::vector<std::string> scenarios{"limited120"};  // every scenario with every count and seed
   // 2: parallel-beam slices; 3: cone-beam volumes, as the bench's scenes.
   int dims = 2;

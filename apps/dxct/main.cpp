@@ -206,7 +206,9 @@ int main(int argc, char** argv) {
   tune->add_option("--method", tune_cmd.method, "categorical (default), dart, tvr-dart, sirt");
   tune->add_option("--out", tune_cmd.out, "config JSON to write (e.g. configs/tuned.json)")->required();
   tune->add_option("--config", tune_cmd.config, "base config (default: built in)");
-  tune->add_option("--log", tune_cmd.log, "write every evaluation to this JSON file");
+  tune->add_option("--log", tune_cmd.log, "write every evaluation to this JSON file (after each one)");
+  tune->add_option("--resume", tune_cmd.resume,
+                   "the --log of an earlier run of the same search: its evaluations are not run again");
   tune->add_option("--scenario,--scenarios", tune_cmd.scenarios,
                    "full360, limited120 (default), limited90, poisson; several: each with every count and seed");
   tune->add_option("--dims", tune_cmd.dims, "2: parallel-beam slices (default); 3: cone-beam volumes");

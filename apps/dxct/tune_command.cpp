@@ -3,10 +3,12 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <fstream>
 #include <filesystem>
+#include <fstream>
+#include <map>
 #include <random>
 #include <sstream>
+#include <utility>
 
 #include <ATen/ATen.h>
 #include <spdlog/spdlog.h>
@@ -98,6 +100,56 @@ std::vector<BenchScene> tuning_scenes(const TuneCommand& c, const ReconConfig& b
   return specs;
 }
 
+// What makes two runs one search, so that an evaluation of one is an
+// evaluation of the other: the method, the phantoms, the candidates drawn
+// and the base config (as an FNV-1a hash of its JSON). Each logged
+// evaluation carries it, for --resume.
+nlohmann::json search_identity(const TuneCommand& c, const ReconConfig& base, const std::vector<BenchScene>& specs) {
+  nlohmann::json scenes = nlohmann::json::array();
+  for (const BenchScene& s : specs) {
+    scenes.push_back({s.scenario, s.dims, s.size, s.materials, s.feature_scale, s.n_proj, s.seed});
+  }
+  uint64_t hash = 14695981039346656037ull;
+  for (const unsigned char ch : to_json(base).dump()) hash = (hash ^ ch) * 1099511628211ull;
+  std::ostringstream hex;
+  hex << std::hex << hash;
+  return {{"method", c.method}, {"candidates", c.candidates}, {"search_seed", c.search_seed},
+          {"scenes", scenes}, {"base_config_fnv1a", hex.str()}};
+}
+
+// --resume: the evaluations of an earlier run's log, by stage and sampled
+// values. Throws std::invalid_argument when the file is not such a log or
+// is the log of another search.
+std::map<std::pair<int, std::string>, nlohmann::json> resumed_evaluations(const std::filesystem::path& path,
+                                                                          const nlohmann::json& search) {
+  std::ifstream in(path);
+  if (!in) throw std::invalid_argument("--resume: cannot read '" + path.string() + "'");
+  nlohmann::json log;
+  try {
+    log = nlohmann::json::parse(in);
+  } catch (const nlohmann::json::exception& e) {
+    throw std::invalid_argument("--resume '" + path.string() + "' is not JSON (" + e.what() +
+                                "); give the --log file of an earlier dxct tune");
+  }
+  if (!log.is_array()) {
+    throw std::invalid_argument("--resume '" + path.string() +
+                                "' is not a dxct tune log (a JSON array of evaluations); give the --log file of "
+                                "an earlier dxct tune");
+  }
+  std::map<std::pair<int, std::string>, nlohmann::json> done;
+  for (const nlohmann::json& e : log) {
+    if (!e.is_object() || !e.contains("search") || e["search"] != search || !e.contains("stage") ||
+        !e.contains("values") || !e.contains("accuracy") || !e.contains("scenes")) {
+      throw std::invalid_argument("--resume '" + path.string() +
+                                  "' is not the log of this search (the method, phantoms, base config, "
+                                  "--candidates or --search-seed differ); run with the same options, or "
+                                  "leave --resume out");
+    }
+    done[{e["stage"].get<int>(), e["values"].dump()}] = e;
+  }
+  return done;
+}
+
 template <typename T>
 std::string space_separated(const std::vector<T>& values) {
   std::ostringstream out;
@@ -140,15 +192,16 @@ void run_tune(const TuneCommand& c) {
   require_scan_grid(base, "tune");
   require_no_detector_window(base, "dxct tune simulates its scans on the reconstruction grid");
   const std::vector<BenchScene> specs = tuning_scenes(c, base);
+  const nlohmann::json search = search_identity(c, base, specs);
+  const auto resumed = c.resume ? resumed_evaluations(*c.resume, search)
+                                : std::map<std::pair<int, std::string>, nlohmann::json>{};
   std::vector<BuiltScene> scenes;
   for (const BenchScene& s : specs) scenes.push_back(build_bench_scene(s));
   // The categorical candidates share their start (they differ in the TV
-  // weight and the learning rate): each scene's is made once.
-  std::vector<recon::CategoricalStart> starts;
-  if (c.method == "categorical") {
-    const recon::CategoricalOptions options = categorical_options(base);
-    for (const BuiltScene& s : scenes) starts.push_back(recon::make_categorical_start(s.problem, options));
-  }
+  // weight and the learning rate): each scene's is made once, when first
+  // needed.
+  std::vector<recon::CategoricalStart> starts(c.method == "categorical" ? scenes.size() : 0);
+  const recon::CategoricalOptions start_options = categorical_options(base);
   std::mt19937_64 rng(c.search_seed);
   std::vector<Candidate> pool;
   for (int k = 0; k < c.candidates; ++k) pool.push_back(sample(c.method, base, rng));
@@ -171,9 +224,20 @@ void run_tune(const TuneCommand& c) {
       // A shortened run is not expected to converge: no categorical run
       // again with a weaker prior before the full budget.
       if (fractions[stage] < 1.0) cfg.categorical.tv_backoffs = 0;
+      const auto earlier = resumed.find({static_cast<int>(stage), cand.values.dump()});
+      if (earlier != resumed.end()) {
+        cand.score = earlier->second["accuracy"].get<double>();
+        log.push_back(earlier->second);
+        spdlog::info("tune {} stage {}: {} -> mean accuracy {:.2f}% (from --resume)", c.method, stage,
+                     cand.values.dump(), 100 * cand.score);
+        continue;
+      }
       double sum = 0.0;
       nlohmann::json per_scene = nlohmann::json::array();
       for (size_t k = 0; k < scenes.size(); ++k) {
+        if (!starts.empty() && !starts[k].theta.defined()) {
+          starts[k] = recon::make_categorical_start(scenes[k].problem, start_options);
+        }
         const MethodRun run = starts.empty() ? run_method(c.method, scenes[k].problem, cfg)
                                              : run_categorical_from(scenes[k].problem, cfg, starts[k]);
         const double accuracy =
@@ -185,7 +249,14 @@ void run_tune(const TuneCommand& c) {
                              {"accuracy", accuracy}});
       }
       cand.score = sum / static_cast<double>(scenes.size());
-      log.push_back({{"stage", stage}, {"values", cand.values}, {"accuracy", cand.score}, {"scenes", per_scene}});
+      log.push_back({{"stage", stage},
+                     {"values", cand.values},
+                     {"accuracy", cand.score},
+                     {"scenes", per_scene},
+                     {"search", search}});
+      // After every evaluation run, so that an interrupted search keeps
+      // them (--resume takes them up again).
+      if (c.log) write_output_file(*c.log, log.dump(2) + "\n");
       spdlog::info("tune {} stage {}: {} -> mean accuracy {:.2f}%", c.method, stage, cand.values.dump(),
                    100 * cand.score);
     }

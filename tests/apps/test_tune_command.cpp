@@ -1,6 +1,8 @@
 // dxct tune on a tiny search: the best candidate is written as a config that
 // dxct reconstruct/bench read back, and it is the best one evaluated.
 #include <fstream>
+#include <iterator>
+#include <string>
 #include <utility>
 #include <vector>
 
@@ -103,6 +105,52 @@ TEST_F(Tune, RefusesWhatItCannotSearch) {
   t.materials = 40;
   test_support::expect_throw_with<std::invalid_argument>([&] { run_tune(t); },
       "--materials must be between 2 and 16 (air and the phantom's materials), got 40");
+  EXPECT_FALSE(fs::exists(t.out));
+}
+
+// An interrupted search goes on from its log: the evaluations found there
+// are taken, not run again, and the rest runs as it would have, so the
+// result and the whole log are the uninterrupted run's.
+TEST_F(Tune, ResumesFromTheLogOfAnInterruptedSearch) {
+  std::ofstream(dir_ / "base.json") << R"({"categorical": {"iterations": 200}})";
+  TuneCommand t = tiny_search(dir_, "categorical", dir_ / "whole.json", dir_ / "whole_log.json");
+  run_tune(t);
+  const auto whole_log = nlohmann::json::parse(std::ifstream(*t.log));
+  ASSERT_EQ(whole_log.size(), 7u);
+  // The log as a search stopped after three evaluations would have left
+  // it, with a mark that only a taken evaluation can pass on (a per-scene
+  // accuracy, which the search does not rank by).
+  nlohmann::json partial = nlohmann::json::array();
+  for (int k = 0; k < 3; ++k) partial.push_back(whole_log[k]);
+  partial[1]["scenes"][0]["accuracy"] = -1.0;
+  std::ofstream(dir_ / "resumed_log.json") << partial.dump(2);
+  t.out = dir_ / "resumed.json";
+  t.resume = t.log = dir_ / "resumed_log.json";  // goes on in the same file
+  run_tune(t);
+  auto resumed_log = nlohmann::json::parse(std::ifstream(*t.log));
+  EXPECT_EQ(resumed_log[1]["scenes"][0]["accuracy"], -1.0);
+  resumed_log[1]["scenes"][0]["accuracy"] = whole_log[1]["scenes"][0]["accuracy"];
+  EXPECT_EQ(resumed_log, whole_log);
+  auto text = [](const fs::path& f) {
+    std::ifstream in(f);
+    return std::string(std::istreambuf_iterator<char>(in), {});
+  };
+  EXPECT_EQ(text(dir_ / "resumed.json"), text(dir_ / "whole.json"));
+
+  // Another search's log, or no log at all, is refused before any run.
+  t.out = dir_ / "other.json";
+  t.log.reset();
+  t.search_seed = 7;
+  test_support::expect_throw_with<std::invalid_argument>([&] { run_tune(t); }, "is not the log of this search");
+  t.search_seed = 0;
+  std::ofstream(dir_ / "object.json") << R"({"stage": 0})";
+  t.resume = dir_ / "object.json";
+  test_support::expect_throw_with<std::invalid_argument>([&] { run_tune(t); }, "is not a dxct tune log");
+  std::ofstream(dir_ / "text.json") << "not json";
+  t.resume = dir_ / "text.json";
+  test_support::expect_throw_with<std::invalid_argument>([&] { run_tune(t); }, "is not JSON");
+  t.resume = dir_ / "missing.json";
+  test_support::expect_throw_with<std::invalid_argument>([&] { run_tune(t); }, "--resume: cannot read");
   EXPECT_FALSE(fs::exists(t.out));
 }
 
