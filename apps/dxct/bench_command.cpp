@@ -156,7 +156,7 @@ Row run_one(const std::string& figure, const BenchScene& scene, const BuiltScene
   const auto t0 = Clock::now();
   const MethodRun run = runner(built.problem);
   Row row;
-  row.seconds = std::chrono::duration<double>(Clock::now() - t0).count();
+  row.seconds = std::chrono::duration<double>(Clock::now() - t0).count() + run.reused_seconds;
   const auto score = recon::score_segmentation(labels_vector(run.labels), built.truth, scene.materials);
   row.figure = figure;
   row.scenario = scenario_label(scene.scenario, scene.dims);
@@ -256,6 +256,46 @@ BenchScene fig7_scene(const BenchPlan& plan, const ReconConfig& config, const st
   return s;
 }
 
+// Where the categorical method starts from TVR-DART with the tvr-dart
+// row's own settings (the config's tvr_dart section and as many
+// iterations), that row's run is the start: one TVR-DART run per scene,
+// made by whichever of the two rows comes first, its time counted in both.
+class SharedTvrDart {
+ public:
+  SharedTvrDart(const ReconConfig& config, const recon::Problem& problem, const std::vector<std::string>& methods)
+      : config_(config) {
+    auto has = [&](const char* m) { return std::find(methods.begin(), methods.end(), m) != methods.end(); };
+    const recon::CategoricalOptions o = categorical_options(config);
+    active_ = has("categorical") && has("tvr-dart") &&
+              recon::resolved_start(problem, o) == recon::InitKind::tvr_dart &&
+              o.init_tvr_dart_iterations == config.tvr_dart.iterations;
+  }
+  // The runner of `method` for this scene: the plain one, or one that
+  // makes or takes the shared run.
+  Runner runner(const std::string& method) {
+    if (!active_ || (method != "categorical" && method != "tvr-dart")) return named(method, config_);
+    return [this, method](const recon::Problem& p) {
+      const double reused = run_ ? seconds_ : 0.0;
+      if (!run_) {
+        const auto t0 = Clock::now();
+        run_ = recon::reconstruct_tvr_dart(p, config_.tvr_dart);
+        seconds_ = std::chrono::duration<double>(Clock::now() - t0).count();
+      }
+      MethodRun out = method == "tvr-dart"
+                          ? tvr_dart_run(*run_)
+                          : run_categorical_from(p, config_, recon::categorical_start_from_tvr_dart(p, *run_, seconds_));
+      out.reused_seconds = reused;
+      return out;
+    };
+  }
+
+ private:
+  const ReconConfig& config_;
+  bool active_ = false;
+  std::optional<recon::TvrDartResult> run_;
+  double seconds_ = 0.0;
+};
+
 void figure7(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& config, ResultsTable& table) {
   for (int dims : c.dims) {
     for (const auto& scenario : c.scenarios.empty() ? bench_scenarios() : c.scenarios) {
@@ -263,7 +303,8 @@ void figure7(const BenchPlan& plan, const BenchCommand& c, const ReconConfig& co
         for (uint64_t seed : c.seeds) {
           const BenchScene s = fig7_scene(plan, config, scenario, dims, views, seed);
           const BuiltScene built = build_bench_scene(s);
-          for (const auto& m : c.methods) table.add(run_one("fig7", s, built, m, named(m, config)));
+          SharedTvrDart shared(config, built.problem, c.methods);
+          for (const auto& m : c.methods) table.add(run_one("fig7", s, built, m, shared.runner(m)));
         }
       }
       const std::string label = scenario_label(scenario, dims);

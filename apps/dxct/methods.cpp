@@ -194,12 +194,7 @@ MethodRun run_method(const std::string& name, const recon::Problem& problem, con
     out.labels = r.labels;
     out.iterations = r.iterations;
   } else if (name == "tvr-dart") {
-    const auto r = recon::reconstruct_tvr_dart(problem, config.tvr_dart, progress);
-    out = from_result(r, "TVR-DART");
-    out.details["evaluations"] = r.evaluations;
-    out.details["evaluation_budget_reached"] = r.budget_reached;
-    std::vector<double> levels(r.gray_levels_per_mm.begin(), r.gray_levels_per_mm.end());
-    out.details["gray_levels_per_mm"] = levels;
+    out = tvr_dart_run(recon::reconstruct_tvr_dart(problem, config.tvr_dart, progress));
   } else if (name == "continuous-rounding") {
     out = from_result(recon::reconstruct_continuous_rounding(problem, config.continuous_rounding, progress),
                       "continuous-rounding");
@@ -216,6 +211,15 @@ MethodRun run_method(const std::string& name, const recon::Problem& problem, con
     out.labels = recon::reconstruct_fbp(problem).labels;
     out.iterations = 1;
   }
+  return out;
+}
+
+MethodRun tvr_dart_run(const recon::TvrDartResult& run) {
+  MethodRun out = from_result(run, "TVR-DART");
+  out.details["evaluations"] = run.evaluations;
+  out.details["evaluation_budget_reached"] = run.budget_reached;
+  std::vector<double> levels(run.gray_levels_per_mm.begin(), run.gray_levels_per_mm.end());
+  out.details["gray_levels_per_mm"] = levels;
   return out;
 }
 

@@ -28,6 +28,10 @@ struct MethodRun {
   at::Tensor labels;  // [nz, ny, nx] uint8
   int iterations = 0;
   nlohmann::json details = nlohmann::json::object();  // method-specific numbers for summary.json
+  // Seconds of work this run took over from another run instead of doing
+  // it (dxct bench: the TVR-DART run that is both its tvr-dart row and the
+  // categorical start), to be counted in its time.
+  double reused_seconds = 0.0;
 };
 
 std::vector<std::string> method_names();
@@ -46,6 +50,9 @@ void check_method_name(const std::string& name);
 // problem must be recon::prepared.
 MethodRun run_method(const std::string& name, const recon::Problem& problem, const ReconConfig& config,
                      const recon::ProgressCallback& progress = {});
+
+// run_method("tvr-dart", ...)'s result for a TVR-DART run already made.
+MethodRun tvr_dart_run(const recon::TvrDartResult& run);
 
 // run_method("categorical", ...) from a start that
 // recon::make_categorical_start made with categorical_options(config).

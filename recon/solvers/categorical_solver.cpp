@@ -276,8 +276,58 @@ at::Tensor offset_gradient(const at::Tensor& theta, const at::Tensor& b, const a
 
 namespace {
 
-// The start options.init names for a prepared problem (automatic resolved).
-InitKind start_kind(const Problem& problem, const CategoricalOptions& options) {
+// Theta of a start from a continuous reconstruction x ([N, 1], 1/mm): a
+// soft assignment to the materials nearest x.
+at::Tensor start_theta(const Problem& problem, const at::Tensor& x) {
+  const int64_t m = static_cast<int64_t>(problem.mu_per_mm.size());
+  std::vector<float> mu_f(problem.mu_per_mm.begin(), problem.mu_per_mm.end());
+  const double gap = normalization_gap(problem.mu_per_mm, DataNormalization::gap);
+  const at::Tensor z = (x - at::tensor(mu_f, at::kFloat).reshape({1, m})) / gap;
+  return at::softmax(-(z * z), 1);
+}
+
+CategoricalStart tvr_dart_start(const Problem& problem, const TvrDartResult& run, double seconds) {
+  CategoricalStart start;
+  start.report.kind = InitKind::tvr_dart;
+  start.report.iterations = run.iterations;
+  start.report.evaluations = run.evaluations;
+  start.report.budget_reached = run.budget_reached;
+  start.report.seconds = seconds;
+  start.theta = start_theta(problem, run.mu.reshape({problem.projector->volume().voxel_count(), 1}));
+  return start;
+}
+
+CategoricalStart start_of_prepared(const Problem& problem, const CategoricalOptions& options) {
+  const auto t0 = std::chrono::steady_clock::now();
+  auto elapsed = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(); };
+  const int64_t n = problem.projector->volume().voxel_count();
+  const int64_t m = static_cast<int64_t>(problem.mu_per_mm.size());
+  const InitKind kind = resolved_start(problem, options);
+  if (kind == InitKind::tvr_dart) {
+    TvrDartOptions to = options.init_tvr_dart;
+    to.iterations = options.init_tvr_dart_iterations;
+    const TvrDartResult r = reconstruct_tvr_dart(problem, to);
+    return tvr_dart_start(problem, r, elapsed());
+  }
+  CategoricalStart start;
+  start.report.kind = kind;
+  if (kind == InitKind::sirt) {
+    SirtOptions so;
+    so.iterations = options.init_sirt_iterations;
+    SirtSolver sirt(problem, so);
+    const SirtResult r = sirt.run();
+    start.theta = start_theta(problem, r.mu.reshape({n, 1}));
+    start.report.iterations = r.iterations;
+  } else {
+    start.theta = at::full({n, m}, 1.0 / static_cast<double>(m), at::kFloat);
+  }
+  start.report.seconds = elapsed();
+  return start;
+}
+
+}  // namespace
+
+InitKind resolved_start(const Problem& problem, const CategoricalOptions& options) {
   InitKind kind = options.init;
   if (kind == InitKind::automatic) {
     const bool limited_angle = largest_view_gap_rad(problem.projector->geometry()) > kLimitedAngleGapRad;
@@ -287,42 +337,15 @@ InitKind start_kind(const Problem& problem, const CategoricalOptions& options) {
   return kind;
 }
 
-CategoricalStart start_of_prepared(const Problem& problem, const CategoricalOptions& options) {
-  const auto t0 = std::chrono::steady_clock::now();
+CategoricalStart categorical_start_from_tvr_dart(const Problem& problem, const TvrDartResult& run, double seconds) {
   const int64_t n = problem.projector->volume().voxel_count();
-  const int64_t m = static_cast<int64_t>(problem.mu_per_mm.size());
-  CategoricalStart start;
-  start.report.kind = start_kind(problem, options);
-  if (start.report.kind != InitKind::uniform) {
-    at::Tensor x;
-    if (start.report.kind == InitKind::sirt) {
-      SirtOptions so;
-      so.iterations = options.init_sirt_iterations;
-      SirtSolver sirt(problem, so);
-      const SirtResult r = sirt.run();
-      x = r.mu.reshape({n, 1});
-      start.report.iterations = r.iterations;
-    } else {
-      TvrDartOptions to = options.init_tvr_dart;
-      to.iterations = options.init_tvr_dart_iterations;
-      const TvrDartResult r = reconstruct_tvr_dart(problem, to);
-      x = r.mu.reshape({n, 1});
-      start.report.iterations = r.iterations;
-      start.report.evaluations = r.evaluations;
-      start.report.budget_reached = r.budget_reached;
-    }
-    std::vector<float> mu_f(problem.mu_per_mm.begin(), problem.mu_per_mm.end());
-    const double gap = normalization_gap(problem.mu_per_mm, DataNormalization::gap);
-    const at::Tensor z = (x - at::tensor(mu_f, at::kFloat).reshape({1, m})) / gap;
-    start.theta = at::softmax(-(z * z), 1);
-  } else {
-    start.theta = at::full({n, m}, 1.0 / static_cast<double>(m), at::kFloat);
+  if (!run.mu.defined() || run.mu.numel() != n) {
+    throw std::invalid_argument("categorical_start_from_tvr_dart: the TVR-DART run has " +
+                                std::to_string(run.mu.defined() ? run.mu.numel() : 0) + " values, the problem " +
+                                std::to_string(n) + " voxels; give the run made on this problem");
   }
-  start.report.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  return start;
+  return tvr_dart_start(problem, run, seconds);
 }
-
-}  // namespace
 
 CategoricalStart make_categorical_start(const Problem& problem, const CategoricalOptions& options) {
   options.validate();
@@ -360,7 +383,7 @@ CategoricalSolver::CategoricalSolver(const Problem& problem, CategoricalOptions 
     delta_ = at::zeros({vol.voxel_count(), static_cast<int64_t>(problem_.mu_per_mm.size())}, at::kFloat);
   }
   if (start) {
-    const InitKind asked = start_kind(problem_, options_);
+    const InitKind asked = resolved_start(problem_, options_);
     if (start->report.kind != asked) {
       throw std::invalid_argument("the given start is a " + to_string(start->report.kind) +
                                   " start, but the options ask for " + to_string(asked) +

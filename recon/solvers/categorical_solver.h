@@ -265,6 +265,13 @@ struct CategoricalStart {
   StartReport report;
 };
 CategoricalStart make_categorical_start(const Problem& problem, const CategoricalOptions& options);
+// The start options.init names on this problem (automatic resolved; SIRT
+// of 0 iterations: uniform).
+InitKind resolved_start(const Problem& problem, const CategoricalOptions& options);
+// The TVR-DART start from a TVR-DART run already made on this problem with
+// the start's options (init_tvr_dart, init_tvr_dart_iterations), which took
+// `seconds`: dxct bench's tvr-dart row is that run.
+CategoricalStart categorical_start_from_tvr_dart(const Problem& problem, const TvrDartResult& run, double seconds);
 
 struct CategoricalResult {
   at::Tensor theta;   // [N, m] float32

@@ -297,6 +297,46 @@ TEST_F(Bench, Figure7RunsOnlyTheScenariosNamed) {
   EXPECT_FALSE(fs::exists(c.out / "fig7_full360-2d.png"));
 }
 
+// Where the categorical method starts from the tvr-dart row's own run
+// (limited angle, the config's TVR-DART settings and iterations), the two
+// rows share that run, in either order: their accuracies and iterations
+// are those of each method run alone, and the categorical row's time
+// includes the start's.
+TEST_F(Bench, Figure7SharesTheTvrDartRunWithTheCategoricalStart) {
+  std::ofstream(dir_ / "config.json")
+      << R"({"categorical": {"iterations": 150, "init": "auto", "init_tvr_dart_iterations": 60},
+            "tvr_dart": {"iterations": 60}})";
+  auto bench = [&](const std::vector<std::string>& methods, const std::string& name) {
+    BenchCommand c = tiny();
+    c.out = dir_ / name;
+    c.config = dir_ / "config.json";
+    c.figures = {"7"};
+    c.methods = methods;
+    c.dims = {2};
+    c.scenarios = {"limited90"};
+    c.views_2d = {20};
+    run_bench(c);
+    std::map<std::string, std::vector<std::string>> by_method;
+    for (const auto& row : read_csv(c.out / "results.csv")) by_method[row[1]] = row;
+    return by_method;
+  };
+  const auto alone_categorical = bench({"categorical"}, "categorical");
+  const auto alone_tvr_dart = bench({"tvr-dart"}, "tvr-dart");
+  for (const auto& order : {std::vector<std::string>{"categorical", "tvr-dart"},
+                            std::vector<std::string>{"tvr-dart", "categorical"}}) {
+    const auto shared = bench(order, order.front() + "-first");
+    for (const auto& [method, alone] :
+         {std::pair{"categorical", &alone_categorical}, std::pair{"tvr-dart", &alone_tvr_dart}}) {
+      const auto& row = shared.at(method);
+      const auto& ref = alone->at(method);
+      EXPECT_EQ(row[3], ref[3]) << method << " accuracy, " << order.front() << " first";
+      EXPECT_EQ(row[4], ref[4]) << method << " mean IoU";
+      EXPECT_EQ(row[6], ref[6]) << method << " iterations";
+    }
+    EXPECT_GE(std::stod(shared.at("categorical")[5]), std::stod(shared.at("tvr-dart")[5])) << order.front();
+  }
+}
+
 // results.csv and results.md describe one bench, the latest: a run of
 // Fig. 5 alone into the folder of a Fig. 7 run leaves neither file's Fig. 7
 // rows, and both are in step after every run.
