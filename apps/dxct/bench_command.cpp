@@ -281,9 +281,10 @@ class SharedTvrDart {
         run_ = recon::reconstruct_tvr_dart(p, config_.tvr_dart);
         seconds_ = std::chrono::duration<double>(Clock::now() - t0).count();
       }
-      MethodRun out = method == "tvr-dart"
-                          ? tvr_dart_run(*run_)
-                          : run_categorical_from(p, config_, recon::categorical_start_from_tvr_dart(p, *run_, seconds_));
+      MethodRun out =
+          method == "tvr-dart"
+              ? tvr_dart_run(*run_)
+              : run_categorical_from(p, config_, recon::categorical_start_from_tvr_dart(p, *run_, seconds_));
       out.reused_seconds = reused;
       return out;
     };
