@@ -120,8 +120,8 @@ nlohmann::json search_identity(const TuneCommand& c, const ReconConfig& base, co
 // --resume: the evaluations of an earlier run's log, by stage and sampled
 // values. Throws std::invalid_argument when the file is not such a log or
 // is the log of another search.
-std::map<std::pair<int, std::string>, nlohmann::json> resumed_evaluations(const std::filesystem::path& path,
-                                                                          const nlohmann::json& search) {
+using Evaluations = std::map<std::pair<int, std::string>, nlohmann::json>;
+Evaluations resumed_evaluations(const std::filesystem::path& path, const nlohmann::json& search) {
   std::ifstream in(path);
   if (!in) throw std::invalid_argument("--resume: cannot read '" + path.string() + "'");
   nlohmann::json log;
@@ -136,7 +136,7 @@ std::map<std::pair<int, std::string>, nlohmann::json> resumed_evaluations(const 
                                 "' is not a dxct tune log (a JSON array of evaluations); give the --log file of "
                                 "an earlier dxct tune");
   }
-  std::map<std::pair<int, std::string>, nlohmann::json> done;
+  Evaluations done;
   for (const nlohmann::json& e : log) {
     if (!e.is_object() || !e.contains("search") || e["search"] != search || !e.contains("stage") ||
         !e.contains("values") || !e.contains("accuracy") || !e.contains("scenes")) {
@@ -193,8 +193,7 @@ void run_tune(const TuneCommand& c) {
   require_no_detector_window(base, "dxct tune simulates its scans on the reconstruction grid");
   const std::vector<BenchScene> specs = tuning_scenes(c, base);
   const nlohmann::json search = search_identity(c, base, specs);
-  const auto resumed = c.resume ? resumed_evaluations(*c.resume, search)
-                                : std::map<std::pair<int, std::string>, nlohmann::json>{};
+  const Evaluations resumed = c.resume ? resumed_evaluations(*c.resume, search) : Evaluations{};
   std::vector<BuiltScene> scenes;
   for (const BenchScene& s : specs) scenes.push_back(build_bench_scene(s));
   // The categorical candidates share their start (they differ in the TV
