@@ -286,17 +286,6 @@ at::Tensor start_theta(const Problem& problem, const at::Tensor& x) {
   return at::softmax(-(z * z), 1);
 }
 
-CategoricalStart tvr_dart_start(const Problem& problem, const TvrDartResult& run, double seconds) {
-  CategoricalStart start;
-  start.report.kind = InitKind::tvr_dart;
-  start.report.iterations = run.iterations;
-  start.report.evaluations = run.evaluations;
-  start.report.budget_reached = run.budget_reached;
-  start.report.seconds = seconds;
-  start.theta = start_theta(problem, run.mu.reshape({problem.projector->volume().voxel_count(), 1}));
-  return start;
-}
-
 CategoricalStart start_of_prepared(const Problem& problem, const CategoricalOptions& options) {
   const auto t0 = std::chrono::steady_clock::now();
   auto elapsed = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(); };
@@ -307,7 +296,7 @@ CategoricalStart start_of_prepared(const Problem& problem, const CategoricalOpti
     TvrDartOptions to = options.init_tvr_dart;
     to.iterations = options.init_tvr_dart_iterations;
     const TvrDartResult r = reconstruct_tvr_dart(problem, to);
-    return tvr_dart_start(problem, r, elapsed());
+    return categorical_start_from_tvr_dart(problem, r, elapsed());
   }
   CategoricalStart start;
   start.report.kind = kind;
@@ -344,7 +333,14 @@ CategoricalStart categorical_start_from_tvr_dart(const Problem& problem, const T
                                 std::to_string(run.mu.defined() ? run.mu.numel() : 0) + " values, the problem " +
                                 std::to_string(n) + " voxels; give the run made on this problem");
   }
-  return tvr_dart_start(problem, run, seconds);
+  CategoricalStart start;
+  start.report.kind = InitKind::tvr_dart;
+  start.report.iterations = run.iterations;
+  start.report.evaluations = run.evaluations;
+  start.report.budget_reached = run.budget_reached;
+  start.report.seconds = seconds;
+  start.theta = start_theta(problem, run.mu.reshape({n, 1}));
+  return start;
 }
 
 CategoricalStart make_categorical_start(const Problem& problem, const CategoricalOptions& options) {
